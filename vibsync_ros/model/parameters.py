@@ -1,0 +1,366 @@
+"""The twin's parameter set: one typed, frozen, validated source of truth.
+
+Symbols follow the paper (Table 1, eqs 2.1-2.16) and ../shared/spec/NOTES.md; every
+field carries its SI unit and allowed range in its metadata, which the YAML loader,
+the ROS parameter descriptors and the error messages all read.
+
+Frame (NOTES.md, Fig. 3b): x transverse to the trough, y along the trough (the
+conveying direction), z along the rotor axes (vertical: the synchronization plane is
+perpendicular to the trough's vertical working plane). Rotor 1 is mounted at
+(+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10) relative to C, with
+xi10 = L cos(beta), zeta10 = L sin(beta).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+INF = math.inf
+
+
+class ParameterError(ValueError):
+    """A parameter file or value that cannot be used; the message names the field."""
+
+
+def _param(unit: str, low: float, high: float, doc: str, *, runtime: bool = False,
+           low_open: bool = False, integer: bool = False):
+    """Field metadata: SI unit, allowed range [low, high] (or (low, high]), description.
+
+    ``runtime`` marks a value that may change while the simulation runs (the node
+    exposes the others read-only).
+    """
+    return field(metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=runtime,
+                               low_open=low_open, integer=integer))
+
+
+@dataclass(frozen=True)
+class ConveyorParameters:
+    """Body, vibrators and diagonal suspension (Table 1, eq 2.5, eq 2.10)."""
+
+    m_k: float = _param("kg", 0.0, 1e6, "mass of the trough body", low_open=True)
+    m_w: float = _param("kg", 0.0, 1e4, "mass of one vibrator (rotating unbalance)", low_open=True)
+    J_xi: float = _param("kg m^2", 0.0, 1e6, "body moment of inertia about xi (body y axis, theta)", low_open=True)
+    J_eta: float = _param("kg m^2", 0.0, 1e6, "body moment of inertia about eta (body z axis, Psi)", low_open=True)
+    J_zeta: float = _param("kg m^2", 0.0, 1e6, "body moment of inertia about zeta (body x axis, phi)", low_open=True)
+    J_w: float = _param("kg m^2", 0.0, 1e3, "vibrator moment of inertia about its own axis, about its centre of mass")
+    J_xy: float = _param("kg m^2", 0.0, 1e3, "vibrator moment of inertia about a transverse axis")
+    e: float = _param("m", 0.0, 1.0, "eccentricity of the vibrator mass", low_open=True)
+    L: float = _param("m", 0.0, 10.0, "distance of the rotor axes from C in the synchronization plane")
+    beta: float = _param("rad", 0.0, math.pi / 2, "angle of the mounting point: xi10 = L cos(beta), zeta10 = L sin(beta)")
+    eta10: float = _param("m", -10.0, 10.0, "offset of the synchronization plane along z (negative: below C)")
+    k_x: float = _param("N/m", 0.0, 1e10, "suspension stiffness along x", runtime=True)
+    k_y: float = _param("N/m", 0.0, 1e10, "suspension stiffness along y", runtime=True)
+    k_z: float = _param("N/m", 0.0, 1e10, "suspension stiffness along z", runtime=True)
+    k_psi: float = _param("N m/rad", 0.0, 1e10, "suspension stiffness in Psi (about z)", runtime=True)
+    k_theta: float = _param("N m/rad", 0.0, 1e10, "suspension stiffness in theta (about y)", runtime=True)
+    k_phi: float = _param("N m/rad", 0.0, 1e10, "suspension stiffness in phi (about x)", runtime=True)
+    damping_ratio_x: float = _param("1", 0.0, 2.0, "relative damping of x: b_x = 2 ratio sqrt(k_x m_k*)", runtime=True)
+    damping_ratio_y: float = _param("1", 0.0, 2.0, "relative damping of y: b_y = 2 ratio sqrt(k_y m_k*)", runtime=True)
+    damping_ratio_z: float = _param("1", 0.0, 2.0, "relative damping of z: b_z = 2 ratio sqrt(k_z m_k*)", runtime=True)
+    damping_ratio_psi: float = _param("1", 0.0, 2.0, "relative damping of Psi: b = 2 ratio sqrt(k_psi J_eta*)", runtime=True)
+    damping_ratio_theta: float = _param("1", 0.0, 2.0, "relative damping of theta: b = 2 ratio sqrt(k_theta J_theta*)", runtime=True)
+    damping_ratio_phi: float = _param("1", 0.0, 2.0, "relative damping of phi: b = 2 ratio sqrt(k_phi J_phi*)", runtime=True)
+
+    @property
+    def xi10(self) -> float:
+        """Mounting coordinate along y (NOTES.md: xi10 = L cos beta) [m]."""
+        return self.L * math.cos(self.beta)
+
+    @property
+    def zeta10(self) -> float:
+        """Mounting coordinate along x (NOTES.md: zeta10 = L sin beta) [m]."""
+        return self.L * math.sin(self.beta)
+
+    @property
+    def m_k_star(self) -> float:
+        """m_k* = m_k + 2 m_w (eq 2.16 as reconstructed in NOTES.md) [kg]."""
+        return self.m_k + 2.0 * self.m_w
+
+    @property
+    def J_eta_star(self) -> float:
+        """J_eta* = J_eta + 2 m_w (L^2 + e^2) (eq 2.16, NOTES.md) [kg m^2]."""
+        return self.J_eta + 2.0 * self.m_w * (self.L ** 2 + self.e ** 2)
+
+    @property
+    def J_theta_star(self) -> float:
+        """Mean inertia of the theta coordinate: J_xi + 2 J_xy + 2 m_w (eta10^2 + zeta10^2 + e^2/2) [kg m^2]."""
+        return self.J_xi + 2.0 * self.J_xy + 2.0 * self.m_w * (self.eta10 ** 2 + self.zeta10 ** 2 + self.e ** 2 / 2)
+
+    @property
+    def J_phi_star(self) -> float:
+        """Mean inertia of the phi coordinate: J_zeta + 2 J_xy + 2 m_w (eta10^2 + xi10^2 + e^2/2) [kg m^2]."""
+        return self.J_zeta + 2.0 * self.J_xy + 2.0 * self.m_w * (self.eta10 ** 2 + self.xi10 ** 2 + self.e ** 2 / 2)
+
+    def stiffness(self) -> tuple[float, ...]:
+        """Diagonal suspension stiffness (k_x, k_y, k_z, k_psi, k_theta, k_phi) of eq 2.5."""
+        return (self.k_x, self.k_y, self.k_z, self.k_psi, self.k_theta, self.k_phi)
+
+    def damping(self) -> tuple[float, ...]:
+        """Damping coefficients b of eq 2.10 from the relative damping: b = 2 ratio sqrt(k m*)."""
+        inertia = (self.m_k_star, self.m_k_star, self.m_k_star,
+                   self.J_eta_star, self.J_theta_star, self.J_phi_star)
+        ratios = (self.damping_ratio_x, self.damping_ratio_y, self.damping_ratio_z,
+                  self.damping_ratio_psi, self.damping_ratio_theta, self.damping_ratio_phi)
+        return tuple(2.0 * r * math.sqrt(k * m) for r, k, m in zip(ratios, self.stiffness(), inertia))
+
+
+@dataclass(frozen=True)
+class MotorParameters:
+    """One induction vibromotor, static Kloss characteristic (NOTES.md); both motors are alike."""
+
+    pole_pairs: int = _param("1", 1, 12, "pole pairs p: synchronous speed omega_s = 2 pi f / p", integer=True)
+    rated_torque: float = _param("N m", 0.0, 1e4, "rated torque M_n (eq 4.4)", low_open=True, runtime=True)
+    rated_slip: float = _param("1", 0.0, 0.5, "rated slip s_n at base frequency", low_open=True, runtime=True)
+    breakdown_torque_ratio: float = _param("1", 1.0, 10.0, "breakdown torque M_k / M_n", low_open=True, runtime=True)
+    friction: float = _param("N m s/rad", 0.0, 10.0, "viscous bearing loss of one rotor relative to the trough", runtime=True)
+
+    @property
+    def breakdown_torque(self) -> float:
+        """M_k = ratio M_n [N m] (constant below the base frequency under V/f control)."""
+        return self.breakdown_torque_ratio * self.rated_torque
+
+    @property
+    def breakdown_slip(self) -> float:
+        """Kloss breakdown slip s_k at base frequency, from M_n = 2 M_k/(s_n/s_k + s_k/s_n)."""
+        ratio = self.breakdown_torque_ratio
+        return self.rated_slip * (ratio + math.sqrt(ratio ** 2 - 1.0))
+
+
+@dataclass(frozen=True)
+class InverterParameters:
+    """The frequency inverter that feeds both motors (V/f below base frequency)."""
+
+    base_frequency: float = _param("Hz", 0.0, 400.0, "base (rated) frequency f_n", low_open=True)
+    max_frequency: float = _param("Hz", 0.0, 800.0, "highest frequency the inverter accepts", low_open=True)
+    ramp_up: float = _param("rad/s^2", 0.0, 1e5, "limit on the rise of the synchronous speed omega_s", low_open=True, runtime=True)
+    ramp_down: float = _param("rad/s^2", 0.0, 1e5, "limit on the fall of the synchronous speed omega_s", low_open=True, runtime=True)
+    omega_setpoint: float = _param("rad/s", 0.0, 1e4, "initial setpoint as synchronous speed omega_s = 2 pi f / p", runtime=True)
+
+
+@dataclass(frozen=True)
+class LoadParameters:
+    """Load torques on the rotor shafts, opposing rotation (eq 4.5, NOTES.md)."""
+
+    delta_m_load: float = _param("N m", -1e3, 1e3, "differential load: M_load1 = +dM/2, M_load2 = -dM/2 (eq 4.5)", runtime=True)
+    m_load_common: float = _param("N m", -1e3, 1e3, "common-mode load added to both rotors", runtime=True)
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """The complete parameter set of one conveyor twin."""
+
+    conveyor: ConveyorParameters
+    motor: MotorParameters
+    inverter: InverterParameters
+    loads: LoadParameters
+
+    @property
+    def omega_base(self) -> float:
+        """Synchronous speed at base frequency, 2 pi f_n / p [rad/s]."""
+        return 2.0 * math.pi * self.inverter.base_frequency / self.motor.pole_pairs
+
+    @property
+    def omega_max(self) -> float:
+        """Highest synchronous speed the inverter accepts [rad/s]."""
+        return 2.0 * math.pi * self.inverter.max_frequency / self.motor.pole_pairs
+
+    def replace(self, section: str, **changes: Any) -> "Parameters":
+        """A copy with ``changes`` applied to ``section``, validated."""
+        current = dataclasses.asdict(getattr(self, section))
+        current.update(changes)
+        return dataclasses.replace(self, **{section: _build_section(section, current)})
+
+
+SECTIONS: dict[str, type] = {
+    "conveyor": ConveyorParameters,
+    "motor": MotorParameters,
+    "inverter": InverterParameters,
+    "loads": LoadParameters,
+}
+
+
+def describe(section: str, name: str) -> dict:
+    """Unit, range, description and run-time flag of one field (for UIs and ROS descriptors)."""
+    for f in dataclasses.fields(SECTIONS[section]):
+        if f.name == name:
+            return dict(f.metadata)
+    raise ParameterError(f"unknown parameter '{section}.{name}'")
+
+
+def _range_text(meta: Mapping) -> str:
+    left = "(" if meta["low_open"] else "["
+    return f"{left}{meta['low']:g}, {meta['high']:g}] {meta['unit']}"
+
+
+def check_value(section: str, name: str, value: Any) -> float | int:
+    """The value as float (or int), or ParameterError naming the field and allowed range."""
+    meta = describe(section, name)
+    key = f"{section}.{name}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{key} = {value!r}: expected a number in {_range_text(meta)}")
+    if meta["integer"]:
+        if isinstance(value, float) and not value.is_integer():
+            raise ParameterError(f"{key} = {value!r}: expected an integer in {_range_text(meta)}")
+        value = int(value)
+    else:
+        value = float(value)
+    low_ok = value > meta["low"] if meta["low_open"] else value >= meta["low"]
+    if not (math.isfinite(value) and low_ok and value <= meta["high"]):
+        raise ParameterError(f"{key} = {value!r} is out of range: allowed {_range_text(meta)}")
+    return value
+
+
+def _build_section(section: str, values: Mapping[str, Any]):
+    cls = SECTIONS[section]
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(names))
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) {', '.join(section + '.' + u for u in unknown)}; "
+                             f"known in '{section}': {', '.join(names)}")
+    missing = [n for n in names if n not in values]
+    if missing:
+        raise ParameterError(f"missing parameter(s) {', '.join(section + '.' + m for m in missing)}")
+    instance = cls(**{n: check_value(section, n, values[n]) for n in names})
+    _check_consistency(section, instance)
+    return instance
+
+
+def _check_consistency(section: str, instance) -> None:
+    """Cross-field rules that a single range cannot express."""
+    if section == "inverter" and instance.max_frequency < instance.base_frequency:
+        raise ParameterError(f"inverter.max_frequency = {instance.max_frequency:g} Hz must be at least "
+                             f"inverter.base_frequency = {instance.base_frequency:g} Hz")
+
+
+def from_dict(data: Mapping[str, Any], source: str = "parameters") -> Parameters:
+    """Validate a nested mapping {section: {name: value}} into Parameters."""
+    if not isinstance(data, Mapping):
+        raise ParameterError(f"{source}: expected a mapping of sections {', '.join(SECTIONS)}")
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        raise ParameterError(f"{source}: unknown section(s) {', '.join(unknown)}; known: {', '.join(SECTIONS)}")
+    built = {}
+    for section in SECTIONS:
+        values = data.get(section)
+        if not isinstance(values, Mapping):
+            raise ParameterError(f"{source}: section '{section}' is missing or not a mapping")
+        try:
+            built[section] = _build_section(section, values)
+        except ParameterError as error:
+            raise ParameterError(f"{source}: {error}") from None
+    parameters = Parameters(**built)
+    if parameters.inverter.omega_setpoint > parameters.omega_max:
+        raise ParameterError(f"{source}: inverter.omega_setpoint = {parameters.inverter.omega_setpoint:g} rad/s "
+                             f"is out of range: allowed [0, {parameters.omega_max:g}] rad/s (max_frequency)")
+    return parameters
+
+
+def to_dict(parameters: Parameters) -> dict[str, dict[str, float]]:
+    """The nested mapping that ``from_dict`` reads back."""
+    return {section: dataclasses.asdict(getattr(parameters, section)) for section in SECTIONS}
+
+
+# --- YAML presets -------------------------------------------------------------------------
+
+def config_dir() -> Path:
+    """config/ of the installed package (ament index) or of the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory  # optional
+
+        share = Path(get_package_share_directory("vibsync_ros")) / "config"
+        if share.is_dir():
+            return share
+    except Exception:  # not in an ament environment: fall back to the package-relative paths
+        pass
+    here = Path(__file__).resolve()
+    for candidate in (here.parents[2] / "config",                      # source tree / editable install
+                      here.parents[4] / "share" / "vibsync_ros" / "config"):  # pip install into a prefix
+        if candidate.is_dir():
+            return candidate
+    raise ParameterError("cannot find the vibsync_ros config/ directory")
+
+
+def preset_names() -> list[str]:
+    """Names of the shipped presets (config/presets/*.yaml)."""
+    return sorted(p.stem for p in (config_dir() / "presets").glob("*.yaml") if not p.stem.startswith("_"))
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads 1e5 and 1.68e5 as floats (YAML 1.2), as engineers write them."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        data = yaml.load(path.read_text(), Loader=_Loader)
+    except yaml.YAMLError as error:
+        raise ParameterError(f"{path}: malformed YAML: {error}") from None
+    except OSError as error:
+        raise ParameterError(f"{path}: cannot read: {error.strerror}") from None
+    if not isinstance(data, dict):
+        raise ParameterError(f"{path}: expected a mapping at the top level")
+    return data
+
+
+def _merge(base: dict, override: Mapping) -> dict:
+    merged = {k: dict(v) if isinstance(v, Mapping) else v for k, v in base.items()}
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), dict):
+            merged[key].update(value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _resolve(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """A preset file with its ``inherits:`` chain merged in (presets live beside each other)."""
+    if path in chain:
+        raise ParameterError(f"{path}: 'inherits' forms a cycle")
+    data = _read_yaml(path)
+    parent = data.pop("inherits", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ParameterError(f"{path}: 'inherits' must name a preset, got {parent!r}")
+    parent_path = _preset_path(parent, path.parent)
+    return _merge(_resolve(parent_path, chain + (path,)), data)
+
+
+def _preset_path(name: str, folder: Path) -> Path:
+    path = folder / f"{name}.yaml"
+    if not path.is_file():
+        available = ", ".join(sorted(p.stem for p in folder.glob("*.yaml")))
+        raise ParameterError(f"unknown preset '{name}'; available: {available}")
+    return path
+
+
+def load_file(path: str | Path) -> Parameters:
+    """Parameters from a YAML file (it may inherit a shipped preset by name)."""
+    path = Path(path)
+    data = _read_yaml(path)
+    parent = data.pop("inherits", None)
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ParameterError(f"{path}: 'inherits' must name a preset, got {parent!r}")
+        data = _merge(_resolve(_preset_path(parent, config_dir() / "presets")), data)
+    return from_dict(data, source=str(path))
+
+
+def load_preset(name: str) -> Parameters:
+    """Parameters of a shipped preset, e.g. ``load_preset("table1_5b_7c")``."""
+    path = _preset_path(name, config_dir() / "presets")
+    return from_dict(_resolve(path), source=f"preset '{name}'")
+
+
+DEFAULT_PRESET = "table1_5b_7c"

@@ -1,0 +1,154 @@
+"""A running conveyor: state, inputs (inverter setpoint, loads) and per-step outputs.
+
+This is the one object the node, the scenario runner and the tests drive. Inputs are
+validated here (a bad value raises InputError naming the input and its allowed range,
+and the state is left as it was); the integration itself is ``integrator.rk4_step``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import equations as eq
+from .integrator import N_STATE, derivative, motor_torques, rk4_step
+from .parameters import Parameters, ParameterError
+
+DEFAULT_DT = 1e-3
+"""Default model step [s]; chosen from the convergence study (test/test_integrator.py, README)."""
+
+
+class InputError(ValueError):
+    """A command (setpoint, load) that cannot be applied; the message names it and its range."""
+
+
+def wrap_angle(angle: float) -> float:
+    """Angle wrapped to (-pi, pi]."""
+    wrapped = math.remainder(angle, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Outputs of the model at one instant (SI units, frame of parameters.py)."""
+
+    t: float                    # simulated time [s]
+    phi: np.ndarray             # rotor angles (phi1, phi2), unwrapped [rad]
+    omega: np.ndarray           # rotor speeds relative to the trough [rad/s]
+    m_el: np.ndarray            # electromagnetic torques (M_el1, M_el2) [N m]
+    rotor_loads: np.ndarray     # (M_load1, M_load2) opposing rotation [N m]
+    alpha: float                # phi2 - phi1 wrapped to (-pi, pi] [rad]
+    omega_s: float              # inverter output as synchronous speed [rad/s]
+    setpoint: float             # inverter setpoint as synchronous speed [rad/s]
+    body: np.ndarray            # (x_C, y_C, z_C, Psi, theta, phi) [m, rad]
+    body_velocity: np.ndarray   # time derivative of ``body``
+    body_acceleration: np.ndarray
+    point_position: np.ndarray  # point P [m] (absolute, fixed-frame axes, origin at C's rest position)
+    point_velocity: np.ndarray
+    point_acceleration: np.ndarray
+
+    @property
+    def delta_m_load(self) -> float:
+        """Differential load dM = M_load1 - M_load2 (eq 4.5) [N m]."""
+        return float(self.rotor_loads[0] - self.rotor_loads[1])
+
+
+class ConveyorSimulation:
+    """The full 8-DOF conveyor with its drive, stepped at a fixed dt."""
+
+    def __init__(self, parameters: Parameters, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0)):
+        if not (math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
+            raise InputError(f"dt = {dt!r} s is out of range: allowed [1e-06, 0.01] s")
+        self.dt = float(dt)
+        self.point_p = _finite_vector("point_p", point_p, 3)
+        self.set_parameters(parameters)
+        self.reset()
+
+    # --- configuration --------------------------------------------------------------
+    def set_parameters(self, parameters: Parameters) -> None:
+        """Use a new (validated) parameter set from the next step on; the state is kept."""
+        self.parameters = parameters
+        self.packed = eq.pack(parameters)
+
+    def reset(self) -> None:
+        """Rotors at rest, body at equilibrium, inverter at 0 Hz; setpoint and loads from the parameters."""
+        self.t = 0.0
+        self.y = np.zeros(N_STATE)
+        self.omega_s = 0.0
+        self.setpoint = self.parameters.inverter.omega_setpoint
+        loads = self.parameters.loads
+        self.rotor_loads = _split_loads(loads.delta_m_load, loads.m_load_common)
+
+    # --- inputs -------------------------------------------------------------------------
+    def set_speed_setpoint(self, omega_s: float) -> None:
+        """Inverter setpoint as synchronous speed omega_s = 2 pi f / p [rad/s]."""
+        omega_max = self.parameters.omega_max
+        if not (isinstance(omega_s, (int, float)) and math.isfinite(omega_s) and 0.0 <= omega_s <= omega_max):
+            raise InputError(f"speed_setpoint = {omega_s!r} rad/s is out of range: allowed [0, {omega_max:.6g}] rad/s")
+        self.setpoint = float(omega_s)
+
+    def set_loads(self, delta_m_load: float, m_load_common: float | None = None) -> None:
+        """Differential load dM (eq 4.5) and, optionally, a new common-mode load [N m]."""
+        common = self.common_load if m_load_common is None else m_load_common
+        _check_load("delta_m_load", delta_m_load)
+        _check_load("m_load_common", common)
+        self.rotor_loads = _split_loads(delta_m_load, common)
+
+    def set_rotor_loads(self, m_load1: float, m_load2: float) -> None:
+        """Per-rotor load torques opposing rotation [N m]."""
+        _check_load("m_load1", m_load1)
+        _check_load("m_load2", m_load2)
+        self.rotor_loads = np.array([float(m_load1), float(m_load2)])
+
+    @property
+    def common_load(self) -> float:
+        return float(0.5 * (self.rotor_loads[0] + self.rotor_loads[1]))
+
+    # --- stepping -----------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance n fixed steps of dt."""
+        y, omega_s, p, dt = self.y, self.omega_s, self.packed, self.dt
+        for _ in range(n):
+            y, omega_s = rk4_step(y, omega_s, self.setpoint, self.rotor_loads, p, dt)
+        if not np.all(np.isfinite(y)):
+            raise FloatingPointError(f"the model diverged at t = {self.t:.6g} s; state kept at the last finite step")
+        self.y, self.omega_s = y, omega_s
+        self.t += n * dt
+
+    # --- outputs ------------------------------------------------------------------------
+    def sample(self) -> Sample:
+        """Outputs at the current instant (accelerations from the equations of motion)."""
+        q, u = self.y[:eq.N_DOF], self.y[eq.N_DOF:]
+        u_dot = derivative(self.y, self.omega_s, self.rotor_loads, self.packed)[eq.N_DOF:]
+        position, velocity, acceleration = eq.point_kinematics(self.point_p, q, u, u_dot)
+        phi = q[6:].copy()
+        return Sample(
+            t=self.t, phi=phi, omega=u[6:].copy(), m_el=motor_torques(u, self.omega_s, self.packed),
+            rotor_loads=self.rotor_loads.copy(), alpha=wrap_angle(phi[1] - phi[0]),
+            omega_s=self.omega_s, setpoint=self.setpoint,
+            body=q[:6].copy(), body_velocity=u[:6].copy(), body_acceleration=u_dot[:6].copy(),
+            point_position=position, point_velocity=velocity, point_acceleration=acceleration)
+
+
+def _split_loads(delta_m_load: float, m_load_common: float) -> np.ndarray:
+    """eq 4.5: M_load1 = common + dM/2, M_load2 = common - dM/2."""
+    return np.array([m_load_common + 0.5 * delta_m_load, m_load_common - 0.5 * delta_m_load])
+
+
+LOAD_LIMIT = 1e3  # [N m], as parameters.LoadParameters
+
+
+def _check_load(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and abs(value) <= LOAD_LIMIT):
+        raise InputError(f"{name} = {value!r} N m is out of range: allowed [-{LOAD_LIMIT:g}, {LOAD_LIMIT:g}] N m")
+
+
+def _finite_vector(name: str, values, size: int) -> np.ndarray:
+    try:
+        array = np.asarray(values, dtype=float).reshape(size)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} = {values!r}: expected {size} numbers [m]") from None
+    if not np.all(np.isfinite(array)):
+        raise ParameterError(f"{name} = {values!r}: expected {size} finite numbers [m]")
+    return array
