@@ -18,8 +18,8 @@ conveyor:
   k_y: 6.2e4            # [N/m]
   k_z: 1.0e5            # [N/m]     chosen: vertical suspension, natural frequency 34 rad/s
   k_psi: 2.93e4         # [N m/rad]
-  k_theta: 2.0e4        # [N m/rad] chosen
-  k_phi: 3.0e4          # [N m/rad] chosen
+  k_theta: 1.5e3        # [N m/rad] chosen: roll, natural frequency ~31 rad/s
+  k_phi: 6.0e3          # [N m/rad] chosen: pitch, natural frequency ~29 rad/s
   damping_ratio_x: 0.01     # metal-elastomer joints (Fig. 7: xi ~ 0.01)
   damping_ratio_y: 0.01
   damping_ratio_z: 0.01
