@@ -269,21 +269,30 @@ def to_dict(parameters: Parameters) -> dict[str, dict[str, float]]:
 # --- YAML presets -------------------------------------------------------------------------
 
 def config_dir() -> Path:
-    """config/ of the installed package (ament index) or of the source tree."""
+    """config/ that belongs to this copy of the package.
+
+    In order: the source tree's (editable install, PYTHONPATH), the install prefix's
+    share/vibsync_ros/config (pip into a venv or prefix, colcon's install/vibsync_ros,
+    a Debian-style /opt/ros/<distro>), then the ament index (AMENT_PREFIX_PATH).
+    """
+    here = Path(__file__).resolve()
+    source_root = here.parents[2]
+    if (source_root / "package.xml").is_file() and (source_root / "config" / "presets").is_dir():
+        return source_root / "config"
+    for prefix in here.parents[2:]:  # <prefix>/lib/python3.X/site-packages/vibsync_ros/model/
+        candidate = prefix / "share" / "vibsync_ros" / "config"
+        if candidate.is_dir():
+            return candidate
     try:
         from ament_index_python.packages import get_package_share_directory  # optional
 
         share = Path(get_package_share_directory("vibsync_ros")) / "config"
         if share.is_dir():
             return share
-    except Exception:  # not in an ament environment: fall back to the package-relative paths
+    except Exception:  # not in an ament environment (ImportError, PackageNotFoundError, ...)
         pass
-    here = Path(__file__).resolve()
-    for candidate in (here.parents[2] / "config",                      # source tree / editable install
-                      here.parents[4] / "share" / "vibsync_ros" / "config"):  # pip install into a prefix
-        if candidate.is_dir():
-            return candidate
-    raise ParameterError("cannot find the vibsync_ros config/ directory")
+    raise ParameterError("cannot find the vibsync_ros config/ directory: neither beside the source tree, "
+                         "nor in <prefix>/share/vibsync_ros/config, nor in the ament index (AMENT_PREFIX_PATH)")
 
 
 def preset_names() -> list[str]:
