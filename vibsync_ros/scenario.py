@@ -1,0 +1,463 @@
+"""Scenario files: a parameter set, an initial state and input programs over time.
+
+A scenario (config/scenarios/NAME.yaml, or any path) says what to simulate and for how long;
+``vibsync-sim`` (sim_cli.py) and the node's scenario player both read it through
+``load_scenario``. Format (every key is checked; units SI)::
+
+    description: free text                      # optional
+    preset: table1_5b_7c                        # a shipped preset, or instead:
+    parameter_file: my_conveyor.yaml            #   a parameter file (relative to this file)
+    overrides:                                  # optional, validated like a parameter file
+      conveyor: {damping_ratio_x: 0.06}
+    duration: 150.0                             # [s], required
+    dt: 0.001                                   # [s] model step, default simulation.DEFAULT_DT
+    decimation: 10                              # output every n-th step, default 10
+    point_p: [0.0, 0.4, 0.1]                    # [m] body point P relative to C, default C
+    initial:                                    # optional; default: all at rest, inverter at 0 Hz
+      phi1: 0.0                                 # [rad] rotor angles (relative to the trough)
+      phi2: 3.14                                # [rad]
+      omega1: 157.0                             # [rad/s] rotor speeds, default 0 (rest)
+      omega2: 157.0
+      omega_s: 157.08                           # [rad/s] inverter output at t = 0, default 0
+    setpoint:                                   # inverter setpoint program (synchronous speed)
+      - {type: step, t: 0.0, frequency_hz: 50}  # Hz -> omega_s = 2 pi f / p (preset's p)
+      - {type: ramp, t0: 20.0, t1: 80.0, omega_s: 80.0}   # [rad/s], linear from t0 to t1
+    loads:                                      # load programs [N m] (eq 4.5)
+      delta_m_load:
+        - {type: staircase, t: 30.0, value: 0.1, increment: 0.1, period: 10.0}
+      m_load_common:
+        - {type: step, t: 0.0, value: 0.05}
+
+A program starts from the parameter set's value (inverter.omega_setpoint, loads.delta_m_load,
+loads.m_load_common) and applies its segments in time order: ``step`` jumps to the value at t;
+``ramp`` goes linearly from the value held at t0 to the value at t1; ``staircase`` (loads only,
+the Fig. 9 program) jumps to ``value`` at t and adds ``increment`` every ``period`` seconds,
+for ``count`` levels if given (then holds), else to the end. A segment may not start before the
+previous one ends. The inverter's own ramp limits (inverter.ramp_up/ramp_down) still apply to
+the setpoint. Errors raise ScenarioError (a ParameterError) naming the key path, e.g.
+``setpoint[2].t``, and the allowed range.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from .model.drive import frequency_to_omega_s
+from .model.equations import N_DOF, PHI1, PHI2
+from .model.parameters import (DEFAULT_PRESET, ParameterError, Parameters, _read_yaml, config_dir, from_dict,
+                               load_file, load_preset, to_dict)
+from .model.simulation import DEFAULT_DT, LOAD_LIMIT, ConveyorSimulation
+
+DEFAULT_DECIMATION = 10
+DURATION_RANGE = (0.0, 1e6)     # [s], lower bound open
+TIME_RANGE = (0.0, 1e6)         # [s] segment times
+DT_RANGE = (1e-6, 1e-2)         # [s], as ConveyorSimulation
+DECIMATION_RANGE = (1, 1_000_000)
+ANGLE_RANGE = (-1e6, 1e6)       # [rad]
+ROTOR_SPEED_RANGE = (0.0, 1e4)  # [rad/s]
+POINT_RANGE = (-100.0, 100.0)   # [m]
+
+_TOP_KEYS = ("description", "preset", "parameter_file", "overrides", "duration", "dt", "decimation",
+             "point_p", "initial", "setpoint", "loads")
+_LOAD_CHANNELS = ("delta_m_load", "m_load_common")
+
+
+class ScenarioError(ParameterError):
+    """A scenario that cannot be used; the message names the key path and the allowed range."""
+
+
+# --- programs ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Segment:
+    """One piece of an input program; ``kind`` is "step", "ramp" or "staircase"."""
+
+    kind: str
+    start: float                    # [s] t (step, staircase) or t0 (ramp)
+    value: float                    # target (step, ramp) or first level (staircase)
+    end: float | None = None        # [s] t1 of a ramp
+    increment: float = 0.0          # staircase: added every period
+    period: float = math.inf        # [s] staircase
+    count: int | None = None        # staircase levels, None: unlimited
+
+    @property
+    def finish(self) -> float:
+        """Time of the last change this segment makes [s] (inf: an unlimited staircase)."""
+        if self.kind == "ramp":
+            return self.end
+        if self.kind == "staircase":
+            return math.inf if self.count is None else self.start + (self.count - 1) * self.period
+        return self.start
+
+    def value_at(self, t: float, before: float) -> float:
+        """Value at ``t`` >= start, given the value ``before`` the segment began."""
+        if self.kind == "step":
+            return self.value
+        if self.kind == "ramp":
+            if t >= self.end:
+                return self.value
+            return before + (self.value - before) * (t - self.start) / (self.end - self.start)
+        level = math.floor((t - self.start) / self.period + 1e-9)
+        if self.count is not None:
+            level = min(level, self.count - 1)
+        return self.value + level * self.increment
+
+
+@dataclass(frozen=True)
+class Program:
+    """A piecewise input over time: an initial value and ordered segments."""
+
+    initial: float
+    segments: tuple[Segment, ...] = ()
+
+    def at(self, t: float) -> float:
+        value = self.initial
+        for segment in self.segments:
+            if t < segment.start:
+                break
+            value = segment.value_at(t, value)
+        return value
+
+
+# --- the scenario ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class InitialState:
+    """State at t = 0. Body at rest at equilibrium; rotors at rest unless speeds are given."""
+
+    phi1: float = 0.0      # [rad] rotor 1 angle relative to the trough
+    phi2: float = 0.0      # [rad] rotor 2 angle (alpha = phi2 - phi1)
+    omega1: float = 0.0    # [rad/s] rotor 1 speed relative to the trough
+    omega2: float = 0.0    # [rad/s]
+    omega_s: float = 0.0   # [rad/s] inverter output (synchronous speed) at t = 0
+
+    def apply(self, simulation: ConveyorSimulation) -> None:
+        """Reset ``simulation`` and put it in this state (t = 0)."""
+        simulation.reset()
+        simulation.y[PHI1], simulation.y[PHI2] = self.phi1, self.phi2
+        simulation.y[N_DOF + PHI1], simulation.y[N_DOF + PHI2] = self.omega1, self.omega2
+        simulation.omega_s = self.omega_s
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: parameters, timing, initial state and input programs."""
+
+    name: str
+    parameters: Parameters
+    duration: float                               # [s]
+    dt: float = DEFAULT_DT                        # [s]
+    decimation: int = DEFAULT_DECIMATION          # output every n-th step
+    initial: InitialState = InitialState()
+    setpoint: Program = Program(0.0)              # [rad/s] synchronous speed
+    delta_m_load: Program = Program(0.0)          # [N m] eq 4.5
+    m_load_common: Program = Program(0.0)         # [N m]
+    point_p: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
+    description: str = ""
+    source: Path | None = field(default=None, compare=False)
+
+    def setpoint_at(self, t: float) -> float:
+        """Inverter setpoint at time t as synchronous speed [rad/s]."""
+        return self.setpoint.at(t)
+
+    def loads_at(self, t: float) -> tuple[float, float]:
+        """(delta_m_load, m_load_common) at time t [N m] (eq 4.5)."""
+        return self.delta_m_load.at(t), self.m_load_common.at(t)
+
+    @property
+    def n_steps(self) -> int:
+        """Model steps in the whole run."""
+        return max(1, round(self.duration / self.dt))
+
+    @property
+    def output_interval(self) -> float:
+        """Time between output samples [s]."""
+        return self.dt * self.decimation
+
+    def apply_inputs(self, simulation: ConveyorSimulation) -> None:
+        """Set the setpoint and loads of ``simulation`` to their program values at its time."""
+        t = round(simulation.t, 9)  # absorbs the float error that t accumulates over many steps
+        simulation.set_speed_setpoint(self.setpoint_at(t))
+        simulation.set_loads(*self.loads_at(t))
+
+    def create_simulation(self) -> ConveyorSimulation:
+        """A simulation in the initial state with the inputs of t = 0 applied."""
+        simulation = ConveyorSimulation(self.parameters, self.dt, self.point_p)
+        self.initial.apply(simulation)
+        self.apply_inputs(simulation)
+        return simulation
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A copy with duration, dt or decimation changed, validated like the file."""
+        allowed = ("duration", "dt", "decimation")
+        unknown = sorted(set(changes) - set(allowed))
+        if unknown:
+            raise ScenarioError(f"cannot replace {', '.join(unknown)}; allowed: {', '.join(allowed)}")
+        checked = {key: _CHECKS[key](value, key) for key, value in changes.items() if value is not None}
+        return dataclasses.replace(self, **checked)
+
+
+# --- loading -----------------------------------------------------------------------------
+
+def scenarios_dir() -> Path:
+    """config/scenarios of the installed package or source tree."""
+    return config_dir() / "scenarios"
+
+
+def scenario_names() -> list[str]:
+    """Names of the shipped scenarios (config/scenarios/*.yaml)."""
+    return sorted(p.stem for p in scenarios_dir().glob("*.yaml"))
+
+
+def load_scenario(name_or_path: str | Path, *, preset: str | None = None,
+                  parameter_file: str | Path | None = None) -> Scenario:
+    """A shipped scenario by name (``"fig7"``) or a scenario file by path.
+
+    ``preset`` or ``parameter_file`` replace the scenario's own parameter source; its
+    ``overrides`` still apply on top.
+    """
+    path = _scenario_path(name_or_path)
+    data = _read_yaml(path)
+    try:
+        return parse_scenario(data, name=path.stem, base_dir=path.parent, preset=preset,
+                              parameter_file=parameter_file, source=path)
+    except ScenarioError as error:
+        raise ScenarioError(f"{path}: {error}") from None
+
+
+def _scenario_path(name_or_path: str | Path) -> Path:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or len(path.parts) > 1:
+        if not path.is_file():
+            raise ScenarioError(f"scenario file '{path}' does not exist")
+        return path
+    shipped = scenarios_dir() / f"{path}.yaml"
+    if not shipped.is_file():
+        raise ScenarioError(f"unknown scenario '{name_or_path}'; shipped: {', '.join(scenario_names())}")
+    return shipped
+
+
+def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Path | None = None, *,
+                   preset: str | None = None, parameter_file: str | Path | None = None,
+                   source: Path | None = None) -> Scenario:
+    """Validate a scenario mapping (the YAML's content) into a Scenario."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError("expected a mapping at the top level")
+    _check_keys(data, "", _TOP_KEYS, required=("duration",))
+    parameters = _parameters(data, base_dir or Path.cwd(), preset, parameter_file)
+    duration = _CHECKS["duration"](data["duration"], "duration")
+    omega_max = parameters.omega_max
+    return Scenario(
+        name=name, parameters=parameters, duration=duration,
+        dt=_CHECKS["dt"](data.get("dt", DEFAULT_DT), "dt"),
+        decimation=_CHECKS["decimation"](data.get("decimation", DEFAULT_DECIMATION), "decimation"),
+        initial=_initial(data.get("initial", {}), omega_max),
+        setpoint=_setpoint_program(data.get("setpoint", []), parameters),
+        **_load_programs(data.get("loads", {}), parameters, duration),
+        point_p=_point(data.get("point_p", [0.0, 0.0, 0.0])),
+        description=_text(data.get("description", ""), "description"),
+        source=source)
+
+
+def _parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_file) -> Parameters:
+    """The base parameter set (the arguments win over the file's preset/parameter_file) plus overrides."""
+    try:
+        base = _base_parameters(data, base_dir, preset, parameter_file)
+    except ScenarioError:
+        raise
+    except ParameterError as error:  # unknown preset, bad parameter file
+        raise ScenarioError(f"parameters: {error}") from None
+    overrides = data.get("overrides", {})
+    if not isinstance(overrides, Mapping):
+        raise ScenarioError("overrides: expected a mapping {section: {name: value}}")
+    merged = to_dict(base)
+    for section, values in overrides.items():
+        if section not in merged or not isinstance(values, Mapping):
+            raise ScenarioError(f"overrides.{section}: expected one of the sections "
+                                f"{', '.join(merged)} with a mapping {{name: value}}")
+        merged[section].update(values)
+    try:
+        return from_dict(merged, source="overrides")
+    except ParameterError as error:
+        raise ScenarioError(str(error)) from None
+
+
+def _base_parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_file) -> Parameters:
+    if preset is not None and parameter_file is not None:
+        raise ScenarioError("give a preset or a parameter file, not both")
+    if preset is not None:
+        return load_preset(preset)
+    if parameter_file is not None:
+        return load_file(parameter_file)
+    if "preset" in data and "parameter_file" in data:
+        raise ScenarioError("preset and parameter_file: give one of them, not both")
+    if "preset" in data:
+        return load_preset(_text(data["preset"], "preset"))
+    if "parameter_file" in data:
+        return load_file(base_dir / _text(data["parameter_file"], "parameter_file"))
+    raise ScenarioError(f"missing key 'preset' or 'parameter_file' (e.g. preset: {DEFAULT_PRESET})")
+
+
+def _initial(data: Any, omega_max: float) -> InitialState:
+    if not isinstance(data, Mapping):
+        raise ScenarioError("initial: expected a mapping with phi1, phi2, omega1, omega2, omega_s")
+    _check_keys(data, "initial", ("phi1", "phi2", "omega1", "omega2", "omega_s"))
+    ranges = dict(phi1=(ANGLE_RANGE, "rad"), phi2=(ANGLE_RANGE, "rad"), omega1=(ROTOR_SPEED_RANGE, "rad/s"),
+                  omega2=(ROTOR_SPEED_RANGE, "rad/s"), omega_s=((0.0, omega_max), "rad/s"))
+    return InitialState(**{key: _number(value, f"initial.{key}", *ranges[key]) for key, value in data.items()})
+
+
+def _point(data: Any) -> tuple[float, float, float]:
+    if not isinstance(data, (list, tuple)) or len(data) != 3:
+        raise ScenarioError(f"point_p = {data!r}: expected a list of 3 numbers [m]")
+    return tuple(_number(v, f"point_p[{i}]", POINT_RANGE, "m") for i, v in enumerate(data))
+
+
+def _setpoint_program(data: Any, parameters: Parameters) -> Program:
+    pole_pairs, f_max = parameters.motor.pole_pairs, parameters.inverter.max_frequency
+    omega_range = ((0.0, parameters.omega_max), "rad/s")
+
+    def target(entry: Mapping, path: str) -> float:
+        given = [key for key in ("omega_s", "frequency_hz") if key in entry]
+        if len(given) != 1:
+            raise ScenarioError(f"{path}: give exactly one of 'omega_s' [rad/s] or 'frequency_hz' [Hz]")
+        if given[0] == "frequency_hz":
+            return frequency_to_omega_s(_number(entry["frequency_hz"], f"{path}.frequency_hz", (0.0, f_max), "Hz"),
+                                        pole_pairs)
+        return _number(entry["omega_s"], f"{path}.omega_s", *omega_range)
+
+    segments = _segments(data, "setpoint", target, ("step", "ramp"), ("omega_s", "frequency_hz"))
+    return Program(parameters.inverter.omega_setpoint, segments)
+
+
+def _load_programs(data: Any, parameters: Parameters, duration: float) -> dict[str, Program]:
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"loads: expected a mapping with {' and/or '.join(_LOAD_CHANNELS)}")
+    _check_keys(data, "loads", _LOAD_CHANNELS)
+    limits = ((-LOAD_LIMIT, LOAD_LIMIT), "N m")
+    programs = {}
+    for channel in _LOAD_CHANNELS:
+        path = f"loads.{channel}"
+        segments = _segments(data.get(channel, []), path, lambda entry, where: _load_value(entry, where, limits),
+                             ("step", "ramp", "staircase"), ("value",))
+        program = Program(getattr(parameters.loads, channel), segments)
+        _check_staircase_levels(program, path, duration, limits)
+        programs[channel] = program
+    return programs
+
+
+def _load_value(entry: Mapping, where: str, limits) -> float:
+    if "value" not in entry:
+        raise ScenarioError(f"missing key {where}.value [N m]")
+    return _number(entry["value"], f"{where}.value", *limits)
+
+
+_SEGMENT_KEYS = {"step": ("t",), "ramp": ("t0", "t1"), "staircase": ("t", "increment", "period", "count")}
+_SEGMENT_REQUIRED = {"step": ("t",), "ramp": ("t0", "t1"), "staircase": ("t", "value", "increment", "period")}
+
+
+def _segments(data: Any, path: str, target, kinds: tuple[str, ...], value_keys: tuple[str, ...]) -> tuple:
+    """Ordered, validated segments of one program."""
+    if not isinstance(data, list):
+        raise ScenarioError(f"{path}: expected a list of segments ({', '.join(kinds)})")
+    segments, previous = [], None
+    for index, entry in enumerate(data):
+        where = f"{path}[{index}]"
+        if not isinstance(entry, Mapping):
+            raise ScenarioError(f"{where}: expected a mapping with 'type' ({', '.join(kinds)})")
+        kind = entry.get("type")
+        if kind not in kinds:
+            raise ScenarioError(f"{where}.type = {kind!r}: expected one of {', '.join(kinds)}")
+        allowed = ("type",) + _SEGMENT_KEYS[kind] + value_keys
+        _check_keys(entry, where, allowed, required=("type",) + _SEGMENT_REQUIRED[kind])
+        segment = _segment(kind, entry, where, target)
+        if previous is not None:
+            _check_order(previous, segment, where, index)
+        segments.append(segment)
+        previous = segment
+    return tuple(segments)
+
+
+def _segment(kind: str, entry: Mapping, where: str, target) -> Segment:
+    if kind == "ramp":
+        t0 = _number(entry["t0"], f"{where}.t0", TIME_RANGE, "s")
+        t1 = _number(entry["t1"], f"{where}.t1", (t0, TIME_RANGE[1]), "s", low_open=True)
+        return Segment(kind, t0, target(entry, where), end=t1)
+    start = _number(entry["t"], f"{where}.t", TIME_RANGE, "s")
+    if kind == "step":
+        return Segment(kind, start, target(entry, where))
+    count = entry.get("count")
+    if count is not None:
+        count = int(_number(count, f"{where}.count", (1, 1_000_000), "levels", integer=True))
+    return Segment(kind, start, target(entry, where),
+                   increment=_number(entry["increment"], f"{where}.increment", (-LOAD_LIMIT, LOAD_LIMIT), "N m"),
+                   period=_number(entry["period"], f"{where}.period", (0.0, TIME_RANGE[1]), "s", low_open=True),
+                   count=count)
+
+
+def _check_order(previous: Segment, segment: Segment, where: str, index: int) -> None:
+    key = "t0" if segment.kind == "ramp" else "t"
+    if math.isinf(previous.finish):
+        raise ScenarioError(f"{where}: a staircase without 'count' must be the last segment "
+                            f"(it lasts to the end); add count to segment [{index - 1}]")
+    if segment.start < previous.finish:
+        raise ScenarioError(f"{where}.{key} = {segment.start:g} s is out of range: segments must be in time "
+                            f"order, allowed [{previous.finish:g}, {TIME_RANGE[1]:g}] s "
+                            f"(the previous segment ends at {previous.finish:g} s)")
+
+
+def _check_staircase_levels(program: Program, path: str, duration: float, limits) -> None:
+    """Every staircase level reached within the duration stays in the allowed load range."""
+    (low, high), unit = limits
+    for index, segment in enumerate(program.segments):
+        if segment.kind != "staircase":
+            continue
+        last_time = min(segment.finish, max(segment.start, duration))
+        highest = segment.value_at(last_time, 0.0)
+        if not low <= highest <= high:
+            raise ScenarioError(f"{path}[{index}]: the staircase reaches {highest:g} {unit} at t = {last_time:g} s, "
+                                f"out of range: allowed [{low:g}, {high:g}] {unit}")
+
+
+# --- value checks ------------------------------------------------------------------------
+
+def _check_keys(data: Mapping, path: str, allowed, required=()) -> None:
+    prefix = f"{path}." if path else ""
+    unknown = sorted(str(k) for k in data if k not in allowed)
+    if unknown:
+        raise ScenarioError(f"unknown key(s) {', '.join(prefix + k for k in unknown)}; "
+                            f"allowed: {', '.join(allowed)}")
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise ScenarioError(f"missing key(s) {', '.join(prefix + k for k in missing)}")
+
+
+def _number(value: Any, key: str, bounds: tuple[float, float], unit: str, *, low_open: bool = False,
+            integer: bool = False) -> float:
+    low, high = bounds
+    allowed = f"{'(' if low_open else '['}{low:g}, {high:g}] {unit}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{key} = {value!r}: expected a{'n integer' if integer else ' number'} in {allowed}")
+    if integer and not float(value).is_integer():
+        raise ScenarioError(f"{key} = {value!r}: expected an integer in {allowed}")
+    number = float(value)
+    low_ok = number > low if low_open else number >= low
+    if not (math.isfinite(number) and low_ok and number <= high):
+        raise ScenarioError(f"{key} = {value!r} is out of range: allowed {allowed}")
+    return int(number) if integer else number
+
+
+def _text(value: Any, key: str) -> str:
+    if not isinstance(value, str):
+        raise ScenarioError(f"{key} = {value!r}: expected a string")
+    return value
+
+
+_CHECKS = {
+    "duration": lambda v, k: _number(v, k, DURATION_RANGE, "s", low_open=True),
+    "dt": lambda v, k: _number(v, k, DT_RANGE, "s"),
+    "decimation": lambda v, k: int(_number(v, k, DECIMATION_RANGE, "steps", integer=True)),
+}
