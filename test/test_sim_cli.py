@@ -1,0 +1,129 @@
+"""`vibsync-sim` (vibsync_ros/sim_cli.py): options, outputs, summary, exit codes."""
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import yaml
+
+from vibsync_ros.scenario import load_scenario
+from vibsync_ros.sim_cli import CSV_COLUMNS, RunSummary, main
+
+REQUIRED_COLUMNS = ("t", "omega1", "omega2", "phi1", "phi2", "alpha", "x_c", "y_c", "z_c", "psi", "theta", "phi",
+                    "m_el1", "m_el2", "delta_m_load", "state")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def short_scenario(tmp_path, **changes):
+    """A 0.3 s run at speed in the desired phase, with a load step at 0.1 s."""
+    data = {"preset": "table1_5b_7c", "duration": 0.3, "decimation": 20,
+            "initial": {"phi2": 3.14159, "omega1": 157.0, "omega2": 157.0, "omega_s": 157.08},
+            "loads": {"delta_m_load": [{"type": "step", "t": 0.1, "value": 0.2}]}}
+    data.update(changes)
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_help_documents_every_option_and_the_columns(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for option in ("SCENARIO", "--preset", "--params", "--duration", "--dt", "--decimation", "--csv", "--json",
+                   "--rerun", "--quiet", "fig7", "Exit codes"):
+        assert option in text
+    for column in CSV_COLUMNS:
+        assert column in text
+
+
+def test_csv_and_json_outputs(tmp_path, capsys):
+    out_csv, out_json = tmp_path / "run.csv", tmp_path / "run.json"
+    assert main([str(short_scenario(tmp_path)), "--csv", str(out_csv), "--json", str(out_json), "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
+    with open(out_csv, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert set(REQUIRED_COLUMNS) <= set(rows[0])
+    assert len(rows) == 300 // 20 + 1                           # t = 0 and every 20th step
+    times = np.array([float(r["t"]) for r in rows])
+    np.testing.assert_allclose(np.diff(times), 0.02, rtol=1e-9)
+    loads = [float(r["delta_m_load"]) for r in rows]
+    assert loads[0] == 0.0 and loads[-1] == pytest.approx(0.2)  # the step at t = 0.1 s (eq 4.5: dM)
+    assert {r["state"] for r in rows} <= {"starting", "desired", "undesired", "unsynchronized"}
+    first = rows[0]
+    assert float(first["phi2"]) - float(first["phi1"]) == pytest.approx(3.14159)
+    summary = json.loads(out_json.read_text())
+    assert summary["final"]["t"] == pytest.approx(0.3)
+    assert summary["final"]["omega1"] == pytest.approx(float(rows[-1]["omega1"]))
+    assert summary["final"]["alpha"] == pytest.approx(float(rows[-1]["alpha"]))
+    for key in ("state_changes", "synchronism_lost", "wall_time_s", "real_time_factor"):
+        assert key in summary
+    assert summary["real_time_factor"] == pytest.approx(0.3 / summary["wall_time_s"])
+
+
+def test_options_override_the_scenario(tmp_path):
+    out_json = tmp_path / "run.json"
+    assert main([str(short_scenario(tmp_path)), "--duration", "0.1", "--dt", "0.0005", "--decimation", "4",
+                 "--preset", "table1_4", "--json", str(out_json), "--quiet"]) == 0
+    summary = json.loads(out_json.read_text())
+    assert (summary["duration"], summary["dt"], summary["decimation"]) == (0.1, 0.0005, 4)
+    assert summary["final"]["t"] == pytest.approx(0.1)
+
+
+def test_bad_scenario_exits_2_naming_the_key(tmp_path, capsys):
+    bad = short_scenario(tmp_path, setpoint=[{"type": "step", "t": 0.0, "omega_s": 10.0},
+                                             {"type": "step", "t": -1.0, "omega_s": 20.0}])
+    assert main([str(bad), "--quiet"]) == 2
+    assert "setpoint[1].t = -1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["fig99"], "unknown scenario 'fig99'"),
+    (["fig4", "--preset", "nope"], "unknown preset 'nope'"),
+    (["fig4", "--dt", "1"], "dt = 1.0 is out of range"),
+    (["fig4", "--decimation", "0"], "decimation = 0 is out of range"),
+    (["fig4", "--csv", "/nonexistent/dir/out.csv", "--duration", "0.01"], "No such file or directory"),
+])
+def test_bad_options_exit_2(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_console_script_module_runs(tmp_path):
+    """python -m vibsync_ros.sim_cli (what the `vibsync-sim` console script calls) exits 2 with the message."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("preset: table1_4\nduration: 1.0\ninitial: {phi3: 0}\n")
+    result = subprocess.run([sys.executable, "-m", "vibsync_ros.sim_cli", str(bad)], capture_output=True,
+                            text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 2
+    assert "initial.phi3" in result.stderr
+
+
+def test_summary_records_state_changes_and_the_loss_of_synchronism():
+    summary = RunSummary(load_scenario("fig9_a"))
+    trace = [(0.0, "starting", 0.0), (5.0, "desired", 0.0), (80.0, "desired", 0.6), (85.0, "unsynchronized", 0.6),
+             (90.0, "desired", 0.7), (95.0, "unsynchronized", 0.7)]
+    for t, state, load in trace:
+        sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load)
+        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=0))
+    summary.wall_time = 2.0
+    result = summary.as_dict()
+    assert [(c["t"], c["from"], c["to"]) for c in result["state_changes"]] == [
+        (5.0, "starting", "desired"), (85.0, "desired", "unsynchronized"), (90.0, "unsynchronized", "desired"),
+        (95.0, "desired", "unsynchronized")]
+    assert result["state_changes"][0]["omega"] == 151.0
+    assert result["synchronism_lost"] == {"t": 85.0, "delta_m_load": 0.6, "omega": 151.0}
+    assert result["max_delta_m_load_synchronized"] == 0.6
+    assert result["real_time_factor"] == pytest.approx(95.0 / 2.0)
+
+
+def test_rerun_recording(tmp_path):
+    pytest.importorskip("rerun")
+    pytest.importorskip("vibsync_ros.rerun_logger")
+    out = tmp_path / "run.rrd"
+    assert main([str(short_scenario(tmp_path)), "--rerun", str(out), "--quiet"]) == 0
+    assert out.stat().st_size > 0
