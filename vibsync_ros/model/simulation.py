@@ -2,7 +2,9 @@
 
 This is the one object the node, the scenario runner and the tests drive. Inputs are
 validated here (a bad value raises InputError naming the input and its allowed range,
-and the state is left as it was); the integration itself is ``integrator.rk4_step``.
+and the state is left as it was); the integration itself is ``fast.rk4_steps`` (compiled,
+the default) or ``integrator.rk4_step`` (the readable reference path): the same equations
+and the same RK4 step.
 """
 from __future__ import annotations
 
@@ -12,11 +14,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import equations as eq
+from . import fast
 from .integrator import N_STATE, derivative, motor_torques, rk4_step
 from .parameters import Parameters, ParameterError
 
 DEFAULT_DT = 1e-3
 """Default model step [s]; chosen from the convergence study (test/test_integrator.py, README)."""
+
+PATHS = ("fast", "reference")
+"""Integration paths of ConveyorSimulation: compiled (fast.py) or readable (integrator.py)."""
 
 
 class InputError(ValueError):
@@ -57,13 +63,20 @@ class Sample:
 class ConveyorSimulation:
     """The full 8-DOF conveyor with its drive, stepped at a fixed dt."""
 
-    def __init__(self, parameters: Parameters, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0)):
+    def __init__(self, parameters: Parameters, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0),
+                 path: str = "fast"):
         if not (math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
             raise InputError(f"dt = {dt!r} s is out of range: allowed [1e-06, 0.01] s")
+        if path not in PATHS:
+            raise InputError(f"path = {path!r} is not allowed: choose one of {', '.join(PATHS)}")
         self.dt = float(dt)
+        self.path = path
         self.point_p = _finite_vector("point_p", point_p, 3)
         self.set_parameters(parameters)
         self.reset()
+        if path == "fast":
+            self._work = fast.new_work()
+            fast.check_against_reference(self.packed)
 
     # --- configuration --------------------------------------------------------------
     def set_parameters(self, parameters: Parameters) -> None:
@@ -109,8 +122,12 @@ class ConveyorSimulation:
     def step(self, n: int = 1) -> None:
         """Advance n fixed steps of dt."""
         y, omega_s, p, dt = self.y, self.omega_s, self.packed, self.dt
-        for _ in range(n):
-            y, omega_s = rk4_step(y, omega_s, self.setpoint, self.rotor_loads, p, dt)
+        if self.path == "fast":
+            y = y.copy()
+            omega_s = fast.rk4_steps(y, omega_s, self.setpoint, self.rotor_loads, p, dt, int(n), self._work)
+        else:
+            for _ in range(n):
+                y, omega_s = rk4_step(y, omega_s, self.setpoint, self.rotor_loads, p, dt)
         if not np.all(np.isfinite(y)):
             raise FloatingPointError(f"the model diverged at t = {self.t:.6g} s; state kept at the last finite step")
         self.y, self.omega_s = y, omega_s

@@ -1,0 +1,142 @@
+"""The compiled fast path (fast.py, closed_form.py) against the readable reference path.
+
+Same equations: the derivative agrees to rounding at random states, one RK4 step agrees,
+and a Fig. 4 run (Table 1 row "4", dM = 0.5 N m) gives the same phase difference alpha.
+closed_form.py must be what tools/derive_eom.py generates from tools/lagrangian.py.
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vibsync_ros.model import closed_form, fast
+from vibsync_ros.model import equations as eq
+from vibsync_ros.model.integrator import derivative, rk4_step
+from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation, InputError, wrap_angle
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _presets():
+    """Rows with and without the offset plane, distinct rotor inertias, a load and bearing loss."""
+    offset = load_preset("fig9_d").replace("conveyor", J_w=0.013, J_xy=0.007, damping_ratio_theta=0.05)
+    return [load_preset("table1_4"), offset.replace("motor", friction=0.02)]
+
+
+def _random_state(rng):
+    y = np.empty(16)
+    y[:6] = rng.normal(scale=0.01, size=6)
+    y[6:8] = rng.uniform(-300.0, 300.0, 2)
+    y[8:14] = rng.normal(scale=0.5, size=6)
+    y[14:] = rng.uniform(-20.0, 190.0, 2)
+    return y
+
+
+@pytest.mark.parametrize("parameters", _presets(), ids=["table1_4", "fig9_d_modified"])
+def test_derivative_matches_the_reference_at_random_states(parameters):
+    p = eq.pack(parameters)
+    rng = np.random.default_rng(11)
+    out = np.empty(16)
+    for omega_s in (0.0, 90.0, p[eq.P_OMEGA_BASE], 185.0):  # below, at and above base speed (field weakening)
+        for _ in range(20):
+            y, loads = _random_state(rng), rng.normal(scale=0.5, size=2)
+            fast.derivative_into(y, omega_s, loads, p, out)
+            reference = derivative(y, omega_s, loads, p)
+            np.testing.assert_allclose(out, reference, rtol=1e-10, atol=1e-10 * np.abs(reference).max())
+
+
+def test_one_step_matches_the_reference_step_with_a_ramp():
+    """Setpoint above and below omega_s: the inverter ramp inside the step is the reference's."""
+    p = eq.pack(_presets()[1])
+    rng = np.random.default_rng(5)
+    work = fast.new_work()
+    for omega_s, setpoint in ((100.0, 157.08), (150.0, 20.0), (157.0, 157.01)):
+        y, loads = _random_state(rng), np.array([0.25, -0.25])
+        expected, expected_omega = rk4_step(y, omega_s, setpoint, loads, p, 1e-3)
+        y_fast = y.copy()
+        omega_fast = fast.rk4_steps(y_fast, omega_s, setpoint, loads, p, 1e-3, 1, work)
+        assert omega_fast == expected_omega
+        np.testing.assert_allclose(y_fast, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+
+
+def _fig4_alpha(path, duration, interval=0.01):
+    """alpha every ``interval`` of a Fig. 4 run from rest (setpoint 157.08 rad/s, dM = 0.5 N m)."""
+    sim = ConveyorSimulation(load_preset("table1_4"), path=path)
+    sim.set_loads(0.5)
+    steps = round(interval / sim.dt)
+    alphas = []
+    for _ in range(round(duration / interval)):
+        sim.step(steps)
+        alphas.append(sim.sample().alpha)
+    return np.array(alphas), sim
+
+
+def test_fig4_run_gives_the_reference_alpha():
+    fast_alpha, fast_sim = _fig4_alpha("fast", 2.0)
+    reference_alpha, reference_sim = _fig4_alpha("reference", 2.0)
+    difference = np.array([wrap_angle(a) for a in fast_alpha - reference_alpha])
+    assert np.abs(difference).max() < 1e-4
+    assert fast_sim.omega_s == reference_sim.omega_s > 60.0  # ramping up at 31.4 rad/s^2
+    np.testing.assert_allclose(fast_sim.y, reference_sim.y, rtol=1e-8, atol=1e-10)
+
+
+def test_inputs_and_parameters_changed_between_steps_reach_the_fast_path():
+    sims = [ConveyorSimulation(load_preset("table1_5b_7c"), path=path) for path in ("fast", "reference")]
+    stiffer = load_preset("table1_5b_7c").replace("conveyor", k_y=9.0e4, damping_ratio_y=0.04)
+    commands = [lambda s: s.set_speed_setpoint(120.0), lambda s: s.set_loads(0.4, 0.1),
+                lambda s: s.set_rotor_loads(0.3, -0.05), lambda s: s.set_parameters(stiffer)]
+    for command in commands:
+        for sim in sims:
+            command(sim)
+            sim.step(150)
+    fast_sim, reference_sim = sims
+    assert fast_sim.t == reference_sim.t and fast_sim.omega_s == reference_sim.omega_s
+    np.testing.assert_allclose(fast_sim.y, reference_sim.y, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.parametrize("path", ["fast", "reference"])
+def test_divergence_raises_and_keeps_the_state(path):
+    """dt far beyond RK4's stability limit for a 1e10 N/m suspension: both paths refuse the steps."""
+    sim = ConveyorSimulation(load_preset("table1_4").replace("conveyor", k_x=1e10), dt=1e-2, path=path)
+    sim.y[0] = 1e-3
+    before, t_before = sim.y.copy(), sim.t
+    with pytest.raises(FloatingPointError, match="diverged"):
+        sim.step(400)
+    np.testing.assert_array_equal(sim.y, before)
+    assert sim.t == t_before
+
+
+def test_unknown_path_names_the_choices():
+    with pytest.raises(InputError, match="path = 'turbo'.*fast, reference"):
+        ConveyorSimulation(load_preset("table1_4"), path="turbo")
+
+
+def test_stale_compiled_code_is_detected(monkeypatch):
+    """check_against_reference fails when the compiled derivative is not the reference's."""
+    p = eq.pack(load_preset("table1_4"))
+    fast.check_against_reference(p)
+    other = eq.pack(load_preset("table1_4").replace("conveyor", k_x=2.0e5))
+    monkeypatch.setattr(fast, "derivative", lambda y, omega_s, loads, _: derivative(y, omega_s, loads, other))
+    with pytest.raises(RuntimeError, match="disagrees"):
+        fast.check_against_reference(p)
+
+
+def test_closed_form_runs_as_plain_python():
+    """The generated module is the compiled code's source: uncompiled it gives the same derivative."""
+    p = eq.pack(_presets()[1])
+    p[eq.P_BREAKDOWN_TORQUE] = 0.0  # no motor torque: the rotor torques are the loads alone
+    y, out = _random_state(np.random.default_rng(3)), np.empty(16)
+    closed_form.state_derivative(y, 0.4, -0.3, p, out)
+    expected = derivative(y, 100.0, np.array([-0.4, 0.3]), p)
+    np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
+
+
+def test_generated_closed_form_is_up_to_date():
+    pytest.importorskip("sympy")
+    sys.path.insert(0, str(ROOT / "tools"))
+    import derive_eom
+
+    assert derive_eom.TARGET.read_text() == derive_eom.generate(), "run tools/derive_eom.py"

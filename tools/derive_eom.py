@@ -1,0 +1,167 @@
+"""Generate vibsync_ros/model/closed_form.py: the full model's right-hand side in closed form.
+
+The equations are those of tools/lagrangian.py (eq 2.8 formed by sympy from the Lagrangian of
+eqs 2.1-2.10), written in the packed parameters of ``equations.pack``. Structure used for speed:
+
+* the rotor block of M(q) is diagonal and constant, d = J_w + m_w e^2 (asserted here);
+* so u' follows from the 6x6 Schur complement onto the body coordinates,
+      S = M_bb - M_br D^-1 M_rb,   S a_b = f_b - M_br D^-1 f_r,   a_r = D^-1 (f_r - M_rb a_b),
+  solved by an unrolled LDL^T factorization (S is symmetric positive definite);
+* common subexpressions of M and f are computed once (sympy.cse).
+
+The generated function is plain Python on floats (no arrays inside), so numba compiles it
+to straight-line code (vibsync_ros/model/fast.py). test/test_fast_path.py checks that the
+committed file is what this script writes.
+
+Usage: python tools/derive_eom.py [--check]
+"""
+from __future__ import annotations
+
+import itertools
+import sys
+from pathlib import Path
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+import lagrangian  # noqa: E402
+
+from vibsync_ros.model import equations as eq  # noqa: E402
+
+TARGET = ROOT / "vibsync_ros" / "model" / "closed_form.py"
+COORDINATE_NAMES = ("x_c", "y_c", "z_c", "psi", "theta", "phi", "phi1", "phi2")
+RATE_NAMES = tuple("d" + name for name in COORDINATE_NAMES)
+BODY = range(6)
+ROTORS = (eq.PHI1, eq.PHI2)
+BODY_SUFFIXES = ("x", "y", "z", "psi", "theta", "phi")
+# lagrangian.py parameter symbol -> index into equations.pack()
+PACKED_INDEX = {
+    "m_k": eq.P_M_K, "m_w": eq.P_M_W, "J_X": eq.P_J_X, "J_Y": eq.P_J_Y, "J_eta": eq.P_J_Z, "J_w": eq.P_J_W,
+    "e": eq.P_E, "xi10": eq.P_XI10, "zeta10": eq.P_ZETA10, "eta10": eq.P_ETA10, "b_w": eq.P_FRICTION,
+    **{f"k_{s}": eq.P_K.start + i for i, s in enumerate(BODY_SUFFIXES)},
+    **{f"b_{s}": eq.P_B.start + i for i, s in enumerate(BODY_SUFFIXES)},
+}
+TORQUE_NAMES = {"M_1": "torque1", "M_2": "torque2"}
+
+
+def packed_equations():
+    """(M, f) of lagrangian.py in the packed parameters and readable coordinate names.
+
+    pack() holds J_X = J_zeta + 2 J_xy and J_Y = J_xi + 2 J_xy (eq 2.7: the rotors' transverse
+    inertia turns with the body), so J_xy must drop out.
+    """
+    M, f, _, _, qs, us = lagrangian.equations()
+    _, _, par = lagrangian.symbols()
+    J_X, J_Y = sp.symbols("J_X J_Y")
+    rename = {par["J_zeta"]: J_X - 2 * par["J_xy"], par["J_xi"]: J_Y - 2 * par["J_xy"]}
+    rename.update({s: sp.Symbol(n) for s, n in zip(qs, COORDINATE_NAMES)})
+    rename.update({s: sp.Symbol(n) for s, n in zip(us, RATE_NAMES)})
+    rename.update({par[k]: sp.Symbol(v) for k, v in TORQUE_NAMES.items()})
+    sin_squared = {sp.sin(sp.Symbol(n)) ** 2: 1 - sp.cos(sp.Symbol(n)) ** 2 for n in ("phi1", "phi2")}
+    tidy = lambda x: sp.expand(sp.expand(x.xreplace(rename)).subs(sin_squared))  # noqa: E731
+    M, f = M.applyfunc(tidy), f.applyfunc(tidy)
+    rates = [sp.Symbol(n) for n in RATE_NAMES]
+    velocity_monomials = [a * b for a, b in itertools.combinations_with_replacement(rates, 2)] + rates
+    f = f.applyfunc(lambda x: sp.collect(x, velocity_monomials))  # fewer operations after cse
+    if par["J_xy"] in M.free_symbols | f.free_symbols:
+        raise AssertionError("J_xy did not drop out: the packed inertias do not match the Lagrangian")
+    coordinates = {sp.Symbol(n) for n in COORDINATE_NAMES}
+    for r in ROTORS:
+        if M[r, ROTORS[0] + ROTORS[1] - r] != 0 or M[r, r].free_symbols & coordinates:
+            raise AssertionError("the rotor block of M is not diagonal and constant")
+    return M, f
+
+
+def _product_sum(first: str | None, terms: list[tuple[str | None, str | None]]) -> str:
+    """'first - a*b - c*d ...', leaving out the terms with a zero factor (None)."""
+    products = [f"{a}*{b}" for a, b in terms if a and b]
+    if first:
+        return " - ".join([first] + products)
+    return " - ".join(["-" + products[0]] + products[1:]) if products else "0.0"
+
+
+def _solve_lines(m: dict, fn: dict) -> list[str]:
+    """Unrolled Schur complement onto the body and LDL^T solve; m[i, j] (i <= j) and fn[i] name the entries."""
+    lines = [f"inv_d{r} = 1.0 / {m[r, r]}" for r in ROTORS]
+    for i in BODY:
+        for r in ROTORS:
+            if m[i, r]:
+                lines.append(f"g{i}_{r} = {m[i, r]}*inv_d{r}")
+    g = lambda i, r: f"g{i}_{r}" if m[i, r] else None  # noqa: E731
+    for i in BODY:
+        for j in range(i, 6):
+            lines.append(f"s{i}_{j} = " + _product_sum(m[i, j], [(g(i, r), m[j, r]) for r in ROTORS]))
+        lines.append(f"b{i} = " + _product_sum(fn[i], [(g(i, r), fn[r]) for r in ROTORS]))
+    # LDL^T: c_ij = L_ij D_j = S_ij - sum_k<j L_ik c_jk,  D_j = S_jj - sum_k<j L_jk c_jk
+    for j in BODY:
+        lines.append(f"inv_D{j} = 1.0 / ({_product_sum(f's{j}_{j}', [(f'l{j}_{k}', f'c{j}_{k}') for k in range(j)])})")
+        for i in range(j + 1, 6):
+            lines.append(f"c{i}_{j} = " + _product_sum(f"s{j}_{i}", [(f"l{i}_{k}", f"c{j}_{k}") for k in range(j)]))
+            lines.append(f"l{i}_{j} = c{i}_{j}*inv_D{j}")
+    for i in BODY:
+        lines.append(f"z{i} = " + _product_sum(f"b{i}", [(f"l{i}_{k}", f"z{k}") for k in range(i)]))
+    for i in reversed(BODY):
+        lines.append(f"a{i} = " + _product_sum(f"z{i}*inv_D{i}", [(f"l{k}_{i}", f"a{k}") for k in range(i + 1, 6)]))
+    for r in ROTORS:
+        lines.append(f"a{r} = (" + _product_sum(fn[r], [(m[i, r], f"a{i}") for i in BODY]) + f")*inv_d{r}")
+    return lines
+
+
+def generate() -> str:
+    """The source text of closed_form.py."""
+    M, f = packed_equations()
+    entries = [(("m", i, j), M[i, j]) for i in range(8) for j in range(i, 8) if M[i, j] != 0]
+    entries += [(("f", i), f[i]) for i in range(8) if f[i] != 0]
+    printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
+    replacements, reduced = sp.cse([expr for _, expr in entries], symbols=sp.numbered_symbols("t"), order="none")
+    body = [f"{s} = {printer.doprint(x)}" for s, x in replacements]
+    m, fn = {}, {}
+    for (key, _), expr in zip(entries, reduced):
+        name = f"m{key[1]}_{key[2]}" if key[0] == "m" else f"f{key[1]}"
+        body.append(f"{name} = {printer.doprint(expr)}")
+        if key[0] == "m":
+            m[key[1], key[2]] = name
+        else:
+            fn[key[1]] = name
+    m = {(i, j): m.get((min(i, j), max(i, j))) for i in range(8) for j in range(8)}
+    body += _solve_lines(m, {i: fn.get(i) for i in range(8)})
+    body += [f"out[{i}] = {rate}" for i, rate in enumerate(RATE_NAMES)]
+    body += [f"out[{8 + i}] = a{i}" for i in range(8)]
+    used = sorted(PACKED_INDEX, key=PACKED_INDEX.get)
+    reads = [f"{n} = y[{i}]" for i, n in enumerate(COORDINATE_NAMES + RATE_NAMES)]
+    reads += [f"{n} = p[{PACKED_INDEX[n]}]" for n in used]
+    code = "\n".join("    " + line for line in reads + body)
+    return HEADER + code + "\n"
+
+
+HEADER = '''"""Closed-form right-hand side of the full model. GENERATED by tools/derive_eom.py: do not edit.
+
+The equations of tools/lagrangian.py (eq 2.8 from the Lagrangian of eqs 2.1-2.10) in the
+packed parameters of equations.pack(): M(q) from its common subexpressions, u' from the
+Schur complement onto the six body coordinates (the rotor block of M is J_w + m_w e^2 on
+the diagonal) and an unrolled LDL^T solve. Plain Python on floats: fast.py compiles it.
+"""
+import math
+
+
+def state_derivative(y, torque1, torque2, p, out):
+    """out[:] = dy/dt of y = (q, u) (16 values) with rotor torques Q_phi_i = M_el_i - M_load_i [N m]."""
+'''
+
+
+def main(argv: list[str]) -> int:
+    text = generate()
+    if "--check" in argv:
+        current = TARGET.read_text() if TARGET.exists() else ""
+        print("up to date" if current == text else f"{TARGET} is out of date: run tools/derive_eom.py")
+        return 0 if current == text else 1
+    TARGET.write_text(text)
+    print(f"wrote {TARGET}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
