@@ -56,8 +56,8 @@ def test_one_step_matches_the_reference_step_with_a_ramp():
         y, loads = _random_state(rng), np.array([0.25, -0.25])
         expected, expected_omega = rk4_step(y, omega_s, setpoint, loads, p, 1e-3)
         y_fast = y.copy()
-        omega_fast = fast.rk4_steps(y_fast, omega_s, setpoint, loads, p, 1e-3, 1, work)
-        assert omega_fast == expected_omega
+        omega_fast, finite = fast.rk4_steps(y_fast, omega_s, setpoint, loads, p, 1e-3, 1, work)
+        assert finite and omega_fast == expected_omega
         np.testing.assert_allclose(y_fast, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 
 

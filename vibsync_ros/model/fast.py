@@ -58,15 +58,16 @@ def _stage(y, k, h, out):
 
 @_compile
 def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
-    """Advance y in place by n RK4 steps of dt [s]; returns the inverter speed omega_s [rad/s] at the end.
+    """Advance y in place by n RK4 steps of dt [s]; returns (omega_s at the end [rad/s], finite).
 
     Same arithmetic as integrator.rk4_step: setpoint, loads and p are held over the n steps;
     omega_s follows drive.ramp_toward from each step's start to its half and its end.
-    ``work`` is an array from ``new_work``. Stops early at a step whose result is not finite
-    (the caller discards y then).
+    ``work`` is an array from ``new_work``. Stops at the first step whose result is not
+    finite and returns finite = False (the caller discards y then).
     """
     stage, k1, k2, k3, k4 = work[0], work[1], work[2], work[3], work[4]
     ramp_up, ramp_down = p[P_RAMP_UP], p[P_RAMP_DOWN]
+    finite = True
     for _ in range(n):
         omega_half = _ramp_toward(omega_s, setpoint, ramp_up, ramp_down, 0.5 * dt)
         omega_end = _ramp_toward(omega_s, setpoint, ramp_up, ramp_down, dt)
@@ -77,14 +78,13 @@ def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
         derivative_into(stage, omega_half, rotor_loads, p, k3)
         _stage(y, k3, dt, stage)
         derivative_into(stage, omega_end, rotor_loads, p, k4)
-        finite = True
         for i in range(y.shape[0]):
             y[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             finite = finite and np.isfinite(y[i])
         omega_s = omega_end
         if not finite:
             break
-    return omega_s
+    return omega_s, finite
 
 
 def check_against_reference(p: np.ndarray, rtol: float = 1e-9) -> None:

@@ -124,11 +124,12 @@ class ConveyorSimulation:
         y, omega_s, p, dt = self.y, self.omega_s, self.packed, self.dt
         if self.path == "fast":
             y = y.copy()
-            omega_s = fast.rk4_steps(y, omega_s, self.setpoint, self.rotor_loads, p, dt, int(n), self._work)
+            omega_s, finite = fast.rk4_steps(y, omega_s, self.setpoint, self.rotor_loads, p, dt, int(n), self._work)
         else:
             for _ in range(n):
                 y, omega_s = rk4_step(y, omega_s, self.setpoint, self.rotor_loads, p, dt)
-        if not np.all(np.isfinite(y)):
+            finite = np.all(np.isfinite(y))
+        if not finite:
             raise FloatingPointError(f"the model diverged at t = {self.t:.6g} s; state kept at the last finite step")
         self.y, self.omega_s = y, omega_s
         self.t += n * dt
