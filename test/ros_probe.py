@@ -1,0 +1,191 @@
+"""Shared helpers of the DDS integration tests: start the real executables, probe them from a node.
+
+Every twin runs as a subprocess with its own ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+and ROS_PYTHON_CHECK_FIELDS=1; the probe is an in-process node on its own Context in that domain.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import AccelStamped  # noqa: E402
+from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+STANDINS = Path(__file__).with_name("standins")
+_DOMAIN_COUNTER = itertools.count()
+
+
+def unique_domain_id() -> int:
+    """A ROS_DOMAIN_ID in [1, 200] unique per call within this process, spread by the pid across processes."""
+    return 1 + (os.getpid() * 17 + next(_DOMAIN_COUNTER)) % 200
+
+
+def _estimator_missing() -> bool:
+    return not (REPO / "vibsync_ros" / "model" / "estimator.py").is_file()
+
+
+def ros_environment(domain_id: int) -> dict:
+    """Environment of a subprocess on its own domain, loopback only, message fields checked."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1")
+    paths = [str(REPO)] + ([str(STANDINS)] if _estimator_missing() else [])
+    env["PYTHONPATH"] = os.pathsep.join(paths + [p for p in [env.get("PYTHONPATH")] if p])
+    return env
+
+
+def executable(name: str, module: str) -> list[str]:
+    """The console script ``name`` (next to sys.executable or on PATH), else ``python -m module``."""
+    beside = Path(sys.executable).with_name(name)
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return [str(beside)]
+    found = shutil.which(name)
+    return [found] if found else [sys.executable, "-m", module]
+
+
+class RosProcess:
+    """A real executable on its own domain; ``stop`` sends a signal and returns (exit code, seconds)."""
+
+    def __init__(self, name: str, module: str, ros_args: list[str], domain_id: int, log_dir: Path,
+                 args: list[str] = ()):
+        self.log_path = log_dir / f"{name}-{domain_id}.log"
+        self.log_file = self.log_path.open("w")
+        self.command = executable(name, module) + list(args) + ["--ros-args"] + ros_args
+        self.process = subprocess.Popen(self.command, env=ros_environment(domain_id), cwd=REPO,
+                                        stdout=self.log_file, stderr=subprocess.STDOUT)
+
+    def stop(self, signum=signal.SIGINT, timeout: float = 10.0) -> tuple[int | None, float]:
+        start = time.monotonic()
+        if self.process.poll() is None:
+            self.process.send_signal(signum)
+        try:
+            code = self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+            code = None
+        self.log_file.close()
+        return code, time.monotonic() - start
+
+    def log(self) -> str:
+        if not self.log_file.closed:
+            self.log_file.flush()
+        return self.log_path.read_text()
+
+
+def double(name: str, value: float) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+
+
+class Probe:
+    """An in-process node (own Context) on ``domain_id`` that records the twin's topics and sends commands."""
+
+    TOPICS = {"rotor_states": JointState, "phase_difference": Float64, "trough/accel": AccelStamped,
+              "trough/imu": Imu, "/diagnostics": DiagnosticArray}
+
+    def __init__(self, domain_id: int, name: str = "probe", topics=None, clock: bool = False):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.messages = defaultdict(list)
+        self.first_seen = {}
+        self.start = time.monotonic()
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, kind in (topics or self.TOPICS).items():
+            self.node.create_subscription(kind, topic, self._recorder(topic), reliable)
+        if clock:
+            self.node.create_subscription(Clock, "/clock", self._recorder("/clock"), QoSProfile(depth=10))
+        self.node.create_subscription(Log, "/rosout", self._recorder("/rosout"), QoSProfile(depth=1000))
+        self.publishers = {
+            "speed_setpoint": self.node.create_publisher(Float64, "speed_setpoint", 10),
+            "load_torque": self.node.create_publisher(Float64, "load_torque", 10),
+            "load_torques": self.node.create_publisher(Float64MultiArray, "load_torques", 10),
+        }
+
+    def _recorder(self, topic: str):
+        def record(message):
+            self.first_seen.setdefault(topic, time.monotonic() - self.start)
+            self.messages[topic].append((time.monotonic(), message))
+        return record
+
+    def spin_until(self, predicate, timeout: float, what: str = "condition"):
+        """Spin until ``predicate()`` is truthy (returns its value) or fail after ``timeout`` wall seconds."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            value = predicate()
+            if value:
+                return value
+        raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def wait_for_subscribers(self, topic: str, timeout: float = 10.0) -> None:
+        self.spin_until(lambda: self.publishers[topic].get_subscription_count() > 0, timeout,
+                        f"a subscriber on {topic}")
+
+    def publish(self, topic: str, value) -> None:
+        message = Float64MultiArray(data=list(value)) if topic == "load_torques" else Float64(data=float(value))
+        self.publishers[topic].publish(message)
+
+    def latest(self, topic: str):
+        return self.messages[topic][-1][1] if self.messages[topic] else None
+
+    def statuses(self, name: str) -> list[dict]:
+        """Every received DiagnosticStatus called ``name`` as a dict of its values plus level/message/stamp."""
+        found = []
+        for _, array in self.messages["/diagnostics"]:
+            for status in array.status:
+                if status.name == name:
+                    values = {kv.key: kv.value for kv in status.values}
+                    values.update(level=status.level, message=status.message,
+                                  stamp=array.header.stamp.sec + 1e-9 * array.header.stamp.nanosec)
+                    found.append(values)
+        return found
+
+    def rosout_containing(self, text: str) -> list[str]:
+        return [m.msg for _, m in self.messages["/rosout"] if text in m.msg]
+
+    def call(self, service_type, name: str, request, timeout: float = 10.0):
+        client = self.node.create_client(service_type, name)
+        self.spin_until(client.service_is_ready, timeout, f"service {name}")
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout, f"the reply of {name}")
+        return future.result()
+
+    def set_parameters(self, *parameters: Parameter, node: str = "/conveyor_twin"):
+        request = SetParameters.Request(parameters=list(parameters))
+        return self.call(SetParameters, f"{node}/set_parameters", request).results
+
+    def reset(self):
+        return self.call(Trigger, "/conveyor_twin/reset", Trigger.Request())
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)

@@ -1,0 +1,224 @@
+"""The conveyor_twin node over real DDS: the real entry point as a subprocess, a probe node in-process.
+
+Issue 5, "Tests and CI". Long simulated times run at real_time_factor 0 (free run).
+"""
+from __future__ import annotations
+
+import math
+import signal
+
+import numpy as np
+import pytest
+
+from ros_probe import Probe, RosProcess, double, unique_domain_id
+
+from vibsync_ros.model.parameters import DEFAULT_PRESET, load_preset
+from vibsync_ros.ros_interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
+
+PRESET = load_preset(DEFAULT_PRESET)
+GRAVITY = 9.80665
+OK, WARN, ERROR = b"\x00", b"\x01", b"\x02"
+
+
+class Twin:
+    """A running conveyor_twin subprocess and a probe on the same fresh domain."""
+
+    def __init__(self, tmp_path, ros_args=(), clock=False):
+        domain = unique_domain_id()
+        self.probe = Probe(domain, clock=clock)
+        self.process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", *ros_args], domain,
+                                  tmp_path)
+
+    def stop(self, signum=signal.SIGINT):
+        try:
+            return self.process.stop(signum)
+        finally:
+            self.probe.close()
+
+    def wait_for_state(self, state: str, timeout: float = 120.0) -> dict:
+        def reached():
+            statuses = self.probe.statuses(SYNC_STATUS_NAME)
+            return statuses and statuses[-1]["state"] == state and statuses[-1]
+        return self.probe.spin_until(reached, timeout, f"synchronization state {state!r}\n{self.process.log()}")
+
+
+def stamp_seconds(message) -> float:
+    return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+
+
+def assert_all_finite(probe: Probe) -> None:
+    """Nothing non-finite was ever published."""
+    for _, m in probe.messages["rotor_states"]:
+        assert np.all(np.isfinite(m.position + m.velocity + m.effort))
+    for _, m in probe.messages["phase_difference"]:
+        assert math.isfinite(m.data)
+    for _, m in probe.messages["trough/imu"]:
+        a = m.linear_acceleration
+        assert all(math.isfinite(v) for v in (a.x, a.y, a.z, m.orientation.w, m.angular_velocity.z))
+    for status in probe.statuses(SYNC_STATUS_NAME):
+        assert "nan" not in status.values() and "inf" not in status.values()
+
+
+@pytest.fixture(scope="module")
+def running_twin(tmp_path_factory):
+    """The default preset, free run: started once for the synchronization and input tests."""
+    twin = Twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0"])
+    yield twin
+    code, _ = twin.stop()
+    assert code == 0
+
+
+def ramp_slope(times, speeds, low, high) -> float:
+    """Least-squares slope [rad/s^2] of the speed while it runs between ``low`` and ``high``."""
+    inside = (speeds > low) & (speeds < high)
+    assert inside.sum() > 10, "too few samples on the ramp"
+    return float(np.polyfit(times[inside], speeds[inside], 1)[0])
+
+
+def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(tmp_path):
+    """--params-file sets ramp_up 50, ramp_down 20 rad/s^2 and a 0 setpoint; steps 0 -> 150 -> 80 rad/s.
+
+    The soft suspension of case A (table1_7a_7e) keeps every body resonance below 40 rad/s, so the
+    rotors are not held at a resonance on the way (the stiff default preset holds them near 99 rad/s).
+    """
+    params = tmp_path / "twin.yaml"
+    params.write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: 0.0\n    preset: table1_7a_7e\n"
+                      "    inverter: {ramp_up: 50.0, ramp_down: 20.0, omega_setpoint: 0.0}\n")
+    twin = Twin(tmp_path, ["--params-file", str(params)])
+    probe = twin.probe
+    try:
+        probe.spin_until(lambda: probe.messages["trough/imu"], 30.0, "the first IMU message")
+        imu = probe.messages["trough/imu"][0][1]
+        # At rest the virtual accelerometer reads the specific force -g = (0, 0, +g) (REP-145), level.
+        a = imu.linear_acceleration
+        assert (a.x, a.y, a.z) == pytest.approx((0.0, 0.0, GRAVITY), abs=1e-9)
+        assert imu.orientation.w == pytest.approx(1.0)
+        assert probe.latest("rotor_states").name == ["vibrator_1", "vibrator_2"]
+
+        probe.wait_for_subscribers("speed_setpoint")
+        probe.publish("speed_setpoint", 150.0)
+        probe.spin_until(lambda: min(probe.latest("rotor_states").velocity) > 145.0, 60.0, "rotors near 150 rad/s")
+        up = len(probe.messages["rotor_states"])
+        probe.spin_for(1.0)
+        probe.publish("speed_setpoint", 80.0)
+        probe.spin_until(lambda: max(probe.latest("rotor_states").velocity) < 82.0, 60.0, "rotors near 80 rad/s")
+        probe.spin_for(1.0)
+    finally:
+        code, _ = twin.stop()
+    assert code == 0
+    states = [m for _, m in probe.messages["rotor_states"]]
+    times = np.array([stamp_seconds(m) for m in states])
+    speeds = np.array([m.velocity for m in states])
+    assert np.all(np.diff(times) > 0)
+    for rotor in range(2):
+        rising = ramp_slope(times[:up], speeds[:up, rotor], 60.0, 140.0)
+        falling = ramp_slope(times[up:], speeds[up:, rotor], 90.0, 140.0)
+        assert rising == pytest.approx(50.0, rel=0.05)
+        assert falling == pytest.approx(-20.0, rel=0.05)
+    # The rotor settles just below the synchronous speed (small no-load slip of the Kloss motor).
+    assert speeds[-1] == pytest.approx([80.0, 80.0], rel=0.01)
+    positions = np.array([m.position for m in states])
+    assert np.all((positions >= -math.pi) & (positions < math.pi))
+    assert_all_finite(probe)
+
+
+def test_reaches_the_desired_state_and_the_diagnostic_says_ok(running_twin):
+    status = running_twin.wait_for_state("desired")
+    probe = running_twin.probe
+    ok = probe.spin_until(lambda: [s for s in probe.statuses(SYNC_STATUS_NAME)[-1:] if s["level"] == OK], 60.0,
+                          "level OK")[0]
+    assert ok["predicted_state"] == "desired"
+    assert float(ok["omega_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint, rel=0.01)
+    assert float(ok["setpoint_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint)
+    assert float(ok["margin_nm"]) > 0.0
+    # alpha = pi: the desired, conveying state (NOTES.md); no load, so no phase lag.
+    alpha = probe.latest("phase_difference").data
+    assert abs(math.remainder(alpha - math.pi, 2 * math.pi)) < 0.2
+    assert status["state"] == "desired"
+    # The IMU at P = C reads the acceleration of C minus gravity, in body axes (rotations ~1e-4 rad).
+    accel = {stamp_seconds(m): m.accel.linear for _, m in probe.messages["trough/accel"][-50:]}
+    for _, imu in probe.messages["trough/imu"][-50:]:
+        linear = accel.get(stamp_seconds(imu))
+        if linear is not None:
+            a = imu.linear_acceleration
+            assert (a.x, a.y, a.z) == pytest.approx((linear.x, linear.y, linear.z + GRAVITY), abs=0.02)
+    sim = probe.statuses(SIM_STATUS_NAME)[-1]
+    assert sim["real_time_factor_target"] == "as fast as possible"
+    assert float(sim["sim_time_s"]) > 5.0
+    assert_all_finite(probe)
+
+
+def test_out_of_range_parameters_are_rejected_with_a_reason(running_twin):
+    probe = running_twin.probe
+    negative, too_fast, read_only, good = probe.set_parameters(double("inverter.ramp_up", -1.0)) + \
+        probe.set_parameters(double("inverter.omega_setpoint", 1000.0)) + \
+        probe.set_parameters(double("conveyor.m_k", 50.0)) + \
+        probe.set_parameters(double("inverter.ramp_down", 40.0))
+    assert not negative.successful and "inverter.ramp_up" in negative.reason
+    assert not too_fast.successful
+    assert "inverter.omega_setpoint" in too_fast.reason and "188.496" in too_fast.reason
+    assert not read_only.successful and "read-only" in read_only.reason
+    assert good.successful
+
+
+def test_a_non_finite_setpoint_is_rejected_and_the_twin_carries_on(running_twin):
+    probe = running_twin.probe
+    probe.wait_for_subscribers("speed_setpoint")
+    for bad in (math.nan, math.inf, -5.0):
+        probe.publish("speed_setpoint", bad)
+    probe.publish("load_torques", [0.1, 0.2, 0.3])
+    probe.spin_until(lambda: probe.rosout_containing("load_torques"), 20.0, "the rejection of load_torques")
+    for text in ("speed_setpoint = nan rad/s", "speed_setpoint = inf rad/s", "speed_setpoint = -5.0 rad/s"):
+        rejected = probe.rosout_containing(text)
+        assert rejected and "allowed [0, 188.496] rad/s" in rejected[0]
+    assert "expected 2" in probe.rosout_containing("load_torques")[0]
+    count = len(probe.messages["rotor_states"])
+    probe.spin_until(lambda: len(probe.messages["rotor_states"]) > count + 100, 30.0, "more rotor states")
+    last = probe.statuses(SYNC_STATUS_NAME)[-1]
+    assert float(last["setpoint_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint)
+    probe.publish("speed_setpoint", 150.0)
+    probe.spin_until(lambda: float(probe.statuses(SYNC_STATUS_NAME)[-1]["setpoint_rad_s"]) == 150.0, 30.0,
+                     "the good setpoint")
+    probe.publish("speed_setpoint", PRESET.inverter.omega_setpoint)
+    assert_all_finite(probe)
+
+
+def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running_twin):
+    desired = running_twin.wait_for_state("desired")
+    probe = running_twin.probe
+    m_sync_max = float(desired["m_sync_max_nm"])
+    assert 0.0 < m_sync_max < 10.0
+    probe.publish("load_torque", 1.5 * m_sync_max)
+    lost = running_twin.wait_for_state("unsynchronized")
+    assert lost["level"] == ERROR
+    assert float(lost["delta_m_load_nm"]) == pytest.approx(1.5 * m_sync_max)
+    assert float(lost["margin_nm"]) < 0.0
+    probe.publish("load_torque", 0.0)
+    assert probe.reset().success
+    assert_all_finite(probe)
+
+
+def test_free_run_clock_runs_faster_than_the_wall_clock(tmp_path):
+    twin = Twin(tmp_path, ["-p", "real_time_factor:=0.0"], clock=True)
+    probe = twin.probe
+    try:
+        probe.spin_until(lambda: probe.messages["/clock"], 30.0, "/clock")
+        probe.spin_for(3.0)
+    finally:
+        code, _ = twin.stop()
+    assert code == 0
+    (wall0, first), (wall1, last) = probe.messages["/clock"][0], probe.messages["/clock"][-1]
+    simulated = (last.clock.sec - first.clock.sec) + 1e-9 * (last.clock.nanosec - first.clock.nanosec)
+    assert simulated / (wall1 - wall0) > 1.0
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("rtf", ["1.0", "0.0"], ids=["paced", "free_run"])
+def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rtf):
+    twin = Twin(tmp_path, ["-p", f"real_time_factor:={rtf}"])
+    try:
+        twin.probe.spin_until(lambda: twin.probe.messages["rotor_states"], 30.0, "the first rotor state")
+    finally:
+        code, seconds = twin.stop(signum)
+    assert code == 0, twin.process.log()
+    assert seconds < 2.0

@@ -1,0 +1,278 @@
+"""The ROS 2 node ``conveyor_twin``: a thin adapter from topics to ConveyorSimulation and back.
+
+Interface (issue 5, README "ROS interface"): subscriptions ``speed_setpoint``, ``load_torque``,
+``load_torques``; publications ``rotor_states``, ``phase_difference``, ``trough/accel``,
+``trough/imu`` at ``publish_rate`` of simulated time, ``/diagnostics`` every ``diagnostic_period``
+of simulated time and on a change of the synchronization state, ``/clock`` whenever
+``real_time_factor`` != 1; service ``reset``. Messages are built in ros_interface.py, parameters
+declared and checked in ros_parameters.py, steps paced by pacing.StepPacer.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from geometry_msgs.msg import AccelStamped
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
+
+from . import ros_interface as ri
+from .model.estimator import SynchronizationEstimator
+from .model.parameters import ParameterError
+from .model.simulation import ConveyorSimulation, InputError
+from .pacing import StepPacer
+from .ros_parameters import (MODEL_LOOKUP, apply_changes, declare_model_parameters, declare_settings,
+                             initial_parameters, rerun_sink)
+
+PACED_TIMER_PERIOD = 0.005
+"""Wall period of the stepping timer when paced [s]; steps follow measured time, not this period."""
+
+
+class ConveyorTwin(Node):
+    """The conveyor twin node."""
+
+    def __init__(self, **kwargs):
+        super().__init__("conveyor_twin", **kwargs)
+        declare_settings(self)
+        self.parameters = declare_model_parameters(self, initial_parameters(self))
+        value = lambda name: self.get_parameter(name).value  # noqa: E731
+        dt = value("dt")
+        self.sim = ConveyorSimulation(self.parameters, dt, value("point_p"))
+        self.steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
+        self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt)
+        self.diagnostic_period = value("diagnostic_period")
+        self.gravity = np.array(value("gravity"), dtype=float)
+        self.trough_frame_id, self.imu_frame_id = value("trough_frame_id"), value("imu_frame_id")
+        self.margin_warn = value("margin_warn")
+        self.transition_warn_distance = value("transition_warn_distance")
+        self.hardware_id = f"vibsync_ros twin {self.get_fully_qualified_name()}"
+
+        self.pacer = StepPacer(dt, value("real_time_factor"))
+        self.clock_time = 0.0  # twin time [s]: sum of all steps, never reset (stamps and /clock)
+        self.stamp_origin = 0.0 if self.pacer.real_time_factor != 1.0 else time.time()
+        self.step_count = 0
+        self.status = None
+        self.halted = ""
+        self.next_diagnostic = 0.0
+        self.rate_mark = (self.clock_time, time.monotonic(), 0)  # (twin time, wall time, overruns)
+        self.achieved_rtf = float("nan")
+        self.recent_overruns = 0
+
+        self._create_interface()
+        self.rerun = _open_rerun(self, rerun_sink(value("rerun")))
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.timer = None
+        self._start_timer()
+        self.get_logger().info(
+            f"conveyor twin running: dt = {dt:g} s, real_time_factor = {self.pacer.real_time_factor:g}, "
+            f"publishing every {self.steps_per_publish * dt:g} s of simulated time")
+
+    # --- set-up ---------------------------------------------------------------------------
+    def _create_interface(self) -> None:
+        self.pub_rotors = self.create_publisher(JointState, "rotor_states", ri.STATE_QOS)
+        self.pub_alpha = self.create_publisher(Float64, "phase_difference", ri.STATE_QOS)
+        self.pub_accel = self.create_publisher(AccelStamped, "trough/accel", ri.STATE_QOS)
+        self.pub_imu = self.create_publisher(Imu, "trough/imu", ri.STATE_QOS)
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", ri.STATE_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", ri.CLOCK_QOS)
+        self.create_subscription(Float64, "speed_setpoint", self._on_speed_setpoint, ri.COMMAND_QOS)
+        self.create_subscription(Float64, "load_torque", self._on_load_torque, ri.COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, "load_torques", self._on_load_torques, ri.COMMAND_QOS)
+        self.create_service(Trigger, "reset", self._on_reset)
+
+    def _start_timer(self) -> None:
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+        period = 0.0 if self.pacer.real_time_factor == 0.0 else PACED_TIMER_PERIOD
+        self.timer = self.create_timer(period, self._tick)
+
+    # --- inputs -----------------------------------------------------------------------------
+    def _command(self, apply, *values) -> None:
+        """Apply a command, or log why it was rejected (the last good input stays)."""
+        try:
+            apply(*values)
+        except InputError as error:
+            self._reject(f"rejected {error}; keeping the last good value")
+
+    def _reject(self, text: str) -> None:
+        self.get_logger().warning(text)
+        if self.rerun is not None:
+            self.rerun.event(text, level="warning")
+
+    def _on_speed_setpoint(self, message: Float64) -> None:
+        self._command(self.sim.set_speed_setpoint, message.data)
+
+    def _on_load_torque(self, message: Float64) -> None:
+        self._command(self.sim.set_loads, message.data)
+
+    def _on_load_torques(self, message: Float64MultiArray) -> None:
+        if len(message.data) != 2:
+            self._reject(f"rejected load_torques with {len(message.data)} values: expected 2 "
+                         f"(M_load1, M_load2) [N m], each in [-1000, 1000] N m; keeping the last good value")
+            return
+        self._command(self.sim.set_rotor_loads, *(float(v) for v in message.data))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.sim.reset()
+        self.estimator.reset()
+        self.status, self.halted = None, ""
+        response.success = True
+        response.message = "reset: rotors at rest, inverter at 0 Hz, setpoint and loads from the parameters"
+        self.get_logger().info(response.message)
+        return response
+
+    # --- parameters -------------------------------------------------------------------------
+    def _check_parameters(self, changes) -> SetParametersResult:
+        try:
+            if any(change.name in MODEL_LOOKUP for change in changes):
+                apply_changes(self.parameters, changes)
+        except ParameterError as error:
+            self.get_logger().warning(f"rejected parameter change: {error}")
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, changes) -> None:
+        names = {change.name: change.value for change in changes}
+        if any(name in MODEL_LOOKUP for name in names):
+            self.parameters = apply_changes(self.parameters, changes)
+            self.sim.set_parameters(self.parameters)
+            self.estimator.set_parameters(self.parameters)
+            self.halted = ""
+            loads = self.parameters.loads
+            if {"loads.delta_m_load", "loads.m_load_common"} & names.keys():
+                self.sim.set_loads(loads.delta_m_load, loads.m_load_common)
+            if "inverter.omega_setpoint" in names:
+                self.sim.set_speed_setpoint(self.parameters.inverter.omega_setpoint)
+        self.margin_warn = names.get("margin_warn", self.margin_warn)
+        self.transition_warn_distance = names.get("transition_warn_distance", self.transition_warn_distance)
+        if "real_time_factor" in names:
+            self.pacer.set_real_time_factor(names["real_time_factor"])
+            self._start_timer()
+
+    # --- stepping and outputs -------------------------------------------------------------------
+    def _tick(self) -> None:
+        """Take the steps due now, publishing at every publish boundary; then /clock."""
+        if self.halted:
+            return
+        due = self.pacer.steps_due()
+        while due > 0:
+            steps = min(due, self.steps_per_publish - self.step_count % self.steps_per_publish)
+            try:
+                self.sim.step(steps)
+            except FloatingPointError as error:
+                self.halted = f"{error}; halted until reset or a parameter change"
+                self.get_logger().error(self.halted)
+                break
+            due -= steps
+            self.step_count += steps
+            self.clock_time += steps * self.sim.dt
+            if self.step_count % self.steps_per_publish == 0:
+                self._publish_state()
+        if self.pacer.real_time_factor != 1.0:
+            self.pub_clock.publish(Clock(clock=ri.stamp(self.stamp_origin + self.clock_time)))
+
+    def _publish_state(self) -> None:
+        sample = self.sim.sample()
+        previous = self.status.state if self.status is not None else None
+        self.status = self.estimator.update(sample)
+        if self.rerun is not None:
+            self.rerun.log(sample, self.status)
+        stamp = ri.stamp(self.stamp_origin + self.clock_time)
+        self._publish_if_finite(self.pub_rotors, ri.rotor_states(sample, stamp), sample.phi, sample.omega,
+                                sample.m_el)
+        self._publish_if_finite(self.pub_alpha, Float64(data=float(sample.alpha)), sample.alpha)
+        self._publish_if_finite(self.pub_accel, ri.trough_accel(sample, stamp, self.trough_frame_id),
+                                sample.body_acceleration)
+        self._publish_if_finite(self.pub_imu, ri.trough_imu(sample, stamp, self.imu_frame_id, self.gravity),
+                                sample.body, sample.body_velocity, sample.point_acceleration)
+        if self.clock_time >= self.next_diagnostic - 1e-9 or self.status.state != previous:
+            self._publish_diagnostics(stamp)
+
+    def _publish_if_finite(self, publisher, message, *values) -> None:
+        if ri.finite(*values):
+            publisher.publish(message)
+        else:
+            self.get_logger().error(f"not publishing {publisher.topic_name}: non-finite model output",
+                                    throttle_duration_sec=1.0)
+
+    def _publish_diagnostics(self, stamp) -> None:
+        if self.clock_time >= self.next_diagnostic - 1e-9:
+            self.next_diagnostic = self.clock_time + self.diagnostic_period
+            self._measure_real_time_factor()
+        array = DiagnosticArray()
+        array.header.stamp = stamp
+        array.status = [
+            ri.synchronization_status(self.status, self.sim.setpoint, self.hardware_id, self.margin_warn,
+                                      self.transition_warn_distance),
+            ri.simulation_status(self.sim.t, self.pacer.real_time_factor, self.achieved_rtf, self.pacer.overruns,
+                                 self.recent_overruns, self.halted, self.hardware_id),
+        ]
+        self.pub_diagnostics.publish(array)
+
+    def _measure_real_time_factor(self) -> None:
+        """Achieved real-time factor and overruns since the last periodic diagnostic."""
+        twin, wall, overruns = self.rate_mark
+        now = time.monotonic()
+        if now > wall and self.clock_time > twin:
+            self.achieved_rtf = (self.clock_time - twin) / (now - wall)
+        self.recent_overruns = self.pacer.overruns - overruns
+        self.rate_mark = (self.clock_time, now, self.pacer.overruns)
+
+    def close(self) -> None:
+        """Release the Rerun sink (never blocks long: the logger owns that)."""
+        if self.rerun is not None:
+            self.rerun.close()
+            self.rerun = None
+
+
+def _open_rerun(node: Node, sink: str):
+    """The Rerun logger for ``sink``, or None (off, or rerun-sdk / the logger module not available)."""
+    if sink == "off":
+        return None
+    try:
+        from .rerun_logger import RerunLogger
+    except ImportError as error:
+        node.get_logger().info(f"rerun = {sink!r}: live view not available ({error})")
+        return None
+    return RerunLogger.open(sink, node.parameters, node.sim.point_p)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None) -> int:
+    """Entry point ``conveyor_twin``: spin until SIGINT or SIGTERM (exit code 0); 1 on a bad configuration."""
+    rclpy.init(args=args)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    code = 0
+    try:
+        node = ConveyorTwin()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, ParameterException, InputError) as error:
+        print(f"conveyor_twin: {error}", file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

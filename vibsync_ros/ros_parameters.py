@@ -1,0 +1,158 @@
+"""ROS parameters of the conveyor twin: declarations with descriptors, and validation.
+
+Every model field of ``model.parameters`` becomes a ROS parameter ``<section>.<name>``
+(e.g. ``conveyor.k_x``, ``inverter.ramp_up``), described from the field metadata (unit,
+range, run-time flag), so that ``--ros-args --params-file`` files nest them the usual way:
+
+    conveyor_twin:
+      ros__parameters:
+        inverter: {ramp_up: 20.0}
+
+The twin's own settings (time, topics, diagnostics) are declared here too. This module
+only builds and checks values; the node decides what to do with them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Iterable
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from .model.parameters import (DEFAULT_PRESET, SECTIONS, ParameterError, Parameters, check_value, describe,
+                               from_dict, load_file, load_preset, to_dict)
+from .model.simulation import DEFAULT_DT
+
+MODEL_NAMES: tuple[tuple[str, str], ...] = tuple(
+    (section, f.name) for section, cls in SECTIONS.items() for f in dataclasses.fields(cls))
+"""(section, field) of every model parameter, in declaration order."""
+
+
+def ros_name(section: str, name: str) -> str:
+    """ROS parameter name of a model field, e.g. ``inverter.ramp_up``."""
+    return f"{section}.{name}"
+
+
+def model_descriptor(section: str, name: str) -> ParameterDescriptor:
+    """Descriptor of one model parameter: description with unit, range, read-only unless ``runtime``."""
+    meta = describe(section, name)
+    left = "(" if meta["low_open"] else "["
+    description = f"{meta['doc']} [{meta['unit']}], allowed {left}{meta['low']:g}, {meta['high']:g}]"
+    descriptor = ParameterDescriptor(name=ros_name(section, name), description=description,
+                                     read_only=not meta["runtime"])
+    if meta["integer"]:
+        descriptor.type = ParameterType.PARAMETER_INTEGER
+        descriptor.integer_range = [IntegerRange(from_value=int(meta["low"]), to_value=int(meta["high"]), step=1)]
+    else:
+        descriptor.type = ParameterType.PARAMETER_DOUBLE
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(meta["low"]),
+                                                              to_value=float(meta["high"]), step=0.0)]
+    return descriptor
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One of the twin's own parameters: default, description (with unit), range, run-time flag."""
+
+    name: str
+    default: object
+    description: str
+    low: float | None = None
+    high: float | None = None
+    runtime: bool = False
+    dynamic: bool = False
+
+
+SETTINGS: tuple[Setting, ...] = (
+    Setting("preset", DEFAULT_PRESET, "shipped parameter preset (config/presets/<name>.yaml)"),
+    Setting("parameter_file", "", "YAML parameter file in the preset format; overrides preset when set"),
+    Setting("real_time_factor", 1.0, "simulated seconds per wall-clock second [1]; 0 runs as fast as possible",
+            0.0, 1000.0, runtime=True),
+    Setting("dt", DEFAULT_DT, "fixed model step [s]", 1e-6, 1e-2),
+    Setting("publish_rate", 100.0, "state topics per simulated second [Hz] (rounded to whole model steps)",
+            0.01, 10000.0),
+    Setting("diagnostic_period", 1.0, "period of /diagnostics in simulated time [s] (also sent on a state change)",
+            0.01, 3600.0),
+    Setting("point_p", [0.0, 0.0, 0.0], "point P of the virtual IMU relative to C, body axes (x, y, z) [m]"),
+    Setting("gravity", [0.0, 0.0, -9.80665], "gravity in the world frame for the IMU's specific force [m/s^2]"),
+    Setting("margin_warn", 0.1, "WARN when the synchronization margin M_sync,max - |dM| falls below this [N m]",
+            0.0, 1e3, runtime=True),
+    Setting("transition_warn_distance", 5.0,
+            "WARN when the predicted state changes within this distance of the current speed [rad/s]",
+            0.0, 1e4, runtime=True),
+    Setting("trough_frame_id", "trough", "frame_id of trough/accel: axes of C x y z (parallel to the fixed frame)"),
+    Setting("imu_frame_id", "trough_imu", "frame_id of trough/imu: body axes at point P"),
+    Setting("rerun", "auto", "Rerun live view: off, auto, spawn, connect[:URL], save:PATH.rrd, serve "
+            "(rerun:=off arrives as the YAML boolean false, which means off)", dynamic=True),
+)
+
+
+def setting_descriptor(setting: Setting) -> ParameterDescriptor:
+    """Descriptor of one of the twin's own parameters."""
+    descriptor = ParameterDescriptor(name=setting.name, description=setting.description,
+                                     read_only=not setting.runtime, dynamic_typing=setting.dynamic)
+    if setting.low is not None:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=setting.low, to_value=setting.high,
+                                                              step=0.0)]
+    return descriptor
+
+
+def declare_settings(node: Node) -> None:
+    """Declare the twin's own parameters (before the model ones: ``preset`` picks their defaults)."""
+    for setting in SETTINGS:
+        node.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
+    check_settings({s.name: node.get_parameter(s.name).value for s in SETTINGS})
+
+
+def check_settings(values: dict) -> None:
+    """Cross-checks the descriptors cannot express; ParameterError naming the parameter."""
+    for name in ("point_p", "gravity"):
+        vector = values[name]
+        if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
+            raise ParameterError(f"{name} = {list(vector)!r}: expected 3 finite numbers")
+    dt = values["dt"]
+    if dt * values["publish_rate"] > 1.0 + 1e-9:
+        raise ParameterError(f"publish_rate = {values['publish_rate']:g} Hz is out of range: "
+                             f"allowed [0.01, {1.0 / dt:g}] Hz (at most one message per model step dt = {dt:g} s)")
+
+
+def rerun_sink(value) -> str:
+    """The Rerun sink string of the ``rerun`` parameter (YAML reads off/on as booleans)."""
+    if isinstance(value, bool):
+        return "auto" if value else "off"
+    return str(value)
+
+
+def initial_parameters(node: Node) -> Parameters:
+    """The model parameters named by ``parameter_file`` or else ``preset``."""
+    path = node.get_parameter("parameter_file").value
+    return load_file(path) if path else load_preset(node.get_parameter("preset").value)
+
+
+def declare_model_parameters(node: Node, parameters: Parameters) -> Parameters:
+    """Declare every model parameter with ``parameters`` as defaults; overrides (-p, --params-file) apply.
+
+    Returns the validated parameter set that the declarations ended with.
+    """
+    values = to_dict(parameters)
+    for section, name in MODEL_NAMES:
+        node.declare_parameter(ros_name(section, name), values[section][name], model_descriptor(section, name))
+    for section, name in MODEL_NAMES:
+        values[section][name] = node.get_parameter(ros_name(section, name)).value
+    return from_dict(values, source="ROS parameters")
+
+
+MODEL_LOOKUP = {ros_name(section, name): (section, name) for section, name in MODEL_NAMES}
+
+
+def apply_changes(current: Parameters, changes: Iterable[Parameter]) -> Parameters:
+    """``current`` with the model-parameter ``changes`` applied, fully validated (ParameterError if not)."""
+    values = to_dict(current)
+    for change in changes:
+        if change.name in MODEL_LOOKUP:
+            section, name = MODEL_LOOKUP[change.name]
+            values[section][name] = check_value(section, name, change.value)
+    return from_dict(values, source="parameter change")
