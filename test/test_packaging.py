@@ -14,10 +14,12 @@ import importlib.util
 import json
 import os
 import re
+import runpy
 import shutil
 import subprocess
 import sys
 import sysconfig
+import warnings
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 from unittest import mock
@@ -76,9 +78,6 @@ def test_layer_check_sees_a_forbidden_import():
 
 def _setup_kwargs() -> dict:
     """The keyword arguments setup.py passes to setuptools.setup(), without building anything."""
-    import runpy
-    import warnings
-
     with warnings.catch_warnings(), mock.patch("setuptools.setup") as setup:
         warnings.simplefilter("ignore")  # "Setuptools is replacing distutils" on import
         runpy.run_path(str(REPO / "setup.py"), run_name="__main__")
@@ -202,8 +201,10 @@ def prefix_install(tmp_path_factory) -> Path:
     --ignore-installed: without it pip first uninstalls this environment's own (editable)
     vibsync_ros, console scripts included, and the tests after this one would lose them.
     """
-    if importlib.util.find_spec("pip") is None:
-        pytest.skip("pip is not installed in this environment")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # setuptools' distutils shim warns when pip is looked up
+        if importlib.util.find_spec("pip") is None:
+            pytest.skip("pip is not installed in this environment")
     work = tmp_path_factory.mktemp("install")
     source = work / "src"
     source.mkdir()
