@@ -1,0 +1,321 @@
+"""The Rerun live view: a short run recorded to .rrd and read back with the rerun SDK.
+
+The recording must hold the simulated values (time series and 3D scene), the events and the
+blueprint; the sinks must never block on a missing or silent viewer.
+"""
+from __future__ import annotations
+
+import math
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vibsync_ros import rerun_logger as rl
+from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation, wrap_angle
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+POINT_P = (0.1, 0.5, 0.05)
+N_SAMPLES = 400
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class FakeStatus:
+    """The estimator.SyncStatus fields the logger reads."""
+
+    state: str
+    alpha: float
+    slip_count: int
+    m_sync_max: float
+    margin: float
+
+
+def fake_status(k: int, sample) -> FakeStatus:
+    """State changes at sample 150, a slip at sample 300."""
+    return FakeStatus(state="starting" if k < 150 else "synchronous", alpha=sample.alpha,
+                      slip_count=0 if k < 300 else 1, m_sync_max=0.5 + 1e-3 * k, margin=0.1 * k)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """Samples of a start-up with a spun-up rotor pair, and the .rrd the logger wrote of them."""
+    parameters = load_preset("table1_5b_7c")
+    simulation = ConveyorSimulation(parameters, point_p=POINT_P)
+    simulation.y[14:16] = (100.0, 100.0)      # rotor speeds: let the body move within 0.4 s
+    simulation.y[7] = 2.0                     # phi2 [rad]: alpha != 0
+    path = tmp_path_factory.mktemp("rrd") / "run.rrd"
+    logger = rl.RerunLogger.open(f"save:{path}", parameters, simulation.point_p)
+    samples, statuses = [], []
+    for k in range(N_SAMPLES):
+        simulation.step(1)
+        sample = simulation.sample()
+        status = fake_status(k, sample)
+        logger.log(sample, status)
+        samples.append(sample)
+        statuses.append(status)
+    logger.event("rejected input: speed_setpoint = -1 rad/s", level="warn")
+    logger.close()
+    return parameters, samples, statuses, path
+
+
+def temporal_rows(path: Path, entity: str, component: str) -> tuple[np.ndarray, list]:
+    """(sim_time [ns], values) of one component of one entity, in time order."""
+    reader = RrdReader(path)
+    times, values = [], []
+    for chunk in reader.stream(store=reader.recordings()[0]).to_chunks():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        if component in batch.schema.names and rl.TIMELINE in batch.schema.names:
+            times += batch.column(rl.TIMELINE).cast("int64").to_pylist()
+            values += batch.column(component).to_pylist()
+    order = np.argsort(times, kind="stable")
+    return np.asarray(times)[order], [values[i] for i in order]
+
+
+def nanoseconds(t) -> np.ndarray:
+    return np.round(np.asarray(t) * 1e9).astype(np.int64)
+
+
+def test_recording_has_the_entity_paths(run):
+    _, _, _, path = run
+    reader = RrdReader(path)
+    entities = {chunk.entity_path for chunk in reader.stream(store=reader.recordings()[0]).to_chunks()}
+    expected = {"/" + p for p in [*rl.SAMPLE_PLOTS, *rl.STATUS_PLOTS]} | {
+        "/scene", "/scene/trough", "/scene/trough/body", "/scene/trough/rotors/axes",
+        "/scene/trough/rotors/masses", "/scene/trough/force", "/scene/trail", "/events"}
+    assert expected <= entities
+
+
+def test_time_series_equal_the_simulated_values(run):
+    _, samples, _, path = run
+    t = nanoseconds([s.t for s in samples])
+    expected = {
+        "/plots/speed": [[s.omega[0], s.omega[1], s.setpoint, s.omega_s] for s in samples],
+        "/plots/phase": [[s.alpha, wrap_angle(s.alpha - math.pi)] for s in samples],
+        "/plots/displacement": [[s.body[0], s.body[1]] for s in samples],
+        "/plots/rotation": [[s.body[3]] for s in samples],
+        "/plots/torque": [[s.m_el[0], s.m_el[1], s.delta_m_load] for s in samples],
+    }
+    for entity, values in expected.items():
+        times, logged = temporal_rows(path, entity, "Scalars:scalars")
+        np.testing.assert_array_equal(times, t, err_msg=entity)
+        np.testing.assert_array_equal(np.array(logged), np.array(values), err_msg=entity)
+    # the run really moved: the comparison is not one of zeros
+    assert np.ptp([s.body[1] for s in samples]) > 1e-5
+    assert np.ptp([s.omega[0] for s in samples]) > 1.0
+
+
+def test_status_series_equal_the_estimator_values(run):
+    _, samples, statuses, path = run
+    times, logged = temporal_rows(path, "/plots/sync", "Scalars:scalars")
+    np.testing.assert_array_equal(times, nanoseconds([s.t for s in samples]))
+    np.testing.assert_array_equal(np.array(logged), [[s.m_sync_max, s.margin] for s in statuses])
+
+
+def test_events_log_state_change_slip_and_rejected_input(run):
+    _, samples, _, path = run
+    times, texts = temporal_rows(path, "/events", "TextLog:text")
+    _, levels = temporal_rows(path, "/events", "TextLog:level")
+    texts, levels = [x[0] for x in texts], [x[0] for x in levels]
+    assert texts[0] == "state starting -> synchronous" and levels[0] == "INFO"
+    assert times[0] == nanoseconds(samples[150].t)
+    assert texts[1].startswith("loss of synchronism: slip 1") and levels[1] == "WARN"
+    assert times[1] == nanoseconds(samples[300].t)
+    assert texts[2] == "rejected input: speed_setpoint = -1 rad/s" and levels[2] == "WARN"
+    assert times[2] == nanoseconds(samples[-1].t)
+    assert len(texts) == 3
+
+
+def scene_frames(samples, rate: float = 30.0) -> list:
+    """Indices of the samples the logger draws: the first, then one per 1/rate s of sim time."""
+    frames, next_t = [], -math.inf
+    for k, sample in enumerate(samples):
+        if sample.t >= next_t:
+            frames.append(k)
+            next_t = sample.t + 1.0 / rate
+    return frames
+
+
+def test_trough_pose_is_the_scaled_body_motion(run):
+    _, samples, _, path = run
+    frames = scene_frames(samples)
+    assert len(frames) == 12                                   # 0.4 s at 30 Hz
+    times, translations = temporal_rows(path, "/scene/trough", "Transform3D:translation")
+    _, quaternions = temporal_rows(path, "/scene/trough", "Transform3D:quaternion")
+    np.testing.assert_array_equal(times, nanoseconds([samples[k].t for k in frames]))
+    body = np.array([samples[k].body for k in frames])
+    np.testing.assert_allclose(np.array(translations)[:, 0], 50.0 * body[:, :3], rtol=1e-6, atol=1e-9)
+    # rotate a body vector with the logged quaternion: r + (phi, theta, Psi) x r to first order
+    r = np.array([0.3, -0.2, 0.1])
+    for q, b in zip(np.array(quaternions)[:, 0], body):
+        rotation = 50.0 * b[[5, 4, 3]]
+        np.testing.assert_allclose(rotate(q, r), r + np.cross(rotation, r), atol=2 * np.linalg.norm(rotation) ** 2)
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """v rotated by the unit quaternion q = (x, y, z, w)."""
+    u, w = q[:3], q[3]
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def test_eccentric_masses_at_their_angles(run):
+    parameters, samples, _, path = run
+    c = parameters.conveyor
+    frames = scene_frames(samples)
+    _, positions = temporal_rows(path, "/scene/trough/rotors/masses", "Points3D:positions")
+    radius = 3.0 * c.e
+    for k, drawn in zip(frames, positions):
+        phi1, phi2 = samples[k].phi
+        expected = [[c.zeta10 + radius * math.cos(phi1), c.xi10 + radius * math.sin(phi1), c.eta10],
+                    [-c.zeta10 + radius * math.cos(phi2), c.xi10 - radius * math.sin(phi2), c.eta10]]
+        np.testing.assert_allclose(drawn, expected, rtol=1e-6, atol=1e-6)
+
+
+def test_exciting_force_and_trail(run):
+    parameters, samples, _, path = run
+    c = parameters.conveyor
+    frames = scene_frames(samples)
+    _, vectors = temporal_rows(path, "/scene/trough/force", "Arrows3D:vectors")
+    phi = np.array([samples[k].phi for k in frames])
+    omega = np.array([samples[k].omega for k in frames])
+    np.testing.assert_allclose(np.array(vectors)[:, 0], 1e-4 * rl.exciting_force(phi, omega, c.m_w * c.e),
+                               rtol=1e-6, atol=1e-6)
+    _, strips = temporal_rows(path, "/scene/trail", "LineStrips3D:strips")
+    last = np.array(strips[-1][0])
+    p = np.array(POINT_P)
+    t_frame = samples[frames[-1]].t
+    in_trail = [s.point_position for s in samples if t_frame - 0.08 <= s.t <= t_frame]
+    np.testing.assert_allclose(last, p + 50.0 * (np.array(in_trail) - p), rtol=1e-6, atol=1e-6)
+
+
+def test_exciting_force_directions():
+    """alpha = pi: the forces add along y (conveying); alpha = 0: along x (NOTES.md)."""
+    phi1 = np.array([0.3, 1.2])
+    omega = np.full((2, 2), 150.0)
+    unbalance = 4.0 * 0.021
+    along_y = rl.exciting_force(np.column_stack([phi1, phi1 + math.pi]), omega, unbalance)
+    np.testing.assert_allclose(along_y[:, 0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(along_y[:, 1], 2 * unbalance * 150.0 ** 2 * np.sin(phi1))
+    along_x = rl.exciting_force(np.column_stack([phi1, phi1]), omega, unbalance)
+    np.testing.assert_allclose(along_x[:, 1], 0.0, atol=1e-9)
+    np.testing.assert_allclose(along_x[:, 0], 2 * unbalance * 150.0 ** 2 * np.cos(phi1))
+
+
+def test_blueprint_is_sent_with_the_recording(run):
+    _, _, _, path = run
+    reader = RrdReader(path)
+    (blueprint,) = reader.blueprints()
+    views = {}
+    for chunk in reader.stream(store=blueprint).to_chunks():
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:space_origin" in batch.schema.names:
+            origin = batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]
+            views[origin] = batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
+    assert views == {"scene": "3D", "events": "TextLog", **{p: "TimeSeries" for p in
+                                                            [*rl.SAMPLE_PLOTS, *rl.STATUS_PLOTS]}}
+
+
+@pytest.mark.parametrize("sink, parsed", [
+    ("off", ("off", None)), ("auto", ("auto", None)), ("spawn", ("spawn", None)),
+    ("connect", ("connect", rl.DEFAULT_CONNECT_URL)),
+    ("connect:rerun+http://10.0.0.2:9877/proxy", ("connect", "rerun+http://10.0.0.2:9877/proxy")),
+    ("save:/tmp/a.rrd", ("save", "/tmp/a.rrd")), ("serve", ("serve", None)), ("serve:9900", ("serve", "9900"))])
+def test_parse_sink(sink, parsed):
+    assert rl.parse_sink(sink) == parsed
+
+
+@pytest.mark.parametrize("sink", ["", "on", "save:", "save:run.csv", "serve:port", "spawn:now", None])
+def test_bad_sink_names_the_allowed_forms(sink):
+    with pytest.raises(ValueError, match="allowed off, auto, spawn"):
+        rl.parse_sink(sink)
+
+
+@pytest.fixture
+def parameters():
+    return load_preset("table1_5b_7c")
+
+
+def test_off_and_headless_auto_give_no_logger(parameters, monkeypatch, caplog):
+    assert rl.RerunLogger.open("off", parameters, POINT_P) is None
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert rl.RerunLogger.open("auto", parameters, POINT_P) is None
+    assert rl.RerunLogger.open("spawn", parameters, POINT_P) is None
+    assert "cannot spawn a viewer (no DISPLAY/WAYLAND_DISPLAY)" in caplog.text
+
+
+def test_missing_rerun_sdk_gives_no_logger(parameters, monkeypatch, caplog, tmp_path):
+    monkeypatch.setitem(sys.modules, "rerun", None)          # import rerun -> ImportError
+    assert rl.RerunLogger.open(f"save:{tmp_path / 'x.rrd'}", parameters, POINT_P) is None
+    assert "rerun-sdk is not installed" in caplog.text
+
+
+def test_save_into_a_missing_folder_gives_no_logger(parameters, tmp_path, caplog):
+    assert rl.RerunLogger.open(f"save:{tmp_path / 'no' / 'x.rrd'}", parameters, POINT_P) is None
+    assert "does not exist" in caplog.text
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_connect_without_a_viewer_returns_at_once(parameters, caplog):
+    """rerun's connect_grpc would wait 5 s for a missing viewer; the TCP probe answers first."""
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    start = time.monotonic()
+    assert rl.RerunLogger.open(f"connect:{url}", parameters, POINT_P) is None
+    assert time.monotonic() - start < 2.0
+    assert "no viewer listens" in caplog.text
+
+
+SILENT_VIEWER = """
+import socket, sys
+from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation
+from vibsync_ros.rerun_logger import RerunLogger
+server = socket.socket(); server.bind(("127.0.0.1", 0)); server.listen(4)
+simulation = ConveyorSimulation(load_preset("table1_5b_7c"))
+logger = RerunLogger.open(f"connect:rerun+http://127.0.0.1:{server.getsockname()[1]}/proxy",
+                          simulation.parameters, simulation.point_p)
+assert logger is not None
+for _ in range(300):
+    simulation.step(1)
+    logger.log(simulation.sample(), None)
+logger.close()
+print("closed", flush=True)
+"""
+
+
+def test_a_silent_viewer_does_not_hold_the_process(tmp_path):
+    """A peer that accepts TCP but never answers gRPC: without the bound, rerun's at-exit flush
+    waits for it without end; with it, close() returns and the process exits."""
+    result = subprocess.run([sys.executable, "-c", SILENT_VIEWER], cwd=REPO, capture_output=True, text=True,
+                            timeout=60, env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+    assert result.returncode == 0, result.stderr
+    assert "closed" in result.stdout
+
+
+def test_event_level_is_checked(run, tmp_path, parameters):
+    logger = rl.RerunLogger.open(f"save:{tmp_path / 'e.rrd'}", parameters, POINT_P)
+    with pytest.raises(ValueError, match="allowed debug, info, warn"):
+        logger.event("x", level="loud")
+    logger.close()
+    logger.close()                                            # idempotent
+    logger.event("after close is ignored")
+
+
+def test_scene_options_are_checked(parameters, tmp_path):
+    with pytest.raises(ValueError, match="displacement_scale = -1"):
+        rl.RerunLogger.open(f"save:{tmp_path / 'o.rrd'}", parameters, POINT_P, displacement_scale=-1)

@@ -1,0 +1,459 @@
+"""Live view of the running twin in Rerun (rerun-sdk 0.41): 3D scene, time series, event log.
+
+One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the global ``rr.log``);
+rerun is imported only inside ``RerunLogger.open``, so the package runs without rerun-sdk.
+
+Cost: ``log()`` only appends one row to Python buffers. Every ``batch_period`` of simulated
+time the rows go out with one ``send_columns`` call per entity; the 3D scene is decimated to
+``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py measures the cost).
+
+Sinks (``parse_sink``): ``off``, ``auto`` (spawn a viewer when a display and the ``rerun``
+executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PATH.rrd``,
+``serve`` / ``serve:PORT``. A viewer that is not there never blocks: ``connect`` probes the
+viewer's TCP port first (rerun's ``connect_grpc`` waits 5 s for a missing viewer), and
+``close()`` bounds the final flush.
+
+Frame (parameters.py, NOTES.md): x transverse, y along the trough, z up along the rotor axes;
+rotor 1 at (+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10); the eccentric masses at
+(e cos phi1, +e sin phi1) and (e cos phi2, -e sin phi2) about their axes.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import socket
+import sys
+import threading
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import urlparse
+
+import numpy as np
+
+from .model.parameters import Parameters
+from .model.simulation import wrap_angle
+
+LOG = logging.getLogger(__name__)
+
+APPLICATION_ID = "vibsync_ros"
+TIMELINE = "sim_time"
+DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
+SINK_FORMS = "off, auto, spawn, connect, connect:URL, save:PATH.rrd, serve, serve:PORT"
+CONNECT_PROBE_TIMEOUT = 0.25   # [s] TCP probe of a viewer before connect_grpc
+CLOSE_TIMEOUT = 1.0            # [s] bound on the final flush / disconnect of a gRPC sink
+
+# Time series: one entity per plot, one scalar per line: path -> [(legend label, RGB), ...].
+# Their order is the order of the values in the sample buffer (see _sample_row).
+SAMPLE_PLOTS = {
+    "plots/speed": [("ω1 [rad/s]", (31, 119, 180)), ("ω2 [rad/s]", (255, 127, 14)),
+                    ("setpoint ω_s [rad/s]", (120, 120, 120)), ("inverter output ω_s [rad/s]", (44, 160, 44))],
+    "plots/phase": [("α = φ2 − φ1 [rad]", (214, 39, 40)), ("δ = α − π [rad] (eq 4.3)", (148, 103, 189))],
+    "plots/displacement": [("x_C [m]", (31, 119, 180)), ("y_C [m]", (255, 127, 14))],
+    "plots/rotation": [("Ψ [rad]", (44, 160, 44))],
+    "plots/torque": [("M_el1 [N m]", (31, 119, 180)), ("M_el2 [N m]", (255, 127, 14)),
+                     ("ΔM_load [N m] (eq 4.5)", (214, 39, 40))],
+}
+STATUS_PLOTS = {
+    "plots/sync": [("M_sync,max [N m] (eq 4.3)", (31, 119, 180)), ("margin", (214, 39, 40))],
+}
+SCENE = "scene"
+TROUGH = "scene/trough"
+EVENTS = "events"
+LEVELS = {"debug": "DEBUG", "info": "INFO", "warn": "WARN", "warning": "WARN", "error": "ERROR"}
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """How the 3D scene is drawn and how often (all lengths in metres, times in simulated seconds)."""
+
+    displacement_scale: float = 50.0          # body motion (x_C.., Psi..) drawn this many times larger
+    trough_size: tuple = (0.5, 1.2, 0.16)     # drawn box: width x, length y, height z [m]
+    rotor_scale: float = 3.0                  # eccentric radius e drawn this many times larger
+    force_scale: float = 1e-4                 # arrow length per newton of exciting force [m/N]
+    scene_rate: float = 30.0                  # 3D frames per simulated second [Hz]
+    trail_duration: float = 0.08              # length of the trail of P (two periods at 25 Hz) [s]
+    batch_period: float = 0.25                # simulated time between send_columns batches [s]
+
+    def __post_init__(self):
+        for name in ("displacement_scale", "rotor_scale", "force_scale", "scene_rate",
+                     "trail_duration", "batch_period"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"rerun logger option {name} = {value!r}: expected a positive number")
+
+
+def parse_sink(sink: str) -> tuple[str, str | None]:
+    """(kind, argument) of a sink string, or ValueError listing the allowed forms."""
+    if not isinstance(sink, str):
+        raise ValueError(f"rerun sink {sink!r} is not a string: allowed {SINK_FORMS}")
+    kind, _, argument = sink.strip().partition(":")
+    kind = kind.lower()
+    if kind in ("off", "auto", "spawn") and not argument:
+        return kind, None
+    if kind == "connect":
+        return kind, argument or DEFAULT_CONNECT_URL
+    if kind == "save" and argument.endswith(".rrd") and len(argument) > 4:
+        return kind, argument
+    if kind == "serve" and (not argument or (argument.isdigit() and 0 < int(argument) < 65536)):
+        return kind, argument or None
+    raise ValueError(f"rerun sink {sink!r} is not valid: allowed {SINK_FORMS}")
+
+
+def viewer_executable() -> str | None:
+    """Path of the ``rerun`` viewer executable (PATH, then beside the Python interpreter)."""
+    found = shutil.which("rerun")
+    beside = Path(sys.executable).parent / "rerun"
+    return found or (str(beside) if beside.is_file() and os.access(beside, os.X_OK) else None)
+
+
+def has_display() -> bool:
+    """True where a viewer window can open (X11 or Wayland)."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def viewer_listening(url: str, timeout: float = CONNECT_PROBE_TIMEOUT) -> bool:
+    """True if something accepts TCP connections at the host and port of a rerun gRPC URL."""
+    parsed = urlparse(url.removeprefix("rerun+"))
+    try:
+        with socket.create_connection((parsed.hostname or "127.0.0.1", parsed.port or 9876), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+class RerunLogger:
+    """Buffers samples of the twin and sends them to one Rerun sink in columnar batches."""
+
+    def __init__(self, recording, rr, parameters: Parameters, point_p, options: SceneOptions,
+                 description: str, bounded_close: bool):
+        """Use ``RerunLogger.open``; this takes an already connected recording stream."""
+        self.recording, self._rr, self.options, self.description = recording, rr, options, description
+        self._bounded_close = bounded_close
+        self._geometry = _Geometry(parameters, point_p, options)
+        self._lock = threading.Lock()
+        self._samples: list[tuple] = []
+        self._status_rows: list[tuple] = []
+        self._scene_rows: list[tuple] = []
+        self._trail: deque = deque()   # (t, point P) of the last trail_duration
+        self._batch_start: float | None = None
+        self._next_scene_t = -math.inf
+        self._last_t = 0.0
+        self._last_state: str | None = None
+        self._last_slips: int | None = None
+        self._closed = False
+        self._log_static()
+
+    # --- construction ---------------------------------------------------------------------
+    @classmethod
+    def open(cls, sink: str, parameters: Parameters, point_p, **options) -> "RerunLogger | None":
+        """A logger on ``sink`` (see ``parse_sink``), or None (logged) when it is off or unavailable.
+
+        ``options`` are the fields of ``SceneOptions``. A malformed sink string raises ValueError.
+        """
+        kind, argument = parse_sink(sink)
+        scene_options = SceneOptions(**options)
+        if kind == "off":
+            return None
+        if kind == "auto" and not (has_display() and viewer_executable()):
+            LOG.info("rerun: no display or no 'rerun' viewer executable; live view off (rerun:=save:FILE.rrd records)")
+            return None
+        try:
+            import rerun as rr
+        except ImportError:
+            LOG.warning("rerun: rerun-sdk is not installed (pip install rerun-sdk); live view off")
+            return None
+        recording = rr.RecordingStream(APPLICATION_ID)
+        blueprint = build_blueprint(scene_options)
+        description = _attach_sink(rr, recording, "spawn" if kind == "auto" else kind, argument, blueprint)
+        if description is None:
+            return None
+        LOG.info("rerun: logging to %s", description)
+        return cls(recording, rr, parameters, point_p, scene_options, description,
+                   bounded_close=kind != "save")
+
+    # --- logging --------------------------------------------------------------------------
+    def log(self, sample, status=None) -> None:
+        """Buffer one model sample (simulation.Sample) and the estimator's status (or None)."""
+        with self._lock:
+            if self._closed:
+                return
+            t = float(sample.t)
+            self._last_t = t
+            self._samples.append(_sample_row(sample))
+            self._remember_point(t, sample.point_position)
+            if status is not None:
+                self._note_status(t, status)
+            if t >= self._next_scene_t:
+                self._scene_rows.append(self._geometry.scene_row(sample, self._trail))
+                self._next_scene_t = t + 1.0 / self.options.scene_rate
+            if self._batch_start is None:
+                self._batch_start = t
+            elif t - self._batch_start >= self.options.batch_period:
+                self._send_batch()
+
+    def event(self, text: str, level: str = "info") -> None:
+        """A line in the text log (state changes, losses of synchronism, rejected inputs)."""
+        rr_level = LEVELS.get(str(level).lower())
+        if rr_level is None:
+            raise ValueError(f"event level {level!r} is not valid: allowed {', '.join(LEVELS)}")
+        with self._lock:
+            if not self._closed:
+                self._send_event(self._last_t, str(text), rr_level)
+
+    def flush(self) -> None:
+        """Send what is buffered now (the next batch starts afresh)."""
+        with self._lock:
+            if not self._closed:
+                self._send_batch()
+
+    def close(self) -> None:
+        """Send the buffers and end the recording; bounded in time for a viewer that is gone."""
+        with self._lock:
+            if self._closed:
+                return
+            self._send_batch()
+            self._closed = True
+        if not self._bounded_close:
+            self.recording.flush()
+            self.recording.disconnect()
+            return
+        delivered = _bounded(lambda: self.recording.flush(timeout_sec=CLOSE_TIMEOUT), CLOSE_TIMEOUT + 0.5)
+        disconnected = _bounded(self.recording.disconnect, CLOSE_TIMEOUT)
+        if not (delivered and disconnected):
+            # rerun's at-exit flush would wait for the missing viewer without limit: skip it
+            # (this process's other recordings are flushed by their own close()).
+            LOG.warning("rerun: the viewer did not take the last data within %g s; dropped", CLOSE_TIMEOUT)
+            self._rr.unregister_shutdown()
+
+    # --- internals ------------------------------------------------------------------------
+    def _remember_point(self, t: float, position: np.ndarray) -> None:
+        trail = self._trail
+        trail.append((t, position))
+        while trail[0][0] < t - self.options.trail_duration:
+            trail.popleft()
+
+    def _note_status(self, t: float, status) -> None:
+        self._status_rows.append((t, _number(status.m_sync_max), _number(status.margin)))
+        state, slips = str(getattr(status.state, "value", status.state)), int(status.slip_count)
+        if state != self._last_state:
+            if self._last_state is not None:
+                self._send_event(t, f"state {self._last_state} -> {state}", "INFO")
+            self._last_state = state
+        if self._last_slips is not None and slips > self._last_slips:
+            self._send_event(t, f"loss of synchronism: slip {slips} (alpha = {status.alpha:+.3f} rad)", "WARN")
+        self._last_slips = slips
+
+    def _send_event(self, t: float, text: str, level: str) -> None:
+        rr = self._rr
+        self.recording.send_columns(EVENTS, indexes=[_time_column(rr, np.array([t]))],
+                                    columns=rr.TextLog.columns(text=[text], level=[level]))
+
+    def _send_batch(self) -> None:
+        rr, rec = self._rr, self.recording
+        if self._samples:
+            rows = np.asarray(self._samples)
+            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], SAMPLE_PLOTS)
+        if self._status_rows:
+            rows = np.asarray(self._status_rows)
+            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], STATUS_PLOTS)
+        if self._scene_rows:
+            self._geometry.send_scene(rr, rec, self._scene_rows)
+        self._samples, self._status_rows, self._scene_rows = [], [], []
+        self._batch_start = None
+
+    def _log_static(self) -> None:
+        rr, rec = self._rr, self.recording
+        for path, lines in {**SAMPLE_PLOTS, **STATUS_PLOTS}.items():
+            rec.log(path, rr.SeriesLines(names=[label for label, _ in lines], colors=[color for _, color in lines],
+                                         widths=[1.5] * len(lines)), static=True)
+        self._geometry.log_static(rr, rec)
+
+
+def _number(value) -> float:
+    """A status field as float; NaN where the estimator has no value yet (None)."""
+    return math.nan if value is None else float(value)
+
+
+def _sample_row(sample) -> tuple:
+    """(t, then the SAMPLE_PLOTS values in order) of one sample [SI units]."""
+    body = sample.body
+    return (sample.t, sample.omega[0], sample.omega[1], sample.setpoint, sample.omega_s,
+            sample.alpha, wrap_angle(sample.alpha - math.pi), body[0], body[1], body[3],
+            sample.m_el[0], sample.m_el[1], sample.delta_m_load)
+
+
+def _time_column(rr, times: np.ndarray):
+    """The sim_time index, rounded to whole nanoseconds (rerun truncates t * 1e9 itself)."""
+    nanoseconds = np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
+    return rr.TimeColumn(TIMELINE, duration=nanoseconds.astype("timedelta64[ns]"))
+
+
+def _send_plots(rr, recording, times: np.ndarray, values: np.ndarray, plots: dict) -> None:
+    """One send_columns per plot entity; ``values`` holds the plots' lines side by side."""
+    index = [_time_column(rr, times)]
+    first = 0
+    for path, lines in plots.items():
+        block = values[:, first:first + len(lines)]
+        first += len(lines)
+        recording.send_columns(path, indexes=index,
+                               columns=rr.Scalars.columns(scalars=block.ravel()).partition([len(lines)] * len(block)))
+
+
+class _Geometry:
+    """The drawn trough, rotors, exciting force and trail of P (eqs 2.1, 2.3)."""
+
+    def __init__(self, parameters: Parameters, point_p, options: SceneOptions):
+        c = parameters.conveyor
+        self.options = options
+        self.point_p = np.asarray(point_p, dtype=float).reshape(3)
+        self.axes = np.array([[c.zeta10, c.xi10, c.eta10], [-c.zeta10, c.xi10, c.eta10]])
+        self.unbalance = c.m_w * c.e        # [kg m] of one vibrator
+        self.drawn_radius = c.e * options.rotor_scale
+
+    def scene_row(self, sample, trail: deque) -> tuple:
+        """What one 3D frame needs: t, body coordinates, rotor angles and speeds, trail of P."""
+        trail_points = np.array([position for _, position in trail])
+        scale = self.options.displacement_scale
+        drawn_trail = self.point_p + scale * (trail_points - self.point_p)
+        return (sample.t, sample.body.copy(), sample.phi.copy(), sample.omega.copy(), drawn_trail)
+
+    def send_scene(self, rr, recording, rows: list) -> None:
+        times = np.array([row[0] for row in rows])
+        body = np.array([row[1] for row in rows])
+        phi = np.array([row[2] for row in rows])
+        omega = np.array([row[3] for row in rows])
+        index = [_time_column(rr, times)]
+        scale = self.options.displacement_scale
+        recording.send_columns(TROUGH, indexes=index, columns=rr.Transform3D.columns(
+            translation=scale * body[:, :3], quaternion=_quaternions(scale * body[:, [5, 4, 3]])))
+        recording.send_columns(f"{TROUGH}/rotors/masses", indexes=index, columns=rr.Points3D.columns(
+            positions=self.mass_positions(phi).reshape(-1, 3)).partition([2] * len(rows)))
+        origin = self.axes.mean(axis=0)
+        recording.send_columns(f"{TROUGH}/force", indexes=index, columns=rr.Arrows3D.columns(
+            vectors=self.options.force_scale * exciting_force(phi, omega, self.unbalance),
+            origins=np.tile(origin, (len(rows), 1))))
+        recording.send_columns(f"{SCENE}/trail", indexes=index, columns=rr.LineStrips3D.columns(
+            strips=[row[4] for row in rows]).partition([1] * len(rows)))
+
+    def mass_positions(self, phi: np.ndarray) -> np.ndarray:
+        """Drawn eccentric masses (frames x 2 x 3): (e cos phi1, +e sin phi1), (e cos phi2, -e sin phi2)."""
+        r = self.drawn_radius
+        offsets = np.stack([np.stack([r * np.cos(phi[:, 0]), r * np.sin(phi[:, 0])], axis=-1),
+                            np.stack([r * np.cos(phi[:, 1]), -r * np.sin(phi[:, 1])], axis=-1)], axis=1)
+        positions = np.broadcast_to(self.axes, (len(phi), 2, 3)).copy()
+        positions[:, :, :2] += offsets
+        return positions
+
+    def log_static(self, rr, recording) -> None:
+        recording.log(SCENE, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        half = 0.5 * np.asarray(self.options.trough_size, dtype=float)
+        recording.log(f"{TROUGH}/body", rr.Boxes3D(half_sizes=[half], colors=[(150, 150, 160)],
+                                                   labels=["trough"]), static=True)
+        angles = np.linspace(0.0, 2.0 * math.pi, 49)
+        circle = np.stack([self.drawn_radius * np.cos(angles), self.drawn_radius * np.sin(angles),
+                           np.zeros_like(angles)], axis=-1)
+        axis_segment = np.array([[0.0, 0.0, -0.06], [0.0, 0.0, 0.06]])
+        strips = [a + circle for a in self.axes] + [a + axis_segment for a in self.axes]
+        recording.log(f"{TROUGH}/rotors/axes", rr.LineStrips3D(strips, colors=[(90, 90, 90)], radii=[0.002]),
+                      static=True)
+        recording.log(f"{TROUGH}/rotors/masses", rr.Points3D.from_fields(
+            radii=[0.015], colors=[(31, 119, 180), (255, 127, 14)], labels=["vibrator 1", "vibrator 2"]),
+            static=True)
+        recording.log(f"{TROUGH}/force", rr.Arrows3D.from_fields(colors=[(214, 39, 40)], radii=[0.006],
+                                                                  labels=["exciting force"]), static=True)
+        recording.log(f"{SCENE}/trail", rr.LineStrips3D.from_fields(colors=[(44, 160, 44)], radii=[0.003]),
+                      static=True)
+
+
+def exciting_force(phi: np.ndarray, omega: np.ndarray, unbalance: float) -> np.ndarray:
+    """Resultant centrifugal force of both vibrators in body axes (frames x 3) [N].
+
+    F = m_w e [omega1^2 (cos phi1, sin phi1) + omega2^2 (cos phi2, -sin phi2)] (eq 2.1 positions);
+    alpha = pi gives a force along y only, alpha = 0 along x (NOTES.md).
+    """
+    w2 = omega ** 2
+    fx = unbalance * (w2[:, 0] * np.cos(phi[:, 0]) + w2[:, 1] * np.cos(phi[:, 1]))
+    fy = unbalance * (w2[:, 0] * np.sin(phi[:, 0]) - w2[:, 1] * np.sin(phi[:, 1]))
+    return np.stack([fx, fy, np.zeros_like(fx)], axis=-1)
+
+
+def _quaternions(rotation_vectors: np.ndarray) -> np.ndarray:
+    """Unit quaternions (x, y, z, w) of rotation vectors (frames x 3, about x, y, z) [rad]."""
+    angle = np.linalg.norm(rotation_vectors, axis=1)
+    # sin(a/2)/a -> 1/2 as a -> 0
+    factor = np.where(angle > 1e-12, np.sin(0.5 * angle) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+    return np.column_stack([rotation_vectors * factor[:, None], np.cos(0.5 * angle)])
+
+
+def build_blueprint(options: SceneOptions):
+    """The viewer layout: 3D scene and event log on the left, the time series on the right."""
+    import rerun.blueprint as rrb
+
+    recent = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-10.0),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
+    plots = [("plots/speed", "ω1, ω2, setpoint [rad/s]"), ("plots/phase", "α, δ [rad]"),
+             ("plots/displacement", "x_C, y_C [m]"), ("plots/rotation", "Ψ [rad]"),
+             ("plots/torque", "M_el1, M_el2, ΔM [N m]"), ("plots/sync", "M_sync,max, margin")]
+    scene = rrb.Spatial3DView(origin=SCENE, name=f"Trough (motion ×{options.displacement_scale:g})")
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(scene, rrb.TextLogView(origin=EVENTS, name="Events"), row_shares=[3, 1]),
+            rrb.Vertical(*[rrb.TimeSeriesView(origin=path, name=name, time_ranges=recent) for path, name in plots]),
+            column_shares=[1, 1]),
+        collapse_panels=True)
+
+
+def _attach_sink(rr, recording, kind: str, argument: str | None, blueprint) -> str | None:
+    """Connect ``recording`` to its sink; a description, or None (warned) if it is unavailable."""
+    if kind == "save":
+        folder = Path(argument).resolve().parent
+        if not folder.is_dir():
+            LOG.warning("rerun: cannot save to %s: folder %s does not exist; live view off", argument, folder)
+            return None
+        recording.save(argument, default_blueprint=blueprint)
+        return f"file {argument}"
+    if kind == "serve":
+        url = recording.serve_grpc(grpc_port=int(argument) if argument else None, default_blueprint=blueprint,
+                                   server_memory_limit="512MiB")
+        return f"gRPC server {url} (rerun --connect {url})"
+    if kind == "connect":
+        if not viewer_listening(argument):
+            LOG.warning("rerun: no viewer listens at %s; live view off (start `rerun` first)", argument)
+            return None
+        recording.connect_grpc(argument, default_blueprint=blueprint)
+        return f"viewer at {argument}"
+    return _spawn(rr, recording, blueprint)
+
+
+def _spawn(rr, recording, blueprint) -> str | None:
+    executable = viewer_executable()
+    if not has_display() or executable is None:
+        LOG.warning("rerun: cannot spawn a viewer (%s); live view off",
+                    "no DISPLAY/WAYLAND_DISPLAY" if executable else "no 'rerun' executable")
+        return None
+    try:
+        rr.spawn(executable_path=executable, recording=recording, default_blueprint=blueprint)
+    except Exception as error:  # rerun raises RuntimeError/OSError variants; the node must go on
+        LOG.warning("rerun: spawning the viewer failed (%s); live view off", error)
+        return None
+    return f"spawned viewer ({executable})"
+
+
+def _bounded(action, timeout: float) -> bool:
+    """Run ``action`` in a daemon thread; True if it returned without error within ``timeout`` [s]."""
+    outcome = []
+
+    def run():
+        try:
+            action()
+            outcome.append(True)
+        except RuntimeError as error:  # rerun's "Flush timed out": the viewer is gone
+            LOG.warning("rerun: %s", error)
+
+    worker = threading.Thread(target=run, daemon=True, name="rerun-close")
+    worker.start()
+    worker.join(timeout)
+    return bool(outcome)
