@@ -183,7 +183,7 @@ class Probe:
         return self.call(SetParameters, f"{node}/set_parameters", request).results
 
     def reset(self):
-        return self.call(Trigger, "/conveyor_twin/reset", Trigger.Request())
+        return self.call(Trigger, "reset", Trigger.Request())
 
     def close(self) -> None:
         self.executor.shutdown()

@@ -12,10 +12,12 @@ import pytest
 
 from ros_probe import Probe, RosProcess, double, unique_domain_id
 
-from vibsync_ros.model.parameters import DEFAULT_PRESET, load_preset
+from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.ros_interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
 
-PRESET = load_preset(DEFAULT_PRESET)
+CASE_A = "table1_7a_7e"
+"""Fig. 9 case A: soft suspension, desired at 157 rad/s, M_sync,max = 0.54 N m (NOTES.md)."""
+PRESET = load_preset(CASE_A)
 GRAVITY = 9.80665
 OK, WARN, ERROR = b"\x00", b"\x01", b"\x02"
 
@@ -61,8 +63,8 @@ def assert_all_finite(probe: Probe) -> None:
 
 @pytest.fixture(scope="module")
 def running_twin(tmp_path_factory):
-    """The default preset, free run: started once for the synchronization and input tests."""
-    twin = Twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0"])
+    """Case A, free run, started once for the synchronization and input tests."""
+    twin = Twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"])
     yield twin
     code, _ = twin.stop()
     assert code == 0
@@ -125,10 +127,14 @@ def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(tmp_path):
 def test_reaches_the_desired_state_and_the_diagnostic_says_ok(running_twin):
     status = running_twin.wait_for_state("desired")
     probe = running_twin.probe
-    ok = probe.spin_until(lambda: [s for s in probe.statuses(SYNC_STATUS_NAME)[-1:] if s["level"] == OK], 60.0,
-                          "level OK")[0]
-    assert ok["predicted_state"] == "desired"
-    assert float(ok["omega_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint, rel=0.01)
+    nominal = PRESET.inverter.omega_setpoint
+
+    def settled_ok():
+        last = probe.statuses(SYNC_STATUS_NAME)[-1]
+        return last["level"] == OK and abs(float(last["omega_rad_s"]) - nominal) < 0.01 * nominal and last
+
+    ok = probe.spin_until(settled_ok, 60.0, "level OK at the nominal speed")
+    assert ok["state"] == ok["predicted_state"] == "desired"
     assert float(ok["setpoint_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint)
     assert float(ok["margin_nm"]) > 0.0
     # alpha = pi: the desired, conveying state (NOTES.md); no load, so no phase lag.
@@ -167,10 +173,11 @@ def test_a_non_finite_setpoint_is_rejected_and_the_twin_carries_on(running_twin)
     for bad in (math.nan, math.inf, -5.0):
         probe.publish("speed_setpoint", bad)
     probe.publish("load_torques", [0.1, 0.2, 0.3])
-    probe.spin_until(lambda: probe.rosout_containing("load_torques"), 20.0, "the rejection of load_torques")
-    for text in ("speed_setpoint = nan rad/s", "speed_setpoint = inf rad/s", "speed_setpoint = -5.0 rad/s"):
-        rejected = probe.rosout_containing(text)
-        assert rejected and "allowed [0, 188.496] rad/s" in rejected[0]
+    texts = ("speed_setpoint = nan rad/s", "speed_setpoint = inf rad/s", "speed_setpoint = -5.0 rad/s",
+             "load_torques")
+    probe.spin_until(lambda: all(probe.rosout_containing(text) for text in texts), 20.0, "four rejections")
+    for text in texts[:3]:
+        assert "allowed [0, 188.496] rad/s" in probe.rosout_containing(text)[0]
     assert "expected 2" in probe.rosout_containing("load_torques")[0]
     count = len(probe.messages["rotor_states"])
     probe.spin_until(lambda: len(probe.messages["rotor_states"]) > count + 100, 30.0, "more rotor states")

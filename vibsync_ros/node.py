@@ -31,8 +31,9 @@ from .model.estimator import SynchronizationEstimator
 from .model.parameters import ParameterError
 from .model.simulation import ConveyorSimulation, InputError
 from .pacing import StepPacer
-from .ros_parameters import (MODEL_LOOKUP, apply_changes, declare_model_parameters, declare_settings,
-                             initial_parameters, rerun_sink)
+from .ros_parameters import (MODEL_LOOKUP, SETTINGS, apply_changes, check_settings, declare_model_parameters,
+                             declare_settings, initial_parameters, rerun_sink)
+from .scenario import InitialState
 
 PACED_TIMER_PERIOD = 0.005
 """Wall period of the stepping timer when paced [s]; steps follow measured time, not this period."""
@@ -48,6 +49,8 @@ class ConveyorTwin(Node):
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         dt = value("dt")
         self.sim = ConveyorSimulation(self.parameters, dt, value("point_p"))
+        self.initial_rotor_angles = tuple(value("initial_rotor_angles"))
+        self._reset_model()
         self.steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
         self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt)
         self.diagnostic_period = value("diagnostic_period")
@@ -123,22 +126,31 @@ class ConveyorTwin(Node):
             return
         self._command(self.sim.set_rotor_loads, *(float(v) for v in message.data))
 
+    def _reset_model(self) -> None:
+        """Rotors at rest at ``initial_rotor_angles``, body at equilibrium, inverter at 0 Hz (t = 0)."""
+        phi1, phi2 = self.initial_rotor_angles
+        InitialState(phi1=phi1, phi2=phi2).apply(self.sim)
+
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.sim.reset()
+        self._reset_model()
         self.estimator.reset()
         self.status, self.halted = None, ""
         response.success = True
-        response.message = "reset: rotors at rest, inverter at 0 Hz, setpoint and loads from the parameters"
+        response.message = (f"reset: rotors at rest at {self.initial_rotor_angles} rad, inverter at 0 Hz, "
+                            f"setpoint and loads from the parameters")
         self.get_logger().info(response.message)
         return response
 
     # --- parameters -------------------------------------------------------------------------
     def _check_parameters(self, changes) -> SetParametersResult:
         try:
+            for change in changes:
+                if change.name == "initial_rotor_angles":
+                    check_settings({**self._settings(), change.name: change.value})
             if any(change.name in MODEL_LOOKUP for change in changes):
                 apply_changes(self.parameters, changes)
         except ParameterError as error:
-            self.get_logger().warning(f"rejected parameter change: {error}")
+            self.get_logger().warning(f"rejected {error}")
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
@@ -154,11 +166,15 @@ class ConveyorTwin(Node):
                 self.sim.set_loads(loads.delta_m_load, loads.m_load_common)
             if "inverter.omega_setpoint" in names:
                 self.sim.set_speed_setpoint(self.parameters.inverter.omega_setpoint)
+        self.initial_rotor_angles = tuple(names.get("initial_rotor_angles", self.initial_rotor_angles))
         self.margin_warn = names.get("margin_warn", self.margin_warn)
         self.transition_warn_distance = names.get("transition_warn_distance", self.transition_warn_distance)
         if "real_time_factor" in names:
             self.pacer.set_real_time_factor(names["real_time_factor"])
             self._start_timer()
+
+    def _settings(self) -> dict:
+        return {setting.name: self.get_parameter(setting.name).value for setting in SETTINGS}
 
     # --- stepping and outputs -------------------------------------------------------------------
     def _tick(self) -> None:

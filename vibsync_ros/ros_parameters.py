@@ -76,6 +76,9 @@ SETTINGS: tuple[Setting, ...] = (
             0.01, 10000.0),
     Setting("diagnostic_period", 1.0, "period of /diagnostics in simulated time [s] (also sent on a state change)",
             0.01, 3600.0),
+    Setting("initial_rotor_angles", [0.0, math.pi],
+            "rotor angles (phi1, phi2) [rad] at start and after reset, rotors at rest; the default alpha = pi "
+            "(desired) does not excite the x resonance on the way up", runtime=True),
     Setting("point_p", [0.0, 0.0, 0.0], "point P of the virtual IMU relative to C, body axes (x, y, z) [m]"),
     Setting("gravity", [0.0, 0.0, -9.80665], "gravity in the world frame for the IMU's specific force [m/s^2]"),
     Setting("margin_warn", 0.1, "WARN when the synchronization margin M_sync,max - |dM| falls below this [N m]",
@@ -104,7 +107,7 @@ def declare_settings(node: Node) -> None:
     """Declare the twin's own parameters (before the model ones: ``preset`` picks their defaults)."""
     for setting in SETTINGS:
         node.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
-    check_settings({s.name: node.get_parameter(s.name).value for s in SETTINGS})
+    check_settings({setting.name: node.get_parameter(setting.name).value for setting in SETTINGS})
 
 
 def check_settings(values: dict) -> None:
@@ -113,6 +116,9 @@ def check_settings(values: dict) -> None:
         vector = values[name]
         if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
             raise ParameterError(f"{name} = {list(vector)!r}: expected 3 finite numbers")
+    angles = values["initial_rotor_angles"]
+    if len(angles) != 2 or not all(math.isfinite(a) and abs(a) <= 1e6 for a in angles):
+        raise ParameterError(f"initial_rotor_angles = {list(angles)!r}: expected 2 numbers in [-1e+06, 1e+06] rad")
     dt = values["dt"]
     if dt * values["publish_rate"] > 1.0 + 1e-9:
         raise ParameterError(f"publish_rate = {values['publish_rate']:g} Hz is out of range: "
