@@ -1,0 +1,289 @@
+"""The paper's analysis (eqs 2.15, 3.3, 4.2-4.4) against independent derivations and the full model."""
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from vibsync_ros.model import analysis as an
+from vibsync_ros.model import equations as eq
+from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation
+
+ROWS = ("table1_4", "table1_5a_7b_7d", "table1_5b_7c", "table1_7a_7e")
+NOMINAL = 157.08  # [rad/s] 50 Hz, p = 2
+
+
+def _soft(parameters, factor=1e-8):
+    """The same conveyor on a suspension ``factor`` times as stiff."""
+    c = parameters.conveyor
+    return parameters.replace("conveyor", k_x=c.k_x * factor, k_y=c.k_y * factor, k_psi=c.k_psi * factor)
+
+
+def _scaled(parameters, mass=1.0, length=1.0, time=1.0):
+    """The conveyor in other units (kg -> mass, m -> length, s -> time); speeds are divided by ``time``."""
+    c = parameters.conveyor
+    force = mass * length / time ** 2
+    return parameters.replace("conveyor", m_k=c.m_k * mass, m_w=c.m_w * mass, J_eta=c.J_eta * mass * length ** 2,
+                              e=c.e * length, L=c.L * length, k_x=c.k_x * force / length,
+                              k_y=c.k_y * force / length, k_psi=c.k_psi * force * length)
+
+
+# --- eq 2.15 -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("preset", ROWS)
+def test_printed_2_15_equals_the_solve_of_2_14(preset):
+    parameters = load_preset(preset)
+    omega = np.array([[5.0], [40.0], [99.0], [157.08], [180.0]])
+    alpha = np.array([0.0, 0.7, math.pi, -2.44])
+    solved = an.steady_state_amplitudes(parameters, omega, alpha)
+    printed = an.printed_amplitudes(parameters, omega, alpha)
+    assert solved.shape == (5, 4, 3)
+    np.testing.assert_allclose(printed, 1j * solved, rtol=1e-12, atol=1e-12 * np.abs(solved).max())
+
+
+def test_2_15_modes_of_the_two_states():
+    """alpha = pi: straight motion along y in antiphase to the force; alpha = 0: x and Psi only (text after 2.16)."""
+    parameters = load_preset("table1_7a_7e")
+    c = parameters.conveyor
+    desired = an.steady_state_amplitudes(parameters, NOMINAL, math.pi)
+    undesired = an.steady_state_amplitudes(parameters, NOMINAL, 0.0)
+    assert abs(desired[an.X_C]) < 1e-15 and abs(desired[an.PSI]) < 1e-15 and abs(undesired[an.Y_C]) < 1e-15
+    # y(t) = Re[A e^{i phi1}] against the force m_w e w^2 (sin phi1 - sin phi2) = 2 m_w e w^2 sin(phi1): 1.99 mm
+    expected = 2 * c.m_w * c.e * NOMINAL ** 2 / (c.m_k_star * NOMINAL ** 2 - c.k_y)
+    assert desired[an.Y_C] == pytest.approx(-2j * c.m_w * c.e * NOMINAL ** 2 / (c.k_y - c.m_k_star * NOMINAL ** 2))
+    assert abs(desired[an.Y_C]) == pytest.approx(expected) and expected == pytest.approx(1.986e-3, rel=1e-3)
+
+
+def test_damped_amplitude_at_the_y_resonance_is_force_over_damper():
+    parameters = load_preset("table1_5b_7c")
+    c = parameters.conveyor
+    omega = math.sqrt(c.k_y / c.m_k_star)
+    b_y = c.damping()[1]
+    amplitude = an.steady_state_amplitudes(parameters, omega, math.pi, damping=True)[an.Y_C]
+    assert amplitude == pytest.approx(-2j * c.m_w * c.e * omega ** 2 / (1j * omega * b_y), rel=1e-9)
+    assert abs(amplitude) == pytest.approx(c.m_w * c.e / (c.m_k_star * c.damping_ratio_y), rel=1e-9)  # 49 mm
+
+
+def test_2_15_against_the_full_model_at_fig4():
+    """Quick check: the full model settled at Fig. 4 (dM = 0.5 N m) moves y_C with the damped eq 2.15 amplitude."""
+    parameters = load_preset("table1_4").replace("loads", delta_m_load=0.5)
+    sim = _settled_simulation(parameters, NOMINAL, -2.44, seconds=3.0)
+    samples = []
+    for _ in range(200):  # 0.2 s, ~5 revolutions
+        sim.step(1)
+        samples.append(sim.sample())
+    omega = np.mean([s.omega.mean() for s in samples])
+    alpha = math.atan2(np.mean([math.sin(s.alpha) for s in samples]), np.mean([math.cos(s.alpha) for s in samples]))
+    y = np.array([s.body[1] for s in samples])
+    predicted = abs(an.steady_state_amplitudes(parameters, omega, alpha, damping=True)[an.Y_C])
+    assert 0.5 * (y.max() - y.min()) == pytest.approx(predicted, rel=0.03)
+
+
+# --- eq 3.3 ------------------------------------------------------------------------------------
+
+def _time_averaged_lagrangian(parameters, omega, alpha, points=720):
+    """<T - V> of the plane model on its steady solution, sampled over one period (eqs 2.4, 2.5)."""
+    c = parameters.conveyor
+    phase = np.linspace(0.0, 2 * math.pi, points, endpoint=False)
+    a = an.steady_state_amplitudes(parameters, omega, alpha)
+    rotate = np.exp(1j * phase)[:, None]
+    q, v = np.real(a * rotate), np.real(1j * omega * a * rotate)
+    x_dot, y_dot, psi_dot = v.T
+    kinetic = 0.5 * c.m_k * (x_dot ** 2 + y_dot ** 2) + 0.5 * c.J_eta * psi_dot ** 2
+    for phi, sign in ((phase, 1.0), (phase + alpha, -1.0)):
+        rx, ry = sign * c.zeta10 + c.e * np.cos(phi), c.xi10 + sign * c.e * np.sin(phi)
+        drx, dry = -c.e * omega * np.sin(phi), sign * c.e * omega * np.cos(phi)
+        kinetic += 0.5 * c.m_w * ((x_dot - psi_dot * ry + drx) ** 2 + (y_dot + psi_dot * rx + dry) ** 2)
+    potential = 0.5 * (c.k_x * q[:, 0] ** 2 + c.k_y * q[:, 1] ** 2 + c.k_psi * q[:, 2] ** 2)
+    return np.mean(kinetic - potential)
+
+
+@pytest.mark.parametrize("preset", ROWS)
+def test_corrected_G_is_the_time_averaged_lagrangian(preset):
+    """D = <T - V> = const - (G/2) cos(alpha): G is rebuilt from a direct average over one period."""
+    parameters = load_preset(preset)
+    for omega in (10.0, 50.0, 100.0, 131.0, 157.08):
+        from_average = (_time_averaged_lagrangian(parameters, omega, math.pi)
+                        - _time_averaged_lagrangian(parameters, omega, 0.0))
+        assert float(an.synchronization_function(parameters, omega)) == pytest.approx(from_average, rel=1e-9)
+        assert an.mean_lagrangian(parameters, omega, math.pi) - an.mean_lagrangian(parameters, omega, 0.0) \
+            == pytest.approx(from_average, rel=1e-9)
+
+
+def test_corrected_G_is_an_energy_and_the_printed_is_not():
+    """Dimension check: in units kg*2, m*3, s*5 an energy scales by 2*9/25; the printed eq 3.3 does not."""
+    parameters = load_preset("table1_5b_7c")
+    scaled = _scaled(parameters, mass=2.0, length=3.0, time=5.0)
+    omega = np.array([60.0, 120.0, 157.08])
+    energy_unit = 2.0 * 9.0 / 25.0
+    np.testing.assert_allclose(an.synchronization_function(scaled, omega / 5.0),
+                               energy_unit * an.synchronization_function(parameters, omega), rtol=1e-10)
+    ratio = an.printed_synchronization_function(scaled, omega / 5.0) / an.printed_synchronization_function(
+        parameters, omega)
+    assert np.all(np.abs(ratio / energy_unit - 1.0) > 0.05)
+
+
+# Transition speeds [rad/s]: the plane model's resonances (sqrt(k_y/m_k*) and the two x-Psi modes)
+# and the zero of G between the x-Psi modes.
+TRANSITIONS = {"table1_5b_7c": (26.954, 99.126, 128.102, 137.709),
+               "table1_5a_7b_7d": (26.954, 44.335, 58.066, 63.678)}
+
+
+@pytest.mark.parametrize("preset", sorted(TRANSITIONS))
+def test_transition_speeds(preset):
+    parameters = load_preset(preset)
+    speeds = an.transition_speeds(parameters)
+    np.testing.assert_allclose(speeds, TRANSITIONS[preset], atol=1e-3)
+    resonances = an.natural_frequencies(parameters)
+    np.testing.assert_allclose(np.delete(speeds, 2), resonances, rtol=1e-9)
+    # the brief's method: sign changes of G on a grid, refined with brentq
+    grid = np.linspace(1.0, parameters.omega_max, 100_001)
+    sign = np.sign(an.synchronization_function(parameters, grid))
+    brackets = np.nonzero(sign[1:] != sign[:-1])[0]
+    g = lambda w: float(an.synchronization_function(parameters, w))
+    np.testing.assert_allclose([brentq(g, grid[i], grid[i + 1], xtol=1e-10) for i in brackets], speeds, atol=1e-6)
+
+
+def test_sign_map_over_a_million_speeds_equals_sign_of_G():
+    parameters = load_preset("table1_5b_7c")
+    omega = np.linspace(0.01, 188.5, 1_000_000)
+    assert np.array_equal(an.desired_is_stable(parameters, omega), an.synchronization_function(parameters, omega) > 0)
+
+
+def test_predicted_states_of_fig7():
+    """5b row: desired at 50 Hz, undesired 128.1-137.7, desired 99.1-128.1, undesired below (Fig. 7 text)."""
+    parameters = load_preset("table1_5b_7c")
+    omega = np.array([157.08, 135.0, 120.0, 90.0, 20.0])
+    assert list(an.predicted_state(parameters, omega)) == ["desired", "undesired", "desired", "undesired", "desired"]
+    assert an.predicted_state(parameters, 157.08) == "desired"
+    for preset in ROWS:
+        assert an.predicted_state(load_preset(preset), NOMINAL) == "desired"
+
+
+def test_printed_G_with_the_fig5_legend_disagrees_with_the_full_model_speeds():
+    """Printed eq 3.3 read with the Fig. 5 legend (-1 desirable) calls 135 rad/s desired and 120 undesired;
+    the full model (test below) settles the other way round, as the corrected G says."""
+    parameters = load_preset("table1_5b_7c")
+    assert np.array_equal(np.sign(an.printed_synchronization_function(parameters, np.array([135.0, 120.0]))),
+                          [-1.0, 1.0])
+    assert np.array_equal(np.sign(an.synchronization_function(parameters, np.array([135.0, 120.0]))), [-1.0, 1.0])
+
+
+def _settled_simulation(parameters, omega, alpha0, seconds):
+    """Full model started on the damped plane steady state of (omega, alpha0), inverter held at omega."""
+    sim = ConveyorSimulation(parameters)
+    sim.set_speed_setpoint(omega)
+    a = an.steady_state_amplitudes(parameters, omega, alpha0, damping=True)
+    sim.y[eq.PHI2] = alpha0
+    sim.y[8 + eq.PHI1] = sim.y[8 + eq.PHI2] = omega
+    sim.y[[eq.X, eq.Y, eq.PSI]] = a.real
+    sim.y[[8 + eq.X, 8 + eq.Y, 8 + eq.PSI]] = (1j * omega * a).real
+    sim.omega_s = omega
+    sim.step(round(seconds / sim.dt))
+    return sim
+
+
+@pytest.mark.parametrize("omega, alpha0, state", [(120.0, 0.5, "desired"), (120.0, -1.6, "desired"),
+                                                  (135.0, 2.6, "undesired"), (135.0, -1.6, "undesired")])
+def test_sign_convention_from_the_full_model(omega, alpha0, state):
+    """Where the corrected G and the printed one disagree (5b row), the full model settles as G > 0 <=> desired.
+
+    The drive is made stiff (M_n = 20 N m, M_k = 200 N m, s_n = 0.05) so that the rotors keep the
+    speed and only the phase is free: a 2.5 N m drive is pulled down into the 99 rad/s resonance.
+    """
+    parameters = load_preset("table1_5b_7c").replace("motor", rated_torque=20.0, breakdown_torque_ratio=10.0,
+                                                       rated_slip=0.05)
+    sim = _settled_simulation(parameters, omega, alpha0, seconds=6.0)
+    sample = sim.sample()
+    assert abs(sample.omega.mean() - omega) < 3.0
+    settled = "desired" if abs(sample.alpha) > 2.5 else "undesired" if abs(sample.alpha) < 0.6 else "neither"
+    assert settled == state == an.predicted_state(parameters, omega)
+
+
+# --- eqs 4.2-4.4 -------------------------------------------------------------------------------
+
+def test_eq_4_3_case_a_number():
+    """Fig. 9 case A at 50 Hz: corrected 4.3 gives 0.550 N m (paper: 0.54), the printed one 0.606 N m."""
+    parameters = load_preset("fig9_a")
+    assert float(an.sync_moment_max_simplified(parameters, NOMINAL)) == pytest.approx(0.5496, abs=5e-4)
+    assert float(an.printed_sync_moment_max_simplified(parameters, NOMINAL)) == pytest.approx(0.6064, abs=5e-4)
+    # the paper's 0.54 N m is the corrected value at a rotor speed 1 % under synchronous
+    assert float(an.sync_moment_max_simplified(parameters, 155.7)) == pytest.approx(0.54, abs=1e-3)
+
+
+def test_eq_4_3_is_a_moment():
+    parameters = load_preset("fig9_a")
+    scaled = _scaled(parameters, mass=2.0, length=3.0, time=5.0)
+    assert float(an.sync_moment_max_simplified(scaled, NOMINAL / 5.0)) == pytest.approx(
+        2.0 * 9.0 / 25.0 * float(an.sync_moment_max_simplified(parameters, NOMINAL)), rel=1e-12)
+    assert float(an.sync_moment_max(scaled, NOMINAL / 5.0)) == pytest.approx(
+        2.0 * 9.0 / 25.0 * float(an.sync_moment_max(parameters, NOMINAL)), rel=1e-10)
+
+
+@pytest.mark.parametrize("preset", ROWS)
+def test_full_form_tends_to_eq_4_3_on_a_soft_suspension(preset):
+    soft = _soft(load_preset(preset))
+    omega = np.array([50.0, 157.08])
+    np.testing.assert_allclose(an.sync_moment_max(soft, omega), an.sync_moment_max_simplified(soft, omega), rtol=1e-5)
+    np.testing.assert_allclose(an.sync_moment_max(soft, omega, damping=True),
+                               an.sync_moment_max_simplified(soft, omega), rtol=1e-3)
+
+
+def test_full_form_is_a_sine_of_the_phase_lag():
+    parameters = load_preset("table1_5a_7b_7d")
+    delta = np.linspace(-math.pi, math.pi, 13)
+    for damping in (False, True):
+        m = an.sync_moment(parameters, NOMINAL, math.pi + delta, damping)
+        amplitude = float(an.sync_moment_amplitude(parameters, NOMINAL, damping))
+        np.testing.assert_allclose(m, amplitude * np.sin(delta), atol=1e-12)
+
+
+@pytest.mark.parametrize("preset, expected", [("table1_4", 0.7831), ("table1_5a_7b_7d", 0.7660),
+                                              ("table1_5b_7c", 3.4895), ("table1_7a_7e", 0.5952)])
+def test_full_form_at_50_hz(preset, expected):
+    assert float(an.sync_moment_max(load_preset(preset), NOMINAL)) == pytest.approx(expected, abs=5e-4)
+
+
+def test_full_form_sign_is_the_stability_of_the_desired_state():
+    """sgn M_s = sgn G (Blekhman: the vibration moment is the phase derivative of <L>)."""
+    parameters = load_preset("table1_5b_7c")
+    omega = np.linspace(1.0, 188.0, 3001)
+    g = an.synchronization_function(parameters, omega)
+    keep = np.abs(g) > 1e-9 * np.abs(g).max()
+    assert np.array_equal(np.sign(an.sync_moment_amplitude(parameters, omega))[keep], np.sign(g)[keep])
+
+
+def test_fig4_phase_difference():
+    """Fig. 4 (Table 1 row 4, dM = 0.5 N m): the paper's full model settles at alpha = -2.44 rad."""
+    parameters = load_preset("table1_4")
+    assert an.settled_alpha(parameters, NOMINAL, 0.5, damping=True) == pytest.approx(-2.44, abs=0.015)
+    m = float(an.sync_moment_max(parameters, NOMINAL))
+    assert an.phase_lag(m, 0.5) == pytest.approx(math.asin(0.5 / 0.7831), abs=1e-3)   # 0.693 rad
+    assert an.phase_lag(m, -0.5) == pytest.approx(-math.asin(0.5 / 0.7831), abs=1e-3)
+    assert math.isnan(an.phase_lag(m, 0.8)) and math.isnan(an.phase_lag(0.0, 0.1))
+    # the simplified 4.3 would give alpha = -2.00 rad: the suspension matters at Fig. 4
+    assert math.pi + an.phase_lag(float(an.sync_moment_max_simplified(parameters, NOMINAL)), 0.5) - 2 * math.pi \
+        == pytest.approx(-2.00, abs=0.01)
+
+
+def test_undesired_branch_lag():
+    """In the undesired state the load moves alpha away from 0 with the same sign (5b row, 135 rad/s)."""
+    parameters = load_preset("table1_5b_7c")
+    m = float(an.sync_moment_amplitude(parameters, 135.0))
+    assert m < 0
+    assert an.settled_alpha(parameters, 135.0, 0.5) == pytest.approx(math.asin(0.5 / -m), rel=1e-12)
+
+
+@pytest.mark.parametrize("c, classes, best", [(0.4, (), "none"), (0.5, ("conveyor",), "conveyor"),
+                                              (1.2, ("conveyor", "feeder"), "feeder"),
+                                              (1.6, ("conveyor", "feeder", "sifter"), "sifter")])
+def test_table2_classes(c, classes, best):
+    assert an.satisfied_classes(c) == classes
+    assert an.machine_class(c) == best
+
+
+def test_c_factor_of_case_a():
+    parameters = load_preset("fig9_a")
+    c = float(an.c_factor(an.sync_moment_max(parameters, NOMINAL), parameters.motor.rated_torque))
+    assert c == pytest.approx(0.595, abs=1e-3) and an.machine_class(c) == "conveyor"
