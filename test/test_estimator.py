@@ -1,0 +1,195 @@
+"""SynchronizationEstimator on synthetic sample sequences and on the full model."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from vibsync_ros.model import analysis as an
+from vibsync_ros.model import estimator as est
+from vibsync_ros.model.estimator import STATES, SynchronizationEstimator, SyncStatus
+from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation, Sample
+
+DT = 1e-3
+NOMINAL = 157.08
+
+
+def _sample(t, phi1, phi2, omega1, omega2, delta_m=0.0):
+    zeros = np.zeros(6)
+    return Sample(t=t, phi=np.array([phi1, phi2]), omega=np.array([omega1, omega2]), m_el=np.zeros(2),
+                  rotor_loads=np.array([0.5 * delta_m, -0.5 * delta_m]), alpha=math.remainder(phi2 - phi1, 2 * math.pi),
+                  omega_s=NOMINAL, setpoint=NOMINAL, body=zeros, body_velocity=zeros, body_acceleration=zeros,
+                  point_position=np.zeros(3), point_velocity=np.zeros(3), point_acceleration=np.zeros(3))
+
+
+def _run(estimator, duration, alpha_of_t, omega_of_t=lambda t: NOMINAL, dt=DT, noise=0.0, delta_m=0.0, seed=1):
+    """Feed samples of rotors at omega(t) with phase difference alpha(t) (+ noise); statuses returned."""
+    rng = np.random.default_rng(seed)
+    statuses, phi1 = [], 0.0
+    for k in range(round(duration / dt) + 1):
+        t = k * dt
+        omega = omega_of_t(t)
+        phi1 += omega * dt
+        # within-revolution ripple at 2 omega, as in the full model, plus white noise
+        ripple = 0.01 * math.sin(2 * phi1)
+        alpha = alpha_of_t(t) + ripple + noise * rng.standard_normal()
+        w1 = omega + 2.0 * math.cos(2 * phi1) + 20 * noise * rng.standard_normal()
+        statuses.append(estimator.update(_sample(t, phi1, phi1 + alpha, w1, omega - 2.0 * math.cos(2 * phi1),
+                                                 delta_m)))
+    return statuses
+
+
+@pytest.fixture
+def case_a():
+    return load_preset("fig9_a")
+
+
+def test_interface(case_a):
+    assert STATES == ("starting", "desired", "undesired", "unsynchronized")
+    names = [f.name for f in dataclasses.fields(SyncStatus)]
+    assert names == ["t", "state", "alpha", "alpha_rate", "phase_lag", "slip_count", "omega", "delta_m_load",
+                     "m_sync_max", "margin", "c_factor", "machine_class", "predicted_state", "nearest_transition"]
+    with pytest.raises(ValueError, match="dt"):
+        SynchronizationEstimator(case_a, 0.0)
+
+
+def test_constant_alpha_near_pi_is_desired(case_a):
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 3.0, lambda t: math.pi - 0.3, noise=0.05, delta_m=0.3)
+    assert statuses[0].state == "starting"
+    late = statuses[1000:]
+    assert all(s.state == "desired" for s in late)
+    last = late[-1]
+    assert last.slip_count == 0 and abs(last.alpha_rate) < 0.05
+    assert np.mean([s.phase_lag for s in late]) == pytest.approx(-0.3, abs=0.005)
+    assert last.omega == pytest.approx(NOMINAL, abs=0.2)
+    m = float(an.sync_moment_max(case_a, last.omega, damping=True))
+    assert last.m_sync_max == pytest.approx(m, rel=1e-4) and m == pytest.approx(0.595, abs=1e-3)
+    assert last.margin == pytest.approx(m - 0.3, rel=1e-4)
+    assert last.c_factor == pytest.approx(m / 1.0, rel=1e-4) and last.machine_class == "conveyor"
+    assert last.predicted_state == "desired"
+    assert last.nearest_transition == pytest.approx(31.872, abs=1e-3)   # highest sign change of case A
+
+
+def test_constant_alpha_near_zero_is_undesired(case_a):
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 3.0, lambda t: 0.2, noise=0.05)
+    assert all(s.state == "undesired" for s in statuses[1000:])
+    assert np.mean([s.phase_lag for s in statuses[1000:]]) == pytest.approx(0.2 - math.pi, abs=0.005)
+
+
+def test_linearly_growing_alpha_slips(case_a):
+    """alpha grows by pi rad/s: unsynchronized, one slip per 2 s after the start-up (~0.5 s) is over."""
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 9.5, lambda t: math.pi * t, noise=0.02)
+    assert all(s.state == "unsynchronized" for s in statuses[2000:])
+    assert statuses[-1].slip_count == 4                       # 4.5 turns after ~0.5 s
+    assert statuses[-1].alpha_rate == pytest.approx(math.pi, rel=0.02)
+    counts = [s.slip_count for s in statuses]
+    assert all(b - a in (0, 1) for a, b in zip(counts, counts[1:]))
+
+
+def test_negative_slips_count_too(case_a):
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 9.5, lambda t: -math.pi * t)
+    assert statuses[-1].slip_count == 4 and statuses[-1].state == "unsynchronized"
+
+
+def test_slip_from_a_locked_state_and_relock(case_a):
+    """Locked at pi, one slow 2 pi slip in 2 s, locked again: one slip, back to desired."""
+    def alpha(t):
+        return math.pi + (0.0 if t < 2.0 else 2 * math.pi * min(1.0, (t - 2.0) / 2.0))
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 8.0, alpha)
+    by_time = {round(s.t, 3): s for s in statuses}
+    assert by_time[1.9].state == "desired"
+    assert by_time[3.0].state == "unsynchronized"
+    assert statuses[-1].state == "desired" and statuses[-1].slip_count == 1
+
+
+def test_hysteresis_around_the_band_edge(case_a):
+    """Locked desired, then alpha wanders +-0.15 rad around |alpha - pi| = pi/2: it stays desired;
+    moved clearly past the edge it becomes undesired."""
+    edge = 0.5 * math.pi
+
+    def alpha(t):  # moves at <= 0.6 rad/s, below RATE_ENTER
+        if t < 4.0:
+            return edge + max(0.8 * (1.5 - t) / 1.5, 0.0) + 0.15 * math.sin(3 * max(t - 1.5, 0.0))
+        return edge - 0.6 * min(1.0, t - 4.0)
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 6.0, alpha, noise=0.03)
+    assert all(s.state == "desired" for s in statuses[1000:4400])
+    assert all(s.state == "undesired" for s in statuses[5200:])
+
+
+def test_starting_while_accelerating(case_a):
+    estimator = SynchronizationEstimator(case_a, DT)
+    ramp = lambda t: min(NOMINAL, 10.0 + 31.4 * t)
+    statuses = _run(estimator, 6.5, lambda t: math.pi, omega_of_t=ramp)
+    by_time = {round(s.t, 3): s for s in statuses}
+    assert all(by_time[round(t, 3)].state == "starting" for t in np.arange(0.0, 4.7, 0.1))
+    assert by_time[6.5].state == "desired"
+
+
+def test_standstill_is_starting(case_a):
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 2.0, lambda t: math.pi, omega_of_t=lambda t: 0.0)
+    assert statuses[-1].state == "starting" and statuses[-1].slip_count == 0
+
+
+def test_bad_samples_are_ignored(case_a):
+    estimator = SynchronizationEstimator(case_a, DT)
+    first = estimator.update(_sample(math.nan, 0.0, math.pi, NOMINAL, NOMINAL))
+    assert first.state == "starting" and math.isnan(first.alpha) and estimator.rejected_samples == 1
+    statuses = _run(estimator, 1.5, lambda t: math.pi)
+    good = statuses[-1]
+    for bad in (_sample(1.6, math.nan, 0.0, NOMINAL, NOMINAL), _sample(1.6, 0.0, 3.0, math.inf, NOMINAL),
+                _sample(1.6, 0.0, 3.0, NOMINAL, NOMINAL, delta_m=math.nan), object()):
+        assert estimator.update(bad) is good
+    assert estimator.rejected_samples == 5
+
+
+def test_time_going_back_restarts(case_a):
+    estimator = SynchronizationEstimator(case_a, DT)
+    _run(estimator, 9.5, lambda t: math.pi * t)
+    assert estimator.update(_sample(0.0, 0.0, math.pi, NOMINAL, NOMINAL)).state == "starting"
+    statuses = _run(estimator, 2.0, lambda t: math.pi)
+    assert statuses[-1].slip_count == 0 and statuses[-1].state == "desired"
+
+
+def test_reset_and_set_parameters():
+    parameters = load_preset("table1_5b_7c")
+    estimator = SynchronizationEstimator(parameters, DT)
+    status = _run(estimator, 2.0, lambda t: 0.1, omega_of_t=lambda t: 131.0)[-1]
+    assert status.state == "undesired" and status.predicted_state == "undesired"
+    assert status.nearest_transition == pytest.approx(128.102, abs=1e-3)
+    assert status.m_sync_max == pytest.approx(abs(float(an.sync_moment_amplitude(parameters, status.omega, True))),
+                                              rel=1e-3)
+    estimator.set_parameters(load_preset("table1_7a_7e"))
+    status = _run(estimator, 0.01, lambda t: 0.1, omega_of_t=lambda t: 131.0)[-1]
+    assert status.predicted_state == "desired" and status.nearest_transition == pytest.approx(31.872, abs=1e-3)
+    estimator.reset()
+    assert estimator.update(_sample(5.0, 0.0, 0.1, 131.0, 131.0)).state == "starting"
+
+
+def test_update_at_100_hz(case_a):
+    """The node's rate: 10 ms between samples; alpha's 2 omega ripple is aliased, the state still holds."""
+    estimator = SynchronizationEstimator(case_a, 0.01)
+    statuses = _run(estimator, 4.0, lambda t: math.pi + 0.2, dt=0.01, noise=0.05)
+    assert all(s.state == "desired" for s in statuses[150:])
+
+
+def test_on_the_full_model_fig4():
+    """Fig. 4 run settled at dM = 0.5 N m: desired, delta ~ 0.70 rad, margin = M_sync,max - 0.5."""
+    parameters = load_preset("table1_4").replace("loads", delta_m_load=0.5)
+    sim = ConveyorSimulation(parameters)
+    sim.set_speed_setpoint(NOMINAL)
+    sim.y[7], sim.y[14], sim.y[15], sim.omega_s = -2.44, NOMINAL, NOMINAL, NOMINAL
+    estimator = SynchronizationEstimator(parameters, sim.dt)
+    for _ in range(3000):
+        sim.step()
+        status = estimator.update(sim.sample())
+    assert status.state == "desired" and status.slip_count == 0
+    assert status.phase_lag == pytest.approx(an.phase_lag(status.m_sync_max, 0.5), abs=0.03)
+    assert status.margin == pytest.approx(status.m_sync_max - 0.5) and status.m_sync_max == pytest.approx(0.78, abs=0.01)
