@@ -31,7 +31,6 @@ from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-STANDINS = Path(__file__).with_name("standins")
 _DOMAIN_COUNTER = itertools.count()
 
 
@@ -40,17 +39,12 @@ def unique_domain_id() -> int:
     return 1 + (os.getpid() * 17 + next(_DOMAIN_COUNTER)) % 200
 
 
-def _estimator_missing() -> bool:
-    return not (REPO / "vibsync_ros" / "model" / "estimator.py").is_file()
-
-
 def ros_environment(domain_id: int) -> dict:
     """Environment of a subprocess on its own domain, loopback only, message fields checked."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1")
-    paths = [str(REPO)] + ([str(STANDINS)] if _estimator_missing() else [])
-    env["PYTHONPATH"] = os.pathsep.join(paths + [p for p in [env.get("PYTHONPATH")] if p])
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
     return env
 
 

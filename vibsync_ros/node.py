@@ -9,9 +9,11 @@ declared and checked in ros_parameters.py, steps paced by pacing.StepPacer.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
+from typing import NoReturn
 
 import numpy as np
 import rclpy
@@ -261,15 +263,23 @@ def _open_rerun(node: Node, sink: str):
     except ImportError as error:
         node.get_logger().info(f"rerun = {sink!r}: live view not available ({error})")
         return None
-    return RerunLogger.open(sink, node.parameters, node.sim.point_p)
+    try:
+        return RerunLogger.open(sink, node.parameters, node.sim.point_p)
+    except ValueError as error:
+        raise ParameterError(f"rerun = {sink!r}: {error}") from None
 
 
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def main(args=None) -> int:
-    """Entry point ``conveyor_twin``: spin until SIGINT or SIGTERM (exit code 0); 1 on a bad configuration."""
+def main(args=None) -> NoReturn:
+    """Entry point ``conveyor_twin``: spin until SIGINT or SIGTERM (exit code 0); 1 on a bad configuration.
+
+    After the node and the ROS context are shut down cleanly the process ends at once (``os._exit``):
+    the interpreter's own finalization of numba, numpy and the DDS libraries took 0.3 s on an idle
+    machine and over 2 s on a loaded one, and there is nothing left for it to do.
+    """
     rclpy.init(args=args)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
@@ -287,7 +297,9 @@ def main(args=None) -> int:
             node.close()
             node.destroy_node()
         rclpy.try_shutdown()
-    return code
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":
