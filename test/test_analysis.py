@@ -287,3 +287,42 @@ def test_c_factor_of_case_a():
     parameters = load_preset("fig9_a")
     c = float(an.c_factor(an.sync_moment_max(parameters, NOMINAL), parameters.motor.rated_torque))
     assert c == pytest.approx(0.595, abs=1e-3) and an.machine_class(c) == "conveyor"
+
+
+# --- general motion (the linearized full model) -------------------------------------------------
+
+@pytest.mark.parametrize("preset", ROWS)
+def test_general_form_is_the_plane_form_when_eta10_is_zero(preset):
+    """Same physics; the only difference is the rotors' spin inertia 2 J_w in Psi, 0.14 % of J_eta*."""
+    parameters = load_preset(preset)
+    omega = np.array([60.0, 120.0, 157.08])
+    general = an.general_steady_state(parameters, omega, 2.0, damping=True)
+    plane = an.steady_state_amplitudes(parameters, omega, 2.0, damping=True)
+    np.testing.assert_allclose(general[:, [eq.X, eq.Y, eq.PSI]], plane, rtol=0.02, atol=1e-9)
+    assert np.abs(general[:, [eq.Z, eq.THETA, eq.PHI]]).max() < 1e-12
+    np.testing.assert_allclose(an.general_sync_moment_amplitude(parameters, 157.08, True),
+                               an.sync_moment_amplitude(parameters, 157.08, True), rtol=5e-3)
+    np.testing.assert_allclose(an.general_transition_speeds(parameters), an.transition_speeds(parameters), rtol=1e-3)
+
+
+@pytest.mark.parametrize("preset, delta_m", [("fig9_d", 1.0), ("fig9_e", 0.9)])
+def test_general_form_against_the_full_model_below_c(preset, delta_m):
+    """Cases D, E: the full model settles where the general form says (the plane form has no state at this dM)."""
+    parameters = load_preset(preset).replace("loads", delta_m_load=delta_m)
+    m = float(an.general_sync_moment_amplitude(parameters, NOMINAL, True))
+    assert m > 1.2 and math.isnan(an.settled_alpha(parameters, NOMINAL, delta_m, True))
+    sim = ConveyorSimulation(parameters)
+    sim.set_speed_setpoint(NOMINAL)
+    a = an.general_steady_state(parameters, NOMINAL, -2.3, damping=True)
+    sim.y[:6], sim.y[8:14] = a.real, (1j * NOMINAL * a).real
+    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = -2.3, NOMINAL, NOMINAL, NOMINAL
+    sim.step(6000)
+    phases, speeds = [], []
+    for _ in range(200):
+        sim.step(5)
+        sample = sim.sample()
+        phases.append(np.exp(1j * sample.alpha))
+        speeds.append(sample.omega.mean())
+    m = float(an.general_sync_moment_amplitude(parameters, np.mean(speeds), True))
+    expected = math.remainder(math.pi + an.phase_lag(m, delta_m), 2 * math.pi)
+    assert np.angle(np.mean(phases)) == pytest.approx(expected, abs=0.02)

@@ -64,12 +64,12 @@ def test_constant_alpha_near_pi_is_desired(case_a):
     assert last.slip_count == 0 and abs(last.alpha_rate) < 0.05
     assert np.mean([s.phase_lag for s in late]) == pytest.approx(-0.3, abs=0.005)
     assert last.omega == pytest.approx(NOMINAL, abs=0.2)
-    m = float(an.sync_moment_max(case_a, last.omega, damping=True))
-    assert last.m_sync_max == pytest.approx(m, rel=1e-4) and m == pytest.approx(0.595, abs=1e-3)
+    m = abs(float(an.general_sync_moment_amplitude(case_a, last.omega, damping=True)))
+    assert last.m_sync_max == pytest.approx(m, rel=1e-4) and m == pytest.approx(0.594, abs=1e-3)
     assert last.margin == pytest.approx(m - 0.3, rel=1e-4)
     assert last.c_factor == pytest.approx(m / 1.0, rel=1e-4) and last.machine_class == "conveyor"
     assert last.predicted_state == "desired"
-    assert last.nearest_transition == pytest.approx(31.872, abs=1e-3)   # highest sign change of case A
+    assert last.nearest_transition == pytest.approx(31.850, abs=1e-3)   # highest sign change of case A
 
 
 def test_constant_alpha_near_zero_is_undesired(case_a):
@@ -163,12 +163,12 @@ def test_reset_and_set_parameters():
     estimator = SynchronizationEstimator(parameters, DT)
     status = _run(estimator, 2.0, lambda t: 0.1, omega_of_t=lambda t: 131.0)[-1]
     assert status.state == "undesired" and status.predicted_state == "undesired"
-    assert status.nearest_transition == pytest.approx(128.102, abs=1e-3)
-    assert status.m_sync_max == pytest.approx(abs(float(an.sync_moment_amplitude(parameters, status.omega, True))),
-                                              rel=1e-3)
+    assert status.nearest_transition == pytest.approx(128.047, abs=1e-3)
+    assert status.m_sync_max == pytest.approx(
+        abs(float(an.general_sync_moment_amplitude(parameters, status.omega, True))), rel=1e-3)
     estimator.set_parameters(load_preset("table1_7a_7e"))
     status = _run(estimator, 0.01, lambda t: 0.1, omega_of_t=lambda t: 131.0)[-1]
-    assert status.predicted_state == "desired" and status.nearest_transition == pytest.approx(31.872, abs=1e-3)
+    assert status.predicted_state == "desired" and status.nearest_transition == pytest.approx(31.850, abs=1e-3)
     estimator.reset()
     assert estimator.update(_sample(5.0, 0.0, 0.1, 131.0, 131.0)).state == "starting"
 
@@ -193,3 +193,11 @@ def test_on_the_full_model_fig4():
     assert status.state == "desired" and status.slip_count == 0
     assert status.phase_lag == pytest.approx(an.phase_lag(status.m_sync_max, 0.5), abs=0.03)
     assert status.margin == pytest.approx(status.m_sync_max - 0.5) and status.m_sync_max == pytest.approx(0.78, abs=0.01)
+
+
+def test_synchronization_plane_below_c_cases_d_e():
+    """Fig. 9: D and E carry more than B and A (general motion; the plane model cannot tell them apart)."""
+    for lowered, plain in (("fig9_d", "fig9_b"), ("fig9_e", "fig9_a")):
+        low = _run(SynchronizationEstimator(load_preset(lowered), DT), 1.0, lambda t: math.pi)[-1]
+        flat = _run(SynchronizationEstimator(load_preset(plain), DT), 1.0, lambda t: math.pi)[-1]
+        assert low.m_sync_max > 1.5 * flat.m_sync_max

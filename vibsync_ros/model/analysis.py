@@ -3,8 +3,10 @@
 Every function takes a ``Parameters`` object and the common rotor speed omega [rad/s] as a
 float or a numpy array of any shape (pure broadcasting, no loops over speeds). The plane
 model is eq 2.14: the synchronization plane passes through the centre of mass (eta10 = 0),
-so only x_C, y_C, Psi move. Fig. 9 cases D and E (eta10 != 0) excite z, theta, phi too and
-are outside this analysis: use the full model (simulation.py) for them.
+so only x_C, y_C, Psi move. Fig. 9 cases D and E (eta10 != 0) excite z, theta, phi too: the
+``general_*`` functions repeat eqs 2.15 and 4.2 on the linearized full model (the mass
+matrix of equations.py), which covers them; for eta10 = 0 they agree with the plane
+functions to < 0.5 % (the rotors' spin inertia J_w, absent from eq 2.14).
 
 Phase convention (``steady_state_amplitudes``): phi1 = omega t, phi2 = omega t + alpha,
 and each body coordinate is q(t) = Re[A exp(i phi1)]. The printed eq 2.15 uses
@@ -29,7 +31,9 @@ import functools
 import math
 
 import numpy as np
+from scipy.optimize import brentq
 
+from . import equations as eq
 from .parameters import ConveyorParameters, Parameters
 
 X_C, Y_C, PSI = range(3)  # plane coordinates of eq 2.14
@@ -306,6 +310,87 @@ def settled_alpha(parameters: Parameters, omega, delta_m_load, damping: bool = F
     wrapped = np.remainder(alpha + math.pi, 2 * math.pi) - math.pi
     wrapped = np.where(wrapped == -math.pi, math.pi, wrapped)
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+# --- the same in general motion (eqs 2.11, 2.12): the twin's own kinematics ---------------------
+
+@functools.lru_cache(maxsize=32)
+def _general_model(parameters: Parameters) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Mass M0, stiffness, damping (6 x 6) and rotor couplings C (2 x 6, complex) of the linearized full model.
+
+    From equations.mass_matrix at body rest: M0 is its body block averaged over the rotor
+    angles (as eq 2.11/2.12 drop the oscillating parts), and the coupling column of rotor i
+    is M[body, phi_i](phi_i) = const + Re[C_i exp(i phi_i)], a first harmonic (eq 2.4).
+    """
+    packed = eq.pack(parameters)
+    angles = np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False)
+    body = slice(0, eq.PHI1)
+    mass = np.zeros((eq.PHI1, eq.PHI1))
+    coupling = np.zeros((2, eq.PHI1), complex)
+    for angle in angles:
+        q = np.zeros(eq.N_DOF)
+        q[eq.PHI1] = q[eq.PHI2] = angle
+        matrix = eq.mass_matrix(q, packed)
+        mass += matrix[body, body] / angles.size
+        for rotor, index in enumerate(eq.ROTOR_INDEX):
+            coupling[rotor] += 2.0 / angles.size * matrix[body, index] * np.exp(-1j * angle)
+    return mass, np.diag(packed[eq.P_K]), np.diag(packed[eq.P_B]), coupling
+
+
+def general_steady_state(parameters: Parameters, omega, alpha=math.pi, damping: bool = False) -> np.ndarray:
+    """Complex amplitudes of (x_C, y_C, z_C, Psi, theta, phi) in general motion [m, rad].
+
+    The linearized full model at constant rotor speed (eqs 2.11, 2.12 with the twin's J_w,
+    J_xy and eta10): q(t) = Re[A exp(i phi1)], phi2 = phi1 + alpha. For eta10 = 0 it is
+    eq 2.15 with J_eta* + 2 J_w (the rotors' own spin inertia turns with the body).
+    """
+    mass, stiffness, damper, coupling = _general_model(parameters)
+    w = np.asarray(omega, float)
+    z = np.exp(1j * np.asarray(alpha, float))
+    w, z = np.broadcast_arrays(w, z)
+    # body force of the rotors' motion: -d/dt (M[body, phi_i] omega) = -omega^2 Re[i C_i e^{i phi_i}]
+    force = -1j * w[..., None] ** 2 * (coupling[0] + z[..., None] * coupling[1])
+    matrix = stiffness - w[..., None, None] ** 2 * mass
+    if damping:
+        matrix = matrix + 1j * w[..., None, None] * damper
+    return np.linalg.solve(matrix.astype(complex), force[..., None])[..., 0]
+
+
+def general_sync_moment(parameters: Parameters, omega, alpha, damping: bool = False) -> np.ndarray:
+    """M_sync of eq 4.2 in general motion (covers Fig. 9 cases D and E, eta10 != 0) [N m].
+
+    The rotors' vibration moments are -M[phi_i, body] q'' (eq 4.1 in general, small orders
+    dropped as in the paper); same sign convention as ``sync_moment``.
+    """
+    _, _, _, coupling = _general_model(parameters)
+    w = np.asarray(omega, float)
+    amplitudes = np.conj(general_steady_state(parameters, omega, alpha, damping))
+    z = np.exp(1j * np.asarray(alpha, float))
+    # <-c_i(phi_i) . q''> = (omega^2 / 2) Re[e^{i alpha_i} C_i . conj(A)]
+    torque1 = np.real(np.sum(coupling[0] * amplitudes, axis=-1))
+    torque2 = np.real(z * np.sum(coupling[1] * amplitudes, axis=-1))
+    return 0.5 * w ** 2 * (torque1 - torque2)
+
+
+def general_sync_moment_amplitude(parameters: Parameters, omega, damping: bool = False) -> np.ndarray:
+    """Signed M_s of M_sync = M_s sin(delta) in general motion [N m] (> 0: desired state stable)."""
+    return general_sync_moment(parameters, omega, 1.5 * math.pi, damping)
+
+
+def general_transition_speeds(parameters: Parameters, omega_max: float | None = None,
+                              points: int = 20_001) -> np.ndarray:
+    """Speeds in (0, omega_max] where the stable state of the general model changes [rad/s].
+
+    Sign changes of the undamped ``general_sync_moment_amplitude`` (zeros and resonances) on
+    a uniform grid of ``points`` speeds, refined with brentq. For eta10 = 0 these are the
+    ``transition_speeds`` of eq 3.3 shifted by the rotors' spin inertia J_w (< 0.1 %).
+    """
+    top = parameters.omega_max if omega_max is None else float(omega_max)
+    grid = np.linspace(top / points, top, points)
+    sign = np.sign(general_sync_moment_amplitude(parameters, grid))
+    changes = np.nonzero(sign[1:] * sign[:-1] < 0)[0]
+    moment = lambda w: float(general_sync_moment_amplitude(parameters, w))
+    return np.array([brentq(moment, grid[i], grid[i + 1], xtol=1e-9) for i in changes])
 
 
 # --- eq 4.4, Table 2: technical stability --------------------------------------------------

@@ -2,10 +2,12 @@
 
 ``SynchronizationEstimator.update(sample)`` is called every model step (scenario runner,
 dt = 1e-3 s) or at 100 Hz (node). It unwraps alpha = phi2 - phi1, counts 2 pi slips,
-filters the rates, classifies the state and adds the analysis of the current speed
-(full-form M_sync,max of eq 4.2, eq 4.4 c factor, predicted state of eq 3.4 and the
-nearest speed where the prediction changes), which is precomputed on a speed grid in
-``set_parameters`` so that ``update`` only does scalar arithmetic.
+filters the rates, classifies the state and adds the analysis of the current speed,
+precomputed on a speed grid in ``set_parameters`` so that ``update`` only does scalar
+arithmetic. The analysis is the general-motion form of analysis.py (eq 4.2 on the
+linearized full model, damped): it is the plane form (eqs 2.15, 3.3, 4.2) within 0.5 %
+where eta10 = 0 and also covers Fig. 9 cases D and E. M_sync,max is |M_s|, the load the
+stable synchronous state carries; the predicted state is the sign of M_s (eq 3.4).
 
 States and thresholds (module constants; the rates are filtered, see below):
   starting        after reset or below STOPPED_SPEED, until the rotors' filtered
@@ -105,9 +107,10 @@ class SynchronizationEstimator:
         self.parameters = parameters
         omega_max = parameters.omega_max
         self._grid = np.linspace(0.0, 1.05 * omega_max, GRID_POINTS)
-        self._m_sync_max = analysis.sync_moment_max(parameters, self._grid, damping=True)
-        self._transitions = [float(w) for w in analysis.transition_speeds(parameters, omega_max)]
-        self._desired_at_rest = bool(analysis.desired_is_stable(parameters, 0.0))
+        self._m_sync_max = np.abs(analysis.general_sync_moment_amplitude(parameters, self._grid, damping=True))
+        self._transitions = [float(w) for w in analysis.general_transition_speeds(parameters, omega_max)]
+        probe = 0.5 * (self._transitions[0] if self._transitions else omega_max)
+        self._desired_at_rest = bool(analysis.general_sync_moment_amplitude(parameters, probe) > 0.0)
         self._rated_torque = parameters.motor.rated_torque
 
     def reset(self) -> None:
