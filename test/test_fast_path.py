@@ -140,3 +140,15 @@ def test_generated_closed_form_is_up_to_date():
     import derive_eom
 
     assert derive_eom.TARGET.read_text() == derive_eom.generate(), "run tools/derive_eom.py"
+
+
+def test_sample_is_the_same_on_both_paths():
+    """sample() takes its accelerations from the simulation's own path: the outputs agree to rounding."""
+    sims = [ConveyorSimulation(load_preset("fig9_d"), point_p=(0.1, 0.4, -0.05), path=path) for path in ("fast", "reference")]
+    for sim in sims:
+        sim.set_loads(0.3)
+        sim.step(2500)
+    fast_sample, reference_sample = (sim.sample() for sim in sims)
+    for name in ("body_acceleration", "point_acceleration", "point_velocity", "m_el"):
+        expected = getattr(reference_sample, name)
+        np.testing.assert_allclose(getattr(fast_sample, name), expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())

@@ -138,7 +138,7 @@ class ConveyorSimulation:
     def sample(self) -> Sample:
         """Outputs at the current instant (accelerations from the equations of motion)."""
         q, u = self.y[:eq.N_DOF], self.y[eq.N_DOF:]
-        u_dot = derivative(self.y, self.omega_s, self.rotor_loads, self.packed)[eq.N_DOF:]
+        u_dot = self._derivative()[eq.N_DOF:]
         position, velocity, acceleration = eq.point_kinematics(self.point_p, q, u, u_dot)
         phi = q[6:].copy()
         return Sample(
@@ -147,6 +147,14 @@ class ConveyorSimulation:
             omega_s=self.omega_s, setpoint=self.setpoint,
             body=q[:6].copy(), body_velocity=u[:6].copy(), body_acceleration=u_dot[:6].copy(),
             point_position=position, point_velocity=velocity, point_acceleration=acceleration)
+
+    def _derivative(self) -> np.ndarray:
+        """dy/dt at the current state, on this simulation's path (the same equations either way)."""
+        if self.path == "fast":
+            out = np.empty(N_STATE)
+            fast.derivative_into(self.y, self.omega_s, self.rotor_loads, self.packed, out)
+            return out
+        return derivative(self.y, self.omega_s, self.rotor_loads, self.packed)
 
 
 def _split_loads(delta_m_load: float, m_load_common: float) -> np.ndarray:
