@@ -58,7 +58,8 @@ def test_fig7_ramps_down_slowly_from_50_hz_to_80_rad_s():
     assert fig7.setpoint_at(1.0) == pytest.approx(157.08, abs=0.01)
     assert fig7.setpoint_at(fig7.duration) == pytest.approx(80.0)
     rates = np.diff([fig7.setpoint_at(t) for t in np.arange(0.0, fig7.duration, 1.0)])
-    assert -2.0 <= rates.min() < -1.0    # quasi-static: 1-2 rad/s^2
+    assert -1.0 <= rates.min() < -0.3    # quasi-static: about 0.5 rad/s^2
+    assert 0.0 < fig7.loads_at(50.0)[0] <= 0.05   # the small motor asymmetry, eq 4.5
 
 
 def test_step_and_ramp_programs():

@@ -117,7 +117,6 @@ def test_summary_records_state_changes_and_the_loss_of_synchronism():
         (95.0, "desired", "unsynchronized")]
     assert result["state_changes"][0]["omega"] == 151.0
     assert result["synchronism_lost"] == {"t": 85.0, "delta_m_load": 0.6, "omega": 151.0}
-    assert result["max_delta_m_load_synchronized"] == 0.6
     assert result["real_time_factor"] == pytest.approx(95.0 / 2.0)
 
 

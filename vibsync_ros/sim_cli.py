@@ -54,7 +54,6 @@ class RunSummary:
         self.scenario = scenario
         self.state_changes: list[dict] = []
         self.synchronism_lost: dict | None = None
-        self.max_load_synchronized = 0.0   # largest |dM| carried while synchronized [N m]
         self.last: tuple[Sample, object] | None = None
         self.wall_time = math.nan
 
@@ -67,8 +66,6 @@ class RunSummary:
             if status.state == "unsynchronized" and previous in SYNCHRONIZED and self.synchronism_lost is None:
                 self.synchronism_lost = {"t": sample.t, "delta_m_load": sample.delta_m_load,
                                          "omega": change["omega"]}
-        if status.state in SYNCHRONIZED and self.synchronism_lost is None:
-            self.max_load_synchronized = max(self.max_load_synchronized, abs(sample.delta_m_load))
         self.last = (sample, status)
 
     def as_dict(self) -> dict:
@@ -83,7 +80,6 @@ class RunSummary:
                       "slip_count": int(status.slip_count), "delta_m_load": sample.delta_m_load},
             "state_changes": self.state_changes,
             "synchronism_lost": self.synchronism_lost,
-            "max_delta_m_load_synchronized": self.max_load_synchronized,
             "wall_time_s": self.wall_time,
             "real_time_factor": sample.t / self.wall_time if self.wall_time > 0 else math.inf,
         }
@@ -203,7 +199,10 @@ def _open_rerun(path: Path, scenario: Scenario):
         from .rerun_logger import RerunLogger  # optional: rerun-sdk may be missing
     except ImportError as error:
         raise UsageError(f"--rerun needs rerun-sdk (pip install 'rerun-sdk>=0.24'): {error}") from None
-    return RerunLogger.open("save:" + str(path), scenario.parameters, scenario.point_p)
+    logger = RerunLogger.open("save:" + str(path), scenario.parameters, scenario.point_p)
+    if logger is None:
+        raise UsageError(f"--rerun {path}: the Rerun recording could not be opened (is rerun-sdk installed?)")
+    return logger
 
 
 def _print_summary(summary: dict) -> None:

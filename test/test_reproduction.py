@@ -1,0 +1,236 @@
+"""The paper's figures reproduced by the full model: each test cites its figure and its number.
+
+The runs are the shipped scenarios (config/scenarios/) through ``sim_cli.run_scenario``, the
+same path as ``vibsync-sim``; the synchronization state is the estimator's. The long ones
+(Fig. 7, 8, 9: 175-150 s of simulated time each) are marked slow. README "Reproducing the
+paper" lists the paper's value next to the twin's for every test here.
+"""
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from vibsync_ros.model import analysis
+from vibsync_ros.scenario import load_scenario, parse_scenario
+from vibsync_ros.sim_cli import SYNCHRONIZED, run_scenario
+
+LOCKED = SYNCHRONIZED  # ("desired", "undesired")
+
+
+class Trace:
+    """Observer keeping the columns the tests need (one row per output sample)."""
+
+    def __init__(self):
+        self.rows = []
+        self.states = []
+
+    def __call__(self, sample, status):
+        self.rows.append((sample.t, sample.phi[0], sample.alpha, sample.omega.mean(), sample.body[0],
+                          sample.body[1], sample.body[3], sample.delta_m_load))
+        self.states.append(status.state)
+
+    def columns(self) -> dict:
+        data = np.array(self.rows)
+        names = ("t", "phi1", "alpha", "omega", "x_c", "y_c", "psi", "delta_m_load")
+        return dict(zip(names, data.T), state=np.array(self.states))
+
+
+def run(scenario):
+    trace = Trace()
+    summary = run_scenario(scenario, [trace]).as_dict()
+    return summary, trace.columns()
+
+
+@functools.lru_cache(maxsize=None)
+def run_shipped(name: str, decimation: int | None = None):
+    """A shipped scenario's summary and trace, run once per test session."""
+    return run(load_scenario(name).replace(decimation=decimation))
+
+
+def wrap(angle):
+    return np.remainder(np.asarray(angle) + math.pi, 2 * math.pi) - math.pi
+
+
+def circular_mean(angles) -> float:
+    return float(np.angle(np.mean(np.exp(1j * np.asarray(angles)))))
+
+
+def last_seconds(trace: dict, seconds: float) -> np.ndarray:
+    return trace["t"] >= trace["t"][-1] - seconds
+
+
+# --- Fig. 4: steady state against eq 2.15 ------------------------------------------------
+
+FIG4_ALPHA = -2.44  # [rad] Fig. 4 caption, dM = 0.5 N m
+
+
+def test_fig4_settled_phase_difference():
+    """Fig. 4: with dM = 0.5 N m the vibrators settle at alpha = -2.44 rad (within 0.03 rad)."""
+    _, trace = run_shipped("fig4", decimation=2)
+    alpha = circular_mean(trace["alpha"][last_seconds(trace, 5.0)])
+    print(f"Fig. 4: settled alpha = {alpha:.4f} rad (paper {FIG4_ALPHA})")
+    assert abs(wrap(alpha - FIG4_ALPHA)) < 0.03
+
+
+def harmonic_amplitude(values: np.ndarray, phase: np.ndarray) -> complex:
+    """Complex amplitude A of values ~ Re[A exp(i phase)] over whole revolutions of ``phase``."""
+    whole = phase >= phase[-1] - 2 * math.pi * math.floor((phase[-1] - phase[0]) / (2 * math.pi))
+    return complex(2.0 * np.mean(values[whole] * np.exp(-1j * phase[whole])))
+
+
+def test_fig4_amplitudes_match_eq_2_15():
+    """Fig. 4: the full model's steady amplitudes of x_C, y_C, Psi equal eq 2.15 within 1 %."""
+    _, trace = run_shipped("fig4", decimation=2)
+    window = last_seconds(trace, 2.0)
+    parameters = load_scenario("fig4").parameters
+    omega = float(np.mean(trace["omega"][window]))
+    alpha = circular_mean(trace["alpha"][window])
+    expected = analysis.steady_state_amplitudes(parameters, omega, alpha, damping=True)
+    for index, name in enumerate(("x_c", "y_c", "psi")):
+        simulated = harmonic_amplitude(trace[name][window], trace["phi1"][window])
+        print(f"Fig. 4: |A_{name}| full model {abs(simulated):.5g}, eq 2.15 {abs(expected[index]):.5g}")
+        assert abs(simulated) == pytest.approx(abs(expected[index]), rel=0.01)
+
+
+# --- Fig. 5: where the desired state is stable -------------------------------------------
+
+FIG7_SWITCH_SPEEDS = (140.0, 130.0, 100.0)  # [rad/s] Fig. 7 text, on the way down
+
+
+def test_fig5_sign_changes_of_G():
+    """Fig. 5: with k_x five times higher (5b) the undesired ranges move up to the working point.
+
+    Fig. 5b's sign changes above the suspension's y resonance are the speeds where Fig. 7
+    switches (about 100, 130, 140 rad/s); Fig. 5a (the scan's plot is unreadable) changes
+    sign only far below the working point, and both are desired at 50 Hz.
+    """
+    preset_a, preset_b = load_scenario("fig9_b").parameters, load_scenario("fig7").parameters
+    changes_b = analysis.transition_speeds(preset_b)
+    changes_a = analysis.transition_speeds(preset_a)
+    print(f"Fig. 5: sign changes of G, 5a {np.round(changes_a, 1)}, 5b {np.round(changes_b, 1)} rad/s")
+    upper_b = sorted(changes_b[changes_b > 50.0], reverse=True)
+    assert len(upper_b) == 3
+    for speed, paper in zip(upper_b, FIG7_SWITCH_SPEEDS):
+        assert speed == pytest.approx(paper, rel=0.05)
+    assert changes_a.max() < 0.5 * 157.08
+    for parameters in (preset_a, preset_b):
+        assert analysis.predicted_state(parameters, 157.08) == "desired"
+
+
+FIXED_SPEED_DRIVE = {"motor": {"rated_torque": 20.0, "rated_slip": 0.1, "breakdown_torque_ratio": 2.5}}
+"""eq 2.13 (and the Blekhman criterion 3.1) assume constant rotor speeds. A drive of 20 N m holds
+them within 1 % (the presets' 1 N m motors are pulled into the nearest resonance while alpha
+moves from its initial value); its 10 % rated slip keeps the motors' speed-torque slope, which
+damps the relative motion of the rotors, small enough for alpha to settle within 30 s."""
+
+FIG5_CASES = [("table1_5a_7b_7d", omega) for omega in (157.08, 100.0, 61.0, 50.0)] + \
+             [("table1_5b_7c", omega) for omega in (157.08, 150.0, 133.0, 115.0, 85.0)]
+
+
+def settle_at_fixed_speed(preset: str, omega: float, alpha0: float):
+    """Rotors started at omega with alpha = alpha0, inverter held at omega, no load, 30 s."""
+    data = {"preset": preset, "overrides": FIXED_SPEED_DRIVE, "duration": 30.0, "decimation": 20,
+            "initial": {"phi1": 0.0, "phi2": alpha0, "omega1": omega, "omega2": omega, "omega_s": omega},
+            "setpoint": [{"type": "step", "t": 0.0, "omega_s": omega}]}
+    return run(parse_scenario(data, name=f"fig5_{preset}_{omega:g}_{alpha0:g}"))
+
+
+@pytest.mark.parametrize("preset, omega", FIG5_CASES)
+def test_fig5_simulation_settles_in_the_predicted_state(preset, omega):
+    """Fig. 5, eq 3.4: from several initial phases the full model ends where the sign of G says."""
+    parameters = load_scenario("fig7").parameters if preset == "table1_5b_7c" else load_scenario("fig9_b").parameters
+    for alpha0 in (0.7, 1.6, 2.5, -2.0):
+        summary, trace = settle_at_fixed_speed(preset, omega, alpha0)
+        window = last_seconds(trace, 2.0)
+        speed = float(np.mean(trace["omega"][window]))
+        predicted = analysis.predicted_state(parameters, speed)
+        alpha = circular_mean(trace["alpha"][window])
+        print(f"Fig. 5 {preset} at {speed:.1f} rad/s from alpha0 = {alpha0}: alpha = {alpha:.3f} rad, "
+              f"{summary['final']['state']} (G predicts {predicted})")
+        assert abs(wrap(alpha - (math.pi if predicted == "desired" else 0.0))) < 0.1
+        assert summary["final"]["state"] == predicted
+
+
+# --- Fig. 7 and 8: the inverter slows the rotors down ------------------------------------
+
+def locked_switches(summary: dict, after: float) -> list[tuple[float, str, str]]:
+    """(speed, from, to) for each change between desired and undesired after ``after`` [s].
+
+    Passages through "unsynchronized" (the phase sliding between the two) are skipped;
+    the speed is the one at which the new locked state is reached.
+    """
+    switches, locked = [], None
+    for change in summary["state_changes"]:
+        if change["to"] not in LOCKED:
+            continue
+        if locked is not None and change["to"] != locked and change["t"] >= after:
+            switches.append((change["omega"], locked, change["to"]))
+        locked = change["to"]
+    return switches
+
+
+def ramp_start(name: str) -> float:
+    return load_scenario(name).setpoint.segments[-1].start
+
+
+def state_before_ramp(name: str) -> str:
+    _, trace = run_shipped(name)
+    return str(trace["state"][np.searchsorted(trace["t"], ramp_start(name)) - 1])
+
+
+@pytest.mark.slow
+def test_fig7_switches_near_140_130_100_rad_s():
+    """Fig. 7 (xi = 0.01): desired at 157.1 rad/s; undesired below ~140, desired below ~130, undesired below ~100."""
+    summary, _ = run_shipped("fig7")
+    switches = locked_switches(summary, after=ramp_start("fig7"))
+    print(f"Fig. 7: before the ramp {state_before_ramp('fig7')}; switches "
+          f"{[(round(w, 1), a, b) for w, a, b in switches]}")
+    assert state_before_ramp("fig7") == "desired"
+    assert [to for _, _, to in switches] == ["undesired", "desired", "undesired"]
+    for (speed, _, _), paper in zip(switches, FIG7_SWITCH_SPEEDS):
+        assert speed == pytest.approx(paper, rel=0.05)
+
+
+@pytest.mark.slow
+def test_fig8_more_damping_fewer_switches():
+    """Fig. 8 (xi = 0.06): the same ramp passes between the states fewer times than Fig. 7."""
+    fig7 = locked_switches(run_shipped("fig7")[0], after=ramp_start("fig7"))
+    fig8 = locked_switches(run_shipped("fig8")[0], after=ramp_start("fig8"))
+    print(f"Fig. 8: switches {[(round(w, 1), a, b) for w, a, b in fig8]} (Fig. 7: {len(fig7)})")
+    assert state_before_ramp("fig8") == "desired"
+    assert 1 <= len(fig8) < len(fig7)
+
+
+# --- Fig. 9: the load staircase of eq 4.5 ------------------------------------------------
+
+def load_at_loss(case: str) -> float:
+    """dM [N m] at which case ``case`` lost synchronism; inf if it carried the whole staircase."""
+    lost = run_shipped(f"fig9_{case}")[0]["synchronism_lost"]
+    print(f"Fig. 9 case {case.upper()}: " + (f"lost at t = {lost['t']:.1f} s, dM = {lost['delta_m_load']:.2g} N m"
+                                             if lost else "carried the whole staircase"))
+    return lost["delta_m_load"] if lost else math.inf
+
+
+@pytest.mark.slow
+def test_fig9_case_a_loses_synchronism_at_0_6_n_m():
+    """Fig. 9 A (soft suspension): lost while dM = 0.6 N m, between 80 and 90 s (eq 4.3: 0.54 N m)."""
+    lost = run_shipped("fig9_a")[0]["synchronism_lost"]
+    assert lost is not None
+    assert lost["delta_m_load"] == pytest.approx(0.6)
+    assert 80.0 <= lost["t"] < 90.0
+
+
+@pytest.mark.slow
+def test_fig9_stiffer_suspensions_carry_more_than_a():
+    """Fig. 9 B (ROSTA) and C (ROSTA AB D): a stronger synchronizing bond than case A."""
+    a = load_at_loss("a")
+    assert load_at_loss("b") > a
+    assert load_at_loss("c") > a
+
+
+@pytest.mark.slow
+def test_fig9_lower_synchronization_plane_carries_more():
+    """Fig. 9 D, E: the plane below C raises the synchronizing moment (D over B, E over A)."""
+    assert load_at_loss("d") > load_at_loss("b")
+    assert load_at_loss("e") > load_at_loss("a")
