@@ -293,16 +293,21 @@ def test_c_factor_of_case_a():
 
 @pytest.mark.parametrize("preset", ROWS)
 def test_general_form_is_the_plane_form_when_eta10_is_zero(preset):
-    """Same physics; the only difference is the rotors' spin inertia 2 J_w in Psi, 0.14 % of J_eta*."""
+    """Same physics: without the rotors' spin inertia J_w the linearized full model is eq 2.14 exactly;
+    with it, it is eq 2.14 with J_eta* + 2 J_w (omega_eta_i = +-phi_i' + Psi', eq 2.5)."""
     parameters = load_preset(preset)
+    c = parameters.conveyor
     omega = np.array([60.0, 120.0, 157.08])
-    general = an.general_steady_state(parameters, omega, 2.0, damping=True)
-    plane = an.steady_state_amplitudes(parameters, omega, 2.0, damping=True)
-    np.testing.assert_allclose(general[:, [eq.X, eq.Y, eq.PSI]], plane, rtol=0.02, atol=1e-9)
-    assert np.abs(general[:, [eq.Z, eq.THETA, eq.PHI]]).max() < 1e-12
-    np.testing.assert_allclose(an.general_sync_moment_amplitude(parameters, 157.08, True),
-                               an.sync_moment_amplitude(parameters, 157.08, True), rtol=5e-3)
-    np.testing.assert_allclose(an.general_transition_speeds(parameters), an.transition_speeds(parameters), rtol=1e-3)
+    for general, plane in ((parameters.replace("conveyor", J_w=0.0),) * 2,
+                           (parameters, parameters.replace("conveyor", J_eta=c.J_eta + 2 * c.J_w, J_w=0.0))):
+        a_general = an.general_steady_state(general, omega, 2.0, damping=True)
+        # the damping b_Psi of the plane model is referred to J_eta*: compare undamped, and M_s damped-free
+        np.testing.assert_allclose(an.general_steady_state(general, omega, 2.0)[:, [eq.X, eq.Y, eq.PSI]],
+                                   an.steady_state_amplitudes(plane, omega, 2.0), rtol=1e-9)
+        assert np.abs(a_general[:, [eq.Z, eq.THETA, eq.PHI]]).max() < 1e-12
+        np.testing.assert_allclose(an.general_sync_moment_amplitude(general, omega),
+                                   an.sync_moment_amplitude(plane, omega), rtol=1e-9)
+        np.testing.assert_allclose(an.general_transition_speeds(general), an.transition_speeds(plane), rtol=1e-8)
 
 
 @pytest.mark.parametrize("preset, delta_m", [("fig9_d", 1.0), ("fig9_e", 0.9)])
