@@ -8,8 +8,9 @@ conveyor:
   J_eta: 7.04           # [kg m^2] Table 1, about z (yaw, coordinate Psi)
   J_xi: 1.5             # [kg m^2] chosen: roll about y of a trough long along y
   J_zeta: 7.0           # [kg m^2] chosen: pitch about x, close to J_eta
-  J_w: 0.005            # [kg m^2] chosen: vibrator about its own axis (through its centre of mass)
-  J_xy: 0.004           # [kg m^2] chosen: vibrator about a transverse axis
+  J_w: 0.02            # [kg m^2] chosen: vibrator (two eccentric discs + motor rotor) about its own axis
+                        # through its centre of mass; see docs/drive.md
+  J_xy: 0.01            # [kg m^2] chosen: vibrator about a transverse axis (half of J_w, disc-like)
   e: 0.021              # [m] Table 1
   L: 0.16               # [m] Table 1
   beta: 0.682           # [rad] Table 1
@@ -26,10 +27,11 @@ conveyor:
   damping_ratio_psi: 0.01
   damping_ratio_theta: 0.01
   damping_ratio_phi: 0.01
-motor:                  # a small 4-pole vibromotor, M_n ~ 1 N m (NOTES.md)
+motor:                  # a small 4-pole vibromotor, M_n ~ 1 N m (NOTES.md); data chosen in docs/drive.md
   pole_pairs: 2
   rated_torque: 1.0     # [N m]
-  rated_slip: 0.05      # [1] at 50 Hz
+  rated_slip: 0.005     # [1] at 50 Hz: slip stiffness M_n/(s_n omega_s) ~ 1.3 N m s/rad, stiff enough
+                        # for the desired state of row 5b to survive above its Psi resonance
   breakdown_torque_ratio: 2.5
   friction: 0.0005      # [N m s/rad] bearing loss
 inverter:
