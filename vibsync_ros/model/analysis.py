@@ -5,8 +5,8 @@ float or a numpy array of any shape (pure broadcasting, no loops over speeds). T
 model is eq 2.14: the synchronization plane passes through the centre of mass (eta10 = 0),
 so only x_C, y_C, Psi move. Fig. 9 cases D and E (eta10 != 0) excite z, theta, phi too: the
 ``general_*`` functions repeat eqs 2.15 and 4.2 on the linearized full model (the mass
-matrix of equations.py), which covers them; for eta10 = 0 they agree with the plane
-functions to < 0.5 % (the rotors' spin inertia J_w, absent from eq 2.14).
+matrix of equations.py), which covers them; for eta10 = 0 they are the plane functions
+with J_eta* + 2 J_w (the rotors' spin inertia, absent from eq 2.14; ~1 % for J_w = 0.02 kg m^2).
 
 Phase convention (``steady_state_amplitudes``): phi1 = omega t, phi2 = omega t + alpha,
 and each body coordinate is q(t) = Re[A exp(i phi1)]. The printed eq 2.15 uses
@@ -383,7 +383,7 @@ def general_transition_speeds(parameters: Parameters, omega_max: float | None = 
 
     Sign changes of the undamped ``general_sync_moment_amplitude`` (zeros and resonances) on
     a uniform grid of ``points`` speeds, refined with brentq. For eta10 = 0 these are the
-    ``transition_speeds`` of eq 3.3 shifted by the rotors' spin inertia J_w (< 0.1 %).
+    ``transition_speeds`` of eq 3.3 shifted by the rotors' spin inertia J_w (0.3 % for 0.02 kg m^2).
     """
     top = parameters.omega_max if omega_max is None else float(omega_max)
     grid = np.linspace(top / points, top, points)

@@ -5,8 +5,8 @@ dt = 1e-3 s) or at 100 Hz (node). It unwraps alpha = phi2 - phi1, counts 2 pi sl
 filters the rates, classifies the state and adds the analysis of the current speed,
 precomputed on a speed grid in ``set_parameters`` so that ``update`` only does scalar
 arithmetic. The analysis is the general-motion form of analysis.py (eq 4.2 on the
-linearized full model, damped): it is the plane form (eqs 2.15, 3.3, 4.2) within 0.5 %
-where eta10 = 0 and also covers Fig. 9 cases D and E. M_sync,max is |M_s|, the load the
+linearized full model, damped): where eta10 = 0 it is the plane form (eqs 2.15, 3.3, 4.2)
+with the rotors' spin inertia added to J_eta*, and it also covers Fig. 9 cases D and E. M_sync,max is |M_s|, the load the
 stable synchronous state carries; the predicted state is the sign of M_s (eq 3.4).
 
 States and thresholds (module constants; the rates are filtered, see below):
