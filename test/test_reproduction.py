@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 
 from vibsync_ros.model import analysis
+from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.scenario import load_scenario, parse_scenario
 from vibsync_ros.sim_cli import SYNCHRONIZED, run_scenario
-
-LOCKED = SYNCHRONIZED  # ("desired", "undesired")
 
 
 class Trace:
@@ -105,7 +104,7 @@ def test_fig5_sign_changes_of_G():
     switches (about 100, 130, 140 rad/s); Fig. 5a (the scan's plot is unreadable) changes
     sign only far below the working point, and both are desired at 50 Hz.
     """
-    preset_a, preset_b = load_scenario("fig9_b").parameters, load_scenario("fig7").parameters
+    preset_a, preset_b = load_preset("table1_5a_7b_7d"), load_preset("table1_5b_7c")
     changes_b = analysis.transition_speeds(preset_b)
     changes_a = analysis.transition_speeds(preset_a)
     print(f"Fig. 5: sign changes of G, 5a {np.round(changes_a, 1)}, 5b {np.round(changes_b, 1)} rad/s")
@@ -128,23 +127,23 @@ FIG5_CASES = [("table1_5a_7b_7d", omega) for omega in (157.08, 100.0, 61.0, 50.0
              [("table1_5b_7c", omega) for omega in (157.08, 150.0, 133.0, 115.0, 85.0)]
 
 
-def settle_at_fixed_speed(preset: str, omega: float, alpha0: float):
+def fixed_speed_scenario(preset: str, omega: float, alpha0: float):
     """Rotors started at omega with alpha = alpha0, inverter held at omega, no load, 30 s."""
     data = {"preset": preset, "overrides": FIXED_SPEED_DRIVE, "duration": 30.0, "decimation": 20,
             "initial": {"phi1": 0.0, "phi2": alpha0, "omega1": omega, "omega2": omega, "omega_s": omega},
             "setpoint": [{"type": "step", "t": 0.0, "omega_s": omega}]}
-    return run(parse_scenario(data, name=f"fig5_{preset}_{omega:g}_{alpha0:g}"))
+    return parse_scenario(data, name=f"fig5_{preset}_{omega:g}_{alpha0:g}")
 
 
 @pytest.mark.parametrize("preset, omega", FIG5_CASES)
 def test_fig5_simulation_settles_in_the_predicted_state(preset, omega):
     """Fig. 5, eq 3.4: from several initial phases the full model ends where the sign of G says."""
-    parameters = load_scenario("fig7").parameters if preset == "table1_5b_7c" else load_scenario("fig9_b").parameters
     for alpha0 in (0.7, 1.6, 2.5, -2.0):
-        summary, trace = settle_at_fixed_speed(preset, omega, alpha0)
+        scenario = fixed_speed_scenario(preset, omega, alpha0)
+        summary, trace = run(scenario)
         window = last_seconds(trace, 2.0)
         speed = float(np.mean(trace["omega"][window]))
-        predicted = analysis.predicted_state(parameters, speed)
+        predicted = analysis.predicted_state(scenario.parameters, speed)
         alpha = circular_mean(trace["alpha"][window])
         print(f"Fig. 5 {preset} at {speed:.1f} rad/s from alpha0 = {alpha0}: alpha = {alpha:.3f} rad, "
               f"{summary['final']['state']} (G predicts {predicted})")
@@ -162,7 +161,7 @@ def locked_switches(summary: dict, after: float) -> list[tuple[float, str, str]]
     """
     switches, locked = [], None
     for change in summary["state_changes"]:
-        if change["to"] not in LOCKED:
+        if change["to"] not in SYNCHRONIZED:
             continue
         if locked is not None and change["to"] != locked and change["t"] >= after:
             switches.append((change["omega"], locked, change["to"]))
