@@ -114,12 +114,15 @@ def test_unknown_path_names_the_choices():
         ConveyorSimulation(load_preset("table1_4"), path="turbo")
 
 
-def test_stale_compiled_code_is_detected(monkeypatch):
-    """check_against_reference fails when the compiled derivative is not the reference's."""
+@pytest.mark.parametrize("replaced", ["derivative", "rk4_step"])
+def test_stale_compiled_code_is_detected(monkeypatch, replaced):
+    """check_against_reference fails when the compiled derivative or step is not the reference's."""
     p = eq.pack(load_preset("table1_4"))
     fast.check_against_reference(p)
     other = eq.pack(load_preset("table1_4").replace("conveyor", k_x=2.0e5))
-    monkeypatch.setattr(fast, "derivative", lambda y, omega_s, loads, _: derivative(y, omega_s, loads, other))
+    fakes = {"derivative": lambda y, omega_s, loads, _: derivative(y, omega_s, loads, other),
+             "rk4_step": lambda y, omega_s, setpoint, loads, _, dt: rk4_step(y, omega_s, setpoint, loads, other, dt)}
+    monkeypatch.setattr(fast, replaced, fakes[replaced])
     with pytest.raises(RuntimeError, match="disagrees"):
         fast.check_against_reference(p)
 

@@ -75,39 +75,88 @@ def packed_equations():
     return M, f
 
 
-def _product_sum(first: str | None, terms: list[tuple[str | None, str | None]]) -> str:
-    """'first - a*b - c*d ...', leaving out the terms with a zero factor (None)."""
-    products = [f"{a}*{b}" for a, b in terms if a and b]
-    if first:
-        return " - ".join([first] + products)
-    return " - ".join(["-" + products[0]] + products[1:]) if products else "0.0"
+class _Code:
+    """Straight-line code in which a variable may be structurally zero (None): zero terms are left out."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def let(self, name: str, plus=(), minus=(), scale: str | None = None) -> str | None:
+        """name = (sum of plus products - sum of minus products) * scale; None (nothing emitted) if it is zero.
+
+        Each product is a tuple of variable names; a product with a zero (None) factor is dropped.
+        """
+        text = lambda product: "*".join(product)  # noqa: E731
+        kept_plus = [text(f) for f in plus if all(f)]
+        kept_minus = [text(f) for f in minus if all(f)]
+        if not kept_plus and not kept_minus:
+            return None
+        expression = " + ".join(kept_plus) if kept_plus else "-" + kept_minus.pop(0)
+        expression += "".join(f" - {term}" for term in kept_minus)
+        if scale:
+            expression = f"({expression})*{scale}" if len(kept_plus) + len(kept_minus) > 1 else f"{expression}*{scale}"
+        self.lines.append(f"{name} = {expression}")
+        return name
+
+
+TRANSLATIONS, ROTATIONS = (0, 1, 2), (3, 4, 5)
 
 
 def _solve_lines(m: dict, fn: dict) -> list[str]:
-    """Unrolled Schur complement onto the body and LDL^T solve; m[i, j] (i <= j) and fn[i] name the entries."""
-    lines = [f"inv_d{r} = 1.0 / {m[r, r]}" for r in ROTORS]
-    for i in BODY:
-        for r in ROTORS:
-            if m[i, r]:
-                lines.append(f"g{i}_{r} = {m[i, r]}*inv_d{r}")
-    g = lambda i, r: f"g{i}_{r}" if m[i, r] else None  # noqa: E731
+    """u' from M u' = f, unrolled; m[i, j] and fn[i] name the entries of M and f (None: zero).
+
+    Schur complement onto the body, S a_b = b; then block elimination with a short dependency
+    chain: the translations' block (x-y pair, z alone) inverted in closed form, the rotations'
+    3x3 Schur complement R by its cofactors, then back to the translations and the rotors.
+    """
+    if any(m[i, j] for i, j in ((0, 2), (1, 2))) or any(m[2, r] for r in ROTORS):
+        raise AssertionError("z is expected to couple neither to x, y nor to the rotor angles in M")
+    code = _Code()
+    inv_d = {}
+    for r in ROTORS:
+        code.lines.append(f"inv_d{r} = 1.0 / {m[r, r]}")
+        inv_d[r] = f"inv_d{r}"
+    g = {(i, r): code.let(f"g{i}_{r}", [(m[i, r], inv_d[r])]) for i in BODY for r in ROTORS}
+    s, b = {}, {}
     for i in BODY:
         for j in range(i, 6):
-            lines.append(f"s{i}_{j} = " + _product_sum(m[i, j], [(g(i, r), m[j, r]) for r in ROTORS]))
-        lines.append(f"b{i} = " + _product_sum(fn[i], [(g(i, r), fn[r]) for r in ROTORS]))
-    # LDL^T: c_ij = L_ij D_j = S_ij - sum_k<j L_ik c_jk,  D_j = S_jj - sum_k<j L_jk c_jk
-    for j in BODY:
-        lines.append(f"inv_D{j} = 1.0 / ({_product_sum(f's{j}_{j}', [(f'l{j}_{k}', f'c{j}_{k}') for k in range(j)])})")
-        for i in range(j + 1, 6):
-            lines.append(f"c{i}_{j} = " + _product_sum(f"s{j}_{i}", [(f"l{i}_{k}", f"c{j}_{k}") for k in range(j)]))
-            lines.append(f"l{i}_{j} = c{i}_{j}*inv_D{j}")
-    for i in BODY:
-        lines.append(f"z{i} = " + _product_sum(f"b{i}", [(f"l{i}_{k}", f"z{k}") for k in range(i)]))
-    for i in reversed(BODY):
-        lines.append(f"a{i} = " + _product_sum(f"z{i}*inv_D{i}", [(f"l{k}_{i}", f"a{k}") for k in range(i + 1, 6)]))
+            s[i, j] = s[j, i] = code.let(f"s{i}_{j}", [(m[i, j],)], [(g[i, r], m[j, r]) for r in ROTORS])
+        b[i] = code.let(f"b{i}", [(fn[i],)], [(g[i, r], fn[r]) for r in ROTORS])
+    # translations: T = [[s00, s01, 0], [s01, s11, 0], [0, 0, s22]]; w = T^-1 S_tr, c = T^-1 b_t
+    code.lines.append("inv_det_xy = 1.0 / (s0_0*s1_1 - s0_1*s0_1)")
+    code.lines.append("inv_s2_2 = 1.0 / s2_2")
+
+    def apply_translation_inverse(prefix: str, column) -> dict:
+        return {0: code.let(f"{prefix}0", [("s1_1", column(0))], [("s0_1", column(1))], "inv_det_xy"),
+                1: code.let(f"{prefix}1", [("s0_0", column(1))], [("s0_1", column(0))], "inv_det_xy"),
+                2: code.let(f"{prefix}2", [(column(2), "inv_s2_2")])}
+
+    w = {j: apply_translation_inverse(f"w{j}_", lambda i, j=j: s[i, j]) for j in ROTATIONS}
+    c = apply_translation_inverse("c", lambda i: b[i])
+    # rotations: R = S_rr - S_rt w, h = b_r - S_rt c
+    r_, h = {}, {}
+    for j in ROTATIONS:
+        for k in range(j, 6):
+            r_[j, k] = r_[k, j] = code.let(f"r{j}_{k}", [(s[j, k],)], [(s[i, j], w[k][i]) for i in TRANSLATIONS])
+        h[j] = code.let(f"h{j}", [(b[j],)], [(s[i, j], c[i]) for i in TRANSLATIONS])
+    # adjugate of the symmetric 3x3 R
+    p0, p1, p2 = ROTATIONS
+    k = {}
+    for (i, j), (plus, minus) in {
+            (p0, p0): ((p1, p1, p2, p2), (p1, p2, p1, p2)), (p0, p1): ((p0, p2, p1, p2), (p0, p1, p2, p2)),
+            (p0, p2): ((p0, p1, p1, p2), (p0, p2, p1, p1)), (p1, p1): ((p0, p0, p2, p2), (p0, p2, p0, p2)),
+            (p1, p2): ((p0, p1, p0, p2), (p0, p0, p1, p2)), (p2, p2): ((p0, p0, p1, p1), (p0, p1, p0, p1))}.items():
+        k[i, j] = k[j, i] = code.let(f"k{i}_{j}", [(r_[plus[:2]], r_[plus[2:]])], [(r_[minus[:2]], r_[minus[2:]])])
+    code.lines.append("inv_det_r = 1.0 / (" + " + ".join(f"{r_[p0, j]}*{k[p0, j]}" for j in ROTATIONS) + ")")
+    a = {}
+    for i in ROTATIONS:
+        a[i] = code.let(f"a{i}", [(k[i, j], h[j]) for j in ROTATIONS], scale="inv_det_r")
+    for i in TRANSLATIONS:
+        a[i] = code.let(f"a{i}", [(c[i],)], [(w[j][i], a[j]) for j in ROTATIONS])
     for r in ROTORS:
-        lines.append(f"a{r} = (" + _product_sum(fn[r], [(m[i, r], f"a{i}") for i in BODY]) + f")*inv_d{r}")
-    return lines
+        a[r] = code.let(f"a{r}", [(fn[r],)], [(m[i, r], a[i]) for i in BODY], scale=inv_d[r])
+    code.lines += [f"a{i} = 0.0" for i in range(8) if a[i] is None]
+    return code.lines
 
 
 def generate() -> str:

@@ -12,9 +12,9 @@ work arrays: no allocation and no Python objects per step. The packed parameter 
 ``equations.pack`` is read at every stage, so parameters may change between calls.
 
 numba's cache does not notice a change in a *called* function's file (drive.py,
-closed_form.py); ``check_against_reference`` compares one derivative with the reference path
-and ConveyorSimulation runs it whenever it builds a fast stepper, so a stale cache cannot go
-unnoticed.
+closed_form.py); ``check_against_reference`` compares one derivative and one RK4 step with
+the reference path and ConveyorSimulation runs it whenever it builds a fast stepper, so stale
+compiled code that computes something else cannot go unnoticed.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ import numpy as np
 
 from . import closed_form, drive
 from .equations import N_DOF, P_BREAKDOWN_SLIP_SPEED, P_BREAKDOWN_TORQUE, P_OMEGA_BASE, P_RAMP_DOWN, P_RAMP_UP
-from .integrator import N_STATE, derivative
+from .integrator import N_STATE, derivative, rk4_step
 
 N_WORK_ROWS = 5
 """Rows of the RK4 work array: stage state and the four stage derivatives."""
@@ -88,19 +88,23 @@ def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
 
 
 def check_against_reference(p: np.ndarray, rtol: float = 1e-9) -> None:
-    """Raise RuntimeError if the compiled derivative differs from integrator.derivative at a test state.
+    """Raise RuntimeError if the compiled derivative or RK4 step differs from the reference path at a test state.
 
-    Guards against a stale numba cache (see the module docstring); costs about 0.1 ms.
+    Guards against a stale numba cache (see the module docstring); costs about 0.5 ms.
     """
     y = np.linspace(-0.01, 0.013, N_STATE)
     y[6:8] = (0.4, 2.9)
     y[N_DOF + 6:] = (140.0, 151.0)
-    omega_s, loads = 0.97 * p[P_OMEGA_BASE], np.array([0.3, -0.2])
-    out = np.empty(N_STATE)
-    derivative_into(y, omega_s, loads, p, out)
-    reference = derivative(y, omega_s, loads, p)
-    scale = np.abs(reference).max()
-    if not np.allclose(out, reference, rtol=rtol, atol=rtol * scale):
-        raise RuntimeError("the compiled fast path disagrees with the reference equations (stale numba cache? "
-                           "delete vibsync_ros/model/__pycache__/*.nb[ic]); max difference "
-                           f"{np.abs(out - reference).max():.3g} of {scale:.3g}")
+    omega_s, setpoint, loads, dt = 0.97 * p[P_OMEGA_BASE], p[P_OMEGA_BASE], np.array([0.3, -0.2]), 1e-3
+    compiled_derivative = np.empty(N_STATE)
+    derivative_into(y, omega_s, loads, p, compiled_derivative)
+    compiled_step = y.copy()
+    rk4_steps(compiled_step, omega_s, setpoint, loads, p, dt, 1, new_work())
+    for name, compiled, reference in (
+            ("derivative", compiled_derivative, derivative(y, omega_s, loads, p)),
+            ("RK4 step", compiled_step, rk4_step(y, omega_s, setpoint, loads, p, dt)[0])):
+        scale = np.abs(reference).max()
+        if not np.allclose(compiled, reference, rtol=rtol, atol=rtol * scale):
+            raise RuntimeError(f"the compiled fast path disagrees with the reference {name} (stale numba cache? "
+                               "delete vibsync_ros/model/__pycache__/*.nb[ic]); max difference "
+                               f"{np.abs(compiled - reference).max():.3g} of {scale:.3g}")
