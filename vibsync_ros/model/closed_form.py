@@ -3,7 +3,7 @@
 The equations of tools/lagrangian.py (eq 2.8 from the Lagrangian of eqs 2.1-2.10) in the
 packed parameters of equations.pack(): M(q) from its common subexpressions, u' from the
 Schur complement onto the six body coordinates (the rotor block of M is J_w + m_w e^2 on
-the diagonal) and an unrolled LDL^T solve. Plain Python on floats: fast.py compiles it.
+the diagonal) and block elimination in closed form. Plain Python on floats: fast.py compiles it.
 """
 import math
 
