@@ -1,10 +1,14 @@
-"""Cost of the Rerun live view per logged sample, against the cost of the model step it logs.
+"""Cost of the Rerun live view against the work of the node it runs in.
 
-    PYTHONPATH=. python bench/bench_rerun_logger.py [--samples 5000] [--sinks save serve]
+    PYTHONPATH=. python bench/bench_rerun_logger.py [--seconds 20] [--rates 100 1000] [--sinks save serve]
 
-Prints, per sink: the wall time of ``RerunLogger.log`` in the calling thread (what the node's
-step loop pays) and the process CPU time per sample (all threads, rerun's encoder included),
-next to the wall time of one model step of DEFAULT_DT plus ``sample()``.
+For each logging rate (samples per simulated second, the node's publish_rate) it simulates a
+start-up the way the node does (step to the next publish, sample(), estimator update) and
+then feeds those samples and statuses to ``RerunLogger.log``. It prints, per simulated second:
+the node's model work, the logger's cost in the calling thread (wall time inside log(), what
+the step loop pays) and in the whole process (CPU of all threads: the sender thread, rerun's
+encoders, close()), and that CPU as a share of the real-time step budget (1 s of wall time per
+simulated second at real_time_factor 1) and of the node's model work.
 """
 from __future__ import annotations
 
@@ -13,49 +17,62 @@ import tempfile
 import time
 from pathlib import Path
 
+from vibsync_ros.model.estimator import SynchronizationEstimator
 from vibsync_ros.model.parameters import DEFAULT_PRESET, load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation
 from vibsync_ros.rerun_logger import RerunLogger
 
 
-def simulate(count: int):
-    """``count`` consecutive samples of a start-up, and the wall time of one step + sample [s]."""
+def simulate(seconds: float, rate: float):
+    """Samples and statuses at ``rate`` over ``seconds``, and the model's wall time per sim second [s]."""
     simulation = ConveyorSimulation(load_preset(DEFAULT_PRESET), point_p=(0.0, 0.5, 0.0))
-    samples = []
+    steps = max(1, round(1.0 / (rate * simulation.dt)))
+    estimator = SynchronizationEstimator(simulation.parameters, steps * simulation.dt)
+    records = []
     start = time.perf_counter()
-    for _ in range(count):
-        simulation.step(1)
-        samples.append(simulation.sample())
-    return simulation, samples, (time.perf_counter() - start) / count
+    for _ in range(round(seconds * rate)):
+        simulation.step(steps)
+        sample = simulation.sample()
+        records.append((sample, estimator.update(sample)))
+    return simulation, records, (time.perf_counter() - start) / seconds
 
 
-def logging_cost(sink: str, simulation, samples, repeats: int = 3) -> tuple[float, float]:
-    """Best (wall, process CPU) seconds per logged sample over ``repeats`` runs, close() included."""
-    best_wall = best_cpu = float("inf")
+def logging_cost(sink: str, simulation, records, seconds: float, repeats: int = 3) -> tuple[float, float]:
+    """Best (caller's wall time in log(), process CPU time) per simulated second over ``repeats`` runs.
+
+    The CPU time covers all threads (the sender thread and rerun's encoders) and close().
+    """
+    best_caller = best_cpu = float("inf")
     for _ in range(repeats):
         logger = RerunLogger.open(sink, simulation.parameters, simulation.point_p)
-        wall, cpu = time.perf_counter(), time.process_time()
-        for sample in samples:
-            logger.log(sample, None)
+        caller, cpu = 0.0, time.process_time()
+        for sample, status in records:
+            start = time.perf_counter()
+            logger.log(sample, status)
+            caller += time.perf_counter() - start
         logger.close()
-        best_wall = min(best_wall, (time.perf_counter() - wall) / len(samples))
-        best_cpu = min(best_cpu, (time.process_time() - cpu) / len(samples))
-    return best_wall, best_cpu
+        best_caller = min(best_caller, caller / seconds)
+        best_cpu = min(best_cpu, (time.process_time() - cpu) / seconds)
+    return best_caller, best_cpu
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--samples", type=int, default=5000)
+    parser.add_argument("--seconds", type=float, default=20.0, help="simulated time [s]")
+    parser.add_argument("--rates", type=float, nargs="+", default=[100.0, 1000.0], help="samples per sim second")
     parser.add_argument("--sinks", nargs="+", default=["save", "serve"])
     args = parser.parse_args()
-    simulation, samples, step_cost = simulate(args.samples)
-    print(f"model step (dt = {simulation.dt * 1e3:g} ms) + sample(): {step_cost * 1e6:8.1f} us wall")
+    simulate(0.1, 100.0)                                  # warm-up (compiled fast path)
     with tempfile.TemporaryDirectory() as folder:
-        for kind in args.sinks:
-            sink = f"save:{Path(folder) / 'bench.rrd'}" if kind == "save" else kind
-            wall, cpu = logging_cost(sink, simulation, samples)
-            print(f"log() to {kind:6s}: {wall * 1e6:6.1f} us wall, {cpu * 1e6:6.1f} us CPU per sample "
-                  f"({100 * wall / step_cost:4.1f} % / {100 * cpu / step_cost:4.1f} % of one step)")
+        for rate in args.rates:
+            simulation, records, model = simulate(args.seconds, rate)
+            print(f"rate {rate:g} Hz: model steps + sample() + estimator {model * 1e3:.1f} ms per sim second")
+            for kind in args.sinks:
+                sink = f"save:{Path(folder) / 'bench.rrd'}" if kind == "save" else kind
+                caller, cpu = logging_cost(sink, simulation, records, args.seconds)
+                print(f"  {kind:5s}: caller {caller / rate * 1e6:5.1f} us per log() ({caller * 1e3:5.2f} ms per sim s); "
+                      f"process CPU {cpu * 1e3:5.1f} ms per sim s = {100 * cpu:4.2f} % of the real-time budget, "
+                      f"{100 * cpu / model:5.1f} % of the model work")
 
 
 if __name__ == "__main__":

@@ -319,3 +319,41 @@ def test_event_level_is_checked(run, tmp_path, parameters):
 def test_scene_options_are_checked(parameters, tmp_path):
     with pytest.raises(ValueError, match="displacement_scale = -1"):
         rl.RerunLogger.open(f"save:{tmp_path / 'o.rrd'}", parameters, POINT_P, displacement_scale=-1)
+
+
+class StuckRecording:
+    """A recording stream whose sends never return (a sink that hangs), counting what it got."""
+
+    def __init__(self):
+        self.release = __import__("threading").Event()
+        self.sends = 0
+
+    def log(self, *args, **kwargs):
+        pass
+
+    def send_columns(self, *args, **kwargs):
+        self.sends += 1
+        self.release.wait()
+
+    def flush(self, timeout_sec=None):
+        pass
+
+    def disconnect(self):
+        pass
+
+
+def test_a_hanging_sink_never_blocks_log_or_close(parameters, caplog, monkeypatch):
+    monkeypatch.setattr(rl, "MAX_PENDING", 5)
+    stuck = StuckRecording()
+    logger = rl.RerunLogger(stuck, rr, parameters, POINT_P, rl.SceneOptions(batch_period=0.01), "stuck", True)
+    simulation = ConveyorSimulation(parameters)
+    start = time.monotonic()
+    for _ in range(200):                                      # 20 batches: 1 in the sender, 5 queued, rest dropped
+        simulation.step(1)
+        logger.log(simulation.sample(), None)
+    logger.event("still responsive")
+    logger.close()
+    assert time.monotonic() - start < 10.0                    # rather than never
+    assert stuck.sends == 1
+    assert "does not keep up; dropping batches" in caplog.text
+    stuck.release.set()

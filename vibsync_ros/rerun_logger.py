@@ -4,8 +4,8 @@ One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the global 
 rerun is imported only inside ``RerunLogger.open``, so the package runs without rerun-sdk.
 
 Cost: ``log()`` only appends one row to Python buffers. Every ``batch_period`` of simulated
-time the rows go out with one ``send_columns`` call per entity; the 3D scene is decimated to
-``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py measures the cost).
+time a sender thread turns the rows into one ``send_columns`` call per entity; the 3D scene is
+decimated to ``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py measures it).
 
 Sinks (``parse_sink``): ``off``, ``auto`` (spawn a viewer when a display and the ``rerun``
 executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PATH.rrd``,
@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import queue
 import shutil
 import socket
 import sys
@@ -44,6 +45,7 @@ DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 SINK_FORMS = "off, auto, spawn, connect, connect:URL, save:PATH.rrd, serve, serve:PORT"
 CONNECT_PROBE_TIMEOUT = 0.25   # [s] TCP probe of a viewer before connect_grpc
 CLOSE_TIMEOUT = 1.0            # [s] bound on the final flush / disconnect of a gRPC sink
+MAX_PENDING = 200              # batches and events waiting for the sender thread; more are dropped
 
 # Time series: one entity per plot, one scalar per line: path -> [(legend label, RGB), ...].
 # Their order is the order of the values in the sample buffer (see _sample_row).
@@ -75,7 +77,7 @@ class SceneOptions:
     force_scale: float = 1e-4                 # arrow length per newton of exciting force [m/N]
     scene_rate: float = 30.0                  # 3D frames per simulated second [Hz]
     trail_duration: float = 0.08              # length of the trail of P (two periods at 25 Hz) [s]
-    batch_period: float = 0.25                # simulated time between send_columns batches [s]
+    batch_period: float = 0.5                 # simulated time between send_columns batches [s]
 
     def __post_init__(self):
         for name in ("displacement_scale", "rotor_scale", "force_scale", "scene_rate",
@@ -125,7 +127,12 @@ def viewer_listening(url: str, timeout: float = CONNECT_PROBE_TIMEOUT) -> bool:
 
 
 class RerunLogger:
-    """Buffers samples of the twin and sends them to one Rerun sink in columnar batches."""
+    """Buffers samples of the twin; a sender thread ships them to one Rerun sink in columnar batches.
+
+    The caller's thread only appends rows (a few microseconds per sample); building the columns
+    and ``send_columns`` run on the sender thread, so neither a slow viewer nor a batch ever
+    stalls the node's step loop.
+    """
 
     def __init__(self, recording, rr, parameters: Parameters, point_p, options: SceneOptions,
                  description: str, bounded_close: bool):
@@ -144,7 +151,11 @@ class RerunLogger:
         self._last_state: str | None = None
         self._last_slips: int | None = None
         self._closed = False
+        self._dropped = 0
         self._log_static()
+        self._queue: queue.Queue = queue.Queue(maxsize=MAX_PENDING)
+        self._sender = threading.Thread(target=self._run_sender, daemon=True, name="rerun-sender")
+        self._sender.start()
 
     # --- construction ---------------------------------------------------------------------
     @classmethod
@@ -192,7 +203,7 @@ class RerunLogger:
             if self._batch_start is None:
                 self._batch_start = t
             elif t - self._batch_start >= self.options.batch_period:
-                self._send_batch()
+                self._queue_batch()
 
     def event(self, text: str, level: str = "info") -> None:
         """A line in the text log (state changes, losses of synchronism, rejected inputs)."""
@@ -201,25 +212,36 @@ class RerunLogger:
             raise ValueError(f"event level {level!r} is not valid: allowed {', '.join(LEVELS)}")
         with self._lock:
             if not self._closed:
-                self._send_event(self._last_t, str(text), rr_level)
+                self._enqueue(("event", self._last_t, str(text), rr_level))
 
-    def flush(self) -> None:
-        """Send what is buffered now (the next batch starts afresh)."""
+    def flush(self, timeout: float = 10.0) -> bool:
+        """Send what is buffered now; True once the sender has handed it to rerun (within ``timeout`` s)."""
+        done = threading.Event()
         with self._lock:
-            if not self._closed:
-                self._send_batch()
+            if self._closed:
+                return True
+            self._queue_batch()
+            self._enqueue(done)
+        return done.wait(timeout)
 
     def close(self) -> None:
         """Send the buffers and end the recording; bounded in time for a viewer that is gone."""
         with self._lock:
             if self._closed:
                 return
-            self._send_batch()
+            self._queue_batch()
             self._closed = True
-        if not self._bounded_close:
+        if not self._bounded_close:                 # a file: wait for all of it
+            self._queue.put(None)
+            self._sender.join()
             self.recording.flush()
             self.recording.disconnect()
             return
+        try:
+            self._queue.put(None, timeout=CLOSE_TIMEOUT)
+        except queue.Full:                          # the sender hangs in a send: leave it (a daemon)
+            pass
+        self._sender.join(CLOSE_TIMEOUT)
         delivered = _bounded(lambda: self.recording.flush(timeout_sec=CLOSE_TIMEOUT), CLOSE_TIMEOUT + 0.5)
         disconnected = _bounded(self.recording.disconnect, CLOSE_TIMEOUT)
         if not (delivered and disconnected):
@@ -228,7 +250,7 @@ class RerunLogger:
             LOG.warning("rerun: the viewer did not take the last data within %g s; dropped", CLOSE_TIMEOUT)
             self._rr.unregister_shutdown()
 
-    # --- internals ------------------------------------------------------------------------
+    # --- internals: caller's thread ---------------------------------------------------------
     def _remember_point(self, t: float, position: np.ndarray) -> None:
         trail = self._trail
         trail.append((t, position))
@@ -240,29 +262,53 @@ class RerunLogger:
         state, slips = str(getattr(status.state, "value", status.state)), int(status.slip_count)
         if state != self._last_state:
             if self._last_state is not None:
-                self._send_event(t, f"state {self._last_state} -> {state}", "INFO")
+                self._enqueue(("event", t, f"state {self._last_state} -> {state}", "INFO"))
             self._last_state = state
         if self._last_slips is not None and slips > self._last_slips:
-            self._send_event(t, f"loss of synchronism: slip {slips} (alpha = {status.alpha:+.3f} rad)", "WARN")
+            self._enqueue(("event", t, f"loss of synchronism: slip {slips} (alpha = {status.alpha:+.3f} rad)", "WARN"))
         self._last_slips = slips
 
-    def _send_event(self, t: float, text: str, level: str) -> None:
-        rr = self._rr
-        self.recording.send_columns(EVENTS, indexes=[_time_column(rr, np.array([t]))],
-                                    columns=rr.TextLog.columns(text=[text], level=[level]))
-
-    def _send_batch(self) -> None:
-        rr, rec = self._rr, self.recording
-        if self._samples:
-            rows = np.asarray(self._samples)
-            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], SAMPLE_PLOTS)
-        if self._status_rows:
-            rows = np.asarray(self._status_rows)
-            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], STATUS_PLOTS)
-        if self._scene_rows:
-            self._geometry.send_scene(rr, rec, self._scene_rows)
+    def _queue_batch(self) -> None:
+        if self._samples or self._status_rows or self._scene_rows:
+            self._enqueue(("batch", self._samples, self._status_rows, self._scene_rows))
         self._samples, self._status_rows, self._scene_rows = [], [], []
         self._batch_start = None
+
+    def _enqueue(self, item) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:                          # the sink does not keep up: drop, never wait
+            self._dropped += 1
+            if self._dropped == 1:
+                LOG.warning("rerun: the sink does not keep up; dropping batches")
+
+    # --- internals: sender thread ------------------------------------------------------------
+    def _run_sender(self) -> None:
+        while (item := self._queue.get()) is not None:
+            if isinstance(item, threading.Event):
+                item.set()
+                continue
+            try:
+                self._send(item)
+            except Exception as error:  # a rerun failure must not end the thread (or the node)
+                LOG.warning("rerun: sending failed: %s", error)
+
+    def _send(self, item: tuple) -> None:
+        rr, rec = self._rr, self.recording
+        if item[0] == "event":
+            _, t, text, level = item
+            rec.send_columns(EVENTS, indexes=[_time_column(rr, np.array([t]))],
+                             columns=rr.TextLog.columns(text=[text], level=[level]))
+            return
+        _, samples, status_rows, scene_rows = item
+        if samples:
+            rows = np.asarray(samples)
+            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], SAMPLE_PLOTS)
+        if status_rows:
+            rows = np.asarray(status_rows)
+            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], STATUS_PLOTS)
+        if scene_rows:
+            self._geometry.send_scene(rr, rec, scene_rows)
 
     def _log_static(self) -> None:
         rr, rec = self._rr, self.recording
