@@ -1,0 +1,107 @@
+"""Plant monitoring over DDS: scenario_player drives the Fig. 7 ramp into conveyor_twin (free run); a
+monitor that sees only /diagnostics and rotor_states observes the state sequence and the switch
+speeds that ``vibsync-sim`` gives for the same scenario (issue 5, "Tests and CI")."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+import yaml
+
+from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from vibsync_ros.model.parameters import to_dict
+from vibsync_ros.ros_interface import SYNC_STATUS_NAME
+from vibsync_ros.scenario import load_scenario
+
+SCENARIO = "fig7"
+SWITCH_SPEED_TOLERANCE = 4.0
+"""[rad/s] The player's inputs reach the free-running twin ~0.1 s of simulated time late and at chunk
+boundaries (not every 10 ms as in vibsync-sim); near the x resonance (~99 rad/s) such differences
+move the loss of lock by up to ~3 rad/s (seen: 102.2-103.6 against 100.3)."""
+RELOCK_TOLERANCE = 8.0
+"""[rad/s] Relocking after slipping depends on the slip phase at which the ramp meets the capture
+range (seen: 92.1-97.3 against 96.6)."""
+SPEED_WINDOW = 0.25
+"""[s] half-width of the rotor_states average at a switch: removes the ripple at twice the rotor speed."""
+
+
+def vibsync_sim_changes(tmp_path) -> list[tuple[str, float]]:
+    """(new state, mean rotor speed [rad/s]) of every state change vibsync-sim reports for the scenario."""
+    summary = tmp_path / "summary.json"
+    command = executable("vibsync-sim", "vibsync_ros.sim_cli") + [SCENARIO, "--json", str(summary), "--quiet"]
+    subprocess.run(command, check=True, cwd=REPO, env=ros_environment(0), timeout=600)
+    return [(change["to"], change["omega"]) for change in json.loads(summary.read_text())["state_changes"]]
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+class PlantMonitor:
+    """What a plant's monitoring sees: the synchronization diagnostics and the rotor states."""
+
+    def __init__(self, domain_id: int):
+        self.probe = Probe(domain_id, "plant_monitor",
+                           topics={"/diagnostics": DiagnosticArray, "rotor_states": JointState})
+
+    def state_changes(self) -> list[tuple[str, str, float, float]]:
+        """(old state, new state, mean rotor speed of rotor_states around the switch [rad/s], omega_rad_s of the
+        diagnostic [rad/s]) of every state change since the last reset.
+
+        A reset shows as the model time of the diagnostic (sim_time_s) going back.
+        """
+        statuses = self.probe.statuses(SYNC_STATUS_NAME)
+        times = [float(s["sim_time_s"]) for s in statuses]
+        since_reset = max([i for i in range(1, len(times)) if times[i] < times[i - 1]], default=0)
+        statuses = statuses[since_reset:]
+        stamps, speeds = self.rotor_speeds()
+        changes = []
+        for previous, status in zip(statuses, statuses[1:]):
+            if status["state"] != previous["state"]:
+                window = np.abs(stamps - status["stamp"]) <= SPEED_WINDOW
+                changes.append((previous["state"], status["state"], float(np.mean(speeds[window])),
+                                float(status["omega_rad_s"])))
+        return changes
+
+    def rotor_speeds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Stamps [s] and mean rotor speeds [rad/s] of every rotor_states message."""
+        messages = [m for _, m in self.probe.messages["rotor_states"]]
+        return (np.array([stamp_seconds(m.header.stamp) for m in messages]),
+                np.array([np.mean(m.velocity) for m in messages]))
+
+
+@pytest.mark.slow
+def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
+    expected = vibsync_sim_changes(tmp_path)
+    scenario = load_scenario(SCENARIO)
+    assert len(expected) >= 3, f"vibsync-sim reports too few state changes to compare: {expected}"
+    domain = unique_domain_id()
+    monitor = PlantMonitor(domain)
+    parameter_file = tmp_path / "fig7_parameters.yaml"
+    parameter_file.write_text(yaml.safe_dump(to_dict(scenario.parameters)))
+    twin = RosProcess("conveyor_twin", "vibsync_ros.node",
+                      ["-p", "rerun:=off", "-p", "real_time_factor:=0.0", "-p", f"parameter_file:={parameter_file}"],
+                      domain, tmp_path)
+    player = None
+    try:
+        monitor.probe.spin_until(lambda: monitor.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
+        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=[SCENARIO])
+        monitor.probe.spin_until(lambda: player.process.poll() is not None, 900.0, "the end of the scenario")
+        monitor.probe.spin_for(0.5)
+    finally:
+        player_code = player.stop()[0] if player is not None else None
+        twin_code, _ = twin.stop()
+        monitor.probe.close()
+    assert player_code == 0, player.log()
+    assert twin_code == 0, twin.log()
+    observed = monitor.state_changes()
+    assert [new for _, new, *_ in observed] == [state for state, _ in expected], (observed, expected)
+    for (old, new, rotor_speed, diagnostic_speed), (_, sim_speed) in zip(observed, expected):
+        tolerance = RELOCK_TOLERANCE if old == "unsynchronized" else SWITCH_SPEED_TOLERANCE
+        for speed in (rotor_speed, diagnostic_speed):
+            assert speed == pytest.approx(sim_speed, abs=tolerance), (old, new, observed, expected)
