@@ -37,13 +37,13 @@ def main() -> None:
     grid = np.linspace(parameters.omega_max / SPEEDS, parameters.omega_max, SPEEDS)
     g_map = lambda: np.sign(analysis.synchronization_function(parameters, grid))  # noqa: E731
     signs = g_map()
-    best, median = benchlib.best_and_median(g_map, args.repeats)
+    best, median, cpu = benchlib.best_and_median(g_map, args.repeats)
     stable = analysis.desired_is_stable(parameters, grid)
-    cached_best, cached_median = benchlib.best_and_median(lambda: analysis.desired_is_stable(parameters, grid),
+    cached_best, cached_median, cached_cpu = benchlib.best_and_median(lambda: analysis.desired_is_stable(parameters, grid),
                                                           args.repeats)
     variants = iter([parameters.replace("conveyor", k_y=parameters.conveyor.k_y * (1.0 + 1e-12 * (i + 1)))
                      for i in range(args.repeats)])
-    fresh_best, fresh_median = benchlib.best_and_median(lambda: analysis.desired_is_stable(next(variants), grid),
+    fresh_best, fresh_median, fresh_cpu = benchlib.best_and_median(lambda: analysis.desired_is_stable(next(variants), grid),
                                                         args.repeats)
     mismatched = grid[stable != (signs > 0)]
 
@@ -61,13 +61,15 @@ def main() -> None:
     print(f"\npreset {PRESET}, {SPEEDS:,} speeds in (0, {parameters.omega_max:.2f}] rad/s; "
           f"sign changes near {', '.join(f'{w:.2f}' for w in changes)} rad/s; desired_is_stable == (G > 0) at all "
           f"but {mismatched.size} speeds (next to a sign change)\n")
-    print("| method | time for 10^6 speeds [ms], best | median | the Python loop is slower by |")
-    print("|---|---|---|---|")
-    for name, b, m in ((f"desired_is_stable, new parameter set per call (roots computed)", fresh_best, fresh_median),
-                       ("desired_is_stable, same parameter set (roots cached)", cached_best, cached_median),
-                       ("np.sign(synchronization_function), vectorized", best, median)):
-        print(f"| {name} | {b * 1e3:.1f} | {m * 1e3:.1f} | {loop / b:,.0f}x |")
-    print(f"| Python loop, synchronization_function per speed (10^4 timed, scaled) | {loop * 1e3:,.0f} | | 1x |")
+    print("| method | 10^6 speeds: wall best [ms] | wall median [ms] | CPU best [ms] | "
+          "the Python loop is slower by (wall) |")
+    print("|---|---|---|---|---|")
+    for name, b, m, c in (("desired_is_stable, new parameter set per call (roots computed)", fresh_best, fresh_median,
+                           fresh_cpu),
+                          ("desired_is_stable, same parameter set (roots cached)", cached_best, cached_median, cached_cpu),
+                          ("np.sign(synchronization_function), vectorized", best, median, cpu)):
+        print(f"| {name} | {b * 1e3:.1f} | {m * 1e3:.1f} | {c * 1e3:.1f} | {loop / b:,.0f}x |")
+    print(f"| Python loop, synchronization_function per speed (10^4 timed, scaled) | {loop * 1e3:,.0f} | | | 1x |")
     print(f"\nsign map of G over 10^6 speeds (desired_is_stable, roots computed): {fresh_best * 1e3:.1f} ms; "
           f"G evaluated everywhere: {best * 1e3:.1f} ms (target <= 50 ms: "
           f"{'met' if min(fresh_best, best) <= 0.05 else 'NOT met'})")

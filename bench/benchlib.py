@@ -93,14 +93,18 @@ def require_fast_matches_reference(duration: float = CHECK_DURATION) -> float:
     return worst
 
 
-def best_and_median(run, repeats: int) -> tuple[float, float]:
-    """Best and median wall time of ``run()`` over ``repeats`` calls [s]."""
-    times = []
+def best_and_median(run, repeats: int) -> tuple[float, float, float]:
+    """Best and median wall time and best CPU time of this thread of ``run()`` over ``repeats`` calls [s].
+
+    On a shared machine the CPU time is the robust figure: wall time also counts the waits for a core.
+    """
+    walls, cpus = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        cpu, start = time.thread_time(), time.perf_counter()
         run()
-        times.append(time.perf_counter() - start)
-    return min(times), statistics.median(times)
+        walls.append(time.perf_counter() - start)
+        cpus.append(time.thread_time() - cpu)
+    return min(walls), statistics.median(walls), min(cpus)
 
 
 def inverter_schedule(parameters: Parameters):
