@@ -2,9 +2,13 @@
 
     PYTHONPATH=. python bench/bench_convergence.py
 
-Two driven runs of the Fig. 4 preset (Table 1 row "4", dM = 0.5 N m), errors over t = 2-3 s:
-  * start-up: from rest, the inverter ramping at 31.4 rad/s^2 (omega_s = 63-94 rad/s in the window);
-  * working speed: from the state reached after 10 s of start-up, omega_s held at 157.08 rad/s.
+Three driven runs, errors over t = 2-3 s:
+  * Fig. 4 preset (Table 1 row "4", dM = 0.5 N m), start-up from rest, the inverter ramping at
+    31.4 rad/s^2 (omega_s = 63-94 rad/s in the window);
+  * the same at working speed: from the state reached after 10 s of start-up, omega_s held at
+    157.08 rad/s;
+  * the default preset (row "5b, 7c", the stiffest suspension: a body mode at 138 rad/s, close to
+    the working speed) at working speed, from the state after 10 s of start-up.
 The truth is solve_ivp DOP853 (rtol 1e-12, atol 1e-15) on the plain numpy right-hand side
 integrator.derivative; its own error is estimated against rtol 1e-11. The stepper is the fast path
 (ConveyorSimulation, the same RK4 as the reference path). Errors are the maximum over samples
@@ -20,7 +24,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import benchlib
-from vibsync_ros.model.simulation import wrap_angle
+from vibsync_ros.model.parameters import DEFAULT_PRESET, Parameters, load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation, wrap_angle
 
 DTS = (0.25e-3, 0.5e-3, 1e-3, 2e-3, 4e-3)  # [s]
 WINDOW = (2.0, 3.0)                        # [s]
@@ -28,26 +33,26 @@ SAMPLE = 4e-3                              # [s], a multiple of every dt
 TIMES = np.round(np.arange(WINDOW[0], WINDOW[1] + SAMPLE / 2, SAMPLE), 9)
 
 
-def settled_start():
-    """(y, omega_s) after 10 s of the Fig. 4 start-up at dt = 0.25 ms."""
-    sim = benchlib.fig4_simulation("fast", 0.25e-3)
+def settled_start(parameters: Parameters):
+    """(y, omega_s) after 10 s of start-up from rest at dt = 0.25 ms."""
+    sim = ConveyorSimulation(parameters, dt=0.25e-3)
     sim.step(40000)
     return sim.y.copy(), sim.omega_s
 
 
-def truth(y0, omega_s_of_t, rtol):
+def truth(parameters: Parameters, y0, omega_s_of_t, rtol):
     """DOP853 solution at TIMES (rows: samples, columns: state)."""
-    sim = benchlib.fig4_simulation("reference")
-    rhs = benchlib.plain_rhs(benchlib.fig4_parameters(), sim.packed, sim.rotor_loads, omega_s_of_t)
+    sim = ConveyorSimulation(parameters, path="reference")
+    rhs = benchlib.plain_rhs(parameters, sim.packed, sim.rotor_loads, omega_s_of_t)
     solution = solve_ivp(rhs, (0.0, WINDOW[1]), y0, method="DOP853", rtol=rtol, atol=1e-15, t_eval=TIMES)
     if not solution.success:
         raise RuntimeError(solution.message)
     return solution.y.T
 
 
-def rk4(y0, omega_s0, dt):
+def rk4(parameters: Parameters, y0, omega_s0, dt):
     """Fast-path RK4 at dt sampled at TIMES (rows: samples, columns: state)."""
-    sim = benchlib.fig4_simulation("fast", dt)
+    sim = ConveyorSimulation(parameters, dt=dt)
     sim.y, sim.omega_s = y0.copy(), omega_s0
     sim.step(round(WINDOW[0] / dt))
     rows = [sim.y.copy()]
@@ -65,10 +70,10 @@ def errors(states, reference):
     return d_alpha, d_x, d_y, d_x / np.abs(reference[:, 0]).max(), d_y / np.abs(reference[:, 1]).max()
 
 
-def study(name, y0, omega_s0, omega_s_of_t):
+def study(name, parameters, y0, omega_s0, omega_s_of_t):
     start = time.perf_counter()
-    reference = truth(y0, omega_s_of_t, 1e-12)
-    floor = errors(truth(y0, omega_s_of_t, 1e-11), reference)
+    reference = truth(parameters, y0, omega_s_of_t, 1e-12)
+    floor = errors(truth(parameters, y0, omega_s_of_t, 1e-11), reference)
     print(f"\n{name}: DOP853 rtol 1e-12 in {time.perf_counter() - start:.1f} s (both tolerances); its error "
           f"(rtol 1e-11 vs 1e-12): d alpha {floor[0]:.1e} rad, d x_C {floor[1]:.1e} m, d y_C {floor[2]:.1e} m")
     print(f"largest |x_C| = {np.abs(reference[:, 0]).max():.3e} m, |y_C| = {np.abs(reference[:, 1]).max():.3e} m "
@@ -77,7 +82,7 @@ def study(name, y0, omega_s0, omega_s_of_t):
     print("|---|---|---|---|---|---|---|")
     previous = None
     for dt in DTS:
-        states = rk4(y0, omega_s0, dt)
+        states = rk4(parameters, y0, omega_s0, dt)
         e = errors(states, reference)
         order = f"{math.log2(e[0] / previous):.2f}" if previous and e[0] > 0 and previous > 0 else ""
         print(f"| {dt * 1e3:g} | {e[0]:.2e} | {order} | {e[1]:.2e} | {e[3]:.1e} | {e[2]:.2e} | {e[4]:.1e} |")
@@ -87,11 +92,13 @@ def study(name, y0, omega_s0, omega_s_of_t):
 def main() -> None:
     print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()}")
     benchlib.require_fast_matches_reference()
-    parameters = benchlib.fig4_parameters()
-    study("start-up from rest (inverter ramp)", np.zeros(16), 0.0, benchlib.inverter_schedule(parameters))
-    y0, omega_s0 = settled_start()
-    study(f"working speed (omega_s = {omega_s0:.2f} rad/s, from the state after 10 s)", y0, omega_s0,
-          lambda t: omega_s0)
+    fig4 = benchlib.fig4_parameters()
+    study("Fig. 4 preset, start-up from rest (inverter ramp)", fig4, np.zeros(16), 0.0,
+          benchlib.inverter_schedule(fig4))
+    for name, parameters in (("Fig. 4 preset", fig4), (f"default preset {DEFAULT_PRESET}", load_preset(DEFAULT_PRESET))):
+        y0, omega_s0 = settled_start(parameters)
+        study(f"{name}, working speed (omega_s = {omega_s0:.2f} rad/s, from the state after 10 s)", parameters, y0,
+              omega_s0, lambda t, w=omega_s0: w)
 
 
 if __name__ == "__main__":
