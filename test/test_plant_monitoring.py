@@ -105,3 +105,85 @@ def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
         tolerance = RELOCK_TOLERANCE if old == "unsynchronized" else SWITCH_SPEED_TOLERANCE
         for speed in (rotor_speed, diagnostic_speed):
             assert speed == pytest.approx(sim_speed, abs=tolerance), (old, new, observed, expected)
+
+
+MAX_LAG = 0.5
+"""[s] of simulated time that the player's inputs may reach a free-running twin late."""
+SHORT_SCENARIO = """\
+preset: table1_7a_7e
+duration: {duration}
+setpoint:
+  - {{type: step, t: 0.0, omega_s: 100.0}}
+  - {{type: ramp, t0: 0.2, t1: {ramp_end}, omega_s: 120.0}}
+loads:
+  delta_m_load:
+    - {{type: step, t: 0.5, value: 0.1}}
+"""
+
+
+def play_short_scenario(tmp_path, real_time_factor: str, duration: float):
+    """Twin (case A) at ``real_time_factor``, a player on a short ramp; returns (player, codes, sync statuses)."""
+    path = tmp_path / "short.yaml"
+    path.write_text(SHORT_SCENARIO.format(duration=duration, ramp_end=0.8 * duration))
+    domain = unique_domain_id()
+    monitor = PlantMonitor(domain)
+    twin = RosProcess("conveyor_twin", "vibsync_ros.node",
+                      ["-p", "rerun:=off", "-p", f"real_time_factor:={real_time_factor}", "-p", "preset:=table1_7a_7e",
+                       "-p", "diagnostic_period:=0.1"], domain, tmp_path)
+    player = None
+    try:
+        monitor.probe.spin_until(lambda: monitor.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
+        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", ["-p", f"scenario:={path}"], domain,
+                            tmp_path)
+        monitor.probe.spin_until(lambda: player.process.poll() is not None, 120.0, "the end of the scenario")
+        monitor.probe.spin_for(0.5)
+    finally:
+        player_code = player.stop()[0] if player is not None else None
+        twin_code, _ = twin.stop()
+        monitor.probe.close()
+    statuses = monitor.probe.statuses(SYNC_STATUS_NAME)
+    times = [float(s["sim_time_s"]) for s in statuses]
+    since_reset = max([i for i in range(1, len(times)) if times[i] < times[i - 1]], default=0)
+    return player, (player_code, twin_code), statuses[since_reset:], load_scenario(path)
+
+
+def test_the_player_follows_the_twins_clock_in_free_run(tmp_path):
+    player, codes, statuses, scenario = play_short_scenario(tmp_path, "0.0", 20.0)
+    assert codes == (0, 0), player.log()
+    assert "done at t = 20 s" in player.log()
+    # The setpoint the twin holds is the (rising) program at its model time, never early and at most
+    # MAX_LAG late: the free-running twin does not wait for the player (seen: ~0.2 s).
+    for status in statuses[1:]:
+        t, setpoint = float(status["sim_time_s"]), float(status["setpoint_rad_s"])
+        assert scenario.setpoint_at(max(0.0, t - MAX_LAG)) - 1e-9 <= setpoint <= scenario.setpoint_at(t) + 1e-9, t
+    assert float(statuses[-1]["setpoint_rad_s"]) == pytest.approx(120.0)
+    assert float(statuses[-1]["delta_m_load_nm"]) == pytest.approx(0.1)
+
+
+def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(tmp_path):
+    player, codes, statuses, scenario = play_short_scenario(tmp_path, "1.0", 2.0)
+    assert codes == (0, 0), player.log()
+    assert float(statuses[-1]["setpoint_rad_s"]) == pytest.approx(120.0)
+    assert float(statuses[-1]["delta_m_load_nm"]) == pytest.approx(0.1)
+    # Real time: the twin's model time when the player ended covers the scenario's 2 s.
+    assert float(statuses[-1]["sim_time_s"]) >= 2.0
+
+
+def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(tmp_path):
+    domain = unique_domain_id()
+    twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"], domain,
+                      tmp_path)
+    try:
+        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=["fig7"])
+        code = player.process.wait(60.0)
+    finally:
+        twin.stop()
+    assert code == 1
+    assert "conveyor.m_k = 80.0 (scenario: 77.34)" in player.log()
+
+
+def test_the_player_names_the_shipped_scenarios_for_an_unknown_one(tmp_path):
+    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], unique_domain_id(), tmp_path,
+                        args=["no_such_scenario"])
+    assert player.process.wait(60.0) == 2
+    assert "unknown scenario 'no_such_scenario'" in player.log() and "fig7" in player.log()

@@ -21,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -31,7 +32,7 @@ from std_srvs.srv import Trigger
 from . import ros_interface as ri
 from .model.estimator import SynchronizationEstimator
 from .model.parameters import ParameterError
-from .model.simulation import ConveyorSimulation, InputError
+from .model.simulation import LOAD_LIMIT, ConveyorSimulation, InputError
 from .pacing import StepPacer
 from .ros_parameters import (MODEL_LOOKUP, SETTINGS, apply_changes, check_settings, declare_model_parameters,
                              declare_settings, initial_parameters, rerun_sink)
@@ -63,13 +64,12 @@ class ConveyorTwin(Node):
         self.hardware_id = f"vibsync_ros twin {self.get_fully_qualified_name()}"
 
         self.pacer = StepPacer(dt, value("real_time_factor"))
-        self.clock_time = 0.0  # twin time [s]: sum of all steps, never reset (stamps and /clock)
         self.stamp_origin = 0.0 if self.pacer.real_time_factor != 1.0 else time.time()
-        self.step_count = 0
+        self.step_count = 0  # all steps since start, never reset: the twin time of stamps and /clock
         self.status = None
         self.halted = ""
         self.next_diagnostic = 0.0
-        self.rate_mark = (self.clock_time, time.monotonic(), 0)  # (twin time, wall time, overruns)
+        self.rate_mark = (0.0, time.monotonic(), 0)  # (twin time, wall time, overruns)
         self.achieved_rtf = float("nan")
         self.recent_overruns = 0
 
@@ -78,6 +78,7 @@ class ConveyorTwin(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.timer = None
+        self.steady_clock = RosClock(clock_type=ClockType.STEADY_TIME)
         self._start_timer()
         self.get_logger().info(
             f"conveyor twin running: dt = {dt:g} s, real_time_factor = {self.pacer.real_time_factor:g}, "
@@ -100,7 +101,8 @@ class ConveyorTwin(Node):
         if self.timer is not None:
             self.destroy_timer(self.timer)
         period = 0.0 if self.pacer.real_time_factor == 0.0 else PACED_TIMER_PERIOD
-        self.timer = self.create_timer(period, self._tick)
+        # The steady clock, never the ROS clock: the twin drives /clock and must not wait on it.
+        self.timer = self.create_timer(period, self._tick, clock=self.steady_clock)
 
     # --- inputs -----------------------------------------------------------------------------
     def _command(self, apply, *values) -> None:
@@ -123,8 +125,8 @@ class ConveyorTwin(Node):
 
     def _on_load_torques(self, message: Float64MultiArray) -> None:
         if len(message.data) != 2:
-            self._reject(f"rejected load_torques with {len(message.data)} values: expected 2 "
-                         f"(M_load1, M_load2) [N m], each in [-1000, 1000] N m; keeping the last good value")
+            self._reject(f"rejected load_torques with {len(message.data)} values: expected 2 (M_load1, M_load2) "
+                         f"[N m], each in [-{LOAD_LIMIT:g}, {LOAD_LIMIT:g}] N m; keeping the last good value")
             return
         self._command(self.sim.set_rotor_loads, *(float(v) for v in message.data))
 
@@ -175,6 +177,11 @@ class ConveyorTwin(Node):
             self.pacer.set_real_time_factor(names["real_time_factor"])
             self._start_timer()
 
+    @property
+    def clock_time(self) -> float:
+        """Twin time [s]: all steps since start (a reset does not turn it back)."""
+        return self.step_count * self.sim.dt
+
     def _settings(self) -> dict:
         return {setting.name: self.get_parameter(setting.name).value for setting in SETTINGS}
 
@@ -194,7 +201,6 @@ class ConveyorTwin(Node):
                 break
             due -= steps
             self.step_count += steps
-            self.clock_time += steps * self.sim.dt
             if self.step_count % self.steps_per_publish == 0:
                 self._publish_state()
         if self.pacer.real_time_factor != 1.0:
