@@ -229,3 +229,90 @@ def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rt
         code, seconds = twin.stop(signum)
     assert code == 0, twin.process.log()
     assert seconds < 2.0
+
+
+# --- the pure parts of the adapter (no DDS) ------------------------------------------------------
+
+class FakeClock:
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_the_pacer_takes_measured_time_times_the_factor_and_drops_a_long_lag():
+    from vibsync_ros.pacing import StepPacer
+    clock = FakeClock()
+    pacer = StepPacer(1e-3, 2.0, max_lag=0.05, clock=clock)
+    clock.now += 0.0105
+    assert pacer.steps_due() == 21            # 10.5 ms x 2 = 21 steps of 1 ms
+    clock.now += 0.0002
+    assert pacer.steps_due() == 0             # 0.4 ms due: kept for later
+    clock.now += 0.0003
+    assert pacer.steps_due() == 1             # 0.4 + 0.6 ms
+    assert pacer.overruns == 0
+    clock.now += 3.0
+    assert pacer.steps_due() == 100           # capped at 50 ms of wall time, never a 6000-step burst
+    assert pacer.overruns == 1
+    pacer.set_real_time_factor(0.0)
+    clock.now += 10.0
+    assert pacer.steps_due() == 10            # free run: chunks of 10 ms of simulated time
+
+
+def a_sample(**changes):
+    """A real model sample with some fields replaced."""
+    import dataclasses
+    from vibsync_ros.model.simulation import ConveyorSimulation
+    return dataclasses.replace(ConveyorSimulation(PRESET).sample(), **changes)
+
+
+def test_the_imu_reports_specific_force_and_rates_in_the_rotated_body_axes():
+    from vibsync_ros.ros_interface import stamp, trough_imu
+    body = np.array([0.0, 0.0, 0.0, math.pi / 2, 0.0, 0.0])          # Psi = 90 deg about z
+    sample = a_sample(body=body, body_velocity=np.array([0, 0, 0, 0.5, 0, 0.0]),
+                      point_acceleration=np.array([1.0, 0.0, 0.0]))
+    imu = trough_imu(sample, stamp(1.5), "imu", np.array([0.0, 0.0, -GRAVITY]))
+    a, w, q = imu.linear_acceleration, imu.angular_velocity, imu.orientation
+    # world (1, 0, g) seen from axes turned by +90 deg about z: (0, -1, g)
+    assert (a.x, a.y, a.z) == pytest.approx((0.0, -1.0, GRAVITY))
+    assert (w.x, w.y, w.z) == pytest.approx((0.0, 0.0, 0.5))
+    assert (q.x, q.y, q.z, q.w) == pytest.approx((0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
+    assert (imu.header.stamp.sec, imu.header.stamp.nanosec) == (1, 500_000_000)
+
+
+def test_rotor_positions_are_wrapped_to_minus_pi_inclusive_pi_exclusive():
+    from vibsync_ros.ros_interface import rotor_states, stamp
+    message = rotor_states(a_sample(phi=np.array([math.pi, 7.0])), stamp(0.0))
+    assert message.position[0] == pytest.approx(-math.pi)
+    assert message.position[1] == pytest.approx(7.0 - 2 * math.pi)
+
+
+def status_like(**values):
+    from vibsync_ros.model.estimator import SyncStatus
+    base = dict(t=1.0, state="desired", alpha=math.pi, alpha_rate=0.0, phase_lag=0.0, slip_count=0, omega=157.0,
+                delta_m_load=0.0, m_sync_max=0.5, margin=0.5, c_factor=0.5, machine_class="conveyor",
+                predicted_state="desired", nearest_transition=math.nan)
+    return SyncStatus(**{**base, **values})
+
+
+@pytest.mark.parametrize("values, level", [
+    ({}, OK),
+    ({"state": "starting"}, WARN),
+    ({"margin": 0.05}, WARN),                                   # below margin_warn = 0.1 N m
+    ({"nearest_transition": 160.0}, WARN),                      # 3 rad/s away, within 5 rad/s
+    ({"nearest_transition": 170.0}, OK),
+    ({"state": "undesired"}, ERROR),
+    ({"state": "unsynchronized", "margin": -0.2}, ERROR),
+])
+def test_synchronization_diagnostic_levels(values, level):
+    from vibsync_ros.ros_interface import synchronization_status
+    status = synchronization_status(status_like(**values), 157.08, "twin", margin_warn=0.1,
+                                    transition_warn_distance=5.0)
+    assert status.level == level
+    assert status.name == SYNC_STATUS_NAME
+    keys = {kv.key: kv.value for kv in status.values}
+    assert {"state", "predicted_state", "alpha_rad", "phase_lag_deg", "omega_rad_s", "setpoint_rad_s",
+            "delta_m_load_nm", "m_sync_max_nm", "margin_nm", "c_factor", "machine_class",
+            "nearest_transition_rad_s", "slip_count"} <= keys.keys()
+    assert "nan" not in keys.values()
