@@ -1,0 +1,159 @@
+"""Figures like the paper's Figs. 5, 7 and 9, drawn with matplotlib (Agg backend, PNG).
+
+Each ``*_figure`` function returns a matplotlib Figure of FIGURE_SIZE pixels whose lines carry
+the input data unchanged (the tests read them back from the Line2D objects); ``save_png``
+writes it. Runs come from the CSV that ``vibsync-sim --csv`` writes (``read_run``).
+"""
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend choice)
+import numpy as np  # noqa: E402
+
+from .model import analysis  # noqa: E402
+from .model.parameters import Parameters  # noqa: E402
+
+DPI = 100
+FIGURE_SIZE = (1000, 700)        # [px] width, height of every figure
+RUN_COLUMNS = ("t", "omega1", "omega2", "alpha", "x_c", "y_c")
+"""Columns ``read_run`` needs (of vibsync-sim's CSV: t [s], omega [rad/s], alpha [rad], x_c, y_c [m])."""
+UNDESIRED_COLOR = "#f4b6b6"
+
+
+def new_figure(rows: int, size_px: tuple[int, int] = FIGURE_SIZE):
+    """A figure of ``size_px`` pixels with ``rows`` stacked axes sharing the x axis."""
+    figure, axes = plt.subplots(rows, 1, sharex=True, squeeze=False,
+                                figsize=(size_px[0] / DPI, size_px[1] / DPI), dpi=DPI)
+    return figure, list(axes[:, 0])
+
+
+def save_png(figure, path: str | Path) -> Path:
+    """Write ``figure`` as PNG at its own pixel size (no tight bounding box) and close it."""
+    path = Path(path)
+    figure.savefig(path, format="png", dpi=DPI)
+    plt.close(figure)
+    return path
+
+
+# --- Fig. 5: the synchronization map ---------------------------------------------------------
+
+def sign_of_g(parameters: Parameters, omega: np.ndarray) -> np.ndarray:
+    """sgn G over ``omega`` (corrected eq 3.3, analysis.synchronization_function): +1 where the
+    desired state alpha = pi is stable, -1 where alpha = 0 is (analysis.py, eq 3.4)."""
+    return np.sign(analysis.synchronization_function(parameters, omega))
+
+
+def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = None, points: int = 4000):
+    """sgn G over the rotor speed, one panel per preset (like Fig. 5); transitions dotted."""
+    figure, axes = new_figure(len(presets))
+    for ax, (name, parameters) in zip(axes, presets.items()):
+        top = parameters.omega_base * 1.05 if omega_max is None else omega_max
+        omega = np.linspace(top / points, top, points)
+        ax.plot(omega, sign_of_g(parameters, omega), drawstyle="steps-mid", color="tab:blue", label="sgn G")
+        for speed in analysis.transition_speeds(parameters, top):
+            ax.axvline(speed, color="gray", linestyle=":", linewidth=1)
+            ax.annotate(f"{speed:.1f}", (speed, 1.05), ha="center", va="bottom", fontsize=8, color="gray")
+        ax.set_ylim(-1.4, 1.4)
+        ax.set_yticks([-1, 1], ["−1: α = 0\n(undesired)", "+1: α = π\n(desired)"])
+        ax.set_title(f"{name}: k_x = {parameters.conveyor.k_x:.3g} N/m, k_y = {parameters.conveyor.k_y:.3g} N/m, "
+                     f"k_Ψ = {parameters.conveyor.k_psi:.3g} N m/rad", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("rotor speed ω [rad/s]")
+    figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed")
+    figure.tight_layout()
+    return figure
+
+
+# --- Fig. 7: a speed ramp -------------------------------------------------------------------
+
+def read_run(path: str | Path) -> dict[str, np.ndarray]:
+    """The numeric columns of a ``vibsync-sim --csv`` file (``state`` as strings), by name."""
+    path = Path(path)
+    with path.open(newline="") as handle:
+        reader = csv.reader(handle)
+        header = next(reader, None)
+        rows = list(reader)
+    if header is None:
+        raise ValueError(f"{path}: empty file; expected a vibsync-sim CSV with columns {', '.join(RUN_COLUMNS)}")
+    missing = [c for c in RUN_COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {', '.join(missing)}; a vibsync-sim CSV has "
+                         f"{', '.join(RUN_COLUMNS)}, ...")
+    if not rows:
+        raise ValueError(f"{path}: no data rows")
+    columns = dict(zip(header, zip(*rows)))
+    run = {name: np.array(values, dtype=object if name == "state" else float) for name, values in columns.items()}
+    return run
+
+
+BAND_SMOOTHING = 0.5  # [s] the bands follow the running mean of the speed over this window (no flicker)
+
+
+def running_mean(t: np.ndarray, x: np.ndarray, window: float) -> np.ndarray:
+    """Mean of ``x`` over the trailing ``window`` seconds at each ``t`` (t ascending)."""
+    sums = np.concatenate([[0.0], np.cumsum(x)])
+    first = np.searchsorted(t, t - window, side="left")
+    last = np.arange(1, len(t) + 1)
+    return (sums[last] - sums[first]) / (last - first)
+
+
+def undesired_intervals(parameters: Parameters, t: np.ndarray, omega: np.ndarray) -> list[tuple[float, float]]:
+    """Time intervals where the state predicted at the speed ``omega(t)`` is "undesired" (sgn G < 0)."""
+    undesired = ~analysis.desired_is_stable(parameters, omega)
+    edges = list(np.flatnonzero(np.diff(undesired.astype(np.int8))) + 1)
+    starts, ends = [0] + edges, edges + [len(t) - 1]
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends) if undesired[a]]
+
+
+def ramp_figure(run: dict[str, np.ndarray], parameters: Parameters, title: str = ""):
+    """omega1, alpha, x_C, y_C over time (like Fig. 7), the predicted undesired bands shaded.
+
+    The bands: sgn G < 0 at the rotors' mean speed, averaged over BAND_SMOOTHING seconds.
+    """
+    figure, axes = new_figure(4)
+    t = run["t"]
+    mean_speed = running_mean(t, 0.5 * (run["omega1"] + run["omega2"]), BAND_SMOOTHING)
+    traces = [("omega1", "ω1 [rad/s]", 1.0), ("alpha", "α [rad]", 1.0), ("x_c", "x_C [mm]", 1e3),
+              ("y_c", "y_C [mm]", 1e3)]
+    bands = undesired_intervals(parameters, t, mean_speed)
+    for ax, (column, label, scale) in zip(axes, traces):
+        for start, end in bands:
+            ax.axvspan(start, end, color=UNDESIRED_COLOR, linewidth=0)
+        ax.plot(t, scale * run[column], color="tab:blue", linewidth=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].set_ylim(-math.pi * 1.1, math.pi * 1.1)
+    axes[1].set_yticks([-math.pi, 0, math.pi], ["−π", "0", "π"])
+    axes[-1].set_xlabel("t [s]")
+    figure.suptitle((title + ": " if title else "") + "shaded: undesired state (α = 0) predicted by sgn G at the "
+                    "run's speed")
+    figure.tight_layout()
+    return figure
+
+
+# --- Fig. 9: the load staircase -------------------------------------------------------------
+
+def staircase_figure(runs: Sequence[tuple[str, dict[str, np.ndarray]]]):
+    """alpha over time for each run (like Fig. 9, cases A-E), one panel each, with dM on a twin axis."""
+    figure, axes = new_figure(len(runs))
+    for ax, (label, run) in zip(axes, runs):
+        ax.plot(run["t"], run["alpha"], color="tab:blue", linewidth=0.8, label="α")
+        ax.set_ylim(-math.pi * 1.1, math.pi * 1.1)
+        ax.set_yticks([-math.pi, 0, math.pi], ["−π", "0", "π"])
+        ax.set_ylabel(f"{label}\nα [rad]")
+        ax.grid(alpha=0.3)
+        if "delta_m_load" in run:
+            load_axis = ax.twinx()
+            load_axis.plot(run["t"], run["delta_m_load"], color="tab:red", linewidth=0.8)
+            load_axis.set_ylabel("ΔM [N m]", color="tab:red", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    figure.suptitle("Load staircase: phase difference α (blue) under the differential load ΔM (red, eq 4.5)")
+    figure.tight_layout()
+    return figure
