@@ -140,15 +140,20 @@ def energy(q: np.ndarray, u: np.ndarray, p: np.ndarray) -> float:
     return 0.5 * u @ mass_matrix(q, p) @ u + 0.5 * np.sum(p[P_K] * q[:6] ** 2)
 
 
+def _cross(a, b) -> np.ndarray:
+    """a x b for 3-vectors (np.cross costs ~30x more on such small arrays)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def point_kinematics(r_body: np.ndarray, q: np.ndarray, u: np.ndarray, u_dot: np.ndarray):
     """Position, velocity, acceleration of a body point P (body coordinates r_body relative to C).
 
     Small rotations as in eq 2.3: r_P = r_C + r_body + (phi, theta, Psi) x r_body.
     """
-    rotation = np.array([q[PHI], q[THETA], q[PSI]])
-    rate = np.array([u[PHI], u[THETA], u[PSI]])
-    rate_dot = np.array([u_dot[PHI], u_dot[THETA], u_dot[PSI]])
-    position = q[:3] + r_body + np.cross(rotation, r_body)
-    velocity = u[:3] + np.cross(rate, r_body)
-    acceleration = u_dot[:3] + np.cross(rate_dot, r_body)
+    rotation = (q[PHI], q[THETA], q[PSI])
+    rate = (u[PHI], u[THETA], u[PSI])
+    rate_dot = (u_dot[PHI], u_dot[THETA], u_dot[PSI])
+    position = q[:3] + r_body + _cross(rotation, r_body)
+    velocity = u[:3] + _cross(rate, r_body)
+    acceleration = u_dot[:3] + _cross(rate_dot, r_body)
     return position, velocity, acceleration
