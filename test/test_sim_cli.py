@@ -109,7 +109,7 @@ def test_summary_records_state_changes_and_the_loss_of_synchronism():
              (90.0, "desired", 0.7), (95.0, "unsynchronized", 0.7)]
     for t, state, load in trace:
         sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load)
-        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=0))
+        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=0, omega=151.0))
     summary.wall_time = 2.0
     result = summary.as_dict()
     assert [(c["t"], c["from"], c["to"]) for c in result["state_changes"]] == [

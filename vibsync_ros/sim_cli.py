@@ -48,7 +48,11 @@ def _fmt(value: float) -> str:
 
 
 class RunSummary:
-    """Observer that collects what the JSON summary reports: state changes, loss of synchronism, final values."""
+    """Observer that collects what the JSON summary reports: state changes, loss of synchronism, final values.
+
+    The rotor speed of a state change is the estimator's (mean of both rotors, low-passed over
+    a tenth of a second), free of the ripple within a revolution.
+    """
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
@@ -60,7 +64,7 @@ class RunSummary:
     def __call__(self, sample: Sample, status) -> None:
         previous = self.last[1].state if self.last else None
         if previous is not None and status.state != previous:
-            change = {"t": sample.t, "omega": _mean_speed(sample), "from": previous, "to": status.state,
+            change = {"t": sample.t, "omega": float(status.omega), "from": previous, "to": status.state,
                       "delta_m_load": sample.delta_m_load}
             self.state_changes.append(change)
             if status.state == "unsynchronized" and previous in SYNCHRONIZED and self.synchronism_lost is None:
@@ -83,10 +87,6 @@ class RunSummary:
             "wall_time_s": self.wall_time,
             "real_time_factor": sample.t / self.wall_time if self.wall_time > 0 else math.inf,
         }
-
-
-def _mean_speed(sample: Sample) -> float:
-    return float(0.5 * (sample.omega[0] + sample.omega[1]))
 
 
 def run_scenario(scenario: Scenario, observers: Iterable[Observer] = ()) -> RunSummary:
