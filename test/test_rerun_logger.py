@@ -137,12 +137,12 @@ def test_events_log_state_change_slip_and_rejected_input(run):
 
 
 def scene_frames(samples, rate: float = 30.0) -> list:
-    """Indices of the samples the logger draws: the first, then one per 1/rate s of sim time."""
-    frames, next_t = [], -math.inf
+    """Indices of the samples the logger draws: the first, then the first at or after each 1/rate s."""
+    frames, next_t, period = [], None, 1.0 / rate
     for k, sample in enumerate(samples):
-        if sample.t >= next_t:
+        if next_t is None or sample.t >= next_t:
             frames.append(k)
-            next_t = sample.t + 1.0 / rate
+            next_t = sample.t + period if next_t is None or next_t + period <= sample.t else next_t + period
     return frames
 
 
@@ -194,7 +194,8 @@ def test_exciting_force_and_trail(run):
     last = np.array(strips[-1][0])
     p = np.array(POINT_P)
     t_frame = samples[frames[-1]].t
-    in_trail = [s.point_position for s in samples if t_frame - 0.08 <= s.t <= t_frame]
+    duration = rl.SceneOptions().trail_duration
+    in_trail = [s.point_position for s in samples if t_frame - duration <= s.t <= t_frame]
     np.testing.assert_allclose(last, p + 50.0 * (np.array(in_trail) - p), rtol=1e-6, atol=1e-6)
 
 
@@ -357,3 +358,14 @@ def test_a_hanging_sink_never_blocks_log_or_close(parameters, caplog, monkeypatc
     assert stuck.sends == 1
     assert "does not keep up; dropping batches" in caplog.text
     stuck.release.set()
+
+
+def test_scene_rate_holds_at_a_coarse_sample_rate():
+    """At 100 samples/s the 3D frames still come at 30 per second on average (not 25)."""
+    times, next_t = np.arange(1, 1201) * 0.01, -math.inf
+    drawn = 0
+    for t in times:
+        if t >= next_t:
+            drawn += 1
+            next_t = rl._next_frame_time(next_t, t, 1.0 / 30.0)
+    assert drawn == 360

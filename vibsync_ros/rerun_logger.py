@@ -76,7 +76,7 @@ class SceneOptions:
     rotor_scale: float = 3.0                  # eccentric radius e drawn this many times larger
     force_scale: float = 1e-4                 # arrow length per newton of exciting force [m/N]
     scene_rate: float = 30.0                  # 3D frames per simulated second [Hz]
-    trail_duration: float = 0.08              # length of the trail of P (two periods at 25 Hz) [s]
+    trail_duration: float = 0.2               # length of the trail of P (five periods at 25 Hz) [s]
     batch_period: float = 0.5                 # simulated time between send_columns batches [s]
 
     def __post_init__(self):
@@ -199,7 +199,7 @@ class RerunLogger:
                 self._note_status(t, status)
             if t >= self._next_scene_t:
                 self._scene_rows.append(self._geometry.scene_row(sample, self._trail))
-                self._next_scene_t = t + 1.0 / self.options.scene_rate
+                self._next_scene_t = _next_frame_time(self._next_scene_t, t, 1.0 / self.options.scene_rate)
             if self._batch_start is None:
                 self._batch_start = t
             elif t - self._batch_start >= self.options.batch_period:
@@ -316,6 +316,13 @@ class RerunLogger:
             rec.log(path, rr.SeriesLines(names=[label for label, _ in lines], colors=[color for _, color in lines],
                                          widths=[1.5] * len(lines)), static=True)
         self._geometry.log_static(rr, rec)
+
+
+def _next_frame_time(previous: float, t: float, period: float) -> float:
+    """When the next 3D frame is due: on the frame grid (scene_rate on average at any sample
+    rate), or one period after ``t`` after a gap or at the start."""
+    following = previous + period
+    return following if following > t else t + period
 
 
 def _number(value) -> float:
