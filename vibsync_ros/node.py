@@ -40,6 +40,8 @@ from .scenario import InitialState
 
 PACED_TIMER_PERIOD = 0.005
 """Wall period of the stepping timer when paced [s]; steps follow measured time, not this period."""
+RTF_WINDOW = 1.0
+"""Wall time over which the achieved real-time factor is measured [s]."""
 
 
 class ConveyorTwin(Node):
@@ -63,13 +65,14 @@ class ConveyorTwin(Node):
         self.transition_warn_distance = value("transition_warn_distance")
         self.hardware_id = f"vibsync_ros twin {self.get_fully_qualified_name()}"
 
-        self.pacer = StepPacer(dt, value("real_time_factor"))
-        self.stamp_origin = 0.0 if self.pacer.real_time_factor != 1.0 else time.time()
+        real_time_factor = value("real_time_factor")
+        self.stamp_origin = 0.0 if real_time_factor != 1.0 else time.time()
         self.step_count = 0  # all steps since start, never reset: the twin time of stamps and /clock
         self.status = None
         self.halted = ""
         self.next_diagnostic = 0.0
-        self.rate_mark = (0.0, time.monotonic(), 0)  # (twin time, wall time, overruns)
+        self.rate_mark = (0.0, time.monotonic())  # (twin time, wall time) of the last RTF measurement
+        self.diagnosed_overruns = 0
         self.achieved_rtf = float("nan")
         self.recent_overruns = 0
 
@@ -79,6 +82,7 @@ class ConveyorTwin(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.timer = None
         self.steady_clock = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.pacer = StepPacer(dt, real_time_factor)  # last: set-up time is not time due
         self._start_timer()
         self.get_logger().info(
             f"conveyor twin running: dt = {dt:g} s, real_time_factor = {self.pacer.real_time_factor:g}, "
@@ -205,6 +209,7 @@ class ConveyorTwin(Node):
                 self._publish_state()
         if self.pacer.real_time_factor != 1.0:
             self.pub_clock.publish(Clock(clock=ri.stamp(self.stamp_origin + self.clock_time)))
+        self._measure_real_time_factor()
 
     def _publish_state(self) -> None:
         sample = self.sim.sample()
@@ -233,7 +238,8 @@ class ConveyorTwin(Node):
     def _publish_diagnostics(self, stamp) -> None:
         if self.clock_time >= self.next_diagnostic - 1e-9:
             self.next_diagnostic = self.clock_time + self.diagnostic_period
-            self._measure_real_time_factor()
+            self.recent_overruns = self.pacer.overruns - self.diagnosed_overruns
+            self.diagnosed_overruns = self.pacer.overruns
         array = DiagnosticArray()
         array.header.stamp = stamp
         array.status = [
@@ -245,13 +251,12 @@ class ConveyorTwin(Node):
         self.pub_diagnostics.publish(array)
 
     def _measure_real_time_factor(self) -> None:
-        """Achieved real-time factor and overruns since the last periodic diagnostic."""
-        twin, wall, overruns = self.rate_mark
+        """Achieved real-time factor over the last RTF_WINDOW of wall time, measured at the end of a tick."""
+        twin, wall = self.rate_mark
         now = time.monotonic()
-        if now > wall and self.clock_time > twin:
+        if now - wall >= RTF_WINDOW:
             self.achieved_rtf = (self.clock_time - twin) / (now - wall)
-        self.recent_overruns = self.pacer.overruns - overruns
-        self.rate_mark = (self.clock_time, now, self.pacer.overruns)
+            self.rate_mark = (self.clock_time, now)
 
     def close(self) -> None:
         """Release the Rerun sink (never blocks long: the logger owns that)."""
