@@ -129,9 +129,10 @@ def viewer_listening(url: str, timeout: float = CONNECT_PROBE_TIMEOUT) -> bool:
 class RerunLogger:
     """Buffers samples of the twin; a sender thread ships them to one Rerun sink in columnar batches.
 
-    The caller's thread only appends rows (a few microseconds per sample); building the columns
-    and ``send_columns`` run on the sender thread, so neither a slow viewer nor a batch ever
-    stalls the node's step loop.
+    The caller's thread only appends (sample, status) to a list (about a microsecond); reading
+    the values, the 3D frames, the state-change events, the columns and ``send_columns`` all run
+    on the sender thread, so neither a slow viewer nor a batch ever stalls the node's step loop.
+    Samples and statuses are immutable (frozen dataclasses with their own arrays).
     """
 
     def __init__(self, recording, rr, parameters: Parameters, point_p, options: SceneOptions,
@@ -140,18 +141,16 @@ class RerunLogger:
         self.recording, self._rr, self.options, self.description = recording, rr, options, description
         self._bounded_close = bounded_close
         self._geometry = _Geometry(parameters, point_p, options)
-        self._lock = threading.Lock()
-        self._samples: list[tuple] = []
-        self._status_rows: list[tuple] = []
-        self._scene_rows: list[tuple] = []
-        self._trail: deque = deque()   # (t, point P) of the last trail_duration
+        self._lock = threading.Lock()          # caller side: _records, _batch_start, _last_t, _closed
+        self._records: list[tuple] = []
         self._batch_start: float | None = None
-        self._next_scene_t = -math.inf
         self._last_t = 0.0
-        self._last_state: str | None = None
-        self._last_slips: int | None = None
         self._closed = False
         self._dropped = 0
+        self._trail: deque = deque()            # sender side: (t, point P) of the last trail_duration,
+        self._next_scene_t = -math.inf          # the next 3D frame's time, the last state and slip count
+        self._last_state: str | None = None
+        self._last_slips: int | None = None
         self._log_static()
         self._queue: queue.Queue = queue.Queue(maxsize=MAX_PENDING)
         self._sender = threading.Thread(target=self._run_sender, daemon=True, name="rerun-sender")
@@ -193,13 +192,7 @@ class RerunLogger:
                 return
             t = float(sample.t)
             self._last_t = t
-            self._samples.append(_sample_row(sample))
-            self._remember_point(t, sample.point_position)
-            if status is not None:
-                self._note_status(t, status)
-            if t >= self._next_scene_t:
-                self._scene_rows.append(self._geometry.scene_row(sample, self._trail))
-                self._next_scene_t = _next_frame_time(self._next_scene_t, t, 1.0 / self.options.scene_rate)
+            self._records.append((sample, status))
             if self._batch_start is None:
                 self._batch_start = t
             elif t - self._batch_start >= self.options.batch_period:
@@ -251,27 +244,10 @@ class RerunLogger:
             self._rr.unregister_shutdown()
 
     # --- internals: caller's thread ---------------------------------------------------------
-    def _remember_point(self, t: float, position: np.ndarray) -> None:
-        trail = self._trail
-        trail.append((t, position))
-        while trail[0][0] < t - self.options.trail_duration:
-            trail.popleft()
-
-    def _note_status(self, t: float, status) -> None:
-        self._status_rows.append((t, _number(status.m_sync_max), _number(status.margin)))
-        state, slips = str(getattr(status.state, "value", status.state)), int(status.slip_count)
-        if state != self._last_state:
-            if self._last_state is not None:
-                self._enqueue(("event", t, f"state {self._last_state} -> {state}", "INFO"))
-            self._last_state = state
-        if self._last_slips is not None and slips > self._last_slips:
-            self._enqueue(("event", t, f"loss of synchronism: slip {slips} (alpha = {status.alpha:+.3f} rad)", "WARN"))
-        self._last_slips = slips
-
     def _queue_batch(self) -> None:
-        if self._samples or self._status_rows or self._scene_rows:
-            self._enqueue(("batch", self._samples, self._status_rows, self._scene_rows))
-        self._samples, self._status_rows, self._scene_rows = [], [], []
+        if self._records:
+            self._enqueue(("batch", self._records))
+        self._records = []
         self._batch_start = None
 
     def _enqueue(self, item) -> None:
@@ -294,13 +270,30 @@ class RerunLogger:
                 LOG.warning("rerun: sending failed: %s", error)
 
     def _send(self, item: tuple) -> None:
-        rr, rec = self._rr, self.recording
         if item[0] == "event":
-            _, t, text, level = item
-            rec.send_columns(EVENTS, indexes=[_time_column(rr, np.array([t]))],
-                             columns=rr.TextLog.columns(text=[text], level=[level]))
-            return
-        _, samples, status_rows, scene_rows = item
+            self._send_event(*item[1:])
+        else:
+            self._send_batch(item[1])
+
+    def _send_event(self, t: float, text: str, level: str) -> None:
+        rr = self._rr
+        self.recording.send_columns(EVENTS, indexes=[_time_column(rr, np.array([t]))],
+                                    columns=rr.TextLog.columns(text=[text], level=[level]))
+
+    def _send_batch(self, records: list) -> None:
+        rr, rec = self._rr, self.recording
+        samples, status_rows, scene_rows = [], [], []
+        period = 1.0 / self.options.scene_rate
+        for sample, status in records:
+            t = float(sample.t)
+            samples.append(_sample_row(sample))
+            self._remember_point(t, sample.point_position)
+            if status is not None:
+                status_rows.append((t, _number(status.m_sync_max), _number(status.margin)))
+                self._note_status(t, status)
+            if t >= self._next_scene_t:
+                scene_rows.append(self._geometry.scene_row(sample, self._trail))
+                self._next_scene_t = _next_frame_time(self._next_scene_t, t, period)
         if samples:
             rows = np.asarray(samples)
             _send_plots(rr, rec, rows[:, 0], rows[:, 1:], SAMPLE_PLOTS)
@@ -309,6 +302,23 @@ class RerunLogger:
             _send_plots(rr, rec, rows[:, 0], rows[:, 1:], STATUS_PLOTS)
         if scene_rows:
             self._geometry.send_scene(rr, rec, scene_rows)
+
+    def _remember_point(self, t: float, position: np.ndarray) -> None:
+        trail = self._trail
+        trail.append((t, position))
+        while trail[0][0] < t - self.options.trail_duration:
+            trail.popleft()
+
+    def _note_status(self, t: float, status) -> None:
+        """Events for a change of the estimator's state and for each new slip (loss of synchronism)."""
+        state, slips = str(getattr(status.state, "value", status.state)), int(status.slip_count)
+        if state != self._last_state:
+            if self._last_state is not None:
+                self._send_event(t, f"state {self._last_state} -> {state}", "INFO")
+            self._last_state = state
+        if self._last_slips is not None and slips > self._last_slips:
+            self._send_event(t, f"loss of synchronism: slip {slips} (alpha = {status.alpha:+.3f} rad)", "WARN")
+        self._last_slips = slips
 
     def _log_static(self) -> None:
         rr, rec = self._rr, self.recording
