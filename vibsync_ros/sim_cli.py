@@ -64,11 +64,12 @@ class RunSummary:
     def __call__(self, sample: Sample, status) -> None:
         previous = self.last[1].state if self.last else None
         if previous is not None and status.state != previous:
-            change = {"t": sample.t, "omega": float(status.omega), "from": previous, "to": status.state,
+            t = round(sample.t, 9)  # without the float error accumulated over many steps
+            change = {"t": t, "omega": float(status.omega), "from": previous, "to": status.state,
                       "delta_m_load": sample.delta_m_load}
             self.state_changes.append(change)
             if status.state == "unsynchronized" and previous in SYNCHRONIZED and self.synchronism_lost is None:
-                self.synchronism_lost = {"t": sample.t, "delta_m_load": sample.delta_m_load,
+                self.synchronism_lost = {"t": t, "delta_m_load": sample.delta_m_load,
                                          "omega": change["omega"]}
         self.last = (sample, status)
 
@@ -79,7 +80,7 @@ class RunSummary:
             "scenario": scenario.name,
             "source": str(scenario.source) if scenario.source else None,
             "duration": scenario.duration, "dt": scenario.dt, "decimation": scenario.decimation,
-            "final": {"t": sample.t, "omega1": float(sample.omega[0]), "omega2": float(sample.omega[1]),
+            "final": {"t": round(sample.t, 9), "omega1": float(sample.omega[0]), "omega2": float(sample.omega[1]),
                       "alpha": sample.alpha, "state": status.state, "phase_lag": float(status.phase_lag),
                       "slip_count": int(status.slip_count), "delta_m_load": sample.delta_m_load},
             "state_changes": self.state_changes,
