@@ -369,3 +369,65 @@ def test_scene_rate_holds_at_a_coarse_sample_rate():
             drawn += 1
             next_t = rl._next_frame_time(next_t, t, 1.0 / 30.0)
     assert drawn == 360
+
+
+@pytest.fixture
+def grpc_server():
+    """A rerun gRPC server without a viewer window (``rerun --serve-grpc``), as a viewer stand-in."""
+    executable = rl.viewer_executable()
+    if executable is None:
+        pytest.skip("no rerun executable")
+    port = free_port()
+    server = subprocess.Popen([executable, "--serve-grpc", "--port", str(port)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    deadline = time.monotonic() + 20.0
+    while not rl.viewer_listening(url) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    yield server, url
+    server.kill()
+    server.wait()
+
+
+def test_connect_to_a_viewer_delivers_and_closes_cleanly(grpc_server, parameters, caplog):
+    _, url = grpc_server
+    logger = rl.RerunLogger.open(f"connect:{url}", parameters, POINT_P)
+    assert logger is not None and logger.description == f"viewer at {url}"
+    simulation = ConveyorSimulation(parameters)
+    for _ in range(300):
+        simulation.step(1)
+        logger.log(simulation.sample(), None)
+    assert logger.flush()
+    logger.close()
+    assert "dropped" not in caplog.text and "Flush timed out" not in caplog.text
+
+
+VANISHING_VIEWER = """
+import subprocess, sys, time
+from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation
+from vibsync_ros.rerun_logger import RerunLogger
+simulation = ConveyorSimulation(load_preset("table1_5b_7c"))
+logger = RerunLogger.open(sys.argv[1], simulation.parameters, simulation.point_p)
+assert logger is not None
+for _ in range(200):
+    simulation.step(1)
+    logger.log(simulation.sample(), None)
+logger.flush()
+subprocess.run(["kill", sys.argv[2]])          # the viewer goes away mid-run
+time.sleep(0.5)
+for _ in range(600):
+    simulation.step(1)
+    logger.log(simulation.sample(), None)
+logger.close()
+print("closed", flush=True)
+"""
+
+
+def test_a_viewer_that_goes_away_does_not_hold_the_process(grpc_server):
+    server, url = grpc_server
+    result = subprocess.run([sys.executable, "-c", VANISHING_VIEWER, f"connect:{url}", str(server.pid)], cwd=REPO,
+                            capture_output=True, text=True, timeout=60,
+                            env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
+    assert result.returncode == 0, result.stderr
+    assert "closed" in result.stdout
