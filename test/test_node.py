@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from ros_probe import Probe, RosProcess, double, unique_domain_id
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
 
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.ros_interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
@@ -316,3 +318,30 @@ def test_synchronization_diagnostic_levels(values, level):
             "delta_m_load_nm", "m_sync_max_nm", "margin_nm", "c_factor", "machine_class",
             "nearest_transition_rad_s", "slip_count"} <= keys.keys()
     assert "nan" not in keys.values()
+
+
+def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
+    domain = unique_domain_id()
+    probe = Probe(domain, topics={"/line1/rotor_states": JointState, "/line1/trough/imu": Imu})
+    process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-r", "__ns:=/line1"], domain,
+                         tmp_path)
+    try:
+        probe.spin_until(lambda: probe.messages["/line1/rotor_states"] and probe.messages["/line1/trough/imu"],
+                         30.0, "/line1/rotor_states and /line1/trough/imu")
+        assert probe.call(Trigger, "/line1/reset", Trigger.Request()).success
+    finally:
+        code, _ = process.stop()
+        probe.close()
+    assert code == 0
+
+
+@pytest.mark.parametrize("override, reason", [
+    ("conveyor.m_k:=-1.0", "conveyor.m_k"),
+    ("preset:=no_such_preset", "unknown preset 'no_such_preset'"),
+    ("publish_rate:=5000.0", "publish_rate = 5000 Hz is out of range"),
+])
+def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_path, override, reason):
+    process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", override],
+                         unique_domain_id(), tmp_path)
+    assert process.process.wait(60.0) == 1
+    assert reason in process.log()

@@ -107,8 +107,10 @@ def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
             assert speed == pytest.approx(sim_speed, abs=tolerance), (old, new, observed, expected)
 
 
-MAX_LAG = 0.5
-"""[s] of simulated time that the player's inputs may reach a free-running twin late."""
+MAX_LAG = 4.0
+"""[s] of simulated time that the player's inputs may reach a free-running twin late: that twin does not
+wait for the player (seen: 0.1-0.7 s on a loaded machine). Following the wall clock instead of /clock
+would make them late by (real-time factor - 1) x the scenario time, beyond this bound."""
 SHORT_SCENARIO = """\
 preset: table1_7a_7e
 duration: {duration}
@@ -151,8 +153,7 @@ def test_the_player_follows_the_twins_clock_in_free_run(tmp_path):
     player, codes, statuses, scenario = play_short_scenario(tmp_path, "0.0", 20.0)
     assert codes == (0, 0), player.log()
     assert "done at t = 20 s" in player.log()
-    # The setpoint the twin holds is the (rising) program at its model time, never early and at most
-    # MAX_LAG late: the free-running twin does not wait for the player (seen: ~0.2 s).
+    # The setpoint the twin holds is the (rising) program at its model time, never early, at most MAX_LAG late.
     for status in statuses[1:]:
         t, setpoint = float(status["sim_time_s"]), float(status["setpoint_rad_s"])
         assert scenario.setpoint_at(max(0.0, t - MAX_LAG)) - 1e-9 <= setpoint <= scenario.setpoint_at(t) + 1e-9, t
