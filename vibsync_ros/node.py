@@ -147,6 +147,8 @@ class ConveyorTwin(Node):
         response.message = (f"reset: rotors at rest at {self.initial_rotor_angles} rad, inverter at 0 Hz, "
                             f"setpoint and loads from the parameters")
         self.get_logger().info(response.message)
+        if self.rerun is not None:
+            self.rerun.event(response.message)
         return response
 
     # --- parameters -------------------------------------------------------------------------
@@ -275,9 +277,11 @@ def _open_rerun(node: Node, sink: str):
         node.get_logger().info(f"rerun = {sink!r}: live view not available ({error})")
         return None
     try:
-        return RerunLogger.open(sink, node.parameters, node.sim.point_p)
+        logger = RerunLogger.open(sink, node.parameters, node.sim.point_p)
     except ValueError as error:
         raise ParameterError(f"rerun = {sink!r}: {error}") from None
+    node.get_logger().info(f"rerun = {sink!r}: " + (f"logging to {logger.description}" if logger else "live view off"))
+    return logger
 
 
 def _interrupt(signum, frame):

@@ -26,7 +26,7 @@ import sys
 import time
 
 import rclpy
-from rcl_interfaces.msg import Parameter as ParameterMessage
+from rcl_interfaces.msg import Parameter as ParameterMessage, ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -35,11 +35,10 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .model.parameters import ParameterError, describe
+from .model.parameters import ParameterError, describe, to_dict
 from .ros_interface import CLOCK_QOS, COMMAND_QOS
 from .ros_parameters import MODEL_NAMES, ros_name
 from .scenario import Scenario, load_scenario, scenario_names
-from .model.parameters import to_dict
 
 
 class TwinMismatch(Exception):
@@ -180,8 +179,7 @@ class ScenarioPlayer(Node):
         self.pub_loads.publish(Float64MultiArray(data=[common + 0.5 * delta_m, common - 0.5 * delta_m]))
 
 
-def _describe(text: str):
-    from rcl_interfaces.msg import ParameterDescriptor
+def _describe(text: str) -> ParameterDescriptor:
     return ParameterDescriptor(description=text, read_only=True)
 
 
