@@ -431,3 +431,34 @@ def test_a_viewer_that_goes_away_does_not_hold_the_process(grpc_server):
                             env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
     assert result.returncode == 0, result.stderr
     assert "closed" in result.stdout
+
+
+class FakeRerun:
+    """Stands in for the rerun module in ``_spawn``: records the call, or fails like a viewer that cannot start."""
+
+    def __init__(self, error: Exception | None = None):
+        self.error, self.calls = error, []
+
+    def spawn(self, **kwargs):
+        self.calls.append(kwargs)
+        if self.error is not None:
+            raise self.error
+
+
+def test_spawn_uses_the_found_viewer_and_survives_its_failure(monkeypatch, caplog):
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(rl, "viewer_executable", lambda: "/opt/bin/rerun")
+    working = FakeRerun()
+    assert rl._spawn(working, "REC", "BLUEPRINT") == "spawned viewer (/opt/bin/rerun)"
+    assert working.calls == [dict(executable_path="/opt/bin/rerun", recording="REC", default_blueprint="BLUEPRINT")]
+    assert rl._spawn(FakeRerun(RuntimeError("winit: no display")), "REC", "BLUEPRINT") is None
+    assert "spawning the viewer failed (winit: no display)" in caplog.text
+    monkeypatch.setattr(rl, "viewer_executable", lambda: None)
+    assert rl._spawn(working, "REC", "BLUEPRINT") is None
+    assert "no 'rerun' executable" in caplog.text
+
+
+def test_auto_needs_a_display_and_the_viewer(monkeypatch):
+    monkeypatch.setenv("WAYLAND_DISPLAY", "wayland-0")
+    monkeypatch.setattr(rl, "viewer_executable", lambda: None)
+    assert rl.RerunLogger.open("auto", load_preset("table1_5b_7c"), POINT_P) is None

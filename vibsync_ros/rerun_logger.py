@@ -34,7 +34,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from .model.parameters import Parameters
+from .model.parameters import ParameterError, Parameters
 from .model.simulation import wrap_angle
 
 LOG = logging.getLogger(__name__)
@@ -84,13 +84,13 @@ class SceneOptions:
                      "trail_duration", "batch_period"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"rerun logger option {name} = {value!r}: expected a positive number")
+                raise ParameterError(f"rerun logger option {name} = {value!r}: expected a positive number")
 
 
 def parse_sink(sink: str) -> tuple[str, str | None]:
-    """(kind, argument) of a sink string, or ValueError listing the allowed forms."""
+    """(kind, argument) of a sink string, or ParameterError (a ValueError) listing the allowed forms."""
     if not isinstance(sink, str):
-        raise ValueError(f"rerun sink {sink!r} is not a string: allowed {SINK_FORMS}")
+        raise ParameterError(f"rerun sink {sink!r} is not a string: allowed {SINK_FORMS}")
     kind, _, argument = sink.strip().partition(":")
     kind = kind.lower()
     if kind in ("off", "auto", "spawn") and not argument:
@@ -101,7 +101,7 @@ def parse_sink(sink: str) -> tuple[str, str | None]:
         return kind, argument
     if kind == "serve" and (not argument or (argument.isdigit() and 0 < int(argument) < 65536)):
         return kind, argument or None
-    raise ValueError(f"rerun sink {sink!r} is not valid: allowed {SINK_FORMS}")
+    raise ParameterError(f"rerun sink {sink!r} is not valid: allowed {SINK_FORMS}")
 
 
 def viewer_executable() -> str | None:
@@ -161,7 +161,8 @@ class RerunLogger:
     def open(cls, sink: str, parameters: Parameters, point_p, **options) -> "RerunLogger | None":
         """A logger on ``sink`` (see ``parse_sink``), or None (logged) when it is off or unavailable.
 
-        ``options`` are the fields of ``SceneOptions``. A malformed sink string raises ValueError.
+        ``options`` are the fields of ``SceneOptions``. A malformed sink string or option raises
+        ParameterError (a ValueError).
         """
         kind, argument = parse_sink(sink)
         scene_options = SceneOptions(**options)
