@@ -3,9 +3,13 @@
 One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the global ``rr.log``);
 rerun is imported only inside ``RerunLogger.open``, so the package runs without rerun-sdk.
 
-Cost: ``log()`` only appends one row to Python buffers. Every ``batch_period`` of simulated
-time a sender thread turns the rows into one ``send_columns`` call per entity; the 3D scene is
+Cost: ``log()`` only appends (sample, status) to a list. Every ``batch_period`` of simulated
+time a sender thread turns them into one ``send_columns`` call per entity; the 3D scene is
 decimated to ``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py measures it).
+
+Use (node, ``vibsync-sim --rerun``): ``logger = RerunLogger.open(sink, parameters, point_p)``
+(None: off), then ``logger.log(sample, status)`` per output sample, ``logger.event(text, level)``
+for rejected inputs, ``logger.close()`` at the end.
 
 Sinks (``parse_sink``): ``off``, ``auto`` (spawn a viewer when a display and the ``rerun``
 executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PATH.rrd``,
