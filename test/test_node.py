@@ -307,6 +307,7 @@ def status_like(**values):
     ({"margin": 0.05}, WARN),                                   # below margin_warn = 0.1 N m
     ({"nearest_transition": 160.0}, WARN),                      # 3 rad/s away, within 5 rad/s
     ({"nearest_transition": 170.0}, OK),
+    ({"predicted_state": "undesired"}, WARN),                   # held desired where undesired is predicted
     ({"state": "undesired"}, ERROR),
     ({"state": "unsynchronized", "margin": -0.2}, ERROR),
 ])

@@ -19,15 +19,17 @@ from vibsync_ros.ros_interface import SYNC_STATUS_NAME
 from vibsync_ros.scenario import load_scenario
 
 SCENARIO = "fig7"
-SWITCH_SPEED_TOLERANCE = 4.0
-"""[rad/s] The player's inputs reach the free-running twin ~0.1 s of simulated time late and at chunk
-boundaries (not every 10 ms as in vibsync-sim); near the x resonance (~99 rad/s) such differences
-move the loss of lock by up to ~3 rad/s (seen: 102.2-103.6 against 100.3)."""
+SWITCH_SPEED_TOLERANCE = 5.0
+"""[rad/s] The player's inputs reach the free-running twin ~0.1-0.5 s of simulated time late and at chunk
+boundaries (not every 10 ms as in vibsync-sim). Away from resonances the switches agree within 1.5 rad/s;
+the loss of lock near the x resonance (~99 rad/s) is sensitive to such differences (seen: 99.6-104.2
+against 100.7)."""
 RELOCK_TOLERANCE = 8.0
-"""[rad/s] Relocking after slipping depends on the slip phase at which the ramp meets the capture
-range (seen: 92.1-97.3 against 96.6)."""
-SPEED_WINDOW = 0.25
-"""[s] half-width of the rotor_states average at a switch: removes the ripple at twice the rotor speed."""
+"""[rad/s] Relocking after slipping depends on the slip phase at which the ramp meets the capture range
+(seen: 93.7-99.2 against 96.0)."""
+SPEED_WINDOW = 0.5
+"""[s] of twin time before a switch over which rotor_states are averaged: removes the ripple at twice the
+rotor speed, and the speeds that part once slipping has begun."""
 
 
 def vibsync_sim_changes(tmp_path) -> list[tuple[str, float]]:
@@ -50,7 +52,7 @@ class PlantMonitor:
                            topics={"/diagnostics": DiagnosticArray, "rotor_states": JointState})
 
     def state_changes(self) -> list[tuple[str, str, float, float]]:
-        """(old state, new state, mean rotor speed of rotor_states around the switch [rad/s], omega_rad_s of the
+        """(old state, new state, mean rotor speed of rotor_states just before the switch [rad/s], omega_rad_s of the
         diagnostic [rad/s]) of every state change since the last reset.
 
         A reset shows as the model time of the diagnostic (sim_time_s) going back.
@@ -63,7 +65,7 @@ class PlantMonitor:
         changes = []
         for previous, status in zip(statuses, statuses[1:]):
             if status["state"] != previous["state"]:
-                window = np.abs(stamps - status["stamp"]) <= SPEED_WINDOW
+                window = (stamps > status["stamp"] - SPEED_WINDOW) & (stamps <= status["stamp"])
                 changes.append((previous["state"], status["state"], float(np.mean(speeds[window])),
                                 float(status["omega_rad_s"])))
         return changes

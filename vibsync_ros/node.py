@@ -40,6 +40,9 @@ from .scenario import InitialState
 
 PACED_TIMER_PERIOD = 0.005
 """Wall period of the stepping timer when paced [s]; steps follow measured time, not this period."""
+FREE_RUN_TICK = 0.005
+"""Wall time of one free-run timer callback [s]: chunks of 10 ms of simulated time, each followed by
+/clock, then back to the executor (whose wait costs ~0.3 ms here, so it is not entered every chunk)."""
 RTF_WINDOW = 1.0
 """Wall time over which the achieved real-time factor is measured [s]."""
 
@@ -193,10 +196,18 @@ class ConveyorTwin(Node):
 
     # --- stepping and outputs -------------------------------------------------------------------
     def _tick(self) -> None:
-        """Take the steps due now, publishing at every publish boundary; then /clock."""
-        if self.halted:
-            return
-        due = self.pacer.steps_due()
+        """Take the steps due now, then /clock; in free run, chunks for up to FREE_RUN_TICK of wall time."""
+        started = time.monotonic()
+        while not self.halted:
+            self._advance(self.pacer.steps_due())
+            if self.pacer.real_time_factor != 1.0:
+                self.pub_clock.publish(Clock(clock=ri.stamp(self.stamp_origin + self.clock_time)))
+            if self.pacer.real_time_factor != 0.0 or time.monotonic() - started >= FREE_RUN_TICK:
+                break
+        self._measure_real_time_factor()
+
+    def _advance(self, due: int) -> None:
+        """Take ``due`` steps, publishing the state at every publish boundary."""
         while due > 0:
             steps = min(due, self.steps_per_publish - self.step_count % self.steps_per_publish)
             try:
@@ -204,14 +215,11 @@ class ConveyorTwin(Node):
             except FloatingPointError as error:
                 self.halted = f"{error}; halted until reset or a parameter change"
                 self.get_logger().error(self.halted)
-                break
+                return
             due -= steps
             self.step_count += steps
             if self.step_count % self.steps_per_publish == 0:
                 self._publish_state()
-        if self.pacer.real_time_factor != 1.0:
-            self.pub_clock.publish(Clock(clock=ri.stamp(self.stamp_origin + self.clock_time)))
-        self._measure_real_time_factor()
 
     def _publish_state(self) -> None:
         sample = self.sim.sample()

@@ -130,14 +130,17 @@ def _number(value: float) -> str:
 
 def synchronization_level(status, margin_warn: float, transition_warn_distance: float) -> tuple[bytes, str]:
     """Level and message of the synchronization status (issue 5): ERROR undesired or unsynchronized, WARN
-    while starting, when the margin is below ``margin_warn`` [N m] or the predicted state changes within
-    ``transition_warn_distance`` [rad/s] of the current speed; OK otherwise."""
+    while starting, when the margin is below ``margin_warn`` [N m], when the analysis predicts the other
+    state at this speed, or when the predicted state changes within ``transition_warn_distance`` [rad/s]
+    of the current speed; OK otherwise."""
     if status.state in ("undesired", "unsynchronized"):
         return DiagnosticStatus.ERROR, f"{status.state} state"
     if status.state == "starting":
         return DiagnosticStatus.WARN, "starting"
     if status.margin < margin_warn:
         return DiagnosticStatus.WARN, f"desired, low margin {status.margin:.3g} N m"
+    if status.predicted_state != status.state:
+        return DiagnosticStatus.WARN, f"desired, but {status.predicted_state} is predicted at this speed"
     distance = abs(status.nearest_transition - status.omega)
     if math.isfinite(distance) and distance < transition_warn_distance:
         return DiagnosticStatus.WARN, f"desired, state change predicted at {status.nearest_transition:.4g} rad/s"
