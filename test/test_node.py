@@ -175,9 +175,10 @@ def test_a_non_finite_setpoint_is_rejected_and_the_twin_carries_on(running_twin)
     for bad in (math.nan, math.inf, -5.0):
         probe.publish("speed_setpoint", bad)
     probe.publish("load_torques", [0.1, 0.2, 0.3])
+    probe.publish("load_torque", math.nan)
     texts = ("speed_setpoint = nan rad/s", "speed_setpoint = inf rad/s", "speed_setpoint = -5.0 rad/s",
-             "load_torques")
-    probe.spin_until(lambda: all(probe.rosout_containing(text) for text in texts), 20.0, "four rejections")
+             "load_torques", "load_torque: delta_m_load = nan N m is out of range: allowed [-1000, 1000] N m")
+    probe.spin_until(lambda: all(probe.rosout_containing(text) for text in texts), 20.0, "five rejections")
     for text in texts[:3]:
         assert "allowed [0, 188.496] rad/s" in probe.rosout_containing(text)[0]
     assert "expected 2" in probe.rosout_containing("load_torques")[0]

@@ -112,12 +112,13 @@ class ConveyorTwin(Node):
         self.timer = self.create_timer(period, self._tick, clock=self.steady_clock)
 
     # --- inputs -----------------------------------------------------------------------------
-    def _command(self, apply, *values) -> None:
-        """Apply a command, or log why it was rejected (the last good input stays)."""
+    def _command(self, topic: str, apply, *values) -> None:
+        """Apply a command from ``topic``, or log why it was rejected (the last good input stays)."""
         try:
             apply(*values)
         except InputError as error:
-            self._reject(f"rejected {error}; keeping the last good value")
+            text = str(error) if str(error).startswith(topic) else f"{topic}: {error}"
+            self._reject(f"rejected {text}; keeping the last good value")
 
     def _reject(self, text: str) -> None:
         self.get_logger().warning(text)
@@ -125,17 +126,17 @@ class ConveyorTwin(Node):
             self.rerun.event(text, level="warning")
 
     def _on_speed_setpoint(self, message: Float64) -> None:
-        self._command(self.sim.set_speed_setpoint, message.data)
+        self._command("speed_setpoint", self.sim.set_speed_setpoint, message.data)
 
     def _on_load_torque(self, message: Float64) -> None:
-        self._command(self.sim.set_loads, message.data)
+        self._command("load_torque", self.sim.set_loads, message.data)
 
     def _on_load_torques(self, message: Float64MultiArray) -> None:
         if len(message.data) != 2:
             self._reject(f"rejected load_torques with {len(message.data)} values: expected 2 (M_load1, M_load2) "
                          f"[N m], each in [-{LOAD_LIMIT:g}, {LOAD_LIMIT:g}] N m; keeping the last good value")
             return
-        self._command(self.sim.set_rotor_loads, *(float(v) for v in message.data))
+        self._command("load_torques", self.sim.set_rotor_loads, *(float(v) for v in message.data))
 
     def _reset_model(self) -> None:
         """Rotors at rest at ``initial_rotor_angles``, body at equilibrium, inverter at 0 Hz (t = 0)."""
