@@ -77,7 +77,6 @@ class PlantMonitor:
                 np.array([np.mean(m.velocity) for m in messages]))
 
 
-@pytest.mark.slow
 def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
     expected = vibsync_sim_changes(tmp_path)
     scenario = load_scenario(SCENARIO)
