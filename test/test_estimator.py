@@ -113,7 +113,8 @@ def test_slip_from_a_locked_state_and_relock(case_a):
 
 def test_hysteresis_around_the_band_edge(case_a):
     """Locked desired, then alpha wanders +-0.15 rad around |alpha - pi| = pi/2: it stays desired;
-    moved clearly past the edge it becomes undesired."""
+    moved clearly past the edge it drifts through the band the analysis does not predict at this
+    speed (unsynchronized) and, once it rests there, is a lock in the undesired state."""
     edge = 0.5 * math.pi
 
     def alpha(t):  # moves at <= 0.6 rad/s, below RATE_ENTER
@@ -121,9 +122,10 @@ def test_hysteresis_around_the_band_edge(case_a):
             return edge + max(0.8 * (1.5 - t) / 1.5, 0.0) + 0.15 * math.sin(3 * max(t - 1.5, 0.0))
         return edge - 0.6 * min(1.0, t - 4.0)
     estimator = SynchronizationEstimator(case_a, DT)
-    statuses = _run(estimator, 6.0, alpha, noise=0.03)
+    statuses = _run(estimator, 8.0, alpha, noise=0.03)
     assert all(s.state == "desired" for s in statuses[1000:4400])
-    assert all(s.state == "undesired" for s in statuses[5200:])
+    assert any(s.state == "unsynchronized" for s in statuses[4400:5200])
+    assert all(s.state == "undesired" for s in statuses[7000:])
 
 
 def test_starting_while_accelerating(case_a):

@@ -104,16 +104,19 @@ def test_console_script_module_runs(tmp_path):
 
 
 def test_summary_records_state_changes_and_the_loss_of_synchronism():
+    """A turn to unsynchronized counts as a loss only if the rotors then slip a full turn before they lock."""
     summary = RunSummary(load_scenario("fig9_a"))
-    trace = [(0.0, "starting", 0.0), (5.0, "desired", 0.0), (80.0, "desired", 0.6), (85.0, "unsynchronized", 0.6),
-             (90.0, "desired", 0.7), (95.0, "unsynchronized", 0.7)]
-    for t, state, load in trace:
+    trace = [(0.0, "starting", 0.0, 0), (5.0, "desired", 0.0, 0), (60.0, "unsynchronized", 0.4, 0),
+             (62.0, "undesired", 0.4, 0), (80.0, "desired", 0.6, 0), (85.0, "unsynchronized", 0.6, 0),
+             (88.0, "unsynchronized", 0.6, 1), (90.0, "desired", 0.7, 1), (95.0, "unsynchronized", 0.7, 2)]
+    for t, state, load, slips in trace:
         sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load)
-        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=0, omega=151.0))
+        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=slips, omega=151.0))
     summary.wall_time = 2.0
     result = summary.as_dict()
     assert [(c["t"], c["from"], c["to"]) for c in result["state_changes"]] == [
-        (5.0, "starting", "desired"), (85.0, "desired", "unsynchronized"), (90.0, "unsynchronized", "desired"),
+        (5.0, "starting", "desired"), (60.0, "desired", "unsynchronized"), (62.0, "unsynchronized", "undesired"),
+        (80.0, "undesired", "desired"), (85.0, "desired", "unsynchronized"), (90.0, "unsynchronized", "desired"),
         (95.0, "desired", "unsynchronized")]
     assert result["state_changes"][0]["omega"] == 151.0
     assert result["synchronism_lost"] == {"t": 85.0, "delta_m_load": 0.6, "omega": 151.0}

@@ -51,13 +51,17 @@ class RunSummary:
     """Observer that collects what the JSON summary reports: state changes, loss of synchronism, final values.
 
     The rotor speed of a state change is the estimator's (mean of both rotors, low-passed over
-    a tenth of a second), free of the ripple within a revolution.
+    a tenth of a second), free of the ripple within a revolution. Synchronism counts as lost
+    when a locked state turns unsynchronized and the rotors then slip a full turn before they
+    lock again; the loss is dated at the turn to unsynchronized. (A switch between the desired
+    and the undesired state, Fig. 7, may pass through unsynchronized without a slip.)
     """
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
         self.state_changes: list[dict] = []
         self.synchronism_lost: dict | None = None
+        self._unlocked: dict | None = None  # the last turn from a locked state to unsynchronized
         self.last: tuple[Sample, object] | None = None
         self.wall_time = math.nan
 
@@ -68,9 +72,12 @@ class RunSummary:
             change = {"t": t, "omega": float(status.omega), "from": previous, "to": status.state,
                       "delta_m_load": sample.delta_m_load}
             self.state_changes.append(change)
-            if status.state == "unsynchronized" and previous in SYNCHRONIZED and self.synchronism_lost is None:
-                self.synchronism_lost = {"t": t, "delta_m_load": sample.delta_m_load,
-                                         "omega": change["omega"]}
+            self._unlocked = change if status.state == "unsynchronized" and previous in SYNCHRONIZED else None
+        slipped = self.last is not None and status.slip_count > self.last[1].slip_count
+        if slipped and self._unlocked is not None and self.synchronism_lost is None:
+            unlocked = self._unlocked
+            self.synchronism_lost = {"t": unlocked["t"], "delta_m_load": unlocked["delta_m_load"],
+                                     "omega": unlocked["omega"]}
         self.last = (sample, status)
 
     def as_dict(self) -> dict:

@@ -19,6 +19,9 @@ States and thresholds (module constants; the rates are filtered, see below):
   desired         |alpha - pi| < pi/2 - BAND_HYSTERESIS (alpha near pi).
   undesired       |alpha - pi| > pi/2 + BAND_HYSTERESIS (alpha near 0); in the band
                   between, the previous locked state is kept.
+  A locked state that the analysis does not predict at the current speed is reported as
+  unsynchronized while alpha still drifts (|alpha_rate| > DRIFT_RATE): that is a slow slip
+  (a load above M_sync,max, Fig. 9) passing through the other band, not a lock.
 A new state is adopted only after it has been indicated for STATE_HOLD (debounce), except
 that a slip switches to unsynchronized at once.
 
@@ -52,6 +55,7 @@ ACCEL_THRESHOLD = 2.0      # [rad/s^2] filtered |d omega/dt| below which the sta
 START_HOLD = 0.5           # [s]
 RATE_ENTER = 1.0           # [rad/s] |alpha_rate| above: unsynchronized
 RATE_EXIT = 0.3            # [rad/s] |alpha_rate| below: may lock again
+DRIFT_RATE = 0.05          # [rad/s] |alpha_rate| above: a state the analysis does not predict is no lock
 SLIP_HOLD = 1.0            # [s] unsynchronized for at least this long after a slip
 BAND_HYSTERESIS = 0.2      # [rad] around |alpha - pi| = pi/2 between desired and undesired
 STATE_HOLD = 0.2           # [s] debounce of state changes
@@ -193,6 +197,13 @@ class SynchronizationEstimator:
             return "unsynchronized"
         if self._state == "unsynchronized" and rate >= RATE_EXIT:
             return "unsynchronized"
+        locked = self._locked_band()
+        if locked != self._predicted(omega) and rate > DRIFT_RATE:
+            return "unsynchronized"
+        return locked
+
+    def _locked_band(self) -> str:
+        """desired or undesired, by the band alpha is in (with hysteresis)."""
         distance = abs(_wrap(self._alpha - math.pi))
         if distance < 0.5 * math.pi - BAND_HYSTERESIS:
             return "desired"
