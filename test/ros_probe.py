@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+# The in-process probe lives by the same rules as the subprocesses (set before any message import).
+os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_PYTHON_CHECK_FIELDS="1")
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import AccelStamped  # noqa: E402
