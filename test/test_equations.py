@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from vibsync_ros.model import analysis
 from vibsync_ros.model import equations as eq
 from vibsync_ros.model.integrator import derivative, inverter_speed
 from vibsync_ros.model.parameters import load_preset
@@ -138,3 +139,30 @@ def test_rk4_converges_at_fourth_order_to_a_dop853_solution():
     orders = np.log2(errors[:-1] / errors[1:])
     assert np.all(np.abs(orders - 4.0) < 0.25), (errors, orders)
     assert errors[1] < 1e-6
+
+
+@pytest.mark.parametrize("J_w", [0.0, None])
+def test_steady_state_at_constant_rotor_speed_matches_eq_2_15(J_w):
+    """Rotors held at 157.08 rad/s with alpha = -2.44 (Fig. 4): |A_x|, |A_y|, |A_Psi| within 0.5 % of eq 2.15.
+
+    Eq 2.15's J_eta* (NOTES.md) has no rotor spin inertia; the full model's Psi inertia has 2 J_w more
+    (eq 2.5: omega_eta_i = +-phi_i' + omega_eta). With J_w = 0 the full model must meet eq 2.15 as
+    printed; with the presets' J_w (0.55 % of J_eta*, which alone moves |A_Psi| by 0.6 %) it must
+    meet eq 2.15 with J_eta* + 2 J_w. Damped (relative damping 0.1, so the start transient dies
+    out), started from rest, amplitudes from the last 50 periods by Fourier projection.
+    """
+    ratios = {f"damping_ratio_{c}": 0.1 for c in ("x", "y", "z", "psi", "theta", "phi")}
+    parameters = load_preset("table1_4").replace("conveyor", **ratios)
+    if J_w is not None:
+        parameters = parameters.replace("conveyor", J_w=J_w)
+    c = parameters.conveyor
+    omega, alpha = 157.08, -2.44
+    period = 2 * np.pi / omega
+    end = 150 * period
+    times = np.linspace(end - 50 * period, end, 50 * 64, endpoint=False)
+    states = solve_ivp(_body_rhs_rotors_held(omega, np.array([0.0, alpha]), eq.pack(parameters)), (0.0, end),
+                       np.zeros(12), method="DOP853", rtol=1e-9, atol=1e-12, t_eval=times).y
+    harmonic = 2.0 * np.mean(states[[eq.X, eq.Y, eq.PSI]] * np.exp(-1j * omega * times), axis=1)
+    plane = parameters.replace("conveyor", J_eta=c.J_eta + 2 * c.J_w)
+    expected = analysis.steady_state_amplitudes(plane, omega, alpha, damping=True)
+    np.testing.assert_allclose(np.abs(harmonic), np.abs(expected), rtol=5e-3)
