@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 import time
 from typing import NoReturn
 
@@ -19,9 +20,9 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -38,11 +39,15 @@ from .ros_parameters import (MODEL_LOOKUP, SETTINGS, apply_changes, check_settin
                              declare_settings, initial_parameters, rerun_sink)
 from .scenario import InitialState
 
-PACED_TIMER_PERIOD = 0.005
-"""Wall period of the stepping timer when paced [s]; steps follow measured time, not this period."""
+MAX_PACED_SLEEP = 0.02
+"""Longest sleep of the stepping thread when paced [s]; it wakes once per publish period of wall time
+(steps follow measured time, not the sleep)."""
 FREE_RUN_TICK = 0.005
-"""Wall time of one free-run timer callback [s]: chunks of 10 ms of simulated time, each followed by
-/clock, then back to the executor (whose wait costs ~0.3 ms here, so it is not entered every chunk)."""
+"""Wall time of one free-run burst of chunks (10 ms of simulated time each, each followed by /clock)
+before the stepping thread lets the executor thread in."""
+SIGNAL_POLL = 0.25
+"""Longest wait of the executor [s]: the model runs in its own thread, so the executor would else wait
+for a command without end and Python would never get to run a signal handler."""
 RTF_WINDOW = 1.0
 """Wall time over which the achieved real-time factor is measured [s]."""
 
@@ -83,16 +88,26 @@ class ConveyorTwin(Node):
         self.rerun = _open_rerun(self, rerun_sink(value("rerun")))
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.timer = None
-        self.steady_clock = RosClock(clock_type=ClockType.STEADY_TIME)
+        # The model runs in a thread of its own, paced by the steady clock, never by the ROS clock (the twin
+        # drives /clock and must not wait on it); the executor thread only serves commands, parameters and
+        # the reset service (a timer in the executor cost ~0.5 ms of wait-set building per tick). The lock
+        # keeps a command, a parameter change or a reset from landing in the middle of a chunk of steps.
+        self.lock = threading.Lock()
+        self.stopping = threading.Event()
         self.pacer = StepPacer(dt, real_time_factor)  # last: set-up time is not time due
-        self._start_timer()
+        self.stepper = threading.Thread(target=self._run, name="conveyor_twin_model", daemon=True)
+        self.stepper.start()
         self.get_logger().info(
             f"conveyor twin running: dt = {dt:g} s, real_time_factor = {self.pacer.real_time_factor:g}, "
             f"publishing every {self.steps_per_publish * dt:g} s of simulated time")
 
     # --- set-up ---------------------------------------------------------------------------
     def _create_interface(self) -> None:
+        # Outgoing messages, built once and refilled at every publication (rclpy copies on publish).
+        empty = self.sim.sample()
+        self.outgoing = (ri.rotor_states(empty, ri.stamp(0.0)), Float64(),
+                         ri.trough_accel(empty, ri.stamp(0.0), self.trough_frame_id),
+                         ri.trough_imu(empty, ri.stamp(0.0), self.imu_frame_id, self.gravity))
         self.pub_rotors = self.create_publisher(JointState, "rotor_states", ri.STATE_QOS)
         self.pub_alpha = self.create_publisher(Float64, "phase_difference", ri.STATE_QOS)
         self.pub_accel = self.create_publisher(AccelStamped, "trough/accel", ri.STATE_QOS)
@@ -104,18 +119,12 @@ class ConveyorTwin(Node):
         self.create_subscription(Float64MultiArray, "load_torques", self._on_load_torques, ri.COMMAND_QOS)
         self.create_service(Trigger, "reset", self._on_reset)
 
-    def _start_timer(self) -> None:
-        if self.timer is not None:
-            self.destroy_timer(self.timer)
-        period = 0.0 if self.pacer.real_time_factor == 0.0 else PACED_TIMER_PERIOD
-        # The steady clock, never the ROS clock: the twin drives /clock and must not wait on it.
-        self.timer = self.create_timer(period, self._tick, clock=self.steady_clock)
-
     # --- inputs -----------------------------------------------------------------------------
     def _command(self, topic: str, apply, *values) -> None:
         """Apply a command from ``topic``, or log why it was rejected (the last good input stays)."""
         try:
-            apply(*values)
+            with self.lock:
+                apply(*values)
         except InputError as error:
             text = str(error) if str(error).startswith(topic) else f"{topic}: {error}"
             self._reject(f"rejected {text}; keeping the last good value")
@@ -144,9 +153,10 @@ class ConveyorTwin(Node):
         InitialState(phi1=phi1, phi2=phi2).apply(self.sim)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._reset_model()
-        self.estimator.reset()
-        self.status, self.halted = None, ""
+        with self.lock:
+            self._reset_model()
+            self.estimator.reset()
+            self.status, self.halted = None, ""
         response.success = True
         response.message = (f"reset: rotors at rest at {self.initial_rotor_angles} rad, inverter at 0 Hz, "
                             f"setpoint and loads from the parameters")
@@ -169,6 +179,10 @@ class ConveyorTwin(Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, changes) -> None:
+        with self.lock:
+            self._apply_locked(changes)
+
+    def _apply_locked(self, changes) -> None:
         names = {change.name: change.value for change in changes}
         if any(name in MODEL_LOOKUP for name in names):
             self.parameters = apply_changes(self.parameters, changes)
@@ -185,7 +199,6 @@ class ConveyorTwin(Node):
         self.transition_warn_distance = names.get("transition_warn_distance", self.transition_warn_distance)
         if "real_time_factor" in names:
             self.pacer.set_real_time_factor(names["real_time_factor"])
-            self._start_timer()
 
     @property
     def clock_time(self) -> float:
@@ -196,6 +209,29 @@ class ConveyorTwin(Node):
         return {setting.name: self.get_parameter(setting.name).value for setting in SETTINGS}
 
     # --- stepping and outputs -------------------------------------------------------------------
+    def _run(self) -> None:
+        """The stepping thread: ticks until ``close``; paced, it sleeps to the next publish boundary."""
+        while not self.stopping.is_set():
+            with self.lock:
+                try:
+                    self._tick()
+                except RCLError:
+                    if self.context.ok():
+                        raise
+                    return  # a signal shut ROS down between two publications: main() cleans up
+                paced = self.pacer.real_time_factor != 0.0
+                sleep = self._sleep_to_next_publish() if paced else 0.0
+            if paced or self.halted:
+                self.stopping.wait(sleep if not self.halted else MAX_PACED_SLEEP)
+            else:
+                time.sleep(0)  # free run: let the executor thread serve commands between bursts
+
+    def _sleep_to_next_publish(self) -> float:
+        """Wall time until the next publish boundary is due [s], at most MAX_PACED_SLEEP."""
+        steps = self.steps_per_publish - self.step_count % self.steps_per_publish
+        wall = (steps * self.sim.dt - self.pacer.due) / self.pacer.real_time_factor
+        return min(max(wall, 0.0), MAX_PACED_SLEEP)
+
     def _tick(self) -> None:
         """Take the steps due now, then /clock; in free run, chunks for up to FREE_RUN_TICK of wall time."""
         started = time.monotonic()
@@ -229,22 +265,23 @@ class ConveyorTwin(Node):
         if self.rerun is not None:
             self.rerun.log(sample, self.status)
         stamp = ri.stamp(self.stamp_origin + self.clock_time)
-        self._publish_if_finite(self.pub_rotors, ri.rotor_states(sample, stamp), sample.phi, sample.omega,
-                                sample.m_el)
-        self._publish_if_finite(self.pub_alpha, Float64(data=float(sample.alpha)), sample.alpha)
-        self._publish_if_finite(self.pub_accel, ri.trough_accel(sample, stamp, self.trough_frame_id),
-                                sample.body_acceleration)
-        self._publish_if_finite(self.pub_imu, ri.trough_imu(sample, stamp, self.imu_frame_id, self.gravity),
-                                sample.body, sample.body_velocity, sample.point_acceleration)
+        rotors, alpha, accel, imu = self.outgoing
+        alpha.data = float(sample.alpha)
+        messages = (
+            (self.pub_rotors, ri.rotor_states(sample, stamp, rotors), (sample.phi, sample.omega, sample.m_el)),
+            (self.pub_alpha, alpha, (sample.alpha,)),
+            (self.pub_accel, ri.trough_accel(sample, stamp, self.trough_frame_id, accel), (sample.body_acceleration,)),
+            (self.pub_imu, ri.trough_imu(sample, stamp, self.imu_frame_id, self.gravity, imu),
+             (sample.body, sample.body_velocity, sample.point_acceleration)),
+        )
+        for publisher, message, inputs in messages:
+            if sample.finite or ri.finite(*inputs):
+                publisher.publish(message)
+            else:
+                self.get_logger().error(f"not publishing {publisher.topic_name}: non-finite model output",
+                                        throttle_duration_sec=1.0)
         if self.clock_time >= self.next_diagnostic - 1e-9 or self.status.state != previous:
             self._publish_diagnostics(stamp)
-
-    def _publish_if_finite(self, publisher, message, *values) -> None:
-        if ri.finite(*values):
-            publisher.publish(message)
-        else:
-            self.get_logger().error(f"not publishing {publisher.topic_name}: non-finite model output",
-                                    throttle_duration_sec=1.0)
 
     def _publish_diagnostics(self, stamp) -> None:
         if self.clock_time >= self.next_diagnostic - 1e-9:
@@ -270,7 +307,9 @@ class ConveyorTwin(Node):
             self.rate_mark = (self.clock_time, now)
 
     def close(self) -> None:
-        """Release the Rerun sink (never blocks long: the logger owns that)."""
+        """Stop the stepping thread and release the Rerun sink (never blocks long: the logger owns that)."""
+        self.stopping.set()
+        self.stepper.join(timeout=1.0)
         if self.rerun is not None:
             self.rerun.close()
             self.rerun = None
@@ -310,13 +349,22 @@ def main(args=None) -> NoReturn:
     code = 0
     try:
         node = ConveyorTwin()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():  # wake now and then, so that Python runs the signal handlers promptly
+            executor.spin_once(timeout_sec=SIGNAL_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        if rclpy.ok():  # not the shutdown a signal started: a real error
+            raise
     except (ParameterError, ParameterException, InputError) as error:
         print(f"conveyor_twin: {error}", file=sys.stderr)
         code = 1
     finally:
+        # ros2 launch forwards Ctrl-C to the whole group: a second signal must not break the clean-up.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         if node is not None:
             node.close()
             node.destroy_node()

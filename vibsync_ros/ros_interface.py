@@ -54,11 +54,14 @@ def finite(*values) -> bool:
     return all(bool(np.all(np.isfinite(v))) for v in values)
 
 
-def rotor_states(sample: Sample, time: Time) -> JointState:
-    """JointState of both rotors: position [rad] in [-pi, pi), velocity [rad/s], effort = M_el [N m]."""
-    message = JointState()
+def rotor_states(sample: Sample, time: Time, message: JointState | None = None) -> JointState:
+    """JointState of both rotors: position [rad] in [-pi, pi), velocity [rad/s], effort = M_el [N m].
+
+    Fills ``message`` (a JointState of an earlier call) when given: the node reuses its messages.
+    """
+    if message is None:
+        message = JointState(name=list(ROTOR_NAMES))
     message.header.stamp = time
-    message.name = list(ROTOR_NAMES)
     message.position = [wrap_position(float(a)) for a in sample.phi]
     message.velocity = [float(w) for w in sample.omega]
     message.effort = [float(m) for m in sample.m_el]
@@ -70,52 +73,65 @@ def body_angular(vector: np.ndarray) -> tuple[float, float, float]:
     return float(vector[PHI]), float(vector[THETA]), float(vector[PSI])
 
 
-def trough_accel(sample: Sample, time: Time, frame_id: str) -> AccelStamped:
+def trough_accel(sample: Sample, time: Time, frame_id: str, message: AccelStamped | None = None) -> AccelStamped:
     """Acceleration of the centre C: linear (x_C'', y_C'', z_C'') [m/s^2], angular (phi'', theta'', Psi'') [rad/s^2]."""
-    message = AccelStamped()
-    message.header.stamp, message.header.frame_id = time, frame_id
+    if message is None:
+        message = AccelStamped()
+        message.header.frame_id = frame_id
+    message.header.stamp = time
     linear, angular = message.accel.linear, message.accel.angular
     linear.x, linear.y, linear.z = (float(a) for a in sample.body_acceleration[:3])
     angular.x, angular.y, angular.z = body_angular(sample.body_acceleration)
     return message
 
 
-def rotation_matrix(rotation: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a rotation vector [rad] (Rodrigues); to first order I + [rotation x] as eq 2.3."""
-    angle = float(np.linalg.norm(rotation))
+def _rotate_back(rotation: tuple[float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """R(rotation)^T v for a rotation vector [rad] (Rodrigues, plain floats: this runs 100 times a second)."""
+    angle = math.sqrt(rotation[0] ** 2 + rotation[1] ** 2 + rotation[2] ** 2)
     if angle < 1e-300:
-        return np.eye(3)
-    k = rotation / angle
-    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * cross + (1.0 - math.cos(angle)) * cross @ cross
+        return v
+    kx, ky, kz = (r / angle for r in rotation)
+    c, s_ = math.cos(angle), -math.sin(angle)  # the transpose rotates by -angle
+    dot = (kx * v[0] + ky * v[1] + kz * v[2]) * (1.0 - c)
+    return (v[0] * c + (ky * v[2] - kz * v[1]) * s_ + kx * dot,
+            v[1] * c + (kz * v[0] - kx * v[2]) * s_ + ky * dot,
+            v[2] * c + (kx * v[1] - ky * v[0]) * s_ + kz * dot)
 
 
-def quaternion(rotation: np.ndarray) -> tuple[float, float, float, float]:
+def quaternion(rotation: tuple[float, float, float]) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation vector [rad]."""
-    angle = float(np.linalg.norm(rotation))
+    angle = math.sqrt(rotation[0] ** 2 + rotation[1] ** 2 + rotation[2] ** 2)
     if angle < 1e-300:
         return 0.0, 0.0, 0.0, 1.0
-    axis = rotation / angle * math.sin(0.5 * angle)
-    return float(axis[0]), float(axis[1]), float(axis[2]), math.cos(0.5 * angle)
+    scale = math.sin(0.5 * angle) / angle
+    return rotation[0] * scale, rotation[1] * scale, rotation[2] * scale, math.cos(0.5 * angle)
 
 
-def trough_imu(sample: Sample, time: Time, frame_id: str, gravity: np.ndarray) -> Imu:
+def trough_imu(sample: Sample, time: Time, frame_id: str, gravity: np.ndarray, message: Imu | None = None) -> Imu:
     """Virtual IMU at P (REP-145): specific force a_P - g and angular velocity in body axes, orientation.
 
     The orientation is that of the trough's body axes relative to the world frame, built from the
     small rotations (phi, theta, Psi) of eq 2.3 taken as a rotation vector.
     """
-    rotation = np.array(body_angular(sample.body))
-    to_body = rotation_matrix(rotation).T
-    specific_force = to_body @ (sample.point_acceleration - gravity)
-    rate = to_body @ np.array(body_angular(sample.body_velocity))
-    message = Imu()
-    message.header.stamp, message.header.frame_id = time, frame_id
+    rotation = body_angular(sample.body)
+    a_p = sample.point_acceleration
+    specific_force = _rotate_back(rotation, (float(a_p[0] - gravity[0]), float(a_p[1] - gravity[1]),
+                                             float(a_p[2] - gravity[2])))
+    rate = _rotate_back(rotation, body_angular(sample.body_velocity))
+    if message is None:
+        message = _new_imu(frame_id)
+    message.header.stamp = time
     o = message.orientation
     o.x, o.y, o.z, o.w = quaternion(rotation)
-    message.angular_velocity.x, message.angular_velocity.y, message.angular_velocity.z = (float(v) for v in rate)
+    message.angular_velocity.x, message.angular_velocity.y, message.angular_velocity.z = rate
     a = message.linear_acceleration
-    a.x, a.y, a.z = (float(v) for v in specific_force)
+    a.x, a.y, a.z = specific_force
+    return message
+
+
+def _new_imu(frame_id: str) -> Imu:
+    message = Imu()
+    message.header.frame_id = frame_id
     diagonal = [IMU_COVARIANCE, 0.0, 0.0, 0.0, IMU_COVARIANCE, 0.0, 0.0, 0.0, IMU_COVARIANCE]
     message.orientation_covariance = list(diagonal)
     message.angular_velocity_covariance = list(diagonal)

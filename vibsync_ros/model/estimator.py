@@ -110,8 +110,9 @@ class SynchronizationEstimator:
         """Precompute the speed tables of the analysis for a new parameter set (the state is kept)."""
         self.parameters = parameters
         omega_max = parameters.omega_max
-        self._grid = np.linspace(0.0, 1.05 * omega_max, GRID_POINTS)
-        self._m_sync_max = np.abs(analysis.general_sync_moment_amplitude(parameters, self._grid, damping=True))
+        grid = np.linspace(0.0, 1.05 * omega_max, GRID_POINTS)
+        self._grid_step = float(grid[1])
+        self._m_sync_max = np.abs(analysis.general_sync_moment_amplitude(parameters, grid, damping=True)).tolist()
         self._transitions = [float(w) for w in analysis.general_transition_speeds(parameters, omega_max)]
         probe = 0.5 * (self._transitions[0] if self._transitions else omega_max)
         self._desired_at_rest = bool(analysis.general_sync_moment_amplitude(parameters, probe) > 0.0)
@@ -229,7 +230,7 @@ class SynchronizationEstimator:
     # --- output ---------------------------------------------------------------------
     def _status(self, t: float, delta_m: float) -> SyncStatus:
         omega = self._omega_filtered
-        m_sync_max = float(np.interp(omega, self._grid, self._m_sync_max))
+        m_sync_max = self._m_sync_max_at(omega)
         c = m_sync_max / self._rated_torque
         alpha = _wrap(self._alpha)
         return SyncStatus(
@@ -238,6 +239,13 @@ class SynchronizationEstimator:
             delta_m_load=delta_m, m_sync_max=m_sync_max, margin=m_sync_max - abs(delta_m),
             c_factor=c, machine_class=analysis.machine_class(c),
             predicted_state=self._predicted(omega), nearest_transition=self._nearest_transition(omega))
+
+    def _m_sync_max_at(self, omega: float) -> float:
+        """M_sync,max at ``omega`` by linear interpolation in the uniform speed grid (plain floats: cheap)."""
+        position = min(max(omega / self._grid_step, 0.0), GRID_POINTS - 1.0)
+        index = min(int(position), GRID_POINTS - 2)
+        fraction = position - index
+        return (1.0 - fraction) * self._m_sync_max[index] + fraction * self._m_sync_max[index + 1]
 
     def _predicted(self, omega: float) -> str:
         crossed = bisect.bisect_left(self._transitions, abs(omega))

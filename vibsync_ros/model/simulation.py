@@ -53,6 +53,7 @@ class Sample:
     point_position: np.ndarray  # point P [m] (absolute, fixed-frame axes, origin at C's rest position)
     point_velocity: np.ndarray
     point_acceleration: np.ndarray
+    finite: bool = True         # every output above is finite (a consumer publishes nothing else)
 
     @property
     def delta_m_load(self) -> float:
@@ -137,16 +138,18 @@ class ConveyorSimulation:
     # --- outputs ------------------------------------------------------------------------
     def sample(self) -> Sample:
         """Outputs at the current instant (accelerations from the equations of motion)."""
-        q, u = self.y[:eq.N_DOF], self.y[eq.N_DOF:]
-        u_dot = self._derivative()[eq.N_DOF:]
+        state = self.y.copy()  # the fast path advances self.y in place: the sample keeps its own copy
+        y_dot = self._derivative()
+        q, u, u_dot = state[:eq.N_DOF], state[eq.N_DOF:], y_dot[eq.N_DOF:]
         position, velocity, acceleration = eq.point_kinematics(self.point_p, q, u, u_dot)
-        phi = q[6:].copy()
+        phi = q[6:]
         return Sample(
-            t=self.t, phi=phi, omega=u[6:].copy(), m_el=motor_torques(u, self.omega_s, self.packed),
+            t=self.t, phi=phi, omega=u[6:], m_el=motor_torques(u, self.omega_s, self.packed),
             rotor_loads=self.rotor_loads.copy(), alpha=wrap_angle(phi[1] - phi[0]),
             omega_s=self.omega_s, setpoint=self.setpoint,
-            body=q[:6].copy(), body_velocity=u[:6].copy(), body_acceleration=u_dot[:6].copy(),
-            point_position=position, point_velocity=velocity, point_acceleration=acceleration)
+            body=q[:6], body_velocity=u[:6], body_acceleration=u_dot[:6],
+            point_position=position, point_velocity=velocity, point_acceleration=acceleration,
+            finite=bool(np.isfinite(y_dot).all() and np.isfinite(q).all()))
 
     def _derivative(self) -> np.ndarray:
         """dy/dt at the current state, on this simulation's path (the same equations either way)."""
