@@ -49,7 +49,8 @@ DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 SINK_FORMS = "off, auto, spawn, connect, connect:URL, save:PATH.rrd, serve, serve:PORT"
 CONNECT_PROBE_TIMEOUT = 0.25   # [s] TCP probe of a viewer before connect_grpc
 CLOSE_TIMEOUT = 1.0            # [s] bound on the final flush / disconnect of a gRPC sink
-MAX_PENDING = 200              # batches and events waiting for the sender thread; more are dropped
+MAX_PENDING = 200              # batches and events waiting for the sender thread; more are dropped (viewer
+                               # sinks) or waited for (save: a recording is complete)
 
 # Time series: one entity per plot, one scalar per line: path -> [(legend label, RGB), ...].
 # Their order is the order of the values in the sample buffer (see _sample_row).
@@ -140,10 +141,10 @@ class RerunLogger:
     """
 
     def __init__(self, recording, rr, parameters: Parameters, point_p, options: SceneOptions,
-                 description: str, bounded_close: bool):
+                 description: str, lossless: bool):
         """Use ``RerunLogger.open``; this takes an already connected recording stream."""
         self.recording, self._rr, self.options, self.description = recording, rr, options, description
-        self._bounded_close = bounded_close
+        self._lossless = lossless              # a file: wait for it; a viewer: drop rather than wait
         self._geometry = _Geometry(parameters, point_p, options)
         self._lock = threading.Lock()          # caller side: _records, _batch_start, _last_t, _closed
         self._records: list[tuple] = []
@@ -187,7 +188,7 @@ class RerunLogger:
             return None
         LOG.info("rerun: logging to %s", description)
         return cls(recording, rr, parameters, point_p, scene_options, description,
-                   bounded_close=kind != "save")
+                   lossless=kind == "save")
 
     # --- logging --------------------------------------------------------------------------
     def log(self, sample, status=None) -> None:
@@ -229,7 +230,7 @@ class RerunLogger:
                 return
             self._queue_batch()
             self._closed = True
-        if not self._bounded_close:                 # a file: wait for all of it
+        if self._lossless:                          # a file: wait for all of it
             self._queue.put(None)
             self._sender.join()
             self.recording.flush()
@@ -256,9 +257,12 @@ class RerunLogger:
         self._batch_start = None
 
     def _enqueue(self, item) -> None:
+        if self._lossless:                          # a recording keeps every sample; a file always drains
+            self._queue.put(item)
+            return
         try:
             self._queue.put_nowait(item)
-        except queue.Full:                          # the sink does not keep up: drop, never wait
+        except queue.Full:                          # a viewer does not keep up: drop, never wait
             self._dropped += 1
             if self._dropped == 1:
                 LOG.warning("rerun: the sink does not keep up; dropping batches")
