@@ -346,7 +346,8 @@ class StuckRecording:
 def test_a_hanging_sink_never_blocks_log_or_close(parameters, caplog, monkeypatch):
     monkeypatch.setattr(rl, "MAX_PENDING", 5)
     stuck = StuckRecording()
-    logger = rl.RerunLogger(stuck, rr, parameters, POINT_P, rl.SceneOptions(batch_period=0.01), "stuck", True)
+    logger = rl.RerunLogger(stuck, rr, parameters, POINT_P, rl.SceneOptions(batch_period=0.01), "stuck",
+                            lossless=False)  # a viewer sink
     simulation = ConveyorSimulation(parameters)
     start = time.monotonic()
     for _ in range(200):                                      # 20 batches: 1 in the sender, 5 queued, rest dropped
@@ -462,3 +463,19 @@ def test_auto_needs_a_display_and_the_viewer(monkeypatch):
     monkeypatch.setenv("WAYLAND_DISPLAY", "wayland-0")
     monkeypatch.setattr(rl, "viewer_executable", lambda: None)
     assert rl.RerunLogger.open("auto", load_preset("table1_5b_7c"), POINT_P) is None
+
+
+def test_a_recording_keeps_every_sample_of_a_fast_run(parameters, tmp_path, monkeypatch):
+    """save: a producer far faster than the writer (vibsync-sim) waits for it instead of dropping batches."""
+    monkeypatch.setattr(rl, "MAX_PENDING", 2)
+    path = tmp_path / "fast.rrd"
+    logger = rl.RerunLogger.open(f"save:{path}", parameters, POINT_P, batch_period=0.01)
+    simulation = ConveyorSimulation(parameters)
+    times = []
+    for _ in range(3000):                                     # 300 batches through a queue of 2
+        simulation.step(1)
+        logger.log(simulation.sample(), None)
+        times.append(simulation.t)
+    logger.close()
+    logged, _ = temporal_rows(path, "/plots/speed", "Scalars:scalars")
+    assert np.array_equal(np.unique(logged), nanoseconds(times))
