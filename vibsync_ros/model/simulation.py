@@ -19,7 +19,8 @@ from .integrator import N_STATE, derivative, motor_torques, rk4_step
 from .parameters import Parameters, ParameterError
 
 DEFAULT_DT = 1e-3
-"""Default model step [s]; chosen from the convergence study (test/test_integrator.py, README)."""
+"""Default model step [s]; chosen from the convergence study (bench/bench_convergence.py, bench/README.md):
+RK4 error 1e-6 rad in alpha and 0.02 % in the default preset's x_C amplitude at 1 ms (0.3 % at 2 ms)."""
 
 PATHS = ("fast", "reference")
 """Integration paths of ConveyorSimulation: compiled (fast.py) or readable (integrator.py)."""
