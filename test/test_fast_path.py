@@ -152,6 +152,6 @@ def test_sample_is_the_same_on_both_paths():
         sim.set_loads(0.3)
         sim.step(2500)
     fast_sample, reference_sample = (sim.sample() for sim in sims)
-    for name in ("body_acceleration", "point_acceleration", "point_velocity", "m_el"):
+    for name in ("body_acceleration", "point_position", "point_acceleration", "point_velocity", "m_el"):
         expected = getattr(reference_sample, name)
         np.testing.assert_allclose(getattr(fast_sample, name), expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())

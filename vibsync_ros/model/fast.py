@@ -50,6 +50,38 @@ def derivative_into(y, omega_s, rotor_loads, p, out):
 
 
 @_compile
+def _moved_point(q, r, out, start):
+    """out[start:start + 3] = q[:3] + (q[PHI], q[THETA], q[PSI]) x r for body coordinates q (or their rates)."""
+    phi, theta, psi = q[5], q[4], q[3]
+    out[start] = q[0] + theta * r[2] - psi * r[1]
+    out[start + 1] = q[1] + psi * r[0] - phi * r[2]
+    out[start + 2] = q[2] + phi * r[1] - theta * r[0]
+
+
+OUTPUT_SIZE = N_STATE + 11
+"""Length of the ``outputs_into`` vector: dy/dt (16), point P's position, velocity and acceleration
+(3 each), M_el1, M_el2."""
+
+
+@_compile
+def outputs_into(y, omega_s, rotor_loads, p, point_p, out):
+    """out = what ConveyorSimulation.sample derives from the state y (one compiled call); returns all finite.
+
+    Point P as equations.point_kinematics (eq 2.3's small rotations: r_P = r_C + r + (phi, theta, Psi) x r).
+    """
+    derivative_into(y, omega_s, rotor_loads, p, out[:N_STATE])
+    _moved_point(y, point_p, out, N_STATE)                              # position (+ r below)
+    _moved_point(y[N_DOF:], point_p, out, N_STATE + 3)                  # velocity
+    _moved_point(out[N_DOF:N_STATE], point_p, out, N_STATE + 6)         # acceleration
+    for i in range(3):
+        out[N_STATE + i] += point_p[i]
+    breakdown_torque, slip_speed, omega_base = p[P_BREAKDOWN_TORQUE], p[P_BREAKDOWN_SLIP_SPEED], p[P_OMEGA_BASE]
+    out[N_STATE + 9] = _kloss_torque(y[N_DOF + 6], omega_s, breakdown_torque, slip_speed, omega_base)
+    out[N_STATE + 10] = _kloss_torque(y[N_DOF + 7], omega_s, breakdown_torque, slip_speed, omega_base)
+    return np.all(np.isfinite(out)) and np.all(np.isfinite(y))
+
+
+@_compile
 def _stage(y, k, h, out):
     """out = y + h k."""
     for i in range(y.shape[0]):

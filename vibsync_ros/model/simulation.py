@@ -138,27 +138,27 @@ class ConveyorSimulation:
 
     # --- outputs ------------------------------------------------------------------------
     def sample(self) -> Sample:
-        """Outputs at the current instant (accelerations from the equations of motion)."""
+        """Outputs at the current instant (accelerations from the equations of motion, on this path)."""
         state = self.y.copy()  # the fast path advances self.y in place: the sample keeps its own copy
-        y_dot = self._derivative()
-        q, u, u_dot = state[:eq.N_DOF], state[eq.N_DOF:], y_dot[eq.N_DOF:]
-        position, velocity, acceleration = eq.point_kinematics(self.point_p, q, u, u_dot)
+        q, u = state[:eq.N_DOF], state[eq.N_DOF:]
+        if self.path == "fast":  # one compiled call (the node samples 100 times a second)
+            out = np.empty(fast.OUTPUT_SIZE)
+            finite = fast.outputs_into(state, self.omega_s, self.rotor_loads, self.packed, self.point_p, out)
+            u_dot, kinematics, m_el = out[eq.N_DOF:N_STATE], out[N_STATE:N_STATE + 9], out[N_STATE + 9:]
+            position, velocity, acceleration = kinematics[:3], kinematics[3:6], kinematics[6:]
+        else:
+            y_dot = derivative(state, self.omega_s, self.rotor_loads, self.packed)
+            u_dot, m_el = y_dot[eq.N_DOF:], motor_torques(u, self.omega_s, self.packed)
+            position, velocity, acceleration = eq.point_kinematics(self.point_p, q, u, u_dot)
+            finite = bool(np.isfinite(y_dot).all() and np.isfinite(q).all())
         phi = q[6:]
         return Sample(
-            t=self.t, phi=phi, omega=u[6:], m_el=motor_torques(u, self.omega_s, self.packed),
+            t=self.t, phi=phi, omega=u[6:], m_el=m_el,
             rotor_loads=self.rotor_loads.copy(), alpha=wrap_angle(phi[1] - phi[0]),
             omega_s=self.omega_s, setpoint=self.setpoint,
             body=q[:6], body_velocity=u[:6], body_acceleration=u_dot[:6],
             point_position=position, point_velocity=velocity, point_acceleration=acceleration,
-            finite=bool(np.isfinite(y_dot).all() and np.isfinite(q).all()))
-
-    def _derivative(self) -> np.ndarray:
-        """dy/dt at the current state, on this simulation's path (the same equations either way)."""
-        if self.path == "fast":
-            out = np.empty(N_STATE)
-            fast.derivative_into(self.y, self.omega_s, self.rotor_loads, self.packed, out)
-            return out
-        return derivative(self.y, self.omega_s, self.rotor_loads, self.packed)
+            finite=bool(finite))
 
 
 def _split_loads(delta_m_load: float, m_load_common: float) -> np.ndarray:
