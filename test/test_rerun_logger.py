@@ -6,6 +6,8 @@ blueprint; the sinks must never block on a missing or silent viewer.
 from __future__ import annotations
 
 import math
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -380,13 +382,16 @@ def grpc_server():
         pytest.skip("no rerun executable")
     port = free_port()
     server = subprocess.Popen([executable, "--serve-grpc", "--port", str(port)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+                              stderr=subprocess.DEVNULL, start_new_session=True)
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     deadline = time.monotonic() + 20.0
     while not rl.viewer_listening(url) and time.monotonic() < deadline:
         time.sleep(0.1)
     yield server, url
-    server.kill()
+    try:
+        os.killpg(server.pid, signal.SIGKILL)  # the `rerun` script and the viewer binary it starts
+    except ProcessLookupError:                 # a test already made the viewer go away
+        pass
     server.wait()
 
 
@@ -415,7 +420,7 @@ for _ in range(200):
     simulation.step(1)
     logger.log(simulation.sample(), None)
 logger.flush()
-subprocess.run(["kill", sys.argv[2]])          # the viewer goes away mid-run
+subprocess.run(["kill", "-KILL", "--", "-" + sys.argv[2]])   # the viewer (its whole process group) goes away
 time.sleep(0.5)
 for _ in range(600):
     simulation.step(1)
