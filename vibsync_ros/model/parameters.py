@@ -333,7 +333,7 @@ def _merge(base: dict, override: Mapping) -> dict:
 
 
 def _resolve(path: Path, chain: tuple[Path, ...] = ()) -> dict:
-    """A preset file with its ``inherits:`` chain merged in (presets live beside each other)."""
+    """A parameter file with its ``inherits:`` chain merged in (parents are shipped presets, by name)."""
     if path in chain:
         raise ParameterError(f"{path}: 'inherits' forms a cycle")
     data = _read_yaml(path)
@@ -342,7 +342,7 @@ def _resolve(path: Path, chain: tuple[Path, ...] = ()) -> dict:
         return data
     if not isinstance(parent, str):
         raise ParameterError(f"{path}: 'inherits' must name a preset, got {parent!r}")
-    parent_path = _preset_path(parent, path.parent)
+    parent_path = _preset_path(parent, config_dir() / "presets")
     return _merge(_resolve(parent_path, chain + (path,)), data)
 
 
@@ -356,14 +356,7 @@ def _preset_path(name: str, folder: Path) -> Path:
 
 def load_file(path: str | Path) -> Parameters:
     """Parameters from a YAML file (it may inherit a shipped preset by name)."""
-    path = Path(path)
-    data = _read_yaml(path)
-    parent = data.pop("inherits", None)
-    if parent is not None:
-        if not isinstance(parent, str):
-            raise ParameterError(f"{path}: 'inherits' must name a preset, got {parent!r}")
-        data = _merge(_resolve(_preset_path(parent, config_dir() / "presets")), data)
-    return from_dict(data, source=str(path))
+    return from_dict(_resolve(Path(path)), source=str(path))
 
 
 def load_preset(name: str) -> Parameters:
