@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from vibsync_ros.model import analysis as an
-from vibsync_ros.model import estimator as est
 from vibsync_ros.model.estimator import STATES, SynchronizationEstimator, SyncStatus
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, Sample
