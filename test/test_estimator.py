@@ -110,6 +110,24 @@ def test_slip_from_a_locked_state_and_relock(case_a):
     assert statuses[-1].state == "desired" and statuses[-1].slip_count == 1
 
 
+@pytest.mark.parametrize("delta_m, relocked", [(0.8, False), (0.3, True)])
+def test_no_relock_while_the_load_exceeds_m_sync_max(case_a, delta_m, relocked):
+    """A fast 2 pi slip, then alpha crawls at 0.15 rad/s through the desired band (the slow part of
+    each slip of Fig. 9 A at 0.8 N m): above M_sync,max (0.595 N m) that is no lock; within it, it is."""
+    def alpha(t):
+        if t < 2.0:
+            return math.pi
+        fast_end = 2.0 + math.pi
+        return math.pi + 2.0 * (min(t, fast_end) - 2.0) + 0.15 * max(t - fast_end, 0.0)
+    estimator = SynchronizationEstimator(case_a, DT)
+    statuses = _run(estimator, 12.0, alpha, delta_m=delta_m)
+    assert statuses[1900].state == "desired"
+    assert statuses[-1].slip_count == 1 and statuses[-1].margin == pytest.approx(0.595 - delta_m, abs=0.01)
+    assert abs(statuses[-1].alpha_rate) == pytest.approx(0.15, rel=0.05)
+    late = {s.state for s in statuses[9000:]}
+    assert late == ({"desired"} if relocked else {"unsynchronized"})
+
+
 def test_hysteresis_around_the_band_edge(case_a):
     """Locked desired, then alpha wanders +-0.15 rad around |alpha - pi| = pi/2: it stays desired;
     moved clearly past the edge it drifts through the band the analysis does not predict at this

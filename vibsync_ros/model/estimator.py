@@ -21,7 +21,10 @@ States and thresholds (module constants; the rates are filtered, see below):
                   between, the previous locked state is kept.
   A locked state that the analysis does not predict at the current speed is reported as
   unsynchronized while alpha still drifts (|alpha_rate| > DRIFT_RATE): that is a slow slip
-  (a load above M_sync,max, Fig. 9) passing through the other band, not a lock.
+  (a load above M_sync,max, Fig. 9) passing through the other band, not a lock. For the
+  same reason a pair that is unsynchronized does not lock again while alpha drifts and
+  the load is above M_sync,max (margin < 0): the slow part of each slip (Fig. 9 A at
+  0.8 N m crawls through the desired band at ~0.15 rad/s) is no lock either.
 A new state is adopted only after it has been indicated for STATE_HOLD (debounce), except
 that a slip switches to unsynchronized at once.
 
@@ -153,7 +156,7 @@ class SynchronizationEstimator:
             self._start(t, phi_difference, omega)
         else:
             self._advance(t, phi_difference, omega)
-        self._classify(t, omega)
+        self._classify(t, omega, delta_m)
         self._last = self._status(t, delta_m)
         return self._last
 
@@ -188,7 +191,7 @@ class SynchronizationEstimator:
             self._last_slip = t
 
     # --- classification -------------------------------------------------------------
-    def _indicated(self, t: float, omega: float) -> str:
+    def _indicated(self, t: float, omega: float, delta_m: float) -> str:
         """The state the current signals indicate, before the debounce."""
         starting = self._state == "starting"
         if omega < STOPPED_SPEED or (starting and t - self._steady_since < START_HOLD):
@@ -199,7 +202,8 @@ class SynchronizationEstimator:
         if self._state == "unsynchronized" and rate >= RATE_EXIT:
             return "unsynchronized"
         locked = self._locked_band()
-        if locked != self._predicted(omega) and rate > DRIFT_RATE:
+        overloaded = self._state == "unsynchronized" and abs(delta_m) > self._m_sync_max_at(omega)
+        if (locked != self._predicted(omega) or overloaded) and rate > DRIFT_RATE:
             return "unsynchronized"
         return locked
 
@@ -213,8 +217,8 @@ class SynchronizationEstimator:
         return self._state if self._state in ("desired", "undesired") else \
             ("desired" if distance < 0.5 * math.pi else "undesired")
 
-    def _classify(self, t: float, omega: float) -> None:
-        indicated = self._indicated(t, omega)
+    def _classify(self, t: float, omega: float, delta_m: float) -> None:
+        indicated = self._indicated(t, omega, delta_m)
         if indicated != self._candidate:
             self._candidate, self._candidate_since = indicated, t
         slipped = indicated == "unsynchronized" and self._last_slip == t
