@@ -254,6 +254,43 @@ def test_full_form_sign_is_the_stability_of_the_desired_state():
     assert np.array_equal(np.sign(an.sync_moment_amplitude(parameters, omega))[keep], np.sign(g)[keep])
 
 
+def _case_a_under_load(load_factor: float, duration: float):
+    """Fig. 9 case A at 50 Hz, started in the desired state, with dM = load_factor * M_sync,max (eq 4.2).
+
+    Returns (dM, M_sync,max at the settled speed, circular mean of alpha over the last 5 s, 2 pi slips).
+    """
+    parameters = load_preset("fig9_a")
+    m_sync_max = float(an.general_sync_moment_amplitude(parameters, NOMINAL, True))
+    delta_m = load_factor * m_sync_max
+    sim = ConveyorSimulation(parameters.replace("loads", delta_m_load=delta_m))
+    sim.set_speed_setpoint(NOMINAL)
+    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = math.pi + 1.0, NOMINAL, NOMINAL, NOMINAL
+    start = sim.y[eq.PHI2] - sim.y[eq.PHI1]
+    sim.step(round((duration - 5.0) / sim.dt))
+    phases, speeds = [], []
+    for _ in range(500):
+        sim.step(10)
+        sample = sim.sample()
+        phases.append(np.exp(1j * sample.alpha))
+        speeds.append(sample.omega.mean())
+    slips = int(abs(sim.y[eq.PHI2] - sim.y[eq.PHI1] - start) // (2 * math.pi))
+    settled = float(an.general_sync_moment_amplitude(parameters, np.mean(speeds), True))
+    return delta_m, settled, float(np.angle(np.mean(phases))), slips
+
+
+def test_full_model_carries_m_sync_max_and_no_more():
+    """Eq 4.2 against the full model (Fig. 9 case A, soft suspension, 0.59 N m at 50 Hz): at 0.9 M_sync,max
+    the phase settles where dM = M_sync sin(delta) with the full model's own M_sync within 1.5 % of
+    eq 4.2; at 1.05 M_sync,max there is no synchronous state and the phase slips."""
+    delta_m, m_sync_max, alpha, slips = _case_a_under_load(0.9, 60.0)
+    lag = math.remainder(alpha - math.pi, 2 * math.pi)
+    print(f"case A at dM = {delta_m:.4f} N m: delta = {lag:.4f} rad, full-model M_sync,max = "
+          f"{delta_m / math.sin(lag):.4f} N m, eq 4.2: {m_sync_max:.4f} N m")
+    assert slips == 0 and 0.0 < lag < 0.5 * math.pi
+    assert delta_m / math.sin(lag) == pytest.approx(m_sync_max, rel=0.015)
+    assert _case_a_under_load(1.05, 60.0)[3] >= 1
+
+
 def test_fig4_phase_difference():
     """Fig. 4 (Table 1 row 4, dM = 0.5 N m): the paper's full model settles at alpha = -2.44 rad."""
     parameters = load_preset("table1_4")
