@@ -14,7 +14,7 @@ import pytest
 from vibsync_ros.model import analysis
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.scenario import load_scenario, parse_scenario
-from vibsync_ros.sim_cli import SYNCHRONIZED, run_scenario
+from vibsync_ros.sim_cli import locked_switches, run_scenario
 
 
 class Trace:
@@ -153,25 +153,6 @@ def test_fig5_simulation_settles_in_the_predicted_state(preset, omega):
 
 # --- Fig. 7 and 8: the inverter slows the rotors down ------------------------------------
 
-def locked_switches(summary: dict, after: float) -> list[tuple[float, str, str]]:
-    """(speed, from, to) for each change between desired and undesired after ``after`` [s].
-
-    The speed is the one at which the phase leaves the old locked state (the switch starts;
-    the paper reads it off Fig. 7 the same way); a passage through "unsynchronized" on the way
-    is part of the switch.
-    """
-    switches, locked, left_at = [], None, None
-    for change in summary["state_changes"]:
-        if change["from"] == locked:
-            left_at = change["omega"]
-        if change["to"] not in SYNCHRONIZED:
-            continue
-        if locked is not None and change["to"] != locked and change["t"] >= after:
-            switches.append((left_at, locked, change["to"]))
-        locked = change["to"]
-    return switches
-
-
 def ramp_start(name: str) -> float:
     return load_scenario(name).setpoint.segments[-1].start
 
@@ -219,7 +200,8 @@ def load_at_loss(case: str) -> float:
     "known deviation: the twin's case A carries 0.6 N m for the whole 80-90 s step and falls out of step "
     "at 0.7 N m (95 s). Its M_sync,max is 0.59 N m (eq 4.2 general form), so 0.6 N m has no synchronous "
     "state, but the stiff drive that Fig. 7 needs (docs/drive.md) makes the phase pass the 90 degree "
-    "bottleneck slowly; with s_n = 5 % it is lost at 0.6 N m, but row 5b then loses its desired state."))
+    "bottleneck slowly (one slip per 114 s at 0.6 N m); with s_n = 5 % it is lost at 0.6 N m, but the start-up "
+    "of row 5b (Fig. 7) is then captured at its 99 rad/s x resonance (docs/drive.md, tools/drive_study.py)."))
 def test_fig9_case_a_loses_synchronism_at_0_6_n_m():
     """Fig. 9 A (soft suspension): lost while dM = 0.6 N m, between 80 and 90 s (eq 4.3: 0.54 N m)."""
     lost = run_shipped("fig9_a")[0]["synchronism_lost"]

@@ -97,6 +97,25 @@ class RunSummary:
         }
 
 
+def locked_switches(summary: dict, after: float = 0.0) -> list[tuple[float, str, str]]:
+    """(speed, from, to) for each change between desired and undesired after ``after`` [s] in a summary (``as_dict``).
+
+    The speed is the one at which the phase leaves the old locked state (the switch starts;
+    the paper reads it off Fig. 7 the same way); a passage through "unsynchronized" on the way
+    is part of the switch.
+    """
+    switches, locked, left_at = [], None, None
+    for change in summary["state_changes"]:
+        if change["from"] == locked:
+            left_at = change["omega"]
+        if change["to"] not in SYNCHRONIZED:
+            continue
+        if locked is not None and change["to"] != locked and change["t"] >= after:
+            switches.append((left_at, locked, change["to"]))
+        locked = change["to"]
+    return switches
+
+
 def run_scenario(scenario: Scenario, observers: Iterable[Observer] = ()) -> RunSummary:
     """Run ``scenario`` to its end; every output sample goes to the summary and the observers."""
     simulation = scenario.create_simulation()

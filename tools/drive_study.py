@@ -1,0 +1,90 @@
+"""The drive data the paper leaves out against Fig. 7 and Fig. 9 A: the table of docs/drive.md.
+
+Each row overrides the shipped presets' motor, inverter ramp and rotor inertia and runs
+  * Fig. 7 (row 5b, xi = 0.01): the state at 50 Hz before the ramp and the switches on the way
+    down (paper: desired; ~140, ~130, ~100 rad/s), and
+  * Fig. 9 A (soft suspension): when and at which dM synchronism is lost (paper: 0.6 N m, 80-90 s),
+and prints the slip stiffness D of one motor and the slip period that the overdamped phase
+equation D dDelta/dt = dM - M_s sin(Delta) predicts at dM = 0.6 N m (M_s = 0.5955 N m, the full
+model's own value, test_analysis.py): T = 2 pi D / sqrt(dM^2 - M_s^2).
+
+Usage: python tools/drive_study.py   (about a minute on two cores)
+"""
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from multiprocessing import Pool
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from vibsync_ros.scenario import parse_scenario, scenarios_dir  # noqa: E402
+from vibsync_ros.sim_cli import locked_switches, run_scenario  # noqa: E402
+
+CASE_A_M_SYNC_MAX = 0.5955   # [N m] full model, Fig. 9 case A at 50 Hz
+CASE_A_LOAD = 0.6            # [N m] the step during which the paper's case A is lost
+OMEGA_BASE = 2 * math.pi * 50.0 / 2
+
+# (rated slip s_n, J_w [kg m^2], breakdown ratio M_k/M_n, inverter ramp_up [rad/s^2])
+DRIVES = [(s_n, j_w, 2.5, 31.4) for s_n in (0.005, 0.01, 0.02, 0.03, 0.05) for j_w in (0.02, 0.05, 0.1)] + \
+         [(0.02, 0.05, 3.5, 157.0), (0.05, 0.05, 3.5, 157.0)]
+
+
+def slip_stiffness(rated_slip: float, breakdown_ratio: float, rated_torque: float = 1.0) -> float:
+    """dM_el/d(omega) at synchronism of the Kloss curve [N m s/rad] (drive.py): 2 M_k / (s_k omega_base)."""
+    breakdown_slip = rated_slip * (breakdown_ratio + math.sqrt(breakdown_ratio ** 2 - 1.0))
+    return 2.0 * breakdown_ratio * rated_torque / (breakdown_slip * OMEGA_BASE)
+
+
+def run(name: str, drive: tuple) -> dict:
+    rated_slip, j_w, breakdown_ratio, ramp_up = drive
+    path = scenarios_dir() / f"{name}.yaml"
+    data = yaml.safe_load(path.read_text())
+    overrides = copy.deepcopy(data.get("overrides", {}))
+    overrides.setdefault("motor", {}).update(rated_slip=rated_slip, breakdown_torque_ratio=breakdown_ratio)
+    overrides.setdefault("inverter", {}).update(ramp_up=ramp_up)
+    overrides.setdefault("conveyor", {}).update(J_w=j_w, J_xy=j_w / 2)
+    data["overrides"] = overrides
+    scenario = parse_scenario(data, name=name, base_dir=path.parent)
+    summary = run_scenario(scenario).as_dict()
+    summary["ramp_start"] = scenario.setpoint.segments[-1].start
+    return summary
+
+
+def fig7_cell(summary: dict) -> str:
+    before = [c["to"] for c in summary["state_changes"] if c["t"] < summary["ramp_start"]]
+    switches = locked_switches(summary, after=summary["ramp_start"])
+    at_50_hz = before[-1] if before else "starting"
+    return f"{at_50_hz}; " + (", ".join(f"{w:.1f} → {to}" for w, _, to in switches) or "no switch")
+
+
+def fig9_cell(summary: dict) -> str:
+    lost = summary["synchronism_lost"]
+    return f"lost at {lost['t']:.1f} s, {lost['delta_m_load']:.1f} N m" if lost else "carried"
+
+
+def row(drive: tuple) -> str:
+    rated_slip, j_w, breakdown_ratio, ramp_up = drive
+    d = slip_stiffness(rated_slip, breakdown_ratio)
+    period = 2 * math.pi * d / math.sqrt(CASE_A_LOAD ** 2 - CASE_A_M_SYNC_MAX ** 2)
+    fig7, fig9 = run("fig7", drive), run("fig9_a", drive)
+    return (f"| {rated_slip:g} | {j_w:g} | {breakdown_ratio:g} | {ramp_up:g} | {d:.3f} | {period:.0f} | "
+            f"{fig7_cell(fig7)} | {fig9_cell(fig9)} |")
+
+
+def main() -> None:
+    print("| s_n | J_w [kg m²] | M_k/M_n | ramp up [rad/s²] | D [N m s/rad] | slip period at 0.6 N m [s] "
+          "| Fig. 7: at 50 Hz; switches [rad/s] | Fig. 9 A |")
+    print("|---|---|---|---|---|---|---|---|")
+    with Pool(2) as pool:
+        for line in pool.imap(row, DRIVES):
+            print(line, flush=True)
+
+
+if __name__ == "__main__":
+    main()
