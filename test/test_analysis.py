@@ -254,28 +254,35 @@ def test_full_form_sign_is_the_stability_of_the_desired_state():
     assert np.array_equal(np.sign(an.sync_moment_amplitude(parameters, omega))[keep], np.sign(g)[keep])
 
 
-def _case_a_under_load(load_factor: float, duration: float):
-    """Fig. 9 case A at 50 Hz, started in the desired state, with dM = load_factor * M_sync,max (eq 4.2).
-
-    Returns (dM, M_sync,max at the settled speed, circular mean of alpha over the last 5 s, 2 pi slips).
-    """
-    parameters = load_preset("fig9_a")
-    m_sync_max = float(an.general_sync_moment_amplitude(parameters, NOMINAL, True))
-    delta_m = load_factor * m_sync_max
-    sim = ConveyorSimulation(parameters.replace("loads", delta_m_load=delta_m))
+def _run_at_50_hz(parameters, alpha0: float, seconds: float, body_amplitudes=None):
+    """Rotors started at 50 Hz with alpha = alpha0 (the body at rest or on ``body_amplitudes`` of
+    eq 2.15), run for ``seconds``: (circular mean of alpha, mean rotor speed) over the last 2 s, the simulation."""
+    sim = ConveyorSimulation(parameters)
     sim.set_speed_setpoint(NOMINAL)
-    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = math.pi + 1.0, NOMINAL, NOMINAL, NOMINAL
-    start = sim.y[eq.PHI2] - sim.y[eq.PHI1]
-    sim.step(round((duration - 5.0) / sim.dt))
+    if body_amplitudes is not None:
+        sim.y[:6], sim.y[8:14] = body_amplitudes.real, (1j * NOMINAL * body_amplitudes).real
+    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = alpha0, NOMINAL, NOMINAL, NOMINAL
+    sim.step(round((seconds - 2.0) / sim.dt))
     phases, speeds = [], []
-    for _ in range(500):
+    for _ in range(200):
         sim.step(10)
         sample = sim.sample()
         phases.append(np.exp(1j * sample.alpha))
         speeds.append(sample.omega.mean())
-    slips = int(abs(sim.y[eq.PHI2] - sim.y[eq.PHI1] - start) // (2 * math.pi))
-    settled = float(an.general_sync_moment_amplitude(parameters, np.mean(speeds), True))
-    return delta_m, settled, float(np.angle(np.mean(phases))), slips
+    return float(np.angle(np.mean(phases))), float(np.mean(speeds)), sim
+
+
+def _case_a_under_load(load_factor: float, duration: float):
+    """Fig. 9 case A at 50 Hz, started in the desired state, with dM = load_factor * M_sync,max (eq 4.2).
+
+    Returns (dM, M_sync,max at the settled speed, circular mean of alpha over the last 2 s, 2 pi slips).
+    """
+    parameters = load_preset("fig9_a")
+    delta_m = load_factor * float(an.general_sync_moment_amplitude(parameters, NOMINAL, True))
+    alpha0 = math.pi + 1.0
+    alpha, speed, sim = _run_at_50_hz(parameters.replace("loads", delta_m_load=delta_m), alpha0, duration)
+    slips = int(abs(sim.y[eq.PHI2] - sim.y[eq.PHI1] - alpha0) // (2 * math.pi))
+    return delta_m, float(an.general_sync_moment_amplitude(parameters, speed, True)), alpha, slips
 
 
 def test_full_model_carries_m_sync_max_and_no_more():
@@ -353,18 +360,7 @@ def test_general_form_against_the_full_model_below_c(preset, delta_m):
     parameters = load_preset(preset).replace("loads", delta_m_load=delta_m)
     m = float(an.general_sync_moment_amplitude(parameters, NOMINAL, True))
     assert m > 1.2 and math.isnan(an.settled_alpha(parameters, NOMINAL, delta_m, True))
-    sim = ConveyorSimulation(parameters)
-    sim.set_speed_setpoint(NOMINAL)
-    a = an.general_steady_state(parameters, NOMINAL, -2.3, damping=True)
-    sim.y[:6], sim.y[8:14] = a.real, (1j * NOMINAL * a).real
-    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = -2.3, NOMINAL, NOMINAL, NOMINAL
-    sim.step(6000)
-    phases, speeds = [], []
-    for _ in range(200):
-        sim.step(5)
-        sample = sim.sample()
-        phases.append(np.exp(1j * sample.alpha))
-        speeds.append(sample.omega.mean())
-    m = float(an.general_sync_moment_amplitude(parameters, np.mean(speeds), True))
-    expected = math.remainder(math.pi + an.phase_lag(m, delta_m), 2 * math.pi)
-    assert np.angle(np.mean(phases)) == pytest.approx(expected, abs=0.02)
+    body = an.general_steady_state(parameters, NOMINAL, -2.3, damping=True)
+    alpha, speed, _ = _run_at_50_hz(parameters, -2.3, 7.0, body)
+    m = float(an.general_sync_moment_amplitude(parameters, speed, True))
+    assert alpha == pytest.approx(math.remainder(math.pi + an.phase_lag(m, delta_m), 2 * math.pi), abs=0.02)
