@@ -32,12 +32,32 @@ SPEED_WINDOW = 0.5
 rotor speed, and the speeds that part once slipping has begun."""
 
 
+MAX_SAMPLE_GAP = 2.0
+"""[s] of twin time: the oldest rotor_states sample that may stand for the speed at a switch (the
+Fig. 7 ramp slows the rotors by 1 rad/s in that time)."""
+
+
 def vibsync_sim_changes(tmp_path) -> list[tuple[str, float]]:
     """(new state, mean rotor speed [rad/s]) of every state change vibsync-sim reports for the scenario."""
     summary = tmp_path / "summary.json"
     command = executable("vibsync-sim", "vibsync_ros.sim_cli") + [SCENARIO, "--json", str(summary), "--quiet"]
     subprocess.run(command, check=True, cwd=REPO, env=ros_environment(0), timeout=600)
     return [(change["to"], change["omega"]) for change in json.loads(summary.read_text())["state_changes"]]
+
+
+def speed_before(stamps: np.ndarray, speeds: np.ndarray, stamp: float) -> float:
+    """Mean rotor speed over SPEED_WINDOW before ``stamp``; the last one before it if none fell in the window.
+
+    A free-running twin publishes faster than a loaded monitor reads (KEEP_LAST 10): on a busy CI
+    machine a whole window of rotor_states can be overwritten before the monitor takes it. The
+    last sample must then be at most MAX_SAMPLE_GAP old.
+    """
+    window = (stamps > stamp - SPEED_WINDOW) & (stamps <= stamp)
+    if window.any():
+        return float(np.mean(speeds[window]))
+    earlier = np.flatnonzero(stamps <= stamp)
+    assert earlier.size and stamp - stamps[earlier[-1]] <= MAX_SAMPLE_GAP, f"no rotor_states near t = {stamp} s"
+    return float(speeds[earlier[-1]])
 
 
 def stamp_seconds(stamp) -> float:
@@ -65,8 +85,7 @@ class PlantMonitor:
         changes = []
         for previous, status in zip(statuses, statuses[1:]):
             if status["state"] != previous["state"]:
-                window = (stamps > status["stamp"] - SPEED_WINDOW) & (stamps <= status["stamp"])
-                changes.append((previous["state"], status["state"], float(np.mean(speeds[window])),
+                changes.append((previous["state"], status["state"], speed_before(stamps, speeds, status["stamp"]),
                                 float(status["omega_rad_s"])))
         return changes
 

@@ -22,9 +22,14 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=
                          durability=DurabilityPolicy.VOLATILE)
 """Subscriptions (speed_setpoint, load_torque, load_torques): every command counts; any publisher matches."""
 
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-"""State topics: reliable so monitors see every sample; reliable and best-effort subscribers both match."""
+"""State topics: reliable so monitors see every sample; reliable and best-effort subscribers both match.
+
+A reliable writer with KEEP_LAST overwrites what a slow reader has not acknowledged yet, so the
+depth is the reader stall that costs no sample: 1000 is 10 s of simulated time at 100 Hz, still
+0.3-1 s of wall time for a free-running twin (depth 10 lost whole half-seconds of rotor_states to
+a monitor on a busy 2-core machine)."""
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
