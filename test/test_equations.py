@@ -83,7 +83,7 @@ def _body_rhs_rotors_held(omega, phase, p):
 
 
 def _eq_2_14_residual(times, full, omega, phase, parameters):
-    """Eq 2.14 as printed (m_k*, J_eta* of NOTES.md, undamped): LHS - RHS along a trajectory."""
+    """Eq 2.14 (m_k*, J_eta* of NOTES.md plus the rotors' spin inertia 2 J_w, undamped): LHS - RHS along a trajectory."""
     c = parameters.conveyor
     x, y, psi = full[eq.X], full[eq.Y], full[eq.PSI]
     ax, ay, apsi = full[6 + eq.X], full[6 + eq.Y], full[6 + eq.PSI]  # accelerations of x, y, Psi
@@ -92,7 +92,7 @@ def _eq_2_14_residual(times, full, omega, phase, parameters):
     return np.array([
         ax * c.m_k_star - 2 * c.m_w * c.xi10 * apsi - F * (np.cos(p1) + np.cos(p2)) + c.k_x * x,
         ay * c.m_k_star - F * (np.sin(p1) - np.sin(p2)) + c.k_y * y,
-        -2 * c.m_w * c.xi10 * ax + c.J_eta_star * apsi
+        -2 * c.m_w * c.xi10 * ax + (c.J_eta_star + 2 * c.J_w) * apsi
         - F * ((np.sin(p2) + np.sin(p1)) * c.zeta10 - (np.cos(p2) + np.cos(p1)) * c.xi10) + c.k_psi * psi,
     ])
 
@@ -102,7 +102,7 @@ def test_rotors_at_constant_speed_satisfy_eq_2_14(alpha):
     """Full model, rotors held at 157 rad/s: its x_C, y_C, Psi satisfy eq 2.14 to 2 % of the exciting force.
 
     What is left over are the parametric terms that eq 2.14 drops (e.g. m_w e (cos phi1 + cos phi2) Psi''
-    in the y row: 0.7 % at alpha = 0; its twin in the Psi row: 1.4 % at alpha = 2) and the rotors' 2 J_w in the Psi inertia. A wrong coupling term
+    in the y row: 0.7 % at alpha = 0; its twin in the Psi row: 1.4 % at alpha = 2). A wrong coupling term
     (2 m_w xi10 Psi'' is 6 % of the force) would fail this.
     """
     parameters = _conservative("table1_4")

@@ -187,9 +187,19 @@ def test_fig8_more_damping_fewer_switches():
 
 # --- Fig. 9: the load staircase of eq 4.5 ------------------------------------------------
 
+LOAD_ON = 30.0  # [s] Fig. 9: the staircase starts
+
+
 def load_at_loss(case: str) -> float:
-    """dM [N m] at which case ``case`` lost synchronism; inf if it carried the whole staircase."""
-    lost = run_shipped(f"fig9_{case}")[0]["synchronism_lost"]
+    """dM [N m] at which case ``case`` lost synchronism; inf if it carried the whole staircase.
+
+    Each case must be in the desired state at 50 Hz when the load comes on (a start-up captured
+    at a resonance would "carry" everything without ever having been synchronized).
+    """
+    summary, trace = run_shipped(f"fig9_{case}")
+    on = np.searchsorted(trace["t"], LOAD_ON) - 1
+    assert trace["state"][on] == "desired" and trace["omega"][on] > 150.0, (case, trace["state"][on])
+    lost = summary["synchronism_lost"]
     print(f"Fig. 9 case {case.upper()}: " + (f"lost at t = {lost['t']:.1f} s, dM = {lost['delta_m_load']:.2g} N m"
                                              if lost else "carried the whole staircase"))
     return lost["delta_m_load"] if lost else math.inf
