@@ -8,11 +8,16 @@ and prints the slip stiffness D of one motor and the slip period that the overda
 equation D dDelta/dt = dM - M_s sin(Delta) predicts at dM = 0.6 N m (M_s = 0.5955 N m, the full
 model's own value, test_analysis.py): T = 2 pi D / sqrt(dM^2 - M_s^2).
 
-Usage: python tools/drive_study.py   (about a minute on two cores)
+Usage: python tools/drive_study.py [--asymmetry-at T]   (about 15 s on two cores)
+
+--asymmetry-at T switches Fig. 7's 0.02 N m motor asymmetry on at T [s] instead of t = 0, so
+that the rotors start up exactly alike (docs/drive.md, "a symmetric start-up").
 """
 from __future__ import annotations
 
+import argparse
 import copy
+import functools
 import math
 import sys
 from multiprocessing import Pool
@@ -41,10 +46,12 @@ def slip_stiffness(rated_slip: float, breakdown_ratio: float, rated_torque: floa
     return 2.0 * breakdown_ratio * rated_torque / (breakdown_slip * OMEGA_BASE)
 
 
-def run(name: str, drive: tuple) -> dict:
+def run(name: str, drive: tuple, asymmetry_at: float | None = None) -> dict:
     rated_slip, j_w, breakdown_ratio, ramp_up = drive
     path = scenarios_dir() / f"{name}.yaml"
     data = yaml.safe_load(path.read_text())
+    if asymmetry_at is not None and name == "fig7":
+        data["loads"]["delta_m_load"][0]["t"] = asymmetry_at
     overrides = copy.deepcopy(data.get("overrides", {}))
     overrides.setdefault("motor", {}).update(rated_slip=rated_slip, breakdown_torque_ratio=breakdown_ratio)
     overrides.setdefault("inverter", {}).update(ramp_up=ramp_up)
@@ -68,21 +75,24 @@ def fig9_cell(summary: dict) -> str:
     return f"lost at {lost['t']:.1f} s, {lost['delta_m_load']:.1f} N m" if lost else "carried"
 
 
-def row(drive: tuple) -> str:
+def row(drive: tuple, asymmetry_at: float | None = None) -> str:
     rated_slip, j_w, breakdown_ratio, ramp_up = drive
     d = slip_stiffness(rated_slip, breakdown_ratio)
     period = 2 * math.pi * d / math.sqrt(CASE_A_LOAD ** 2 - CASE_A_M_SYNC_MAX ** 2)
-    fig7, fig9 = run("fig7", drive), run("fig9_a", drive)
+    fig7, fig9 = run("fig7", drive, asymmetry_at), run("fig9_a", drive)
     return (f"| {rated_slip:g} | {j_w:g} | {breakdown_ratio:g} | {ramp_up:g} | {d:.3f} | {period:.0f} | "
             f"{fig7_cell(fig7)} | {fig9_cell(fig9)} |")
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--asymmetry-at", type=float, metavar="T", help="Fig. 7's motor asymmetry from T [s]")
+    asymmetry_at = parser.parse_args().asymmetry_at
     print("| s_n | J_w [kg m²] | M_k/M_n | ramp up [rad/s²] | D [N m s/rad] | slip period at 0.6 N m [s] "
           "| Fig. 7: at 50 Hz; switches [rad/s] | Fig. 9 A |")
     print("|---|---|---|---|---|---|---|---|")
     with Pool(2) as pool:
-        for line in pool.imap(row, DRIVES):
+        for line in pool.imap(functools.partial(row, asymmetry_at=asymmetry_at), DRIVES):
             print(line, flush=True)
 
 
