@@ -1,6 +1,7 @@
 """The conveyor_twin node over real DDS: the real entry point as a subprocess, a probe node in-process.
 
-Issue 5, "Tests and CI". Long simulated times run at real_time_factor 0 (free run).
+Issue 5, "Tests and CI". Long simulated times run at real_time_factor 0 (free run), except where a
+test needs every sample: a free-running twin publishes faster than the probe reads on a loaded machine.
 """
 from __future__ import annotations
 
@@ -86,7 +87,7 @@ def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(tmp_path):
     rotors are not held at a resonance on the way (the stiff default preset holds them near 99 rad/s).
     """
     params = tmp_path / "twin.yaml"
-    params.write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: 0.0\n    preset: table1_7a_7e\n"
+    params.write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: 4.0\n    preset: table1_7a_7e\n"
                       "    inverter: {ramp_up: 50.0, ramp_down: 20.0, omega_setpoint: 0.0}\n")
     twin = Twin(tmp_path, ["--params-file", str(params)])
     probe = twin.probe

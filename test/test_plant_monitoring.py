@@ -1,6 +1,6 @@
-"""Plant monitoring over DDS: scenario_player drives the Fig. 7 ramp into conveyor_twin (free run); a
-monitor that sees only /diagnostics and rotor_states observes the state sequence and the switch
-speeds that ``vibsync-sim`` gives for the same scenario (issue 5, "Tests and CI")."""
+"""Plant monitoring over DDS: scenario_player drives the Fig. 7 ramp into conveyor_twin (FIG7_SPEED x
+real time); a monitor that sees only /diagnostics and rotor_states observes the state sequence and the
+switch speeds that ``vibsync-sim`` gives for the same scenario (issue 5, "Tests and CI")."""
 from __future__ import annotations
 
 import json
@@ -19,6 +19,10 @@ from vibsync_ros.ros_interface import SYNC_STATUS_NAME
 from vibsync_ros.scenario import load_scenario
 
 SCENARIO = "fig7"
+FIG7_SPEED = "6.0"
+"""real_time_factor of the Fig. 7 twin. In free run (about 13x here) the twin publishes rotor_states
+faster than a Python monitor on a loaded 2-core machine reads them, and seconds of samples were lost
+(the reader's history overflows); at 6x it sleeps between publications and the monitor keeps up."""
 SWITCH_SPEED_TOLERANCE = 5.0
 """[rad/s] The player's inputs reach the free-running twin ~0.1-0.5 s of simulated time late and at chunk
 boundaries (not every 10 ms as in vibsync-sim). Away from resonances the switches agree within 1.5 rad/s;
@@ -105,7 +109,7 @@ def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
     parameter_file = tmp_path / "fig7_parameters.yaml"
     parameter_file.write_text(yaml.safe_dump(to_dict(scenario.parameters)))
     twin = RosProcess("conveyor_twin", "vibsync_ros.node",
-                      ["-p", "rerun:=off", "-p", "real_time_factor:=0.0", "-p", f"parameter_file:={parameter_file}"],
+                      ["-p", "rerun:=off", "-p", f"real_time_factor:={FIG7_SPEED}", "-p", f"parameter_file:={parameter_file}"],
                       domain, tmp_path)
     player = None
     try:
