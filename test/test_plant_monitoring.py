@@ -24,7 +24,7 @@ FIG7_SPEED = "6.0"
 faster than a Python monitor on a loaded 2-core machine reads them, and seconds of samples were lost
 (the reader's history overflows); at 6x it sleeps between publications and the monitor keeps up."""
 SWITCH_SPEED_TOLERANCE = 5.0
-"""[rad/s] The player's inputs reach the free-running twin ~0.1-0.5 s of simulated time late and at chunk
+"""[rad/s] The player's inputs reach the twin (which does not wait for them) ~0.1-0.5 s of simulated time late and at chunk
 boundaries (not every 10 ms as in vibsync-sim). Away from resonances the switches agree within 1.5 rad/s;
 the loss of lock near the x resonance (~99 rad/s) is sensitive to such differences (seen: 99.6-104.2
 against 100.7)."""
@@ -52,9 +52,8 @@ def vibsync_sim_changes(tmp_path) -> list[tuple[str, float]]:
 def speed_before(stamps: np.ndarray, speeds: np.ndarray, stamp: float) -> float:
     """Mean rotor speed over SPEED_WINDOW before ``stamp``; the last one before it if none fell in the window.
 
-    A free-running twin publishes faster than a loaded monitor reads (KEEP_LAST 10): on a busy CI
-    machine a whole window of rotor_states can be overwritten before the monitor takes it. The
-    last sample must then be at most MAX_SAMPLE_GAP old.
+    A monitor that falls behind the twin loses rotor_states (FIG7_SPEED); the last sample must then
+    be at most MAX_SAMPLE_GAP old.
     """
     window = (stamps > stamp - SPEED_WINDOW) & (stamps <= stamp)
     if window.any():
@@ -72,19 +71,42 @@ class PlantMonitor:
     """What a plant's monitoring sees: the synchronization diagnostics and the rotor states."""
 
     def __init__(self, domain_id: int):
+        self.domain_id = domain_id
         self.probe = Probe(domain_id, "plant_monitor",
                            topics={"/diagnostics": DiagnosticArray, "rotor_states": JointState})
 
-    def state_changes(self) -> list[tuple[str, str, float, float]]:
-        """(old state, new state, mean rotor speed of rotor_states just before the switch [rad/s], omega_rad_s of the
-        diagnostic [rad/s]) of every state change since the last reset.
+    def watch(self, tmp_path, twin_arguments: list[str], player_arguments: list[str], player_args=(),
+              timeout: float = 120.0) -> tuple:
+        """Start the twin, then the player once the twin's diagnostics arrive; watch until the player ends.
 
-        A reset shows as the model time of the diagnostic (sim_time_s) going back.
+        Returns the player's and the twin's RosProcess and their exit codes (player, twin).
         """
+        domain = self.domain_id
+        twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", *twin_arguments], domain, tmp_path)
+        player = None
+        try:
+            self.probe.spin_until(lambda: self.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
+            player = RosProcess("scenario_player", "vibsync_ros.scenario_player", player_arguments, domain, tmp_path,
+                                args=list(player_args))
+            self.probe.spin_until(lambda: player.process.poll() is not None, timeout, "the end of the scenario")
+            self.probe.spin_for(0.5)
+        finally:
+            player_code = player.stop()[0] if player is not None else None
+            twin_code, _ = twin.stop()
+            self.probe.close()
+        return player, twin, (player_code, twin_code)
+
+    def statuses(self) -> list[dict]:
+        """The synchronization diagnostics since the last reset (it shows as sim_time_s going back)."""
         statuses = self.probe.statuses(SYNC_STATUS_NAME)
         times = [float(s["sim_time_s"]) for s in statuses]
         since_reset = max([i for i in range(1, len(times)) if times[i] < times[i - 1]], default=0)
-        statuses = statuses[since_reset:]
+        return statuses[since_reset:]
+
+    def state_changes(self) -> list[tuple[str, str, float, float]]:
+        """(old state, new state, mean rotor speed of rotor_states just before the switch [rad/s], omega_rad_s of the
+        diagnostic [rad/s]) of every state change since the last reset."""
+        statuses = self.statuses()
         stamps, speeds = self.rotor_speeds()
         changes = []
         for previous, status in zip(statuses, statuses[1:]):
@@ -104,23 +126,12 @@ def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
     expected = vibsync_sim_changes(tmp_path)
     scenario = load_scenario(SCENARIO)
     assert len(expected) >= 3, f"vibsync-sim reports too few state changes to compare: {expected}"
-    domain = unique_domain_id()
-    monitor = PlantMonitor(domain)
+    monitor = PlantMonitor(unique_domain_id())
     parameter_file = tmp_path / "fig7_parameters.yaml"
     parameter_file.write_text(yaml.safe_dump(to_dict(scenario.parameters)))
-    twin = RosProcess("conveyor_twin", "vibsync_ros.node",
-                      ["-p", "rerun:=off", "-p", f"real_time_factor:={FIG7_SPEED}", "-p", f"parameter_file:={parameter_file}"],
-                      domain, tmp_path)
-    player = None
-    try:
-        monitor.probe.spin_until(lambda: monitor.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
-        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=[SCENARIO])
-        monitor.probe.spin_until(lambda: player.process.poll() is not None, 900.0, "the end of the scenario")
-        monitor.probe.spin_for(0.5)
-    finally:
-        player_code = player.stop()[0] if player is not None else None
-        twin_code, _ = twin.stop()
-        monitor.probe.close()
+    player, twin, (player_code, twin_code) = monitor.watch(
+        tmp_path, ["-p", f"real_time_factor:={FIG7_SPEED}", "-p", f"parameter_file:={parameter_file}"], [],
+        player_args=[SCENARIO], timeout=900.0)
     assert player_code == 0, player.log()
     assert twin_code == 0, twin.log()
     observed = monitor.state_changes()
@@ -151,26 +162,10 @@ def play_short_scenario(tmp_path, real_time_factor: str, duration: float):
     """Twin (case A) at ``real_time_factor``, a player on a short ramp; returns (player, codes, sync statuses)."""
     path = tmp_path / "short.yaml"
     path.write_text(SHORT_SCENARIO.format(duration=duration, ramp_end=0.8 * duration))
-    domain = unique_domain_id()
-    monitor = PlantMonitor(domain)
-    twin = RosProcess("conveyor_twin", "vibsync_ros.node",
-                      ["-p", "rerun:=off", "-p", f"real_time_factor:={real_time_factor}", "-p", "preset:=table1_7a_7e",
-                       "-p", "diagnostic_period:=0.1"], domain, tmp_path)
-    player = None
-    try:
-        monitor.probe.spin_until(lambda: monitor.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
-        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", ["-p", f"scenario:={path}"], domain,
-                            tmp_path)
-        monitor.probe.spin_until(lambda: player.process.poll() is not None, 120.0, "the end of the scenario")
-        monitor.probe.spin_for(0.5)
-    finally:
-        player_code = player.stop()[0] if player is not None else None
-        twin_code, _ = twin.stop()
-        monitor.probe.close()
-    statuses = monitor.probe.statuses(SYNC_STATUS_NAME)
-    times = [float(s["sim_time_s"]) for s in statuses]
-    since_reset = max([i for i in range(1, len(times)) if times[i] < times[i - 1]], default=0)
-    return player, (player_code, twin_code), statuses[since_reset:], load_scenario(path)
+    monitor = PlantMonitor(unique_domain_id())
+    player, _, codes = monitor.watch(tmp_path, ["-p", f"real_time_factor:={real_time_factor}", "-p", "preset:=table1_7a_7e",
+                                             "-p", "diagnostic_period:=0.1"], ["-p", f"scenario:={path}"])
+    return player, codes, monitor.statuses(), load_scenario(path)
 
 
 def test_the_player_follows_the_twins_clock_in_free_run(tmp_path):

@@ -33,20 +33,20 @@ from vibsync_ros.sim_cli import locked_switches, run_scenario  # noqa: E402
 
 CASE_A_M_SYNC_MAX = 0.5955   # [N m] full model, Fig. 9 case A at 50 Hz
 CASE_A_LOAD = 0.6            # [N m] the step during which the paper's case A is lost
-OMEGA_BASE = 2 * math.pi * 50.0 / 2
 
 # (rated slip s_n, J_w [kg m^2], breakdown ratio M_k/M_n, inverter ramp_up [rad/s^2])
 DRIVES = [(s_n, j_w, 2.5, 31.4) for s_n in (0.005, 0.01, 0.02, 0.03, 0.05) for j_w in (0.02, 0.05, 0.1)] + \
          [(0.02, 0.05, 3.5, 157.0), (0.05, 0.05, 3.5, 157.0)]
 
 
-def slip_stiffness(rated_slip: float, breakdown_ratio: float, rated_torque: float = 1.0) -> float:
+def slip_stiffness(parameters) -> float:
     """dM_el/d(omega) at synchronism of the Kloss curve [N m s/rad] (drive.py): 2 M_k / (s_k omega_base)."""
-    breakdown_slip = rated_slip * (breakdown_ratio + math.sqrt(breakdown_ratio ** 2 - 1.0))
-    return 2.0 * breakdown_ratio * rated_torque / (breakdown_slip * OMEGA_BASE)
+    motor = parameters.motor
+    return 2.0 * motor.breakdown_torque / (motor.breakdown_slip * parameters.omega_base)
 
 
-def run(name: str, drive: tuple, asymmetry_at: float | None = None) -> dict:
+def run(name: str, drive: tuple, asymmetry_at: float | None = None) -> tuple[dict, object]:
+    """The scenario ``name`` with ``drive``: its summary (with the ramp start added) and its parameters."""
     rated_slip, j_w, breakdown_ratio, ramp_up = drive
     path = scenarios_dir() / f"{name}.yaml"
     data = yaml.safe_load(path.read_text())
@@ -60,7 +60,7 @@ def run(name: str, drive: tuple, asymmetry_at: float | None = None) -> dict:
     scenario = parse_scenario(data, name=name, base_dir=path.parent)
     summary = run_scenario(scenario).as_dict()
     summary["ramp_start"] = scenario.setpoint.segments[-1].start
-    return summary
+    return summary, scenario.parameters
 
 
 def fig7_cell(summary: dict) -> str:
@@ -77,9 +77,10 @@ def fig9_cell(summary: dict) -> str:
 
 def row(drive: tuple, asymmetry_at: float | None = None) -> str:
     rated_slip, j_w, breakdown_ratio, ramp_up = drive
-    d = slip_stiffness(rated_slip, breakdown_ratio)
+    fig7, _ = run("fig7", drive, asymmetry_at)
+    fig9, parameters = run("fig9_a", drive)
+    d = slip_stiffness(parameters)
     period = 2 * math.pi * d / math.sqrt(CASE_A_LOAD ** 2 - CASE_A_M_SYNC_MAX ** 2)
-    fig7, fig9 = run("fig7", drive, asymmetry_at), run("fig9_a", drive)
     return (f"| {rated_slip:g} | {j_w:g} | {breakdown_ratio:g} | {ramp_up:g} | {d:.3f} | {period:.0f} | "
             f"{fig7_cell(fig7)} | {fig9_cell(fig9)} |")
 

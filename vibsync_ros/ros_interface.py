@@ -28,8 +28,8 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
 
 A reliable writer with KEEP_LAST overwrites what a slow reader has not acknowledged yet, so the
 depth is the reader stall that costs no sample: 1000 is 10 s of simulated time at 100 Hz, still
-0.3-1 s of wall time for a free-running twin (depth 10 lost whole half-seconds of rotor_states to
-a monitor on a busy 2-core machine)."""
+0.3-1 s of wall time for a free-running twin. A reader that stays slower than the twin (a Python
+subscriber to a free-running twin on a loaded machine) loses samples at any depth: pace the twin."""
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
