@@ -98,6 +98,36 @@ def _blend(tau: float, dt: float) -> float:
     return 1.0 - math.exp(-dt / tau)
 
 
+@dataclass(frozen=True)
+class AnalysisTables:
+    """What the estimator needs of the analysis for one parameter set, precomputed on a speed grid.
+
+    Built by ``analysis_tables`` (costly: do it off any real-time thread) and handed to
+    ``SynchronizationEstimator.set_tables`` (free).
+    """
+
+    parameters: Parameters
+    grid_step: float                # [rad/s] spacing of the uniform speed grid from 0
+    m_sync_max: list                # |M_s| (eq 4.2, full form, damped) on the grid [N m]
+    transitions: list               # speeds where the predicted state changes, ascending [rad/s]
+    desired_at_rest: bool           # predicted state below the first transition
+    rated_torque: float             # M_n (eq 4.4) [N m]
+
+
+def analysis_tables(parameters: Parameters) -> AnalysisTables:
+    """The estimator's speed tables of ``parameters`` (see AnalysisTables)."""
+    omega_max = parameters.omega_max
+    grid = np.linspace(0.0, 1.05 * omega_max, GRID_POINTS)
+    transitions = [float(w) for w in analysis.general_transition_speeds(parameters, omega_max)]
+    probe = 0.5 * (transitions[0] if transitions else omega_max)
+    return AnalysisTables(
+        parameters=parameters, grid_step=float(grid[1]),
+        m_sync_max=np.abs(analysis.general_sync_moment_amplitude(parameters, grid, damping=True)).tolist(),
+        transitions=transitions,
+        desired_at_rest=bool(analysis.general_sync_moment_amplitude(parameters, probe) > 0.0),
+        rated_torque=parameters.motor.rated_torque)
+
+
 class SynchronizationEstimator:
     """Step-by-step estimate of the vibrators' synchronization state (see the module docstring)."""
 
@@ -111,15 +141,17 @@ class SynchronizationEstimator:
     # --- configuration --------------------------------------------------------------
     def set_parameters(self, parameters: Parameters) -> None:
         """Precompute the speed tables of the analysis for a new parameter set (the state is kept)."""
-        self.parameters = parameters
-        omega_max = parameters.omega_max
-        grid = np.linspace(0.0, 1.05 * omega_max, GRID_POINTS)
-        self._grid_step = float(grid[1])
-        self._m_sync_max = np.abs(analysis.general_sync_moment_amplitude(parameters, grid, damping=True)).tolist()
-        self._transitions = [float(w) for w in analysis.general_transition_speeds(parameters, omega_max)]
-        probe = 0.5 * (self._transitions[0] if self._transitions else omega_max)
-        self._desired_at_rest = bool(analysis.general_sync_moment_amplitude(parameters, probe) > 0.0)
-        self._rated_torque = parameters.motor.rated_torque
+        self.set_tables(analysis_tables(parameters))
+
+    def set_tables(self, tables: "AnalysisTables") -> None:
+        """Use tables built by ``analysis_tables`` (e.g. in another thread); the state is kept. Costs nothing."""
+        self.tables = tables
+        self.parameters = tables.parameters
+        self._grid_step = tables.grid_step
+        self._m_sync_max = tables.m_sync_max
+        self._transitions = tables.transitions
+        self._desired_at_rest = tables.desired_at_rest
+        self._rated_torque = tables.rated_torque
 
     def reset(self) -> None:
         """Forget the history: the next sample starts a new run."""
