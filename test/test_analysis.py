@@ -1,4 +1,5 @@
 """The paper's analysis (eqs 2.15, 3.3, 4.2-4.4) against independent derivations and the full model."""
+import functools
 import math
 
 import numpy as np
@@ -337,21 +338,108 @@ def test_c_factor_of_case_a():
 
 @pytest.mark.parametrize("preset", ROWS)
 def test_general_form_is_the_plane_form_when_eta10_is_zero(preset):
-    """Same physics: without the rotors' spin inertia J_w the linearized full model is eq 2.14 exactly;
-    with it, it is eq 2.14 with J_eta* + 2 J_w (omega_eta_i = +-phi_i' + Psi', eq 2.5)."""
+    """Same physics: with the rotors held at a constant speed (eq 2.13) and without their spin inertia J_w
+    the linearized full model is eq 2.14 exactly; with it, it is eq 2.14 with J_eta* + 2 J_w."""
     parameters = load_preset(preset)
     c = parameters.conveyor
     omega = np.array([60.0, 120.0, 157.08])
     for general, plane in ((parameters.replace("conveyor", J_w=0.0),) * 2,
                            (parameters, parameters.replace("conveyor", J_eta=c.J_eta + 2 * c.J_w, J_w=0.0))):
-        a_general = an.general_steady_state(general, omega, 2.0, damping=True)
+        a_general = an.general_steady_state(general, omega, 2.0, damping=True, constant_speed=True)
         # the damping b_Psi of the plane model is referred to J_eta*: compare undamped, and M_s damped-free
-        np.testing.assert_allclose(an.general_steady_state(general, omega, 2.0)[:, [eq.X, eq.Y, eq.PSI]],
+        np.testing.assert_allclose(an.general_steady_state(general, omega, 2.0, constant_speed=True)[:, [eq.X, eq.Y,
+                                                                                                         eq.PSI]],
                                    an.steady_state_amplitudes(plane, omega, 2.0), rtol=1e-9)
         assert np.abs(a_general[:, [eq.Z, eq.THETA, eq.PHI]]).max() < 1e-12
-        np.testing.assert_allclose(an.general_sync_moment_amplitude(general, omega),
+        np.testing.assert_allclose(an.general_sync_moment_amplitude(general, omega, constant_speed=True),
                                    an.sync_moment_amplitude(plane, omega), rtol=1e-9)
-        np.testing.assert_allclose(an.general_transition_speeds(general), an.transition_speeds(plane), rtol=1e-8)
+        np.testing.assert_allclose(an.general_sync_stiffness(general, omega, constant_speed=True),
+                                   an.sync_moment_amplitude(plane, omega), rtol=1e-9)
+        np.testing.assert_allclose(an.general_transition_speeds(general, constant_speed=True),
+                                   an.transition_speeds(plane), rtol=1e-8)
+
+
+def test_sync_moment_is_a_short_fourier_series_in_alpha():
+    """M_sync(alpha) with the drive's second-order terms is a trigonometric polynomial of degree <= 2:
+    its 8-sample series reproduces it at any phase, and it is odd about both states (mirror symmetry)."""
+    parameters = load_preset("fig9_d")
+    omega = np.array([[40.0], [99.0], [157.08]])
+    alpha = np.array([0.3, 1.9, 2.8, 4.4, 6.0])
+    direct = an.general_sync_moment(parameters, omega, alpha, damping=True)
+    series = an._series_at(an._sync_moment_series(an._orbit(parameters, omega[:, 0], True, False)), alpha)
+    np.testing.assert_allclose(series, direct, atol=1e-12 * np.abs(direct).max())
+    np.testing.assert_allclose(an.general_sync_moment(parameters, omega, -alpha, damping=True), -direct,
+                               atol=1e-12 * np.abs(direct).max())
+
+
+# --- the general form against the full model: amplitudes and M_sync,max to 0.2 % ----------------
+
+def _first_harmonics(parameters, omega_s, alpha0, seconds=14.0, window=3.0):
+    """Full model held at the inverter speed omega_s, started on the general steady state of alpha0:
+    (first-harmonic amplitudes A of the six body coordinates in time, q = Re[A e^{i theta}] with theta the
+    rotor 1 angle's linear fit; circular mean of alpha; mean rotor speed) over the last ``window`` seconds."""
+    omega = omega_s - parameters.motor.friction * omega_s / float(an.drive_slopes(parameters, omega_s)[0])
+    sim = ConveyorSimulation(parameters)
+    sim.set_speed_setpoint(omega_s)
+    a = an.general_steady_state(parameters, omega, alpha0, damping=True)
+    sim.y[:6], sim.y[8:14] = a.real, (1j * omega * a).real
+    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = alpha0, omega, omega, omega_s
+    sim.step(round((seconds - window) / sim.dt))
+    states = np.empty((round(window / sim.dt), 16))
+    for k in range(len(states)):
+        sim.step(1)
+        states[k] = sim.y
+    t = np.arange(len(states)) * sim.dt
+    theta = np.polyval(np.polyfit(t, states[:, eq.PHI1], 1), t)
+    whole = theta >= theta[-1] - 2 * math.pi * math.floor((theta[-1] - theta[0]) / (2 * math.pi))
+    harmonics = 2.0 * np.mean(states[whole, :6] * np.exp(-1j * theta[whole])[:, None], axis=0)
+    alpha = float(np.angle(np.mean(np.exp(1j * (states[:, eq.PHI2] - states[:, eq.PHI1])))))
+    return harmonics, alpha, float(np.mean(states[:, 8 + eq.PHI1:]))
+
+
+SHIPPED = ROWS + ("fig9_d", "fig9_e")  # the Table 1 rows (stiff drive) and the 3D cases (Fig. 9's soft drive)
+
+
+@functools.lru_cache(maxsize=None)
+def _held(preset: str, load_factor: float):
+    """``_first_harmonics`` of a shipped preset at 50 Hz under dM = load_factor * M_sync,max (eq 4.2, general)."""
+    parameters = load_preset(preset)
+    m_sync_max = float(an.general_sync_moment_branches(parameters, NOMINAL, True).desired_max)
+    loaded = parameters.replace("loads", delta_m_load=load_factor * m_sync_max)
+    return (loaded,) + _first_harmonics(loaded, NOMINAL, math.pi + math.asin(load_factor))
+
+
+@pytest.mark.parametrize("preset", SHIPPED)
+def test_general_amplitudes_against_the_full_model(preset):
+    """Issue 11: the analysis agrees with the full model to <= 0.2 % in every first harmonic (the old one, with
+    the rotors' 2 J_w always turning with Psi, was 0.6 % off in A_Psi; docs/analysis.md)."""
+    parameters, simulated, alpha, omega = _held(preset, 0.6)
+    predicted = an.general_steady_state(parameters, omega, alpha, damping=True)
+    moving = np.abs(predicted) > 1e-3 * np.abs(predicted).max()
+    error = np.abs(simulated[moving]) / np.abs(predicted[moving]) - 1.0
+    print(f"{preset}: |A| full model / analysis - 1 = {np.array2string(100 * error, precision=3)} %")
+    assert np.all(np.abs(error) <= 0.002)
+
+
+@pytest.mark.parametrize("preset", SHIPPED)
+def test_general_m_sync_against_the_held_phase_lags(preset):
+    """Issue 11: at 0.3, 0.6 and 0.85 M_sync,max the full model holds the phase lag at which eq 4.2 (general
+    form, with the drive) carries the applied dM, to <= 0.2 % of M_sync,max; an arcsin fit of those lags
+    gives M_sync,max to <= 0.2 % where the drive makes eq 4.2 a pure sine (soft)."""
+    m_sync_max = float(an.general_sync_moment_branches(load_preset(preset), NOMINAL, True).desired_max)
+    lags, loads = [], []
+    for factor in (0.3, 0.6, 0.85):
+        parameters, _, alpha, omega = _held(preset, factor)
+        carried = float(an.general_sync_moment(parameters, omega, alpha, damping=True))
+        delta_m = parameters.loads.delta_m_load
+        print(f"{preset} at {factor} M_sync,max: dM = {delta_m:.5f} N m, eq 4.2 at the held lag {carried:.5f} N m")
+        assert carried == pytest.approx(delta_m, abs=0.002 * m_sync_max)
+        lags.append(math.remainder(alpha - math.pi, 2 * math.pi))
+        loads.append(delta_m)
+    fitted = float(np.dot(loads, np.sin(lags)) / np.dot(np.sin(lags), np.sin(lags)))
+    print(f"{preset}: arcsin fit {fitted:.5f} N m, eq 4.2 general {m_sync_max:.5f} N m")
+    if load_preset(preset).motor.rated_slip >= 0.02:
+        assert fitted == pytest.approx(m_sync_max, rel=0.002)
 
 
 @pytest.mark.parametrize("preset, delta_m", [("fig9_d", 1.0), ("fig9_e", 0.9)])

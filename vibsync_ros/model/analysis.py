@@ -3,10 +3,14 @@
 Every function takes a ``Parameters`` object and the common rotor speed omega [rad/s] as a
 float or a numpy array of any shape (pure broadcasting, no loops over speeds). The plane
 model is eq 2.14: the synchronization plane passes through the centre of mass (eta10 = 0),
-so only x_C, y_C, Psi move. Fig. 9 cases D and E (eta10 != 0) excite z, theta, phi too: the
-``general_*`` functions repeat eqs 2.15 and 4.2 on the linearized full model (the mass
-matrix of equations.py), which covers them; for eta10 = 0 they are the plane functions
-with J_eta* + 2 J_w (the rotors' spin inertia, absent from eq 2.14; ~1 % for J_w = 0.02 kg m^2).
+so only x_C, y_C, Psi move, and the rotors turn at a constant speed (eq 2.13). Fig. 9 cases D
+and E (eta10 != 0) excite z, theta, phi too: the ``general_*`` functions repeat eqs 2.15 and 4.2
+on the linearized full model (the mass matrix of equations.py), which covers them, with the
+twin's drive: the rotors' speed ripples with the body's motion as far as their slip stiffness
+lets it. That decides whether the rotors' spin inertia 2 J_w turns with Psi (a stiff drive holds
+the rotors to the trough, a soft one leaves their absolute spin alone) and adds second-order
+terms to eq 4.2 (up to 2 %). With ``constant_speed`` they are the paper's model again: for
+eta10 = 0 the plane functions with J_eta* + 2 J_w.
 
 Phase convention (``steady_state_amplitudes``): phi1 = omega t, phi2 = omega t + alpha,
 and each body coordinate is q(t) = Re[A exp(i phi1)]. The printed eq 2.15 uses
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import brentq
@@ -312,21 +317,41 @@ def settled_alpha(parameters: Parameters, omega, delta_m_load, damping: bool = F
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
-# --- the same in general motion (eqs 2.11, 2.12): the twin's own kinematics ---------------------
+# --- the same in general motion (eqs 2.11, 2.12) with the twin's drive ---------------------------
+#
+# The paper's eqs 2.13-2.15 hold the rotor speeds constant relative to the trough. The twin's rotors
+# are driven through the motors' slip stiffness D (a Kloss curve, drive.py), so their speed ripples
+# with the body's motion: at omega they follow the trough's rotation Psi' only as far as D holds them
+# (rotor inertia J_r against D: a soft drive leaves a rotor's absolute spin alone, and then its spin
+# inertia is not carried by Psi), and at 2 omega the vibration moments (eq 4.1) shake them. Both
+# change eq 4.2 by up to 2 % (docs/analysis.md, "The drive in the synchronous motion").
+
+class GeneralModel(NamedTuple):
+    """The full model linearized about synchronous rotation at body rest (from equations.mass_matrix).
+
+    M[body, phi_i](phi_i) = spin_i + Re[C_i exp(i phi_i)] exactly (eq 2.4: a first harmonic plus the
+    constant +-J_r on Psi of the rotor turning with the body); M[phi_i, phi_i] = J_r. Only the body
+    coordinates that the rotors move are kept (``coupled``; x_C, y_C, Psi for eta10 = 0).
+    """
+
+    mass: np.ndarray          # M0: body block averaged over the rotor angles, as eqs 2.11/2.12
+    stiffness: np.ndarray     # diag k of eq 2.5
+    damping: np.ndarray       # diag b of eq 2.10
+    coupling: np.ndarray      # C_i (2 x n, complex)
+    spin: np.ndarray          # spin_i (2 x n)
+    rotor_inertia: float      # J_r = J_w + m_w e^2 [kg m^2]
+    coupled: tuple            # indices of the kept coordinates in (x_C, y_C, z_C, Psi, theta, phi)
+
 
 @functools.lru_cache(maxsize=32)
-def _general_model(parameters: Parameters) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Mass M0, stiffness, damping (6 x 6) and rotor couplings C (2 x 6, complex) of the linearized full model.
-
-    From equations.mass_matrix at body rest: M0 is its body block averaged over the rotor
-    angles (as eq 2.11/2.12 drop the oscillating parts), and the coupling column of rotor i
-    is M[body, phi_i](phi_i) = const + Re[C_i exp(i phi_i)], a first harmonic (eq 2.4).
-    """
+def general_model(parameters: Parameters) -> GeneralModel:
+    """The linearized full model of ``parameters`` (see GeneralModel); cached per parameter set."""
     packed = eq.pack(parameters)
     angles = np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False)
     body = slice(0, eq.PHI1)
     mass = np.zeros((eq.PHI1, eq.PHI1))
     coupling = np.zeros((2, eq.PHI1), complex)
+    spin = np.zeros((2, eq.PHI1))
     for angle in angles:
         q = np.zeros(eq.N_DOF)
         q[eq.PHI1] = q[eq.PHI2] = angle
@@ -334,63 +359,314 @@ def _general_model(parameters: Parameters) -> tuple[np.ndarray, np.ndarray, np.n
         mass += matrix[body, body] / angles.size
         for rotor, index in enumerate(eq.ROTOR_INDEX):
             coupling[rotor] += 2.0 / angles.size * matrix[body, index] * np.exp(-1j * angle)
-    return mass, np.diag(packed[eq.P_K]), np.diag(packed[eq.P_B]), coupling
+            spin[rotor] += matrix[body, index] / angles.size
+    rotor_inertia = float(eq.mass_matrix(np.zeros(eq.N_DOF), packed)[eq.PHI1, eq.PHI1])
+    stiffness, damping = np.diag(packed[eq.P_K]), np.diag(packed[eq.P_B])
+    kept = _coupled_coordinates(mass, np.abs(coupling) + np.abs(spin))
+    block = np.ix_(kept, kept)
+    return GeneralModel(mass[block], stiffness[block], damping[block], coupling[:, kept], spin[:, kept],
+                        rotor_inertia, kept)
 
 
-def general_steady_state(parameters: Parameters, omega, alpha=math.pi, damping: bool = False) -> np.ndarray:
+def _coupled_coordinates(mass: np.ndarray, rotor_rows: np.ndarray) -> tuple:
+    """Body coordinates reached from the rotors through the mass couplings (the suspension is diagonal)."""
+    reached = set(np.flatnonzero(rotor_rows.max(axis=0) > 1e-15 * rotor_rows.max()))
+    frontier = list(reached)
+    while frontier:
+        new = set(np.flatnonzero((np.abs(mass[frontier]) > 0.0).any(axis=0))) - reached
+        reached |= new
+        frontier = list(new)
+    return tuple(sorted(int(i) for i in reached))
+
+
+def drive_slopes(parameters: Parameters, omega) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Derivatives of one rotor's drive torque at the synchronous speed omega [rad/s].
+
+    Returns (D, M2, M3): the slip stiffness D = -dM_el/d omega + bearing loss [N m s/rad] and
+    d^2 M_el/d omega^2 [N m s^2/rad^2], d^3 M_el/d omega^3 [N m s^3/rad^3] of the Kloss curve of
+    drive.py at the operating point where the motor supplies the bearing loss and the common load
+    (the mean power into the suspension, ~1 % of that, is left out). Under V/f control the slip
+    speed s_k omega_base is fixed and M_k falls as (omega_base/omega)^2 above the base speed.
+    nan where the motors cannot supply that torque (above the breakdown torque).
+    """
+    motor = parameters.motor
+    w = np.abs(np.asarray(omega, float))
+    slip_speed = motor.breakdown_slip * parameters.omega_base
+    torque = motor.friction * w + parameters.loads.m_load_common
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        breakdown = motor.breakdown_torque * np.minimum(1.0, (parameters.omega_base / w) ** 2)
+        x = torque / (breakdown + np.sqrt(breakdown ** 2 - torque ** 2))  # stable root of 2 M_k x/(1+x^2) = torque
+    x2, q = x * x, 1.0 + x * x
+    slope = 2.0 * breakdown * (1.0 - x2) / q ** 2 / slip_speed + motor.friction
+    second = 2.0 * breakdown * (2.0 * x2 - 6.0) * x / q ** 3 / slip_speed ** 2
+    third = 2.0 * breakdown * (6.0 * x2 ** 2 - 36.0 * x2 + 6.0) / q ** 4 / slip_speed ** 3
+    return slope, second, third
+
+
+def impedance(model: GeneralModel, s, slope, damping: bool = True) -> np.ndarray:
+    """Dynamic stiffness of the body at the complex frequency s [1/s], shape s.shape + (n, n) [N/m, N, N m].
+
+        Z(s) = K + s B + s^2 M0 - s^3 / (J_r s + D) sum_i spin_i spin_i^T
+
+    The last term is the rotors' spin following the body as far as their drive holds them: a
+    rotor driven with slip stiffness D (``slope``, broadcast with s; inf for a rotor held at a
+    constant speed relative to the trough, eq 2.13) answers the trough's rotation with a speed
+    ripple -s spin_i.q / (J_r s + D) relative to it.
+    """
+    s, d = np.broadcast_arrays(np.asarray(s, complex), np.asarray(slope, float))
+    driven = np.isfinite(d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        follow = np.where(driven, s ** 3 / (model.rotor_inertia * s + np.where(driven, d, 1.0)), 0.0)
+    follow = np.where(np.isnan(d), np.nan, follow)
+    matrix = model.stiffness - follow[..., None, None] * np.einsum("ri,rj->ij", model.spin, model.spin)
+    matrix = matrix + (s ** 2)[..., None, None] * model.mass
+    return matrix + s[..., None, None] * model.damping if damping else matrix
+
+
+def solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """np.linalg.solve over a batch, nan where a matrix is singular (e.g. a free body at omega = 0)."""
+    shape = np.broadcast_shapes(matrix.shape[:-2], rhs.shape[:-2])
+    matrix = np.broadcast_to(matrix, shape + matrix.shape[-2:])
+    rhs = np.broadcast_to(rhs, shape + rhs.shape[-2:])
+    try:
+        with np.errstate(all="ignore"):
+            return np.linalg.solve(matrix, rhs)
+    except np.linalg.LinAlgError:
+        out = np.full(np.broadcast_shapes(matrix.shape[:-1], rhs.shape[:-2] + (matrix.shape[-1],)) + rhs.shape[-1:],
+                      np.nan, complex)
+        for index in np.ndindex(*shape):
+            try:
+                out[index] = np.linalg.solve(matrix[index], rhs[index])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+class _Orbit(NamedTuple):
+    """Per speed, what the synchronous motion's first and second harmonics need (``_orbit``)."""
+
+    omega: np.ndarray        # [rad/s], shape S
+    amplitudes: np.ndarray   # (A_1, A_2): body amplitudes of each rotor's unit-phase forcing, S + (2, 6)
+    ripple: np.ndarray       # Z^-1 conj(C_j) (second-harmonic feedback), S + (2, 6)
+    slope: np.ndarray        # D, M2, M3 of drive_slopes, each S (D = inf, M2 = M3 = 0 at constant speed)
+    model: GeneralModel
+
+
+def _orbit(parameters: Parameters, omega, damping: bool, constant_speed: bool) -> _Orbit:
+    model = general_model(parameters)
+    w = np.asarray(omega, float)
+    if constant_speed:
+        slope = (np.full(w.shape, np.inf), np.zeros(w.shape), np.zeros(w.shape))
+    else:
+        slope = drive_slopes(parameters, w)
+    z = impedance(model, 1j * w, slope[0], damping)
+    forces = -1j * w[..., None, None] ** 2 * model.coupling            # rotor j at unit phase, eq 2.11
+    rhs = np.concatenate([forces, np.broadcast_to(np.conj(model.coupling), forces.shape)], axis=-2)
+    solved = np.swapaxes(solve(z, np.swapaxes(rhs, -1, -2)), -1, -2)
+    return _Orbit(w, solved[..., :2, :], solved[..., 2:, :], slope, model)
+
+
+def general_steady_state(parameters: Parameters, omega, alpha=math.pi, damping: bool = False,
+                         constant_speed: bool = False) -> np.ndarray:
     """Complex amplitudes of (x_C, y_C, z_C, Psi, theta, phi) in general motion [m, rad].
 
-    The linearized full model at constant rotor speed (eqs 2.11, 2.12 with the twin's J_w,
-    J_xy and eta10): q(t) = Re[A exp(i phi1)], phi2 = phi1 + alpha. For eta10 = 0 it is
-    eq 2.15 with J_eta* + 2 J_w (the rotors' own spin inertia turns with the body).
+    The linearized full model (eqs 2.11, 2.12 with the twin's J_w, J_xy and eta10) driven by the
+    rotors at speed omega: q(t) = Re[A exp(i phi1)], phi2 = phi1 + alpha. The rotors' spin follows
+    the body's rotation as far as their drive holds them (``impedance``). With ``constant_speed``
+    the rotors are held at omega relative to the trough (eq 2.13): for eta10 = 0 that is eq 2.15
+    with J_eta* + 2 J_w. nan where the suspension cannot hold the body (zero stiffness at omega = 0).
     """
-    mass, stiffness, damper, coupling = _general_model(parameters)
-    w = np.asarray(omega, float)
-    z = np.exp(1j * np.asarray(alpha, float))
-    w, z = np.broadcast_arrays(w, z)
-    # body force of the rotors' motion: -d/dt (M[body, phi_i] omega) = -omega^2 Re[i C_i e^{i phi_i}]
-    force = -1j * w[..., None] ** 2 * (coupling[0] + z[..., None] * coupling[1])
-    matrix = stiffness - w[..., None, None] ** 2 * mass
-    if damping:
-        matrix = matrix + 1j * w[..., None, None] * damper
-    return np.linalg.solve(matrix.astype(complex), force[..., None])[..., 0]
+    w, a = np.broadcast_arrays(np.asarray(omega, float), np.asarray(alpha, float))
+    orbit = _orbit(parameters, w, damping, constant_speed)
+    amplitudes = np.zeros(w.shape + (eq.PHI1,), complex)
+    amplitudes[..., list(orbit.model.coupled)] = (orbit.amplitudes[..., 0, :]
+                                                   + np.exp(1j * a)[..., None] * orbit.amplitudes[..., 1, :])
+    return amplitudes
 
 
-def general_sync_moment(parameters: Parameters, omega, alpha, damping: bool = False) -> np.ndarray:
+def _sync_moment(orbit: _Orbit, z: np.ndarray) -> np.ndarray:
+    """M_sync of eq 4.2 [N m] at the orbit's speeds (shape S) and phases z = exp(i alpha) (shape S + (K,)).
+
+    Rotor i at phase p_i (p_1 = 1, p_2 = z) feels the vibration moment Re[C_i e^{i phi_i}].q'' (eq 4.1
+    in general). To first order its mean is Re[p_i C_i.conj(A'')]/2. To second order the rotors' speed
+    ripple adds three terms (docs/analysis.md): the angle's 2 omega ripple E_i modulates the moment
+    (``modulation``) and the forcing of the body (``feedback``), and the motor torque is curved over
+    the speed ripple (``motor``). M_sync = <M_vib2> - <M_vib1> + <M_el1> - <M_el2>: the differential
+    load dM that a synchronous state at alpha carries.
+    """
+    w = orbit.omega[..., None]
+    w2 = w ** 2
+    d, second, third = (np.asarray(x, float)[..., None] for x in orbit.slope)
+    driven = np.isfinite(d)                     # False: rotors held at a constant speed (eq 2.13)
+    d = np.where(driven, d, 0.0)
+    model, amp, rip = orbit.model, orbit.amplitudes, orbit.ripple
+    phases = (np.ones_like(z), z)
+
+    def dot(u, k):       # u . A_k for each speed, as S + (1,)
+        return np.sum(u * amp[..., k, :], axis=-1)[..., None]
+
+    def safe_ratio(num, den):
+        with np.errstate(all="ignore"):
+            return np.where(driven & (den != 0.0), num / np.where(den != 0.0, den, 1.0), 0.0)
+
+    moment = [dot(c, 0) + z * dot(c, 1) for c in model.coupling]                       # C_i.A
+    s = [-w2 * p * m for p, m in zip(phases, moment)]                                  # p_i C_i.A''
+    first = [-0.5 * w2 * np.real(p * (np.sum(c * np.conj(amp[..., 0, :]), axis=-1)[..., None]
+                                      + np.conj(z) * np.sum(c * np.conj(amp[..., 1, :]), axis=-1)[..., None]))
+             for p, c in zip(phases, model.coupling)]
+    speed1 = [safe_ratio(w2 * (dot(k, 0) + z * dot(k, 1)), 1j * w * model.rotor_inertia + d) for k in model.spin]
+    angle2 = [safe_ratio(si, 8.0 * w2 * model.rotor_inertia - 4j * w * d) for si in s]   # E_i
+    mean = []
+    for i, c in enumerate(model.coupling):
+        crossed = sum(phases[k] * np.conj(angle2[k]) * np.sum(c * np.conj(rip[..., k, :]), axis=-1)[..., None]
+                      for k in range(2))
+        modulation = 0.25 * np.real(1j * s[i] * np.conj(angle2[i]))
+        feedback = -0.25 * w2 ** 2 * np.real(phases[i] * crossed)
+        speed2 = 2j * w * angle2[i]
+        motor = np.where(driven, 0.25 * second * (np.abs(speed1[i]) ** 2 + np.abs(speed2) ** 2)
+                         + 0.125 * third * np.real(speed1[i] ** 2 * np.conj(speed2)), 0.0)
+        mean.append((first[i] + modulation + feedback, motor))
+    return mean[1][0] - mean[0][0] + mean[0][1] - mean[1][1]
+
+
+def general_sync_moment(parameters: Parameters, omega, alpha, damping: bool = False,
+                        constant_speed: bool = False) -> np.ndarray:
     """M_sync of eq 4.2 in general motion (covers Fig. 9 cases D and E, eta10 != 0) [N m].
 
-    The rotors' vibration moments are -M[phi_i, body] q'' (eq 4.1 in general, small orders
-    dropped as in the paper); same sign convention as ``sync_moment``.
+    The load dM (eq 4.5) that a synchronous state at phase difference alpha carries, with the
+    rotors' speed ripple to second order (``_sync_moment``); with ``constant_speed`` only eq 4.2's
+    first-order term of rotors held at omega (the paper's assumption, eq 2.13). Same sign convention
+    as ``sync_moment``. 0 at omega = 0; nan where not computable (see ``general_steady_state``).
     """
-    _, _, _, coupling = _general_model(parameters)
+    w, a = np.broadcast_arrays(np.asarray(omega, float), np.asarray(alpha, float))
+    moment = _sync_moment(_orbit(parameters, w, damping, constant_speed), np.exp(1j * a)[..., None])[..., 0]
+    return np.where(w == 0.0, 0.0, moment)
+
+
+PHASE_SAMPLES = 8
+"""Phases at which M_sync is sampled to get its Fourier series in alpha: it is a trigonometric
+polynomial of degree <= 2 (docs/analysis.md), so 8 samples recover it exactly (test_analysis.py)."""
+PHASE_POINTS = 32
+"""Phase lags delta in [0, pi] on which the extrema of M_sync(delta) are searched (then refined)."""
+
+
+def _sync_moment_series(orbit: _Orbit) -> np.ndarray:
+    """c_n of M_sync(alpha) = Re sum_n c_n exp(i n alpha), n = 0 .. PHASE_SAMPLES/2, shape S + (5,) [N m]."""
+    alpha = 2.0 * math.pi * np.arange(PHASE_SAMPLES) / PHASE_SAMPLES
+    coefficients = np.fft.rfft(_sync_moment(orbit, np.exp(1j * alpha)), axis=-1) / PHASE_SAMPLES
+    coefficients[..., 1:-1] *= 2.0
+    return coefficients
+
+
+def _series_at(coefficients: np.ndarray, alpha: np.ndarray, derivative: int = 0) -> np.ndarray:
+    """The series (or its ``derivative``-th alpha derivative) at the phases ``alpha`` (1-D), shape S + alpha.shape."""
+    n = np.arange(coefficients.shape[-1])
+    basis = (1j * n[:, None]) ** derivative * np.exp(1j * n[:, None] * np.asarray(alpha, float)[None, :])
+    return np.real(coefficients @ basis)
+
+
+class SyncMomentBranches(NamedTuple):
+    """What eq 4.2 says of both synchronous states at each speed (``general_sync_moment_branches``)."""
+
+    stiffness: np.ndarray     # dM_sync/d alpha at alpha = pi [N m/rad]: > 0 desired statically stable (eq 3.4)
+    desired_max: np.ndarray   # largest dM the desired state carries: max of M_sync(pi + delta), delta in [0, pi] [N m]
+    undesired_max: np.ndarray  # largest dM the undesired state carries: max of M_sync(delta), delta in [0, pi] [N m]
+
+    @property
+    def amplitude(self) -> np.ndarray:
+        """Signed M_sync,max [N m]: the desired state's where it is statically stable, minus the undesired's elsewhere."""
+        return np.where(self.stiffness > 0.0, self.desired_max,
+                        np.where(self.stiffness < 0.0, -self.undesired_max, np.where(np.isnan(self.stiffness),
+                                                                                     np.nan, 0.0)))
+
+
+def general_sync_moment_branches(parameters: Parameters, omega, damping: bool = False,
+                                 constant_speed: bool = False) -> SyncMomentBranches:
+    """Static stiffness and carrying capacity of the desired and undesired state (see SyncMomentBranches).
+
+    For a pure sine M_s sin delta (the plane model at constant speed) they are M_s, max(M_s, 0) and
+    max(-M_s, 0); with the drive's second-order terms M_sync is no pure sine and the maxima come from
+    the best of PHASE_POINTS phases, refined by Newton steps on the series. The undesired state alpha = 0 is statically stable where
+    the stiffness is < 0 (M_sync is odd about both states). 0 at omega = 0, nan where not computable.
+    """
     w = np.asarray(omega, float)
-    amplitudes = np.conj(general_steady_state(parameters, omega, alpha, damping))
-    z = np.exp(1j * np.asarray(alpha, float))
-    # <-c_i(phi_i) . q''> = (omega^2 / 2) Re[e^{i alpha_i} C_i . conj(A)]
-    torque1 = np.real(np.sum(coupling[0] * amplitudes, axis=-1))
-    torque2 = np.real(z * np.sum(coupling[1] * amplitudes, axis=-1))
-    return 0.5 * w ** 2 * (torque1 - torque2)
+    coefficients = _sync_moment_series(_orbit(parameters, w, damping, constant_speed))
+    stiffness = np.where(w == 0.0, 0.0, _series_at(coefficients, np.array([math.pi]), derivative=1)[..., 0])
+    delta = np.linspace(0.0, math.pi, PHASE_POINTS)
+    n = np.arange(coefficients.shape[-1])
+    extrema = []
+    for start in (math.pi, 0.0):                                   # desired from alpha = pi, undesired from 0
+        values = _series_at(coefficients, start + delta)
+        alpha = start + delta[np.argmax(np.where(np.isnan(values), -np.inf, values), axis=-1)]
+        for _ in range(3):                                         # Newton on dM_sync/d alpha = 0
+            turn = np.exp(1j * n * alpha[..., None]) * coefficients
+            slope, curvature = np.real(np.sum(1j * n * turn, -1)), np.real(np.sum(-(n ** 2) * turn, -1))
+            with np.errstate(all="ignore"):
+                alpha = np.where(curvature < 0.0, np.clip(alpha - slope / curvature, start, start + math.pi), alpha)
+        peak = np.real(np.sum(np.exp(1j * n * alpha[..., None]) * coefficients, -1))
+        peak = np.where(np.isfinite(values).all(axis=-1), np.maximum(np.maximum(peak, values.max(axis=-1)), 0.0),
+                        np.nan)
+        extrema.append(np.where(w == 0.0, 0.0, peak))
+    return SyncMomentBranches(stiffness, extrema[0], extrema[1])
 
 
-def general_sync_moment_amplitude(parameters: Parameters, omega, damping: bool = False) -> np.ndarray:
-    """Signed M_s of M_sync = M_s sin(delta) in general motion [N m] (> 0: desired state stable)."""
-    return general_sync_moment(parameters, omega, 1.5 * math.pi, damping)
+def general_sync_stiffness(parameters: Parameters, omega, damping: bool = False,
+                           constant_speed: bool = False) -> np.ndarray:
+    """dM_sync/d alpha at alpha = pi [N m/rad]: > 0 where the desired state is statically stable (eq 3.4)."""
+    return general_sync_moment_branches(parameters, omega, damping, constant_speed).stiffness
 
 
-def general_transition_speeds(parameters: Parameters, omega_max: float | None = None,
-                              points: int = 20_001) -> np.ndarray:
-    """Speeds in (0, omega_max] where the stable state of the general model changes [rad/s].
+def general_sync_moment_amplitude(parameters: Parameters, omega, damping: bool = False,
+                                  constant_speed: bool = False) -> np.ndarray:
+    """Signed M_sync,max in general motion [N m] (> 0: the desired state is the statically stable one)."""
+    return general_sync_moment_branches(parameters, omega, damping, constant_speed).amplitude
 
-    Sign changes of the undamped ``general_sync_moment_amplitude`` (zeros and resonances) on
-    a uniform grid of ``points`` speeds, refined with brentq. For eta10 = 0 these are the
-    ``transition_speeds`` of eq 3.3 shifted by the rotors' spin inertia J_w (0.3 % for 0.02 kg m^2).
+
+def general_transition_speeds(parameters: Parameters, omega_max: float | None = None, points: int = 20_001,
+                              damping: bool = False, constant_speed: bool = False) -> np.ndarray:
+    """Speeds in (0, omega_max] where the statically stable state of the general model changes [rad/s].
+
+    Sign changes of ``general_sync_stiffness`` (its zeros and, undamped, the resonances) on a uniform
+    grid of ``points`` speeds, refined with brentq. With ``constant_speed`` and eta10 = 0 these are the
+    ``transition_speeds`` of eq 3.3 with the rotors' spin inertia J_w added to J_eta*.
     """
     top = parameters.omega_max if omega_max is None else float(omega_max)
     grid = np.linspace(top / points, top, points)
-    sign = np.sign(general_sync_moment_amplitude(parameters, grid))
+    stiffness = general_sync_stiffness(parameters, grid, damping, constant_speed)
+    sign = np.sign(np.where(np.isfinite(stiffness), stiffness, 0.0))
     changes = np.nonzero(sign[1:] * sign[:-1] < 0)[0]
-    moment = lambda w: float(general_sync_moment_amplitude(parameters, w))
+
+    def moment(w: float) -> float:
+        return float(general_sync_stiffness(parameters, w, damping, constant_speed))
+
     return np.array([brentq(moment, grid[i], grid[i + 1], xtol=1e-9) for i in changes])
+
+
+def general_settled_alpha(parameters: Parameters, omega: float, delta_m_load: float, damping: bool = True,
+                          constant_speed: bool = False) -> float:
+    """alpha [rad], wrapped to (-pi, pi], at which the statically stable state carries dM (general form); nan if none.
+
+    The root of M_sync = dM on the stable branch between the state (alpha = pi desired, 0 undesired)
+    and the largest M_sync of that branch.
+    """
+    stiffness = float(general_sync_stiffness(parameters, omega, damping, constant_speed))
+    if not math.isfinite(stiffness) or stiffness == 0.0:
+        return math.nan
+    start = math.pi if stiffness > 0 else 0.0
+    direction = math.copysign(1.0, delta_m_load)
+    delta = direction * np.linspace(0.0, math.pi, PHASE_POINTS)
+    values = general_sync_moment(parameters, omega, start + delta, damping, constant_speed) * direction
+    peak = int(np.argmax(values))
+    if values[peak] < abs(delta_m_load):
+        return math.nan
+
+    def excess(lag: float) -> float:
+        return direction * float(general_sync_moment(parameters, omega, start + lag, damping, constant_speed)) \
+            - abs(delta_m_load)
+
+    lag = 0.0 if delta_m_load == 0.0 else brentq(excess, 0.0, float(delta[peak]), xtol=1e-12) \
+        if peak > 0 else math.nan
+    return float(np.remainder(start + lag + math.pi, 2 * math.pi) - math.pi) if math.isfinite(lag) else math.nan
 
 
 # --- eq 4.4, Table 2: technical stability --------------------------------------------------

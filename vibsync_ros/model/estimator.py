@@ -118,13 +118,16 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
     """The estimator's speed tables of ``parameters`` (see AnalysisTables)."""
     omega_max = parameters.omega_max
     grid = np.linspace(0.0, 1.05 * omega_max, GRID_POINTS)
-    transitions = [float(w) for w in analysis.general_transition_speeds(parameters, omega_max)]
-    probe = 0.5 * (transitions[0] if transitions else omega_max)
+    branches = analysis.general_sync_moment_branches(parameters, grid, damping=True)
+    stiffness = np.where(np.isfinite(branches.stiffness), branches.stiffness, 0.0)
+    crossed = np.flatnonzero(np.sign(stiffness[1:]) * np.sign(stiffness[:-1]) < 0)
+    transitions = [float(grid[i] + (grid[i + 1] - grid[i]) * stiffness[i] / (stiffness[i] - stiffness[i + 1]))
+                   for i in crossed if grid[i + 1] <= omega_max]
     return AnalysisTables(
         parameters=parameters, grid_step=float(grid[1]),
-        m_sync_max=np.abs(analysis.general_sync_moment_amplitude(parameters, grid, damping=True)).tolist(),
+        m_sync_max=np.abs(branches.amplitude).tolist(),
         transitions=transitions,
-        desired_at_rest=bool(analysis.general_sync_moment_amplitude(parameters, probe) > 0.0),
+        desired_at_rest=bool(stiffness[1] > 0.0),
         rated_torque=parameters.motor.rated_torque)
 
 
