@@ -421,25 +421,32 @@ def test_general_amplitudes_against_the_full_model(preset):
     assert np.all(np.abs(error) <= 0.002)
 
 
+def _arcsin_fit(loads, lags) -> float:
+    """M of the least-squares fit dM = M sin(delta) [N m]."""
+    sines = np.sin(lags)
+    return float(np.dot(loads, sines) / np.dot(sines, sines))
+
+
 @pytest.mark.parametrize("preset", SHIPPED)
 def test_general_m_sync_against_the_held_phase_lags(preset):
     """Issue 11: at 0.3, 0.6 and 0.85 M_sync,max the full model holds the phase lag at which eq 4.2 (general
-    form, with the drive) carries the applied dM, to <= 0.2 % of M_sync,max; an arcsin fit of those lags
-    gives M_sync,max to <= 0.2 % where the drive makes eq 4.2 a pure sine (soft)."""
+    form, with the drive) carries the applied dM, to <= 0.2 % of M_sync,max, and an arcsin fit of the held lags
+    gives the M_sync,max that the same fit of eq 4.2's lags gives, to <= 0.2 % (the old form: 0.35-2 %)."""
     m_sync_max = float(an.general_sync_moment_branches(load_preset(preset), NOMINAL, True).desired_max)
-    lags, loads = [], []
+    held, predicted, loads = [], [], []
     for factor in (0.3, 0.6, 0.85):
         parameters, _, alpha, omega = _held(preset, factor)
-        carried = float(an.general_sync_moment(parameters, omega, alpha, damping=True))
         delta_m = parameters.loads.delta_m_load
+        carried = float(an.general_sync_moment(parameters, omega, alpha, damping=True))
         print(f"{preset} at {factor} M_sync,max: dM = {delta_m:.5f} N m, eq 4.2 at the held lag {carried:.5f} N m")
         assert carried == pytest.approx(delta_m, abs=0.002 * m_sync_max)
-        lags.append(math.remainder(alpha - math.pi, 2 * math.pi))
+        held.append(math.remainder(alpha - math.pi, 2 * math.pi))
+        predicted.append(math.remainder(an.general_settled_alpha(parameters, omega, delta_m) - math.pi, 2 * math.pi))
         loads.append(delta_m)
-    fitted = float(np.dot(loads, np.sin(lags)) / np.dot(np.sin(lags), np.sin(lags)))
-    print(f"{preset}: arcsin fit {fitted:.5f} N m, eq 4.2 general {m_sync_max:.5f} N m")
-    if load_preset(preset).motor.rated_slip >= 0.02:
-        assert fitted == pytest.approx(m_sync_max, rel=0.002)
+    fitted, expected = _arcsin_fit(loads, held), _arcsin_fit(loads, predicted)
+    print(f"{preset}: arcsin fit of the held lags {fitted:.5f} N m, of eq 4.2's {expected:.5f} N m "
+          f"(eq 4.2's largest M_sync {m_sync_max:.5f} N m)")
+    assert fitted == pytest.approx(expected, rel=0.002)
 
 
 @pytest.mark.parametrize("preset, delta_m", [("fig9_d", 1.0), ("fig9_e", 0.9)])

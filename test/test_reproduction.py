@@ -10,10 +10,11 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 
 from vibsync_ros.model import analysis
 from vibsync_ros.model.parameters import load_preset
-from vibsync_ros.scenario import load_scenario, parse_scenario
+from vibsync_ros.scenario import load_scenario, parse_scenario, scenarios_dir
 from vibsync_ros.sim_cli import locked_switches, run_scenario
 
 
@@ -206,35 +207,55 @@ def load_at_loss(case: str) -> float:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "known deviation: the twin's case A carries 0.6 N m for the whole 80-90 s step and falls out of step "
-    "at 0.7 N m (95 s). Its M_sync,max is 0.59 N m (eq 4.2 general form), so 0.6 N m has no synchronous "
-    "state, but the stiff drive that Fig. 7 needs (docs/drive.md) makes the phase pass the 90 degree "
-    "bottleneck slowly (one slip per 114 s at 0.6 N m); with s_n = 5 % it is lost at 0.6 N m, but the start-up "
-    "of row 5b (Fig. 7) is then captured at its 99 rad/s x resonance (docs/drive.md, tools/drive_study.py)."))
 def test_fig9_case_a_loses_synchronism_at_0_6_n_m():
-    """Fig. 9 A (soft suspension): lost while dM = 0.6 N m, between 80 and 90 s (eq 4.3: 0.54 N m)."""
+    """Fig. 9 A (soft suspension): lost while dM = 0.6 N m, between 80 and 90 s (eq 4.3: 0.54 N m; eq 4.2: 0.59)."""
     lost = run_shipped("fig9_a")[0]["synchronism_lost"]
     assert lost is not None
     assert lost["delta_m_load"] == pytest.approx(0.6)
     assert 80.0 <= lost["t"] < 90.0
 
 
-@pytest.mark.slow
-def test_fig9_case_a_loses_synchronism_just_above_its_m_sync_max():
-    """Fig. 9 A in the twin: lost at the first or second step above M_sync,max (eq 4.2: 0.59 N m), before 100 s."""
-    lost = run_shipped("fig9_a")[0]["synchronism_lost"]
-    assert lost is not None
-    assert 0.6 - 1e-9 <= lost["delta_m_load"] <= 0.7 + 1e-9
-    assert lost["t"] < 100.0
+def fig9_variant(case: str, load_on: float, asymmetry_at: float | None = None, duration: float | None = None):
+    """The shipped Fig. 9 scenario with the staircase from ``load_on`` [s] and, optionally, a motor asymmetry
+    of 0.02 N m (Fig. 7's) from ``asymmetry_at``; cut at ``duration`` (default: the load comes on)."""
+    data = yaml.safe_load((scenarios_dir() / f"fig9_{case}.yaml").read_text())
+    program = data["loads"]["delta_m_load"]
+    program[0]["t"] = load_on
+    if asymmetry_at is not None:
+        program.insert(0, {"type": "step", "t": asymmetry_at, "value": 0.02})
+    data["duration"] = load_on if duration is None else duration
+    return parse_scenario(data, name=f"fig9_{case}_from_{load_on:g}")
 
 
 @pytest.mark.slow
-def test_fig9_stiffer_suspensions_carry_more_than_a():
-    """Fig. 9 B (ROSTA) and C (ROSTA AB D): a stronger synchronizing bond than case A."""
-    a = load_at_loss("a")
-    assert load_at_loss("b") > a
-    assert load_at_loss("c") > a
+@pytest.mark.parametrize("case", "abcde")
+def test_fig9_desired_at_50_hz_whenever_the_asymmetry_appears(case):
+    """Each Fig. 9 case is desired at 50 Hz before its load, whether the staircase (the only asymmetry of the
+    Fig. 9 scenarios) starts at 20, 30 or 40 s or a motor asymmetry appears once the rotors are up (4 or 10 s)."""
+    for load_on, asymmetry_at in ((20.0, None), (40.0, None), (30.0, 4.0), (30.0, 10.0)):
+        summary, trace = run(fig9_variant(case, load_on, asymmetry_at))
+        print(f"Fig. 9 {case.upper()}, load from {load_on:g} s, asymmetry from {asymmetry_at}: "
+              f"{trace['state'][-1]} at {trace['omega'][-1]:.2f} rad/s")
+        assert trace["state"][-1] == "desired" and trace["omega"][-1] > 150.0
+        assert summary["synchronism_lost"] is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("load_on", [20.0, 40.0])
+def test_fig9_case_a_is_lost_in_its_0_6_n_m_step_whenever_the_load_starts(load_on):
+    """Fig. 9 A: the loss falls into the 0.6 N m step (the sixth) wherever the staircase starts."""
+    step_start = load_on + 50.0
+    summary, _ = run(fig9_variant("a", load_on, duration=step_start + 10.0))
+    lost = summary["synchronism_lost"]
+    assert lost is not None and lost["delta_m_load"] == pytest.approx(0.6)
+    assert step_start <= lost["t"] < step_start + 10.0
+
+
+@pytest.mark.slow
+def test_fig9_stiffer_suspensions_carry_more():
+    """Fig. 9 B (ROSTA) carries more than A, C (ROSTA AB D) more than B: a stronger synchronizing bond."""
+    a, b, c = (load_at_loss(case) for case in "abc")
+    assert a < b < c
 
 
 @pytest.mark.slow

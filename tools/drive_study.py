@@ -5,8 +5,10 @@ Each row overrides the shipped presets' motor, inverter ramp and rotor inertia a
     down (paper: desired; ~140, ~130, ~100 rad/s), and
   * Fig. 9 A (soft suspension): when and at which dM synchronism is lost (paper: 0.6 N m, 80-90 s),
 and prints the slip stiffness D of one motor and the slip period that the overdamped phase
-equation D dDelta/dt = dM - M_s sin(Delta) predicts at dM = 0.6 N m (M_s = 0.5955 N m, the full
-model's own value, test_analysis.py): T = 2 pi D / sqrt(dM^2 - M_s^2).
+equation D dDelta/dt = dM - M_s sin(Delta) predicts at dM = 0.6 N m (M_s: eq 4.2 in general form
+with that drive at 50 Hz, analysis.general_sync_moment_branches): T = 2 pi D / sqrt(dM^2 - M_s^2).
+Every row overrides J_w, the motor and the ramp, so it does not matter that fig9_a ships the Fig. 9
+drive (docs/drive.md, "Two drives").
 
 Usage: python tools/drive_study.py [--asymmetry-at T]   (about 15 s on two cores)
 
@@ -28,10 +30,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from vibsync_ros.model import analysis  # noqa: E402
 from vibsync_ros.scenario import parse_scenario, scenarios_dir  # noqa: E402
 from vibsync_ros.sim_cli import locked_switches, run_scenario  # noqa: E402
 
-CASE_A_M_SYNC_MAX = 0.5955   # [N m] full model, Fig. 9 case A at 50 Hz
 CASE_A_LOAD = 0.6            # [N m] the step during which the paper's case A is lost
 
 # (rated slip s_n, J_w [kg m^2], breakdown ratio M_k/M_n, inverter ramp_up [rad/s^2])
@@ -80,7 +82,8 @@ def row(drive: tuple, asymmetry_at: float | None = None) -> str:
     fig7, _ = run("fig7", drive, asymmetry_at)
     fig9, parameters = run("fig9_a", drive)
     d = slip_stiffness(parameters)
-    period = 2 * math.pi * d / math.sqrt(CASE_A_LOAD ** 2 - CASE_A_M_SYNC_MAX ** 2)
+    m_s = float(analysis.general_sync_moment_branches(parameters, parameters.omega_base, damping=True).desired_max)
+    period = 2 * math.pi * d / math.sqrt(CASE_A_LOAD ** 2 - m_s ** 2)
     return (f"| {rated_slip:g} | {j_w:g} | {breakdown_ratio:g} | {ramp_up:g} | {d:.3f} | {period:.0f} | "
             f"{fig7_cell(fig7)} | {fig9_cell(fig9)} |")
 

@@ -1,0 +1,246 @@
+"""Dynamic stability of the synchronous motion (issue 11 §3): an averaged linear model of the full model.
+
+The static criterion (eq 3.4; ``analysis.general_sync_stiffness``) asks whether the mean vibration
+moments pull a displaced phase back. It cannot see that the body answers a *moving* phase with its
+own dynamics: a phase oscillating at Omega forces the body at omega +- Omega, and near a suspension
+resonance that response lags enough to feed the oscillation (row 5b with a soft drive at 155 rad/s:
+G > 0, yet the desired state is lost). This module linearizes the full model about its synchronous
+periodic orbit, with the rotors' inertia J_r, the motors' slip stiffness D and the suspension's damping.
+
+Model (derivation: docs/analysis.md, "Dynamic stability"). Rotor i turns at theta_i + psi_i(t),
+theta_i = omega t + alpha_i, with a small slow perturbation psi_i = c_i e^{lambda t}. Its forcing
+Re[C_i e^{i phi_i}] (analysis.GeneralModel) then has side bands at s+- = lambda +- i omega; the body
+and the rotors' fast speed ripple answer them through Z(s+-) (analysis.impedance), and the slow
+part of the vibration moments acts back on the rotors:
+
+    (J_r lambda^2 + D lambda) c_i + beta_i c_i + 1/2 s+^2 conj(p_i C_i).P + 1/2 s-^2 (p_i C_i).Q = 0
+    Z(s+) P = -1/2 s+^2 sum_j p_j C_j c_j,   Z(s-) Q = -1/2 s-^2 sum_j conj(p_j C_j) c_j
+
+with p_i = e^{i alpha_i} and beta_i the derivative of rotor i's own mean moment along its phase.
+For lambda -> 0 it is the static stiffness of eq 4.2; the roots lambda are the Floquet exponents of
+the full model's orbit (modulo i omega), checked against the full model in test/test_stability.py.
+One root is 0 (shifting both phases is a shift in time); the others decide: the state is
+dynamically stable where all have Re lambda < 0. The phase mode is the least stable of the roots in
+which the rotors' phase difference takes (nearly) the largest share of the energy; the common mode
+(both rotors' speed) can go unstable too (a rotor pulled into a resonance, the Sommerfeld effect).
+
+The roots are the eigenvalues of the model written as a first-order system (``envelope_matrix``),
+vectorized over the speed: ``synchronous_roots`` with the eigenvectors (to find the phase mode),
+``growth_rates`` without (the estimator's tables). No ROS, no Rerun. Parameters at zero differential load (alpha = pi or 0).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import analysis
+from .parameters import Parameters
+
+STATES = {"desired": math.pi, "undesired": 0.0}
+"""The two synchronous states and their phase difference alpha = phi2 - phi1 [rad]."""
+
+PHASE_SHARE = 0.5
+"""Roots whose phase-difference share of the energy is at least this fraction of the largest share
+are phase modes; the least stable of them is reported as *the* phase mode."""
+
+NEUTRAL_TOLERANCE = 1e-7
+"""|Re lambda| / max(1, omega) below which a root counts as neutral (time shift, a free body) [1]."""
+
+
+def _orbit_parts(parameters: Parameters, omega: np.ndarray, alpha: float):
+    """(model, D, Gamma+ (S, 2, n), beta (S, 2)): what the averaged model needs at each speed."""
+    model = analysis.general_model(parameters)
+    slope = analysis.drive_slopes(parameters, omega)[0]
+    orbit = analysis._orbit(parameters, omega, True, False)
+    phases = np.array([1.0, np.exp(1j * alpha)])
+    gamma = phases[:, None] * model.coupling                                   # p_i C_i
+    amplitudes = orbit.amplitudes[..., 0, :] + phases[1] * orbit.amplitudes[..., 1, :]
+    acceleration = -omega[..., None] ** 2 * amplitudes
+    beta = 0.5 * np.real(np.einsum("in,...n->...i", 1j * gamma, np.conj(acceleration)))
+    return model, slope, gamma, beta
+
+
+def envelope_matrix(parameters: Parameters, omega, alpha: float = math.pi) -> np.ndarray:
+    """The averaged model as a first-order system y' = A y, shape omega.shape + (N, N), N = 4 + 2 (2 n + 2).
+
+    y = (c, c', P, P', u, Q, Q', u_Q): the rotors' slow phases and rates, then for each side band
+    (s+ = lambda + i omega, s- = lambda - i omega) the body's envelope, its rate and the rotors' fast
+    speed ripple (analysis.impedance with the ripple kept as a coordinate).
+    """
+    w = np.atleast_1d(np.asarray(omega, float))
+    model, slope, gamma, beta = _orbit_parts(parameters, w, alpha)
+    n, j = model.mass.shape[0], model.rotor_inertia
+    size = 4 + 2 * (2 * n + 2)
+    e = np.zeros(w.shape + (size, size), complex)
+    a = np.zeros(w.shape + (size, size), complex)
+    d = slope[..., None, None]
+    eye2 = np.eye(2)
+    c, cd = slice(0, 2), slice(2, 4)
+    e[..., c, c] = eye2
+    a[..., c, cd] = eye2
+    e[..., cd, cd] = j * eye2
+    a[..., cd, cd] = -d * eye2
+    a[..., cd, c] = -beta[..., :, None] * eye2
+    spin = model.spin.T                                                           # n x 2
+    start = 4
+    for sign, band in ((1.0, gamma), (-1.0, np.conj(gamma))):
+        p, pd, u = (slice(start, start + n), slice(start + n, start + 2 * n),
+                    slice(start + 2 * n, start + 2 * n + 2))
+        start += 2 * n + 2
+        iw = sign * 1j * w[..., None, None]
+        partner = 0.5 * np.conj(band)                                             # rotor rows, 2 x n
+        # rotor slow rows: + 1/2 partner . s^2 P, with s^2 P = lambda P' + 2 i w P' - w^2 P
+        e[..., cd, pd] += partner
+        a[..., cd, pd] -= 2.0 * iw * partner
+        a[..., cd, p] -= iw ** 2 * partner
+        # body rows: Z(s) P + s spin u = -1/2 s^2 band c
+        e[..., p, p] = np.eye(n)
+        a[..., p, pd] = np.eye(n)
+        e[..., pd, pd] = model.mass
+        e[..., pd, u] = spin
+        e[..., pd, cd] = 0.5 * band.T
+        a[..., pd, p] = -(model.stiffness + iw * model.damping + iw ** 2 * model.mass)
+        a[..., pd, pd] = -(model.damping + 2.0 * iw * model.mass)
+        a[..., pd, u] = -iw * spin
+        a[..., pd, cd] += -iw * band.T
+        a[..., pd, c] += -0.5 * iw ** 2 * band.T
+        # rotors' fast speed ripple: (J_r s + D) u = -spin . s^2 P
+        e[..., u, u] = j * eye2
+        e[..., u, pd] = spin.T
+        a[..., u, u] = -(iw * j + d) * eye2
+        a[..., u, pd] += -2.0 * iw * spin.T
+        a[..., u, p] += -iw ** 2 * spin.T
+    matrix = analysis.solve(e, a)
+    return matrix.reshape(np.shape(omega) + (size, size))
+
+
+@dataclass(frozen=True)
+class StateStability:
+    """Dynamic stability of one synchronous state at each speed (arrays over the speeds)."""
+
+    stable: np.ndarray            # every non-neutral root has Re lambda < 0 (bool)
+    growth_rate: np.ndarray       # max Re lambda over the non-neutral roots [1/s] (< 0: stable)
+    phase_growth_rate: np.ndarray  # Re lambda of the phase mode [1/s] (< 0: it decays at that rate)
+    phase_frequency: np.ndarray   # |Im lambda| of the phase mode [rad/s] (0: overdamped)
+
+    @property
+    def margin(self) -> np.ndarray:
+        """Decay rate of the phase mode where the state is stable, minus the fastest growth where not [1/s]."""
+        return np.where(self.stable, -self.phase_growth_rate, -self.growth_rate)
+
+
+def _classify(roots: np.ndarray, phase: np.ndarray, omega: np.ndarray) -> StateStability:
+    """StateStability from the non-neutral roots (last axis) and the index of the phase mode among them."""
+    growth = np.max(roots.real, axis=-1)
+    tolerance = NEUTRAL_TOLERANCE * np.maximum(1.0, np.abs(omega))
+    mode = np.take_along_axis(roots, phase[..., None], axis=-1)[..., 0]
+    finite = np.isfinite(roots).all(axis=-1)
+    return StateStability(stable=finite & (growth <= tolerance), growth_rate=np.where(finite, growth, np.nan),
+                          phase_growth_rate=np.where(finite, mode.real, np.nan),
+                          phase_frequency=np.where(finite, np.abs(mode.imag), np.nan))
+
+
+def synchronous_roots(parameters: Parameters, omega, alpha: float = math.pi):
+    """All roots of the averaged model but the neutral one, and the phase mode's index among them.
+
+    Returns (roots, phase_index): roots of shape omega.shape + (N - 1,) [1/s], sorted by descending
+    real part; nan where the orbit cannot be computed (e.g. a free body at omega = 0).
+    """
+    w = np.asarray(omega, float)
+    matrix = envelope_matrix(parameters, w, alpha).reshape((-1,) + envelope_matrix_shape(parameters))
+    finite = np.isfinite(matrix).all(axis=(-1, -2))
+    safe = np.where(finite[:, None, None], matrix, 0.0)
+    roots, vectors = np.linalg.eig(safe)
+    neutral = np.argmin(np.abs(roots), axis=-1)
+    keep = np.ones(roots.shape, bool)
+    keep[np.arange(len(roots)), neutral] = False
+    n = (roots.shape[-1] - 4) // 4 - 1
+    share = _phase_share(parameters, w.reshape(-1), vectors, n)
+    roots = roots[keep].reshape(len(roots), -1)
+    share = share[keep].reshape(len(roots), -1)
+    order = np.argsort(-roots.real, axis=-1)
+    roots, share = np.take_along_axis(roots, order, -1), np.take_along_axis(share, order, -1)
+    roots = np.where(finite[:, None], roots, np.nan)
+    phase = np.argmax(share >= PHASE_SHARE * share.max(axis=-1, keepdims=True), axis=-1)  # least stable of them
+    return roots.reshape(w.shape + roots.shape[-1:]), phase.reshape(w.shape)
+
+
+def envelope_matrix_shape(parameters: Parameters) -> tuple[int, int]:
+    """(N, N) of ``envelope_matrix`` for this parameter set."""
+    size = 4 + 2 * (2 * len(analysis.general_model(parameters).coupled) + 2)
+    return size, size
+
+
+def _phase_share(parameters: Parameters, omega: np.ndarray, vectors: np.ndarray, n: int) -> np.ndarray:
+    """Share of the rotors' slow phase difference in each eigenvector's energy at omega (S, N)."""
+    model = analysis.general_model(parameters)
+    j, w2 = model.rotor_inertia, omega[:, None] ** 2
+    c = vectors[:, 0:2, :]
+    difference = 0.5 * j * w2 * np.abs(c[:, 1] - c[:, 0]) ** 2
+    total = j * w2 * np.sum(np.abs(c) ** 2, axis=1)
+    start = 4
+    for _ in range(2):
+        p, u = vectors[:, start:start + n, :], vectors[:, start + 2 * n:start + 2 * n + 2, :]
+        total = total + w2 * np.real(np.einsum("sik,ij,sjk->sk", np.conj(p), model.mass, p))
+        total = total + j * np.sum(np.abs(u) ** 2, axis=1)
+        start += 2 * n + 2
+    with np.errstate(all="ignore"):
+        return np.nan_to_num(difference / total)
+
+
+def state_stability(parameters: Parameters, omega, state: str = "desired") -> StateStability:
+    """Dynamic stability of ``state`` ("desired" or "undesired") at the speeds omega [rad/s] (all roots)."""
+    roots, phase = synchronous_roots(parameters, omega, STATES[state])
+    return _classify(roots, phase, np.asarray(omega, float))
+
+
+@dataclass(frozen=True)
+class StabilityMap:
+    """Static and dynamic stability of both synchronous states over the speeds ``omega``."""
+
+    omega: np.ndarray             # [rad/s]
+    static_sign: np.ndarray       # +1 where the desired state is statically stable (eq 3.4), -1 the undesired, 0
+    desired: StateStability
+    undesired: StateStability
+
+    @property
+    def predicted_state(self) -> np.ndarray:
+        """"desired" or "undesired" where that state is stable (statically and dynamically), else "unsynchronized"."""
+        return predicted_states(self.static_sign, self.desired.stable, self.undesired.stable)
+
+
+def predicted_states(static_sign, desired_stable, undesired_stable) -> np.ndarray:
+    """The state a synchronous pair settles in: the statically stable one if it is dynamically stable too."""
+    return np.where((static_sign > 0) & desired_stable, "desired",
+                    np.where((static_sign < 0) & undesired_stable, "undesired", "unsynchronized"))
+
+
+def stability_map(parameters: Parameters, omega) -> StabilityMap:
+    """Static sign, dynamic stability, phase-mode growth rate and frequency of both states at each speed.
+
+    The static sign is that of analysis.general_sync_stiffness (damped); the dynamic part uses all
+    roots of the averaged model (``synchronous_roots``). A 200-speed map costs well under a second
+    (bench/bench_stability_map.py).
+    """
+    w = np.asarray(omega, float)
+    static = np.sign(np.nan_to_num(analysis.general_sync_stiffness(parameters, w, damping=True)))
+    return StabilityMap(w, static, state_stability(parameters, w, "desired"),
+                        state_stability(parameters, w, "undesired"))
+
+
+
+def growth_rates(parameters: Parameters, omega, alpha: float = math.pi) -> np.ndarray:
+    """max Re lambda over the non-neutral roots at each speed [1/s] (< 0: dynamically stable); eigenvalues only.
+
+    The cheap half of ``synchronous_roots`` (no eigenvectors, no phase mode), for the estimator's tables.
+    """
+    w = np.asarray(omega, float)
+    matrix = envelope_matrix(parameters, w, alpha).reshape((-1,) + envelope_matrix_shape(parameters))
+    finite = np.isfinite(matrix).all(axis=(-1, -2))
+    roots = np.linalg.eigvals(np.where(finite[:, None, None], matrix, 0.0))
+    neutral = np.argmin(np.abs(roots), axis=-1)
+    real = roots.real.copy()
+    real[np.arange(len(roots)), neutral] = -np.inf
+    return np.where(finite, real.max(axis=-1), np.nan).reshape(w.shape)
