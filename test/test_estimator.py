@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from vibsync_ros.model import analysis as an
+from vibsync_ros.model import stability
 from vibsync_ros.model.estimator import STATES, SynchronizationEstimator, SyncStatus
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, Sample
@@ -48,7 +49,8 @@ def test_interface(case_a):
     assert STATES == ("starting", "desired", "undesired", "unsynchronized")
     names = [f.name for f in dataclasses.fields(SyncStatus)]
     assert names == ["t", "state", "alpha", "alpha_rate", "phase_lag", "slip_count", "omega", "delta_m_load",
-                     "m_sync_max", "margin", "c_factor", "machine_class", "predicted_state", "nearest_transition"]
+                     "m_sync_max", "margin", "c_factor", "machine_class", "predicted_state", "nearest_transition",
+                     "held_stable", "dynamic_margin"]
     with pytest.raises(ValueError, match="dt"):
         SynchronizationEstimator(case_a, 0.0)
 
@@ -63,15 +65,20 @@ def test_constant_alpha_near_pi_is_desired(case_a):
     assert last.slip_count == 0 and abs(last.alpha_rate) < 0.05
     assert np.mean([s.phase_lag for s in late]) == pytest.approx(-0.3, abs=0.005)
     assert last.omega == pytest.approx(NOMINAL, abs=0.2)
-    m = abs(float(an.general_sync_moment_amplitude(case_a, last.omega, damping=True)))
+    m = abs(float(an.general_sync_moment_amplitude(case_a, last.omega, damping=True)))   # desired_max here
     plane = float(an.sync_moment_max(case_a, last.omega, damping=True))
     assert last.m_sync_max == pytest.approx(m, rel=1e-4) and m == pytest.approx(plane, rel=0.02)  # 0.595 N m; J_w shifts it a little
     assert last.margin == pytest.approx(m - 0.3, rel=1e-4)
     assert last.c_factor == pytest.approx(m / 1.0, rel=1e-4) and last.machine_class == "conveyor"
     assert last.predicted_state == "desired"
-    speeds = an.general_transition_speeds(case_a, case_a.omega_max, damping=True)
-    assert last.nearest_transition == pytest.approx(speeds.max(), abs=0.01)
-    assert last.nearest_transition == pytest.approx(31.872, abs=0.5)   # highest sign change of case A (eq 3.3)
+    assert last.held_stable and last.dynamic_margin == pytest.approx(
+        float(stability.state_stability(case_a, last.omega).margin), rel=0.05)   # 0.15 1/s: the y mode's damping
+    assert last.nearest_transition == pytest.approx(max(estimator.tables.transitions), abs=1e-9)
+    # the highest static sign change of case A (eq 3.3) is 31.8 rad/s; above it, up to 35.6 rad/s, the desired
+    # state is statically stable but oscillatory-unstable on the Fig. 9 drive
+    assert an.general_transition_speeds(case_a, damping=True).max() == pytest.approx(31.872, abs=0.1)
+    below, above = (float(stability.state_stability(case_a, w).growth_rate) for w in (33.0, 40.0))
+    assert below > 0.0 > above and 33.0 < last.nearest_transition < 40.0
 
 
 def test_constant_alpha_near_zero_is_undesired(case_a):
@@ -188,11 +195,12 @@ def test_reset_and_set_parameters():
     speeds = an.general_transition_speeds(parameters, parameters.omega_max, damping=True)
     assert status.nearest_transition == pytest.approx(speeds[np.argmin(np.abs(speeds - status.omega))], abs=0.01)
     assert status.nearest_transition == pytest.approx(128.102, abs=1.0)   # the zero of G (eq 3.3)
+    assert status.held_stable and status.dynamic_margin > 0.0
     assert status.m_sync_max == pytest.approx(
         abs(float(an.general_sync_moment_amplitude(parameters, status.omega, True))), rel=1e-3)
     estimator.set_parameters(load_preset("table1_7a_7e"))
     status = _run(estimator, 0.01, lambda t: 0.1, omega_of_t=lambda t: 131.0)[-1]
-    assert status.predicted_state == "desired" and status.nearest_transition == pytest.approx(31.872, abs=0.5)
+    assert status.predicted_state == "desired" and status.nearest_transition == pytest.approx(31.78, abs=0.1)
     estimator.reset()
     assert estimator.update(_sample(5.0, 0.0, 0.1, 131.0, 131.0)).state == "starting"
 

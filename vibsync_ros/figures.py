@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend choice)
 import numpy as np  # noqa: E402
 
-from .model import analysis  # noqa: E402
+from .model import analysis, stability  # noqa: E402
 from .model.parameters import Parameters  # noqa: E402
 
 DPI = 100
@@ -25,6 +25,7 @@ FIGURE_SIZE = (1000, 700)        # [px] width, height of every figure
 RUN_COLUMNS = ("t", "omega1", "omega2", "alpha", "x_c", "y_c")
 """Columns ``read_run`` needs (of vibsync-sim's CSV: t [s], omega [rad/s], alpha [rad], x_c, y_c [m])."""
 UNDESIRED_COLOR = "#f4b6b6"
+UNSTABLE_COLOR = "#fdd9a0"      # map: sgn G > 0, yet the desired state is dynamically unstable
 
 
 def new_figure(rows: int, size_px: tuple[int, int] = FIGURE_SIZE):
@@ -56,6 +57,8 @@ def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = No
     for ax, (name, parameters) in zip(axes, presets.items()):
         top = parameters.omega_base * 1.05 if omega_max is None else omega_max
         omega = np.linspace(top / points, top, points)
+        for start, end in unstable_desired_bands(parameters, top):
+            ax.axvspan(start, end, color=UNSTABLE_COLOR, linewidth=0)
         ax.plot(omega, sign_of_g(parameters, omega), drawstyle="steps-mid", color="tab:blue", label="sgn G")
         for speed in analysis.transition_speeds(parameters, top):
             ax.axvline(speed, color="gray", linestyle=":", linewidth=1)
@@ -66,9 +69,24 @@ def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = No
                      f"k_Ψ = {parameters.conveyor.k_psi:.3g} N m/rad", fontsize=10)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("rotor speed ω [rad/s]")
-    figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed")
+    figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed;\n"
+                    "shaded: G > 0, yet the desired state is dynamically unstable with the preset's drive")
     figure.tight_layout()
     return figure
+
+
+STABILITY_SPEEDS = 400
+"""Speeds at which ``unstable_desired_bands`` evaluates the dynamic stability (stability.py)."""
+
+
+def unstable_desired_bands(parameters: Parameters, omega_max: float) -> list[tuple[float, float]]:
+    """Speed intervals in (0, omega_max] where sgn G > 0 (eq 3.4) but the desired state is dynamically unstable
+    with the preset's drive (stability.state_stability), to STABILITY_SPEEDS points [rad/s]."""
+    omega = np.linspace(omega_max / STABILITY_SPEEDS, omega_max, STABILITY_SPEEDS)
+    band = analysis.desired_is_stable(parameters, omega) & ~stability.state_stability(parameters, omega).stable
+    edges = list(np.flatnonzero(np.diff(band.astype(np.int8))) + 1)
+    starts, ends = [0] + edges, edges + [len(omega) - 1]
+    return [(float(omega[a]), float(omega[b])) for a, b in zip(starts, ends) if band[a]]
 
 
 # --- Fig. 7: a speed ramp -------------------------------------------------------------------

@@ -186,6 +186,9 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
         "c_factor": _number(status.c_factor),
         "machine_class": str(status.machine_class),
         "nearest_transition_rad_s": _number(status.nearest_transition),
+        "held_state_stable": ("true" if status.held_stable else "false")
+        if status.state in ("desired", "undesired") else "none",
+        "dynamic_margin_1_s": _number(status.dynamic_margin),
         "slip_count": str(int(status.slip_count)),
         "sim_time_s": _number(status.t),
     }

@@ -5,9 +5,12 @@ dt = 1e-3 s) or at 100 Hz (node). It unwraps alpha = phi2 - phi1, counts 2 pi sl
 filters the rates, classifies the state and adds the analysis of the current speed,
 precomputed on a speed grid in ``set_parameters`` so that ``update`` only does scalar
 arithmetic. The analysis is the general-motion form of analysis.py (eq 4.2 on the
-linearized full model, damped): where eta10 = 0 it is the plane form (eqs 2.15, 3.3, 4.2)
-with the rotors' spin inertia added to J_eta*, and it also covers Fig. 9 cases D and E. M_sync,max is |M_s|, the load the
-stable synchronous state carries; the predicted state is the sign of M_s (eq 3.4).
+linearized full model with the twin's drive, damped): where eta10 = 0 it is the plane form
+(eqs 2.15, 3.3, 4.2) with the rotors' speed ripple, and it also covers Fig. 9 cases D and E.
+M_sync,max is the largest load the statically stable synchronous state carries. The predicted
+state uses both criteria: the statically stable state (eq 3.4, the sign of dM_sync/d alpha)
+if it is also dynamically stable (stability.py), else "unsynchronized". For a held (locked)
+state the status says whether it is stable there and its dynamic margin.
 
 States and thresholds (module constants; the rates are filtered, see below):
   starting        after reset or below STOPPED_SPEED, until the rotors' filtered
@@ -48,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis
+from . import analysis, stability
 from .parameters import Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
@@ -65,6 +68,7 @@ STATE_HOLD = 0.2           # [s] debounce of state changes
 SIGNAL_TAU = 0.1           # [s] low-pass of alpha and omega before differentiating
 RATE_TAU = 0.3             # [s] low-pass of the differentiated rates
 GRID_POINTS = 2049         # speeds of the precomputed M_sync,max table in [0, 1.05 omega_max]
+STABILITY_POINTS = 49      # speeds of the precomputed dynamic-stability table in [0, 1.05 omega_max]
 
 TWO_PI = 2.0 * math.pi
 
@@ -83,8 +87,10 @@ class SyncStatus:
     margin: float              # m_sync_max - |delta_m_load| [N m]
     c_factor: float            # m_sync_max / M_n (eq 4.4)
     machine_class: str         # highest Table 2 class whose lower c bound is met: "sifter"|"feeder"|"conveyor"|"none"
-    predicted_state: str       # "desired"|"undesired" predicted at the current speed
+    predicted_state: str       # "desired"|"undesired"|"unsynchronized" predicted at the current speed (static and dynamic)
     nearest_transition: float  # speed [rad/s] nearest to omega where the prediction changes; math.nan if none in [0, omega_max]
+    held_stable: bool = False  # the held (locked) state is the predicted one: statically and dynamically stable; False if none held
+    dynamic_margin: float = math.nan  # decay rate of the slowest perturbation of the held state [1/s] (< 0: it grows); nan if none held
 
 
 def _wrap(angle: float) -> float:
@@ -100,35 +106,68 @@ def _blend(tau: float, dt: float) -> float:
 
 @dataclass(frozen=True)
 class AnalysisTables:
-    """What the estimator needs of the analysis for one parameter set, precomputed on a speed grid.
+    """What the estimator needs of the analysis for one parameter set, precomputed on speed grids.
 
-    Built by ``analysis_tables`` (costly: do it off any real-time thread) and handed to
-    ``SynchronizationEstimator.set_tables`` (free).
+    Built by ``analysis_tables`` (~20-80 ms: do it off any real-time thread) and handed to
+    ``SynchronizationEstimator.set_tables`` (free). The per-sample path reads, at the mean speed:
+    ``m_sync_max`` (linear interpolation, step ``grid_step`` from 0), the predicted state (bisect in
+    ``transitions``, then ``predicted_states``) and the held state's margin (``desired_margin`` or
+    ``undesired_margin``, linear interpolation, step ``stability_step`` from 0); both grids are clamped
+    at their ends.
     """
 
     parameters: Parameters
     grid_step: float                # [rad/s] spacing of the uniform speed grid from 0
-    m_sync_max: list                # |M_s| (eq 4.2, full form, damped) on the grid [N m]
+    m_sync_max: list                # largest load of the statically stable state (eq 4.2, general form, damped) [N m]
     transitions: list               # speeds where the predicted state changes, ascending [rad/s]
-    desired_at_rest: bool           # predicted state below the first transition
+    predicted_states: tuple         # predicted state below, between and above the transitions (len + 1)
+    stability_step: float           # [rad/s] spacing of the uniform stability grid from 0
+    desired_margin: list            # -max Re lambda of the desired state's non-neutral roots [1/s] (stability.py)
+    undesired_margin: list          # the same for the undesired state [1/s]
     rated_torque: float             # M_n (eq 4.4) [N m]
 
 
 def analysis_tables(parameters: Parameters) -> AnalysisTables:
-    """The estimator's speed tables of ``parameters`` (see AnalysisTables)."""
+    """The estimator's speed tables of ``parameters`` (see AnalysisTables).
+
+    Static part on GRID_POINTS speeds (analysis.general_sync_moment_branches), dynamic part on
+    STABILITY_POINTS speeds (stability.synchronous_eigenvalues), interpolated onto the fine grid.
+    Where a value cannot be computed (a free body at rest) the tables hold nan.
+    """
     omega_max = parameters.omega_max
     grid = np.linspace(0.0, 1.05 * omega_max, GRID_POINTS)
     branches = analysis.general_sync_moment_branches(parameters, grid, damping=True)
-    stiffness = np.where(np.isfinite(branches.stiffness), branches.stiffness, 0.0)
-    crossed = np.flatnonzero(np.sign(stiffness[1:]) * np.sign(stiffness[:-1]) < 0)
-    transitions = [float(grid[i] + (grid[i + 1] - grid[i]) * stiffness[i] / (stiffness[i] - stiffness[i + 1]))
-                   for i in crossed if grid[i + 1] <= omega_max]
+    stiffness = np.nan_to_num(branches.stiffness)
+    coarse = np.linspace(0.0, 1.05 * omega_max, STABILITY_POINTS)
+    coarse_stiffness = np.interp(coarse, grid, stiffness)
+    margins, dynamic = {}, {}
+    for state, sign in (("desired", 1.0), ("undesired", -1.0)):
+        roots = stability.synchronous_eigenvalues(parameters, coarse[1:], stability.STATES[state])
+        roots = np.concatenate([roots[:1], roots])       # at rest as just above it
+        margins[state] = -np.max(roots.real, axis=-1)
+        dynamic[state] = np.interp(grid, coarse, -stability.dynamic_growth_rates(roots, sign * coarse_stiffness > 0))
+    criteria = np.stack([stiffness, dynamic["desired"], dynamic["undesired"]])   # each changes sign somewhere
+    criteria[:, 0] = criteria[:, 1]                      # at rest nothing synchronizes: as just above it
+    states = stability.predicted_states(np.sign(criteria[0]), criteria[1] > 0, criteria[2] > 0)
+    changes = np.flatnonzero(states[1:] != states[:-1])
+    transitions = [_crossing(grid, criteria, i) for i in changes if grid[i + 1] <= omega_max]
+    kept = [0] + [i + 1 for i in changes if grid[i + 1] <= omega_max]
     return AnalysisTables(
         parameters=parameters, grid_step=float(grid[1]),
-        m_sync_max=np.abs(branches.amplitude).tolist(),
-        transitions=transitions,
-        desired_at_rest=bool(stiffness[1] > 0.0),
+        m_sync_max=np.where(stiffness > 0, branches.desired_max, branches.undesired_max).tolist(),
+        transitions=transitions, predicted_states=tuple(str(states[i]) for i in kept),
+        stability_step=float(coarse[1]),
+        desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
         rated_torque=parameters.motor.rated_torque)
+
+
+def _crossing(grid: np.ndarray, criteria: np.ndarray, i: int) -> float:
+    """Where between grid[i] and grid[i + 1] the criterion that changes sign there passes zero (linear) [rad/s]."""
+    left, right = criteria[:, i], criteria[:, i + 1]
+    changed = np.flatnonzero(np.sign(left) != np.sign(right))
+    k = changed[0] if changed.size else 0
+    fraction = left[k] / (left[k] - right[k]) if left[k] != right[k] else 0.5
+    return float(grid[i] + (grid[i + 1] - grid[i]) * min(max(fraction, 0.0), 1.0))
 
 
 class SynchronizationEstimator:
@@ -153,7 +192,9 @@ class SynchronizationEstimator:
         self._grid_step = tables.grid_step
         self._m_sync_max = tables.m_sync_max
         self._transitions = tables.transitions
-        self._desired_at_rest = tables.desired_at_rest
+        self._predicted_states = tables.predicted_states
+        self._stability_step = tables.stability_step
+        self._margins = {"desired": tables.desired_margin, "undesired": tables.undesired_margin}
         self._rated_torque = tables.rated_torque
 
     def reset(self) -> None:
@@ -272,23 +313,28 @@ class SynchronizationEstimator:
         m_sync_max = self._m_sync_max_at(omega)
         c = m_sync_max / self._rated_torque
         alpha = _wrap(self._alpha)
+        held_stable, dynamic_margin = self._held_stability(omega)
         return SyncStatus(
             t=t, state=self._state, alpha=alpha, alpha_rate=self._alpha_rate,
             phase_lag=_wrap(alpha - math.pi), slip_count=self._slips, omega=omega,
             delta_m_load=delta_m, m_sync_max=m_sync_max, margin=m_sync_max - abs(delta_m),
             c_factor=c, machine_class=analysis.machine_class(c),
-            predicted_state=self._predicted(omega), nearest_transition=self._nearest_transition(omega))
+            predicted_state=self._predicted(omega), nearest_transition=self._nearest_transition(omega),
+            held_stable=held_stable, dynamic_margin=dynamic_margin)
 
     def _m_sync_max_at(self, omega: float) -> float:
         """M_sync,max at ``omega`` by linear interpolation in the uniform speed grid (plain floats: cheap)."""
-        position = min(max(omega / self._grid_step, 0.0), GRID_POINTS - 1.0)
-        index = min(int(position), GRID_POINTS - 2)
-        fraction = position - index
-        return (1.0 - fraction) * self._m_sync_max[index] + fraction * self._m_sync_max[index + 1]
+        return _interpolate(self._m_sync_max, self._grid_step, omega)
 
     def _predicted(self, omega: float) -> str:
-        crossed = bisect.bisect_left(self._transitions, abs(omega))
-        return "desired" if self._desired_at_rest ^ (crossed % 2 == 1) else "undesired"
+        return self._predicted_states[bisect.bisect_left(self._transitions, abs(omega))]
+
+    def _held_stability(self, omega: float) -> tuple[bool, float]:
+        """(held state is the predicted one, its dynamic margin [1/s]) at ``omega``; (False, nan) if none is held."""
+        if self._state not in self._margins:
+            return False, math.nan
+        return self._predicted(omega) == self._state, _interpolate(self._margins[self._state],
+                                                                    self._stability_step, omega)
 
     def _nearest_transition(self, omega: float) -> float:
         if not self._transitions:
@@ -302,7 +348,16 @@ class SynchronizationEstimator:
         return SyncStatus(t=t, state="starting", alpha=nan, alpha_rate=nan, phase_lag=nan, slip_count=0,
                           omega=nan, delta_m_load=nan, m_sync_max=nan, margin=nan, c_factor=nan,
                           machine_class="none", predicted_state=self._predicted(0.0),
-                          nearest_transition=self._nearest_transition(0.0))
+                          nearest_transition=self._nearest_transition(0.0), held_stable=False, dynamic_margin=nan)
+
+
+def _interpolate(table: list, step: float, omega: float) -> float:
+    """table (uniform from 0 with ``step``) at ``omega`` by linear interpolation, clamped at both ends."""
+    last = len(table) - 1
+    position = min(max(omega / step, 0.0), float(last))
+    index = min(int(position), last - 1)
+    fraction = position - index
+    return (1.0 - fraction) * table[index] + fraction * table[index + 1]
 
 
 def _read(sample) -> tuple[float, float, float, float] | None:

@@ -41,7 +41,7 @@ from .parameters import Parameters
 STATES = {"desired": math.pi, "undesired": 0.0}
 """The two synchronous states and their phase difference alpha = phi2 - phi1 [rad]."""
 
-PHASE_SHARE = 0.5
+PHASE_SHARE = 0.25
 """Roots whose phase-difference share of the energy is at least this fraction of the largest share
 are phase modes; the least stable of them is reported as *the* phase mode."""
 
@@ -127,8 +127,9 @@ class StateStability:
 
     @property
     def margin(self) -> np.ndarray:
-        """Decay rate of the phase mode where the state is stable, minus the fastest growth where not [1/s]."""
-        return np.where(self.stable, -self.phase_growth_rate, -self.growth_rate)
+        """Decay rate of the slowest perturbation, -growth_rate [1/s]: > 0 stable (often a body mode's own
+        damping, zeta omega_n), < 0 the growth rate of what is lost."""
+        return -self.growth_rate
 
 
 def _classify(roots: np.ndarray, phase: np.ndarray, omega: np.ndarray) -> StateStability:
@@ -231,16 +232,30 @@ def stability_map(parameters: Parameters, omega) -> StabilityMap:
 
 
 
-def growth_rates(parameters: Parameters, omega, alpha: float = math.pi) -> np.ndarray:
-    """max Re lambda over the non-neutral roots at each speed [1/s] (< 0: dynamically stable); eigenvalues only.
-
-    The cheap half of ``synchronous_roots`` (no eigenvectors, no phase mode), for the estimator's tables.
-    """
+def synchronous_eigenvalues(parameters: Parameters, omega, alpha: float = math.pi) -> np.ndarray:
+    """The roots of ``synchronous_roots`` without the eigenvectors (unsorted; ~2x cheaper), omega.shape + (N - 1,)."""
     w = np.asarray(omega, float)
     matrix = envelope_matrix(parameters, w, alpha).reshape((-1,) + envelope_matrix_shape(parameters))
     finite = np.isfinite(matrix).all(axis=(-1, -2))
     roots = np.linalg.eigvals(np.where(finite[:, None, None], matrix, 0.0))
-    neutral = np.argmin(np.abs(roots), axis=-1)
-    real = roots.real.copy()
-    real[np.arange(len(roots)), neutral] = -np.inf
-    return np.where(finite, real.max(axis=-1), np.nan).reshape(w.shape)
+    keep = np.ones(roots.shape, bool)
+    keep[np.arange(len(roots)), np.argmin(np.abs(roots), axis=-1)] = False
+    roots = np.where(finite[:, None], roots[keep].reshape(len(roots), -1), np.nan)
+    return roots.reshape(w.shape + roots.shape[-1:])
+
+
+def dynamic_growth_rates(roots: np.ndarray, statically_stable: np.ndarray) -> np.ndarray:
+    """max Re lambda of ``roots`` leaving out, where the state is statically unstable, its largest real root.
+
+    That root is the static instability itself (it passes lambda = 0 where the static stiffness changes
+    sign); without it the growth rate tells what the static criterion cannot, and stays continuous across
+    the static transitions (the estimator interpolates it). [1/s]
+    """
+    real = np.where(np.abs(roots.imag) <= NEUTRAL_TOLERANCE * np.maximum(1.0, np.abs(roots)), roots.real, -np.inf)
+    static_root = np.argmax(real, axis=-1)
+    growth = roots.real.copy()
+    drop = ~np.asarray(statically_stable, bool) & np.isfinite(np.max(real, axis=-1))
+    np.put_along_axis(growth, static_root[..., None], np.where(drop[..., None], -np.inf,
+                                                                 np.take_along_axis(growth, static_root[..., None],
+                                                                                    -1)), -1)
+    return growth.max(axis=-1)
