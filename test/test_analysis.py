@@ -459,3 +459,87 @@ def test_general_form_against_the_full_model_below_c(preset, delta_m):
     alpha, speed, _ = _run_at_50_hz(parameters, -2.3, 7.0, body)
     m = float(an.general_sync_moment_amplitude(parameters, speed, True))
     assert alpha == pytest.approx(math.remainder(math.pi + an.phase_lag(m, delta_m), 2 * math.pi), abs=0.02)
+
+
+# --- issue 10 §2: no documented input crashes the analysis --------------------------------------
+
+STIFFNESS = ("k_x", "k_y", "k_z", "k_psi", "k_theta", "k_phi")
+EDGE_CASES = ([{k: 0.0} for k in STIFFNESS] + [{k: 0.0 for k in STIFFNESS}, {k: 1e10 for k in STIFFNESS},
+              {**{k: 0.0 for k in STIFFNESS}, "eta10": -0.1}, {"L": 0.0}, {"beta": 0.0}, {"beta": math.pi / 2},
+              {"eta10": 10.0}, {"eta10": -10.0}, {"J_w": 0.0, "J_xy": 0.0}, {"m_k": 1e6}, {"m_k": 1e-9},
+              {"m_w": 1e4}, {"e": 1.0}]
+              + [{f"damping_ratio_{axis}": 0.0 for axis in ("x", "y", "z", "psi", "theta", "phi")}])
+
+
+def _analyse_everything(parameters):
+    """Every analysis entry point the twin uses, on a few speeds (0 included); returns the numbers it gave."""
+    from vibsync_ros.model import estimator, stability
+    omega = np.array([0.0, 12.0, 99.0, 157.08])
+    tables = estimator.analysis_tables(parameters)
+    sync = estimator.SynchronizationEstimator(parameters, 1e-3)
+    sync.set_tables(tables)
+    status = sync.update(type("S", (), dict(t=0.0, phi=(0.0, math.pi), omega=(157.0, 157.0), delta_m_load=0.1))())
+    stability_map = stability.stability_map(parameters, omega)
+    branches = an.general_sync_moment_branches(parameters, omega, True)
+    numbers = [tables.m_sync_max, tables.desired_margin, tables.undesired_margin, tables.transitions,
+               an.general_steady_state(parameters, omega, 2.0, True), branches.stiffness, branches.desired_max,
+               branches.undesired_max, an.general_sync_moment(parameters, omega, 2.0, True),
+               stability_map.desired.growth_rate, stability_map.undesired.phase_frequency,
+               an.steady_state_amplitudes(parameters, omega, 2.0, True), an.sync_moment_amplitude(parameters, omega),
+               an.transition_speeds(parameters), [status.m_sync_max, status.margin, status.dynamic_margin]]
+    assert len(tables.predicted_states) == len(tables.transitions) + 1
+    assert list(tables.transitions) == sorted(tables.transitions) and all(map(math.isfinite, tables.transitions))
+    assert set(stability_map.predicted_state) <= {"desired", "undesired", "unsynchronized"}
+    assert an.desired_is_stable(parameters, omega).shape == omega.shape
+    return [np.asarray(x, complex).ravel() for x in numbers]
+
+
+@pytest.mark.parametrize("changes", EDGE_CASES, ids=lambda c: ",".join(f"{k}={v:g}" for k, v in c.items())[:40])
+def test_the_analysis_runs_on_every_documented_edge(changes):
+    """Issue 10: a stiffness of 0 (a free body along an axis) crashed the estimator with LinAlgError. Every value in
+    the documented ranges gives numbers that are finite, or nan where they cannot be computed; never inf."""
+    parameters = load_preset("table1_5b_7c").replace("conveyor", **changes)
+    with np.errstate(all="raise"):
+        numbers = _analyse_everything(parameters)
+    assert not any(np.isinf(x).any() for x in numbers)
+    if set(changes) == set(STIFFNESS) and not changes["k_x"]:
+        # a free body is eq 4.3's limit (vanishing stiffness), also with the drive and the speed ripple
+        m = float(an.general_sync_moment_branches(parameters, NOMINAL, True).desired_max)
+        assert m == pytest.approx(float(an.sync_moment_max_simplified(parameters, NOMINAL)), rel=0.01)
+
+
+def test_the_analysis_runs_on_random_documented_parameters():
+    """Fuzz: 15 parameter sets with values drawn over the documented ranges (parameters.py metadata: bounds,
+    log-uniform in between), sections conveyor, motor and loads: no exception, no inf."""
+    import dataclasses
+    from vibsync_ros.model.parameters import SECTIONS, ParameterError, from_dict, to_dict
+    rng = np.random.default_rng(11)
+    base = to_dict(load_preset("table1_5b_7c"))
+
+    def draw(meta):
+        low, high = meta["low"], meta["high"]
+        if meta["integer"]:
+            return int(rng.integers(low, high + 1))
+        pick = rng.random()
+        if pick < 0.2:
+            return low + (1e-9 * high if meta["low_open"] else 0.0)
+        if pick < 0.35:
+            return high
+        if low >= 0.0:
+            return float(np.exp(rng.uniform(math.log(max(low, 1e-12 * high)), math.log(high))))
+        return float(rng.uniform(low, high))
+
+    tried = 0
+    while tried < 15:
+        data = {section: dict(values) for section, values in base.items()}
+        for section in ("conveyor", "motor", "loads"):
+            for f in dataclasses.fields(SECTIONS[section]):
+                if rng.random() < 0.3:
+                    data[section][f.name] = draw(dict(f.metadata))
+        try:
+            parameters = from_dict(data)
+        except ParameterError:
+            continue
+        tried += 1
+        numbers = _analyse_everything(parameters)
+        assert not any(np.isinf(x).any() for x in numbers), data

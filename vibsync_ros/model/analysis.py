@@ -88,11 +88,12 @@ def steady_state_amplitudes(parameters: Parameters, omega, alpha=math.pi, dampin
     """Complex amplitudes (A_x [m], A_y [m], A_Psi [rad]) of the steady motion, eq 2.15.
 
     Solves eq 2.14 (with the b's of ConveyorParameters.damping() when ``damping``) directly.
-    Convention: q(t) = Re[A exp(i phi1)], phi1 = omega t, phi2 = omega t + alpha.
+    Convention: q(t) = Re[A exp(i phi1)], phi1 = omega t, phi2 = omega t + alpha. nan where eq 2.14
+    has no steady state (a free body, zero stiffness, at omega = 0; undamped exactly at a resonance).
     """
     force = excitation(parameters, omega, alpha)
     z = dynamic_stiffness(parameters, np.broadcast_to(omega, force.shape[:-1]), damping)
-    return np.linalg.solve(z, force[..., None])[..., 0]
+    return solve(z, force[..., None])[..., 0]
 
 
 def printed_amplitudes(parameters: Parameters, omega, alpha=math.pi) -> np.ndarray:

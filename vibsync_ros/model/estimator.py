@@ -145,7 +145,9 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         roots = stability.synchronous_eigenvalues(parameters, coarse[1:], stability.STATES[state])
         roots = np.concatenate([roots[:1], roots])       # at rest as just above it
         margins[state] = -np.max(roots.real, axis=-1)
-        dynamic[state] = np.interp(grid, coarse, -stability.dynamic_growth_rates(roots, sign * coarse_stiffness > 0))
+        growth = stability.dynamic_growth_rates(roots, sign * coarse_stiffness > 0)
+        neutral = stability.NEUTRAL_TOLERANCE * np.maximum(1.0, coarse)      # a free body's modes: Re = 0
+        dynamic[state] = np.interp(grid, coarse, neutral - growth)
     criteria = np.stack([stiffness, dynamic["desired"], dynamic["undesired"]])   # each changes sign somewhere
     criteria[:, 0] = criteria[:, 1]                      # at rest nothing synchronizes: as just above it
     states = stability.predicted_states(np.sign(criteria[0]), criteria[1] > 0, criteria[2] > 0)
@@ -162,12 +164,14 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
 
 
 def _crossing(grid: np.ndarray, criteria: np.ndarray, i: int) -> float:
-    """Where between grid[i] and grid[i + 1] the criterion that changes sign there passes zero (linear) [rad/s]."""
+    """Where between grid[i] and grid[i + 1] the criterion that changes sign there passes zero (linear) [rad/s];
+    the midpoint where none does so finitely (a criterion that cannot be computed there)."""
     left, right = criteria[:, i], criteria[:, i + 1]
-    changed = np.flatnonzero(np.sign(left) != np.sign(right))
-    k = changed[0] if changed.size else 0
-    fraction = left[k] / (left[k] - right[k]) if left[k] != right[k] else 0.5
-    return float(grid[i] + (grid[i + 1] - grid[i]) * min(max(fraction, 0.0), 1.0))
+    changed = np.flatnonzero((np.sign(left) != np.sign(right)) & np.isfinite(left) & np.isfinite(right))
+    fraction = 0.5
+    if changed.size and left[changed[0]] != right[changed[0]]:
+        fraction = min(max(left[changed[0]] / (left[changed[0]] - right[changed[0]]), 0.0), 1.0)
+    return float(grid[i] + (grid[i + 1] - grid[i]) * fraction)
 
 
 class SynchronizationEstimator:
