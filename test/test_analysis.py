@@ -543,3 +543,68 @@ def test_the_analysis_runs_on_random_documented_parameters():
         tried += 1
         numbers = _analyse_everything(parameters)
         assert not any(np.isinf(x).any() for x in numbers), data
+
+
+# --- issue 14: vibrational maintenance of a vibrator whose motor lost its supply -------------------
+
+def _motor_2_tripped(parameters, extra_load, seconds, ramp=0.0, dt=5e-4):
+    """Fig. 9 A's conveyor at 50 Hz in the desired state; then motor 2 has no supply (its Kloss torque is
+    cancelled by an equal load at every step: the model's faults are not there yet) and rotor 2 carries
+    ``extra_load`` [N m] more, reached over ``ramp`` seconds. Returns (rotor speeds and lag delta over the
+    last 2 s, whether rotor 2 stayed in step: no slip of alpha and equal speeds)."""
+    from vibsync_ros.model.drive import kloss_torque
+    sim = ConveyorSimulation(parameters, dt=dt)
+    sim.set_speed_setpoint(NOMINAL)
+    omega = 156.5
+    a = an.general_steady_state(parameters, omega, math.pi, damping=True)
+    sim.y[:6], sim.y[8:14] = a.real, (1j * omega * a).real
+    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = math.pi, omega, omega, NOMINAL
+    drive = (sim.packed[eq.P_BREAKDOWN_TORQUE], sim.packed[eq.P_BREAKDOWN_SLIP_SPEED], sim.packed[eq.P_OMEGA_BASE])
+    sim.step(round(3.0 / dt))
+    steps, rows = round(seconds / dt), []
+    for k in range(steps):
+        load = extra_load * min(1.0, k * dt / ramp) if ramp else extra_load
+        sim.set_rotor_loads(0.0, kloss_torque(sim.y[8 + eq.PHI2], sim.omega_s, *drive) + load)
+        sim.step(1)
+        if k >= steps - round(2.0 / dt):
+            rows.append((sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.y[eq.PHI2] - sim.y[eq.PHI1] - math.pi))
+    speed1, speed2, lag = np.array(rows).T
+    in_step = abs(lag[-1]) < math.pi and abs(speed1.mean() - speed2.mean()) < 0.05
+    return speed1.mean(), math.remainder(lag.mean(), 2 * math.pi), in_step
+
+
+@pytest.mark.parametrize("extra_load, ramp", [(0.10, 0.0), (0.25, 0.0), (0.19, 10.0), (0.21, 10.0)])
+def test_maintenance_margin_against_a_tripped_motor(extra_load, ramp):
+    """Issue 14: with motor 2's supply lost at 50 Hz its vibrator stays in step, driven through the trough, while
+    the maintenance margin is > 0, and runs down where it is < 0: a sudden trip well inside and outside the
+    boundary (extra load 0.10 and 0.25 N m on rotor 2), a slow one just inside and outside (0.19, 0.21 N m; the
+    boundary is at 0.207 N m). A held state carries what eq 4.2 says: 2 R + P_s/omega."""
+    parameters = load_preset("fig9_a")
+    speed, lag, in_step = _motor_2_tripped(parameters, extra_load, 30.0, ramp)
+    # a rotor that ran down has no held speed to judge at: take the one held just inside (0.19 N m, slower
+    # than any held speed above it; lower speeds carry less, so this errs towards "in step")
+    judged = speed if in_step else 154.39
+    resistance = parameters.motor.friction * judged + extra_load
+    margin = float(an.maintenance_margin(parameters, judged, resistance))
+    print(f"extra load {extra_load} N m: rotor 1 at {speed:.2f} rad/s, lag {lag:.3f} rad, in step {in_step}; "
+          f"maintenance margin {margin:+.4f} N m")
+    assert in_step == (margin > 0.0)
+    if in_step:   # the held lag carries the tripped rotor's need: eq 4.2 with unequal motor torques
+        orbit = an._orbit(parameters, np.array(speed), True, False)
+        z = np.exp(1j * (math.pi + lag))
+        amplitudes = orbit.amplitudes[0] + z * orbit.amplitudes[1]
+        losses = 0.5 * speed ** 2 * np.sum(np.diag(orbit.model.damping) * np.abs(amplitudes) ** 2)
+        carried = -float(an._sync_moment(orbit, np.array([z]))[0])
+        assert carried == pytest.approx(2 * resistance + losses / speed, rel=0.01)
+
+
+def test_maintenance_margin_is_half_the_sync_moment_less_the_tripped_rotors_needs():
+    """Without suspension losses the margin is M_sync,max / 2 - R (eq 4.2: the trough hands one rotor half of it)."""
+    parameters = load_preset("table1_7a_7e")
+    m = float(an.general_sync_moment_branches(parameters, NOMINAL, damping=False).desired_max)
+    assert float(an.maintenance_margin(parameters, NOMINAL, 0.1, damping=False)) == pytest.approx(m / 2 - 0.1,
+                                                                                                   rel=1e-3)
+    assert float(an.maintenance_margin(parameters, NOMINAL, 0.1)) < float(an.maintenance_margin(parameters, NOMINAL,
+                                                                                                 0.1, damping=False))
+    with pytest.raises(ValueError, match="rotor"):
+        an.maintenance_margin(parameters, NOMINAL, 0.1, rotor=3)

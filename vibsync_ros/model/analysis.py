@@ -593,22 +593,25 @@ def general_sync_moment_branches(parameters: Parameters, omega, damping: bool = 
     w = np.asarray(omega, float)
     coefficients = _sync_moment_series(_orbit(parameters, w, damping, constant_speed))
     stiffness = np.where(w == 0.0, 0.0, _series_at(coefficients, np.array([math.pi]), derivative=1)[..., 0])
-    delta = np.linspace(0.0, math.pi, PHASE_POINTS)
-    n = np.arange(coefficients.shape[-1])
-    extrema = []
-    for start in (math.pi, 0.0):                                   # desired from alpha = pi, undesired from 0
-        values = _series_at(coefficients, start + delta)
-        alpha = start + delta[np.argmax(np.where(np.isnan(values), -np.inf, values), axis=-1)]
-        for _ in range(3):                                         # Newton on dM_sync/d alpha = 0
-            turn = np.exp(1j * n * alpha[..., None]) * coefficients
-            slope, curvature = np.real(np.sum(1j * n * turn, -1)), np.real(np.sum(-(n ** 2) * turn, -1))
-            with np.errstate(all="ignore"):
-                alpha = np.where(curvature < 0.0, np.clip(alpha - slope / curvature, start, start + math.pi), alpha)
-        peak = np.real(np.sum(np.exp(1j * n * alpha[..., None]) * coefficients, -1))
-        peak = np.where(np.isfinite(values).all(axis=-1), np.maximum(np.maximum(peak, values.max(axis=-1)), 0.0),
-                        np.nan)
-        extrema.append(np.where(w == 0.0, 0.0, peak))
+    extrema = [np.where(w == 0.0, 0.0, _series_max(coefficients, start)) for start in (math.pi, 0.0)]
     return SyncMomentBranches(stiffness, extrema[0], extrema[1])
+
+
+def _series_max(coefficients: np.ndarray, start: float, direction: float = 1.0) -> np.ndarray:
+    """max(0, max of the series over alpha = start + direction delta, delta in [0, pi]), per speed: the best of
+    PHASE_POINTS phases refined by Newton steps on the series' derivative; nan where it is not finite."""
+    n = np.arange(coefficients.shape[-1])
+    values = _series_at(coefficients, start + direction * np.linspace(0.0, math.pi, PHASE_POINTS))
+    best = np.argmax(np.where(np.isnan(values), -np.inf, values), axis=-1)
+    alpha = start + direction * math.pi * best / (PHASE_POINTS - 1)
+    low, high = min(start, start + direction * math.pi), max(start, start + direction * math.pi)
+    for _ in range(3):
+        turn = np.exp(1j * n * alpha[..., None]) * coefficients
+        slope, curvature = np.real(np.sum(1j * n * turn, -1)), np.real(np.sum(-(n ** 2) * turn, -1))
+        with np.errstate(all="ignore"):
+            alpha = np.where(curvature < 0.0, np.clip(alpha - slope / curvature, low, high), alpha)
+    peak = np.real(np.sum(np.exp(1j * n * alpha[..., None]) * coefficients, -1))
+    return np.where(np.isfinite(values).all(axis=-1), np.maximum(np.maximum(peak, values.max(axis=-1)), 0.0), np.nan)
 
 
 def general_sync_stiffness(parameters: Parameters, omega, damping: bool = False,
@@ -668,6 +671,47 @@ def general_settled_alpha(parameters: Parameters, omega: float, delta_m_load: fl
     lag = 0.0 if delta_m_load == 0.0 else brentq(excess, 0.0, float(delta[peak]), xtol=1e-12) \
         if peak > 0 else math.nan
     return float(np.remainder(start + lag + math.pi, 2 * math.pi) - math.pi) if math.isfinite(lag) else math.nan
+
+
+# --- vibrational maintenance: one motor without supply (issue 14) -------------------------------
+
+def maintenance_margin(parameters: Parameters, omega, resistance, rotor: int = 2, damping: bool = True) -> np.ndarray:
+    """Margin [N m] of a vibrator whose motor lost its supply at speed omega: > 0 it keeps turning in step,
+    driven through the trough alone (vibrational maintenance); < 0 it runs down.
+
+    ``resistance`` [N m] is what the tripped rotor needs at omega: its bearing loss (motor.friction omega plus
+    any extra loss) and its load. From eqs 4.1/4.2 with unequal torques (docs/analysis.md): rotor i needs
+    <M_vib_i> = M_el_i - R_i, so M_sync = <M_vib2> - <M_vib1> = R_1 - R_2 - (M_el1 - M_el2) and
+    <M_vib1> + <M_vib2> = P_s / omega, P_s the power the suspension dampers take. With M_el of the tripped
+    rotor 0 a synchronous state needs |M_sync(alpha)| = 2 R + P_s(alpha) / omega on the branch where the
+    tripped rotor lags, so
+
+        margin = max over that branch of (|M_sync(alpha)| - P_s(alpha) / omega) / 2 - R:
+
+    half the synchronizing moment is what the trough can hand one rotor, less its share of the suspension's
+    losses. The state is the statically stable one at omega; ``rotor`` (1 or 2) is the tripped one. Both
+    rotors are taken with the running motor's slip stiffness and operating point (the tripped one has only
+    its bearing loss; the full model agrees to 1 %, test_analysis.py). omega is the speed the pair keeps
+    after the trip (lower than before: the running motor supplies both). nan where not computable.
+    """
+    if rotor not in (1, 2):
+        raise ValueError(f"rotor = {rotor!r}: expected 1 or 2")
+    w = np.asarray(omega, float)
+    orbit = _orbit(parameters, w, damping, False)
+    direction = 1.0 if rotor == 1 else -1.0                    # rotor 1 lags: delta > 0 (eq 4.5)
+    moment = _sync_moment_series(orbit)
+    # P_s(alpha) = omega^2/2 sum_k b_k |A1_k + e^{i alpha} A2_k|^2, a first-degree series in alpha
+    b = np.diag(orbit.model.damping) if damping else np.zeros(len(orbit.model.coupled))
+    a1, a2 = orbit.amplitudes[..., 0, :], orbit.amplitudes[..., 1, :]
+    losses = np.zeros_like(moment)
+    losses[..., 0] = 0.5 * w ** 2 * np.sum(b * (np.abs(a1) ** 2 + np.abs(a2) ** 2), axis=-1)
+    losses[..., 1] = w ** 2 * np.sum(b * np.conj(a1) * a2, axis=-1)
+    with np.errstate(all="ignore"):
+        spare = direction * moment - losses / w[..., None]
+    stiffness = _series_at(moment, np.array([math.pi]), derivative=1)[..., 0]
+    start = np.where(stiffness >= 0.0, math.pi, 0.0)
+    best = np.where(start == math.pi, _series_max(spare, math.pi, direction), _series_max(spare, 0.0, direction))
+    return np.where(w > 0.0, 0.5 * best, np.nan) - np.asarray(resistance, float)
 
 
 # --- eq 4.4, Table 2: technical stability --------------------------------------------------
