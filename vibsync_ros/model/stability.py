@@ -143,6 +143,20 @@ def _classify(roots: np.ndarray, phase: np.ndarray, omega: np.ndarray) -> StateS
                           phase_frequency=np.where(finite, np.abs(mode.imag), np.nan))
 
 
+def _flat_matrices(parameters: Parameters, omega: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """``envelope_matrix`` flattened over the speeds, non-finite ones replaced by 0, and which were finite."""
+    matrix = envelope_matrix(parameters, omega, alpha).reshape((-1,) + envelope_matrix_shape(parameters))
+    finite = np.isfinite(matrix).all(axis=(-1, -2))
+    return np.where(finite[:, None, None], matrix, 0.0), finite
+
+
+def _non_neutral(roots: np.ndarray) -> np.ndarray:
+    """Mask (S, N) leaving out each row's root nearest to 0: the shift in time."""
+    keep = np.ones(roots.shape, bool)
+    keep[np.arange(len(roots)), np.argmin(np.abs(roots), axis=-1)] = False
+    return keep
+
+
 def synchronous_roots(parameters: Parameters, omega, alpha: float = math.pi):
     """All roots of the averaged model but the neutral one, and the phase mode's index among them.
 
@@ -150,17 +164,11 @@ def synchronous_roots(parameters: Parameters, omega, alpha: float = math.pi):
     real part; nan where the orbit cannot be computed (e.g. a free body at omega = 0).
     """
     w = np.asarray(omega, float)
-    matrix = envelope_matrix(parameters, w, alpha).reshape((-1,) + envelope_matrix_shape(parameters))
-    finite = np.isfinite(matrix).all(axis=(-1, -2))
-    safe = np.where(finite[:, None, None], matrix, 0.0)
-    roots, vectors = np.linalg.eig(safe)
-    neutral = np.argmin(np.abs(roots), axis=-1)
-    keep = np.ones(roots.shape, bool)
-    keep[np.arange(len(roots)), neutral] = False
-    n = (roots.shape[-1] - 4) // 4 - 1
-    share = _phase_share(parameters, w.reshape(-1), vectors, n)
-    roots = roots[keep].reshape(len(roots), -1)
-    share = share[keep].reshape(len(roots), -1)
+    matrix, finite = _flat_matrices(parameters, w, alpha)
+    roots, vectors = np.linalg.eig(matrix)
+    keep = _non_neutral(roots)
+    share = _phase_share(parameters, w.reshape(-1), vectors, len(analysis.general_model(parameters).coupled))
+    roots, share = roots[keep].reshape(len(roots), -1), share[keep].reshape(len(roots), -1)
     order = np.argsort(-roots.real, axis=-1)
     roots, share = np.take_along_axis(roots, order, -1), np.take_along_axis(share, order, -1)
     roots = np.where(finite[:, None], roots, np.nan)
@@ -235,12 +243,9 @@ def stability_map(parameters: Parameters, omega) -> StabilityMap:
 def synchronous_eigenvalues(parameters: Parameters, omega, alpha: float = math.pi) -> np.ndarray:
     """The roots of ``synchronous_roots`` without the eigenvectors (unsorted; ~2x cheaper), omega.shape + (N - 1,)."""
     w = np.asarray(omega, float)
-    matrix = envelope_matrix(parameters, w, alpha).reshape((-1,) + envelope_matrix_shape(parameters))
-    finite = np.isfinite(matrix).all(axis=(-1, -2))
-    roots = np.linalg.eigvals(np.where(finite[:, None, None], matrix, 0.0))
-    keep = np.ones(roots.shape, bool)
-    keep[np.arange(len(roots)), np.argmin(np.abs(roots), axis=-1)] = False
-    roots = np.where(finite[:, None], roots[keep].reshape(len(roots), -1), np.nan)
+    matrix, finite = _flat_matrices(parameters, w, alpha)
+    roots = np.linalg.eigvals(matrix)
+    roots = np.where(finite[:, None], roots[_non_neutral(roots)].reshape(len(roots), -1), np.nan)
     return roots.reshape(w.shape + roots.shape[-1:])
 
 
