@@ -39,12 +39,22 @@ class FakeStatus:
     slip_count: int
     m_sync_max: float
     margin: float
+    omega: float
+    delta_m_load: float
+    phase_lag: float
+    predicted_state: str = "desired"
+    c_factor: float = 0.5
+    machine_class: str = "conveyor"
+    nearest_transition: float = math.nan
 
 
 def fake_status(k: int, sample) -> FakeStatus:
-    """State changes at sample 150, a slip at sample 300."""
-    return FakeStatus(state="starting" if k < 150 else "synchronous", alpha=sample.alpha,
-                      slip_count=0 if k < 300 else 1, m_sync_max=0.5 + 1e-3 * k, margin=0.1 * k)
+    """State changes at sample 150, a slip at sample 300; the load rises by 1 mN m per sample."""
+    delta_m = -1e-3 * k
+    m_sync_max = 0.5 + 1e-3 * k
+    return FakeStatus(state="starting" if k < 150 else "desired", alpha=sample.alpha,
+                      slip_count=0 if k < 300 else 1, m_sync_max=m_sync_max, margin=m_sync_max - abs(delta_m),
+                      omega=float(np.mean(sample.omega)), delta_m_load=delta_m, phase_lag=wrap_angle(sample.alpha - math.pi))
 
 
 @pytest.fixture(scope="module")
@@ -92,9 +102,10 @@ def test_recording_has_the_entity_paths(run):
     _, _, _, path = run
     reader = RrdReader(path)
     entities = {chunk.entity_path for chunk in reader.stream(store=reader.recordings()[0]).to_chunks()}
-    expected = {"/" + p for p in [*rl.SAMPLE_PLOTS, *rl.STATUS_PLOTS]} | {
-        "/scene", "/scene/trough", "/scene/trough/body", "/scene/trough/rotors/axes",
-        "/scene/trough/rotors/masses", "/scene/trough/force", "/scene/trail", "/events"}
+    expected = {"/" + p for p in [*rl.SAMPLE_PLOTS, *rl.STATUS_PLOTS, *rl.AMPLITUDE_PLOTS]} | {
+        "/scene", "/scene/trough", "/scene/trough/body", "/scene/trough/rotors/axes", "/scene/trough/rotors/masses",
+        "/scene/trough/rotors/cranks", "/scene/trough/force", "/scene/trough/labels", "/scene/trail", "/events",
+        "/status"}
     assert expected <= entities
 
 
@@ -103,10 +114,12 @@ def test_time_series_equal_the_simulated_values(run):
     t = nanoseconds([s.t for s in samples])
     expected = {
         "/plots/speed": [[s.omega[0], s.omega[1], s.setpoint, s.omega_s] for s in samples],
-        "/plots/phase": [[s.alpha, wrap_angle(s.alpha - math.pi)] for s in samples],
-        "/plots/displacement": [[s.body[0], s.body[1]] for s in samples],
-        "/plots/rotation": [[s.body[3]] for s in samples],
-        "/plots/torque": [[s.m_el[0], s.m_el[1], s.delta_m_load] for s in samples],
+        "/plots/phase/alpha": [[s.alpha % (2 * math.pi)] for s in samples],
+        "/plots/phase/desired": [[math.pi] for s in samples],
+        "/plots/raw/x": [[1e3 * s.body[0]] for s in samples],       # [mm]
+        "/plots/raw/y": [[1e3 * s.body[1]] for s in samples],
+        "/plots/raw/psi": [[1e3 * s.body[3]] for s in samples],     # [mrad]
+        "/plots/torque": [[s.m_el[0], s.m_el[1]] for s in samples],
     }
     for entity, values in expected.items():
         times, logged = temporal_rows(path, entity, "Scalars:scalars")
@@ -121,7 +134,51 @@ def test_status_series_equal_the_estimator_values(run):
     _, samples, statuses, path = run
     times, logged = temporal_rows(path, "/plots/sync", "Scalars:scalars")
     np.testing.assert_array_equal(times, nanoseconds([s.t for s in samples]))
-    np.testing.assert_array_equal(np.array(logged), [[s.m_sync_max, s.margin] for s in statuses])
+    np.testing.assert_array_equal(np.array(logged), [[abs(s.delta_m_load), s.m_sync_max] for s in statuses])
+
+
+def test_alpha_is_drawn_in_0_to_2pi_so_the_desired_state_never_wraps():
+    """alpha just either side of pi (the desired state, wrapped to (-pi, pi]) stays next to pi."""
+    def row(alpha):
+        sample = type("S", (), dict(t=0.0, omega=(0.0, 0.0), setpoint=0.0, omega_s=0.0, alpha=alpha,
+                                    body=np.zeros(6), m_el=(0.0, 0.0), phi=(0.0, alpha)))
+        return rl._sample_row(sample)[5]
+    assert row(math.pi) == pytest.approx(math.pi)
+    assert row(-math.pi + 1e-3) == pytest.approx(math.pi + 1e-3)
+    assert row(math.pi - 1e-3) == pytest.approx(math.pi - 1e-3)
+    assert row(0.0) == 0.0 and row(-1e-3) == pytest.approx(2 * math.pi - 1e-3)   # the undesired state: its edges
+
+
+def sinusoids(amplitudes, omega, rate, seconds, offset=0.0):
+    """Samples of q_k = offset + A_k cos(phi1 + phase_k) with phi1 = omega t, at ``rate``."""
+    t = np.arange(round(seconds * rate)) / rate
+    phi1 = omega * t
+    phases = np.array([0.3, -1.2, 2.0])[:len(amplitudes)]
+    values = offset + np.asarray(amplitudes) * np.cos(phi1[:, None] + phases)
+    return t, phi1, values
+
+
+@pytest.mark.parametrize("rate", [100.0, 1000.0, 137.0])
+def test_revolution_amplitudes_are_the_first_harmonic(rate):
+    """25 Hz at 100 samples/s (the node's rate, 4 per revolution; the raw trace aliases), 1000 and 137 Hz."""
+    amplitudes = [0.7, 2.0, 1.4]
+    t, phi1, values = sinusoids(amplitudes, 157.08, rate, 2.0, offset=0.05)
+    estimator = rl.RevolutionAmplitudes()
+    times, found = [], []
+    for chunk in np.array_split(np.arange(len(t)), 7):            # batches split revolutions anywhere
+        end_times, amplitude = estimator.add(t[chunk], phi1[chunk], values[chunk])
+        times += list(end_times)
+        found += list(amplitude)
+    revolutions = 2.0 * 157.08 / (2 * math.pi)                      # 50
+    assert len(times) >= revolutions / 2 - 1 and np.all(np.diff(times) > 0)
+    np.testing.assert_allclose(found, np.tile(amplitudes, (len(found), 1)), rtol=1e-9)
+
+
+def test_revolution_amplitudes_at_rest_close_windows_on_time():
+    estimator = rl.RevolutionAmplitudes(max_window=0.5)
+    t = np.arange(200) * 0.01
+    times, amplitude = estimator.add(t, np.zeros_like(t), np.full((200, 3), 1e-15))
+    assert len(times) == 3 and np.all(amplitude < 1e-14)           # 0.5 s windows, nothing but noise
 
 
 def test_events_log_state_change_slip_and_rejected_input(run):
@@ -129,9 +186,12 @@ def test_events_log_state_change_slip_and_rejected_input(run):
     times, texts = temporal_rows(path, "/events", "TextLog:text")
     _, levels = temporal_rows(path, "/events", "TextLog:level")
     texts, levels = [x[0] for x in texts], [x[0] for x in levels]
-    assert texts[0] == "state starting -> synchronous" and levels[0] == "INFO"
+    speed_150, speed_300 = np.mean(samples[150].omega), np.mean(samples[300].omega)
+    assert texts[0] == (f"starting → desired at {speed_150:.1f} rad/s (predicted: desired); ΔM -0.15 N m, "
+                        "M_sync,max 0.65 N m") and levels[0] == "INFO"
     assert times[0] == nanoseconds(samples[150].t)
-    assert texts[1].startswith("loss of synchronism: slip 1") and levels[1] == "WARN"
+    assert texts[1] == (f"slip 1 at {speed_300:.1f} rad/s: ΔM -0.30 N m against M_sync,max 0.80 N m "
+                        "(margin +0.50)") and levels[1] == "WARN"
     assert times[1] == nanoseconds(samples[300].t)
     assert texts[2] == "rejected input: speed_setpoint = -1 rad/s" and levels[2] == "WARN"
     assert times[2] == nanoseconds(samples[-1].t)
@@ -160,7 +220,7 @@ def test_trough_pose_is_the_scaled_body_motion(run):
     # rotate a body vector with the logged quaternion: r + (phi, theta, Psi) x r to first order
     r = np.array([0.3, -0.2, 0.1])
     for q, b in zip(np.array(quaternions)[:, 0], body):
-        rotation = 50.0 * b[[5, 4, 3]]
+        rotation = 10.0 * b[[5, 4, 3]]
         np.testing.assert_allclose(rotate(q, r), r + np.cross(rotation, r), atol=2 * np.linalg.norm(rotation) ** 2)
 
 
@@ -175,7 +235,7 @@ def test_eccentric_masses_at_their_angles(run):
     c = parameters.conveyor
     frames = scene_frames(samples)
     _, positions = temporal_rows(path, "/scene/trough/rotors/masses", "Points3D:positions")
-    radius = 3.0 * c.e
+    radius = 4.0 * c.e
     for k, drawn in zip(frames, positions):
         phi1, phi2 = samples[k].phi
         expected = [[c.zeta10 + radius * math.cos(phi1), c.xi10 + radius * math.sin(phi1), c.eta10],
@@ -202,7 +262,7 @@ def test_exciting_force_and_trail(run):
 
 
 def test_exciting_force_directions():
-    """alpha = pi: the forces add along y (conveying); alpha = 0: along x (NOTES.md)."""
+    """alpha = pi: the forces add along y (conveying); alpha = 0: along x (docs/model.md)."""
     phi1 = np.array([0.3, 1.2])
     omega = np.full((2, 2), 150.0)
     unbalance = 4.0 * 0.021
@@ -215,17 +275,54 @@ def test_exciting_force_directions():
 
 
 def test_blueprint_is_sent_with_the_recording(run):
-    _, _, _, path = run
+    """Every plot is a view with a fixed y range from plot_ranges (nothing auto-scales to noise)."""
+    parameters, _, _, path = run
     reader = RrdReader(path)
     (blueprint,) = reader.blueprints()
-    views = {}
+    views, ranges = {}, {}
     for chunk in reader.stream(store=blueprint).to_chunks():
         batch = chunk.to_record_batch()
+        view = "/".join(str(chunk.entity_path).split("/")[:3])
         if "ViewBlueprint:space_origin" in batch.schema.names:
             origin = batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]
-            views[origin] = batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
-    assert views == {"scene": "3D", "events": "TextLog", **{p: "TimeSeries" for p in
-                                                            [*rl.SAMPLE_PLOTS, *rl.STATUS_PLOTS]}}
+            views[view] = (origin, batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0])
+        if "ScalarAxis:range" in batch.schema.names:
+            ranges[view] = tuple(batch.column("ScalarAxis:range").to_pylist()[0][0])
+    plots = ["plots/speed", "plots/phase", "plots/sync", "plots/torque",
+             *[f"plots/{kind}/{q}" for kind in ("amplitude", "raw") for q in ("x", "y", "psi")]]
+    assert sorted(views.values()) == sorted([("scene", "3D"), ("status", "TextDocument"), ("events", "TextLog"),
+                                             *[(p, "TimeSeries") for p in plots]])
+    expected = rl.plot_ranges(parameters)
+    drawn = {views[view][0]: axis for view, axis in ranges.items()}
+    assert drawn.keys() == expected.keys()
+    for origin, axis in drawn.items():
+        assert axis == pytest.approx(expected[origin]), origin
+
+
+def test_plot_ranges_hold_the_steady_amplitudes_of_eq_2_15():
+    """Row 5b/7c at 50 Hz: desired |A_y| = 2.03 mm; undesired |A_x| = 3.10 mm, |A_Psi| = 14.2 mrad (eq 2.15)."""
+    ranges = rl.plot_ranges(load_preset("table1_5b_7c"))
+    assert ranges["plots/amplitude/y"][1] == 3.0 and ranges["plots/amplitude/x"][1] == 10.0
+    assert ranges["plots/amplitude/psi"][1] == 50.0 and ranges["plots/raw/psi"] == (-50.0, 50.0)
+    assert ranges["plots/phase"][0] < 0.0 and ranges["plots/phase"][1] > 2 * math.pi   # no line on the border
+    assert ranges["plots/sync"][1] == 5.0                                              # M_sync,max 3.48 N m (eq 4.2)
+
+
+@pytest.mark.parametrize("value, ceiling", [(0.7, 0.8), (1.0, 1.0), (1.01, 1.5), (2.84, 3.0), (9.3, 10.0), (42.5, 50.0)])
+def test_nice_ceiling(value, ceiling):
+    assert rl.nice_ceiling(value) == pytest.approx(ceiling)
+
+
+def test_status_table_says_state_speed_lag_load_and_margin(run):
+    _, samples, statuses, path = run
+    times, texts = temporal_rows(path, "/status", "TextDocument:text")
+    assert len(texts) >= 1 and times[-1] == nanoseconds(samples[-1].t)
+    last = texts[-1][0]
+    status = statuses[-1]
+    assert last.startswith("**State: desired** (predicted at this speed: desired)")
+    for number in (f"{status.omega:.1f} rad/s", f"{math.degrees(status.phase_lag):+.1f}°", "-0.40 N m",
+                   f"{status.m_sync_max:.2f} N m", f"{status.margin:+.2f} N m", "0.50 conveyor", "| 1 |"):
+        assert number in last
 
 
 @pytest.mark.parametrize("sink, parsed", [
@@ -361,6 +458,39 @@ def test_a_hanging_sink_never_blocks_log_or_close(parameters, caplog, monkeypatc
     assert stuck.sends == 1
     assert "does not keep up; dropping batches" in caplog.text
     stuck.release.set()
+
+
+class CollectingRecording(StuckRecording):
+    """A recording stream that keeps the sim_time index of every send_columns call."""
+
+    def __init__(self):
+        super().__init__()
+        self.release.set()
+        self.sent = []
+
+    def send_columns(self, path, indexes, columns):
+        self.sent.append((path, np.asarray(indexes[0].times)))
+
+    def set_time(self, *args, **kwargs):
+        pass
+
+
+def test_a_reset_starts_the_plots_and_trail_afresh(parameters):
+    """Time going back (the node's reset service) closes the batch: no entity gets a sample out of order."""
+    recording = CollectingRecording()
+    logger = rl.RerunLogger(recording, rr, parameters, POINT_P, rl.SceneOptions(), "collect", lossless=True)
+    for _ in range(2):
+        simulation = ConveyorSimulation(parameters)
+        simulation.y[14:16] = (150.0, 150.0)
+        for _ in range(70):
+            simulation.step(10)
+            logger.log(simulation.sample(), None)
+    logger.close()
+    sent = [(path, times) for path, times in recording.sent if len(times)]
+    assert {"plots/speed", "plots/amplitude/y", "scene/trail"} <= {path for path, _ in sent}
+    for path, times in sent:
+        assert np.all(np.diff(times.astype(np.int64)) > 0), path
+    assert sum(path == "plots/speed" for path, _ in sent) == 4      # 0.7 s twice: two batches each
 
 
 def test_scene_rate_holds_at_a_coarse_sample_rate():

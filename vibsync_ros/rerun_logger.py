@@ -17,9 +17,17 @@ executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PA
 viewer's TCP port first (rerun's ``connect_grpc`` waits 5 s for a missing viewer), and
 ``close()`` bounds the final flush.
 
-Frame (parameters.py, NOTES.md): x transverse, y along the trough, z up along the rotor axes;
-rotor 1 at (+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10); the eccentric masses at
-(e cos phi1, +e sin phi1) and (e cos phi2, -e sin phi2) about their axes.
+What an engineer watching the conveyor sees (``build_blueprint``): the trough from above with
+both vibrators and the exciting force, a status table (state, speed, phase lag, load against
+the synchronizing moment) and the event log on the left; on the right the rotor speeds, the
+phase difference alpha in [0, 2 pi) (the desired alpha = pi in the middle, so it never wraps
+there), the vibration as first-harmonic amplitudes per revolution of x_C, y_C, Psi (the raw
+traces one tab away), the load against M_sync,max and the motor torques. Every plot has a
+fixed range from the parameters (``plot_ranges``), so nothing auto-scales to numerical noise.
+
+Frame (parameters.py, docs/model.md): x transverse, y along the trough, z up along the rotor
+axes; rotor 1 at (+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10); the eccentric
+masses at (e cos phi1, +e sin phi1) and (e cos phi2, -e sin phi2) about their axes.
 """
 from __future__ import annotations
 
@@ -39,7 +47,6 @@ from urllib.parse import urlparse
 import numpy as np
 
 from .model.parameters import ParameterError, Parameters
-from .model.simulation import wrap_angle
 
 LOG = logging.getLogger(__name__)
 
@@ -52,23 +59,44 @@ CLOSE_TIMEOUT = 1.0            # [s] bound on the final flush / disconnect of a 
 MAX_PENDING = 200              # batches and events waiting for the sender thread; more are dropped (viewer
                                # sinks) or waited for (save: a recording is complete)
 
-# Time series: one entity per plot, one scalar per line: path -> [(legend label, RGB), ...].
-# Their order is the order of the values in the sample buffer (see _sample_row).
+TWO_PI = 2.0 * math.pi
+MILLI = 1e3                    # m -> mm, rad -> mrad in the plots
+BLUE, ORANGE, GREY, GREEN, RED = (31, 119, 180), (255, 127, 14), (127, 127, 127), (44, 160, 44), (214, 39, 40)
+STEEL = (70, 110, 160)        # the trough's outline
+LABEL_COLORS = [(25, 100, 170), (205, 95, 0), (55, 90, 135), (55, 90, 135)]   # darker: legible on light and dark
+
+
+@dataclass(frozen=True)
+class Plot:
+    """One time-series entity: its lines (legend label, RGB), drawn as lines or as points."""
+
+    lines: tuple
+    points: bool = False
+
+
+# Time series: one entity per plot, one scalar per line. Their order is the order of the values
+# in the rows that feed them (_sample_row, _status_row, RevolutionAmplitudes).
 SAMPLE_PLOTS = {
-    "plots/speed": [("ω1 [rad/s]", (31, 119, 180)), ("ω2 [rad/s]", (255, 127, 14)),
-                    ("setpoint ω_s [rad/s]", (120, 120, 120)), ("inverter output ω_s [rad/s]", (44, 160, 44))],
-    "plots/phase": [("α = φ2 − φ1 [rad]", (214, 39, 40)), ("δ = α − π [rad] (eq 4.3)", (148, 103, 189))],
-    "plots/displacement": [("x_C [m]", (31, 119, 180)), ("y_C [m]", (255, 127, 14))],
-    "plots/rotation": [("Ψ [rad]", (44, 160, 44))],
-    "plots/torque": [("M_el1 [N m]", (31, 119, 180)), ("M_el2 [N m]", (255, 127, 14)),
-                     ("ΔM_load [N m] (eq 4.5)", (214, 39, 40))],
+    "plots/speed": Plot((("ω1", BLUE), ("ω2", ORANGE), ("setpoint", GREY), ("inverter ω_s", GREEN))),
+    "plots/phase/alpha": Plot((("α", RED),), points=True),     # points: a slip wraps without a vertical line
+    "plots/phase/desired": Plot((("π: desired", GREY),)),
+    "plots/raw/x": Plot((("x_C", BLUE),)),
+    "plots/raw/y": Plot((("y_C", ORANGE),)),
+    "plots/raw/psi": Plot((("Ψ", GREEN),)),
+    "plots/torque": Plot((("M_el1", BLUE), ("M_el2", ORANGE))),
 }
 STATUS_PLOTS = {
-    "plots/sync": [("M_sync,max [N m] (eq 4.3)", (31, 119, 180)), ("margin", (214, 39, 40))],
+    "plots/sync": Plot((("|ΔM|", RED), ("M_sync,max", BLUE))),     # the margin is the gap between them
+}
+AMPLITUDE_PLOTS = {
+    "plots/amplitude/x": Plot((("x_C", BLUE),)),
+    "plots/amplitude/y": Plot((("y_C", ORANGE),)),
+    "plots/amplitude/psi": Plot((("Ψ", GREEN),)),
 }
 SCENE = "scene"
 TROUGH = "scene/trough"
 EVENTS = "events"
+STATUS = "status"
 LEVELS = {"debug": "DEBUG", "info": "INFO", "warn": "WARN", "warning": "WARN", "error": "ERROR"}
 
 
@@ -76,17 +104,22 @@ LEVELS = {"debug": "DEBUG", "info": "INFO", "warn": "WARN", "warning": "WARN", "
 class SceneOptions:
     """How the 3D scene is drawn and how often (all lengths in metres, times in simulated seconds)."""
 
-    displacement_scale: float = 50.0          # body motion (x_C.., Psi..) drawn this many times larger
+    displacement_scale: float = 50.0          # translation of the body (x_C, y_C, z_C) and the trail of P drawn
+                                              # this many times larger
+    rotation_scale: float = 10.0              # rotation of the body (phi, theta, Psi) drawn this many times larger
+                                              # (Psi reaches 30 mrad in the undesired state: 17 degrees drawn)
     trough_size: tuple = (0.5, 1.2, 0.16)     # drawn box: width x, length y, height z [m]
-    rotor_scale: float = 3.0                  # eccentric radius e drawn this many times larger
+    rotor_scale: float = 4.0                  # eccentric radius e drawn this many times larger
     force_scale: float = 1e-4                 # arrow length per newton of exciting force [m/N]
     scene_rate: float = 30.0                  # 3D frames per simulated second [Hz]
     trail_duration: float = 0.2               # length of the trail of P (five periods at 25 Hz) [s]
     batch_period: float = 0.5                 # simulated time between send_columns batches [s]
+    plot_window: float = 30.0                 # time shown by the plots [s]
+    raw_window: float = 1.0                   # time shown by the raw vibration traces (25 periods at 25 Hz) [s]
 
     def __post_init__(self):
-        for name in ("displacement_scale", "rotor_scale", "force_scale", "scene_rate",
-                     "trail_duration", "batch_period"):
+        for name in ("displacement_scale", "rotation_scale", "rotor_scale", "force_scale", "scene_rate",
+                     "trail_duration", "batch_period", "plot_window", "raw_window"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ParameterError(f"rerun logger option {name} = {value!r}: expected a positive number")
@@ -153,9 +186,11 @@ class RerunLogger:
         self._closed = False
         self._dropped = 0
         self._trail: deque = deque()            # sender side: (t, point P) of the last trail_duration,
-        self._next_scene_t = -math.inf          # the next 3D frame's time, the last state and slip count
-        self._last_state: str | None = None
+        self._next_scene_t = -math.inf          # the next 3D frame's time, the last state and slip count,
+        self._last_state: str | None = None     # the amplitude windows
         self._last_slips: int | None = None
+        self._amplitudes = RevolutionAmplitudes()
+        self._sent_until = -math.inf
         self._log_static()
         self._queue: queue.Queue = queue.Queue(maxsize=MAX_PENDING)
         self._sender = threading.Thread(target=self._run_sender, daemon=True, name="rerun-sender")
@@ -182,7 +217,7 @@ class RerunLogger:
             LOG.warning("rerun: rerun-sdk is not installed (pip install rerun-sdk); live view off")
             return None
         recording = rr.RecordingStream(APPLICATION_ID)
-        blueprint = build_blueprint(scene_options)
+        blueprint = build_blueprint(scene_options, parameters)
         description = _attach_sink(rr, recording, "spawn" if kind == "auto" else kind, argument, blueprint)
         if description is None:
             return None
@@ -197,6 +232,8 @@ class RerunLogger:
             if self._closed:
                 return
             t = float(sample.t)
+            if t < self._last_t:                # a reset: time starts again; a batch runs forward
+                self._queue_batch()
             self._last_t = t
             self._records.append((sample, status))
             if self._batch_start is None:
@@ -291,26 +328,42 @@ class RerunLogger:
 
     def _send_batch(self, records: list) -> None:
         rr, rec = self._rr, self.recording
+        if records and float(records[0][0].t) < self._sent_until:
+            self._restart()                     # time went back (a reset): no trail or window across it
         samples, status_rows, scene_rows = [], [], []
         period = 1.0 / self.options.scene_rate
+        status = None
         for sample, status in records:
             t = float(sample.t)
             samples.append(_sample_row(sample))
             self._remember_point(t, sample.point_position)
             if status is not None:
-                status_rows.append((t, _number(status.m_sync_max), _number(status.margin)))
+                status_rows.append(_status_row(t, status))
                 self._note_status(t, status)
             if t >= self._next_scene_t:
                 scene_rows.append(self._geometry.scene_row(sample, self._trail))
                 self._next_scene_t = _next_frame_time(self._next_scene_t, t, period)
-        if samples:
-            rows = np.asarray(samples)
-            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], SAMPLE_PLOTS)
+        if not samples:
+            return
+        rows = np.asarray(samples)
+        self._sent_until = rows[-1, 0]
+        _send_plots(rr, rec, rows[:, 0], rows[:, 1:], SAMPLE_PLOTS)
+        times, amplitudes = self._amplitudes.add(rows[:, 0], rows[:, -1], rows[:, RAW_COLUMNS])
+        if len(times):
+            _send_plots(rr, rec, times, amplitudes, AMPLITUDE_PLOTS)
         if status_rows:
-            rows = np.asarray(status_rows)
-            _send_plots(rr, rec, rows[:, 0], rows[:, 1:], STATUS_PLOTS)
+            status_array = np.asarray(status_rows)
+            _send_plots(rr, rec, status_array[:, 0], status_array[:, 1:], STATUS_PLOTS)
+        if status is not None:
+            rec.set_time(TIMELINE, duration=float(records[-1][0].t))
+            rec.log(STATUS, rr.TextDocument(status_table(records[-1][0], status), media_type="text/markdown"))
         if scene_rows:
             self._geometry.send_scene(rr, rec, scene_rows)
+
+    def _restart(self) -> None:
+        self._trail.clear()
+        self._next_scene_t = -math.inf
+        self._amplitudes = RevolutionAmplitudes()
 
     def _remember_point(self, t: float, position: np.ndarray) -> None:
         trail = self._trail
@@ -319,21 +372,28 @@ class RerunLogger:
             trail.popleft()
 
     def _note_status(self, t: float, status) -> None:
-        """Events for a change of the estimator's state and for each new slip (loss of synchronism)."""
+        """Events for a change of the estimator's state and for each new slip (loss of synchronism),
+        with the speed, the load and the synchronizing moment at that moment."""
         state, slips = str(getattr(status.state, "value", status.state)), int(status.slip_count)
         if state != self._last_state:
             if self._last_state is not None:
-                self._send_event(t, f"state {self._last_state} -> {state}", "INFO")
+                self._send_event(t, f"{self._last_state} → {state} at {status.omega:.1f} rad/s (predicted: "
+                                    f"{status.predicted_state}); ΔM {status.delta_m_load:+.2f} N m, M_sync,max "
+                                    f"{_number(status.m_sync_max):.2f} N m", "INFO")
             self._last_state = state
         if self._last_slips is not None and slips > self._last_slips:
-            self._send_event(t, f"loss of synchronism: slip {slips} (alpha = {status.alpha:+.3f} rad)", "WARN")
+            self._send_event(t, f"slip {slips} at {status.omega:.1f} rad/s: ΔM {status.delta_m_load:+.2f} N m against "
+                                f"M_sync,max {_number(status.m_sync_max):.2f} N m (margin {_number(status.margin):+.2f})",
+                             "WARN")
         self._last_slips = slips
 
     def _log_static(self) -> None:
         rr, rec = self._rr, self.recording
-        for path, lines in {**SAMPLE_PLOTS, **STATUS_PLOTS}.items():
-            rec.log(path, rr.SeriesLines(names=[label for label, _ in lines], colors=[color for _, color in lines],
-                                         widths=[1.5] * len(lines)), static=True)
+        for path, plot in {**SAMPLE_PLOTS, **STATUS_PLOTS, **AMPLITUDE_PLOTS}.items():
+            names, colors = [label for label, _ in plot.lines], [color for _, color in plot.lines]
+            style = (rr.SeriesPoints(names=names, colors=colors, marker_sizes=[1.5] * len(names)) if plot.points
+                     else rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)))
+            rec.log(path, style, static=True)
         self._geometry.log_static(rr, rec)
 
 
@@ -349,12 +409,79 @@ def _number(value) -> float:
     return math.nan if value is None else float(value)
 
 
+RAW_COLUMNS = [7, 8, 9]   # x_C [mm], y_C [mm], Psi [mrad] in a _sample_row
+
+
 def _sample_row(sample) -> tuple:
-    """(t, then the SAMPLE_PLOTS values in order) of one sample [SI units]."""
+    """(t, the SAMPLE_PLOTS values in order, unwrapped phi1) of one sample [s; rad/s, rad, mm, mrad, N m; rad]."""
     body = sample.body
     return (sample.t, sample.omega[0], sample.omega[1], sample.setpoint, sample.omega_s,
-            sample.alpha, wrap_angle(sample.alpha - math.pi), body[0], body[1], body[3],
-            sample.m_el[0], sample.m_el[1], sample.delta_m_load)
+            sample.alpha % TWO_PI, math.pi, MILLI * body[0], MILLI * body[1], MILLI * body[3],
+            sample.m_el[0], sample.m_el[1], sample.phi[0])
+
+
+def _status_row(t: float, status) -> tuple:
+    """(t, then the STATUS_PLOTS values in order) [N m]: |dM| against M_sync,max (eq 4.2)."""
+    return (t, abs(float(status.delta_m_load)), _number(status.m_sync_max))
+
+
+def status_table(sample, status) -> str:
+    """The status panel (markdown): state, speed, phase lag, load against M_sync,max, Table 2 class."""
+    transition = status.nearest_transition
+    nearest = "none" if transition is None or not math.isfinite(transition) else f"{transition:.1f} rad/s"
+    return (f"**State: {status.state}** (predicted at this speed: {status.predicted_state}), t = {sample.t:.1f} s\n\n"
+            "| ω | setpoint ω_s | δ = α − π | ΔM | M_sync,max | margin | c, Table 2 | slips | next change |\n"
+            "|---|---|---|---|---|---|---|---|---|\n"
+            f"| {status.omega:.1f} rad/s | {sample.setpoint:.1f} rad/s | {math.degrees(status.phase_lag):+.1f}° "
+            f"| {status.delta_m_load:+.2f} N m | {_number(status.m_sync_max):.2f} N m | {_number(status.margin):+.2f} N m "
+            f"| {_number(status.c_factor):.2f} {status.machine_class} | {status.slip_count} | {nearest} |\n")
+
+
+class RevolutionAmplitudes:
+    """First-harmonic amplitudes of the body coordinates over each revolution of rotor 1.
+
+    The body vibrates at the rotor speed, so over one revolution q(t) = c + a cos(phi1) + b sin(phi1);
+    a least-squares fit on the samples of that revolution gives the amplitude hypot(a, b), exact for
+    a steady vibration at any sampling of at least ``min_samples`` per window (100 Hz gives 4 per
+    revolution at 25 Hz, where the raw trace aliases). A window closes at the first revolution
+    boundary after ``min_samples`` samples, or after ``max_window`` seconds (rotors at rest);
+    its amplitude is stamped with its last sample's time. Samples of an unfinished window wait
+    for the next batch.
+    """
+
+    def __init__(self, min_samples: int = 4, max_window: float = 0.5):
+        self.min_samples, self.max_window = min_samples, max_window
+        self._pending = (np.empty(0), np.empty(0), np.empty((0, 0)))
+
+    def add(self, t: np.ndarray, phi1: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Append samples (t ascending, phi1 unwrapped [rad], values: one column per coordinate);
+        (end times, amplitudes per column) of the windows completed so far."""
+        if len(self._pending[0]):
+            t, phi1, values = (np.concatenate([old, new]) for old, new in zip(self._pending, (t, phi1, values)))
+        ends = self._window_ends(t, phi1)
+        first = ends[-1] if ends else 0
+        self._pending = (t[first:], phi1[first:], values[first:])
+        if not ends:
+            return np.empty(0), np.empty((0, values.shape[1]))
+        starts = [0] + ends[:-1]
+        design = np.column_stack([np.ones(first), np.cos(phi1[:first]), np.sin(phi1[:first])])
+        normal = np.add.reduceat(design[:, :, None] * design[:, None, :], starts, axis=0)
+        right = np.add.reduceat(design[:, :, None] * values[:first, None, :], starts, axis=0)
+        coefficients = np.linalg.pinv(normal, rcond=1e-9) @ right          # windows x (c, a, b) x columns
+        return t[np.array(ends) - 1], np.hypot(coefficients[:, 1], coefficients[:, 2])
+
+    def _window_ends(self, t: np.ndarray, phi1: np.ndarray) -> list[int]:
+        """Indices one past the end of each complete window."""
+        boundaries = list(np.flatnonzero(np.diff(np.floor(phi1 / TWO_PI))) + 1) + [len(t)]
+        ends, start = [], 0
+        for boundary in boundaries:
+            while (cut := max(int(np.searchsorted(t, t[start] + self.max_window)), start + self.min_samples)) < boundary:
+                ends.append(cut)                 # no revolution within max_window
+                start = cut
+            if boundary < len(t) and boundary - start >= self.min_samples:
+                ends.append(boundary)
+                start = boundary
+        return ends
 
 
 def _time_column(rr, times: np.ndarray):
@@ -367,11 +494,12 @@ def _send_plots(rr, recording, times: np.ndarray, values: np.ndarray, plots: dic
     """One send_columns per plot entity; ``values`` holds the plots' lines side by side."""
     index = [_time_column(rr, times)]
     first = 0
-    for path, lines in plots.items():
-        block = values[:, first:first + len(lines)]
-        first += len(lines)
+    for path, plot in plots.items():
+        width = len(plot.lines)
+        block = values[:, first:first + width]
+        first += width
         recording.send_columns(path, indexes=index,
-                               columns=rr.Scalars.columns(scalars=block.ravel()).partition([len(lines)] * len(block)))
+                               columns=rr.Scalars.columns(scalars=block.ravel()).partition([width] * len(block)))
 
 
 class _Geometry:
@@ -398,11 +526,16 @@ class _Geometry:
         phi = np.array([row[2] for row in rows])
         omega = np.array([row[3] for row in rows])
         index = [_time_column(rr, times)]
-        scale = self.options.displacement_scale
+        options = self.options
         recording.send_columns(TROUGH, indexes=index, columns=rr.Transform3D.columns(
-            translation=scale * body[:, :3], quaternion=_quaternions(scale * body[:, [5, 4, 3]])))
+            translation=options.displacement_scale * body[:, :3],
+            quaternion=_quaternions(options.rotation_scale * body[:, [5, 4, 3]])))
+        masses = self.mass_positions(phi)
         recording.send_columns(f"{TROUGH}/rotors/masses", indexes=index, columns=rr.Points3D.columns(
-            positions=self.mass_positions(phi).reshape(-1, 3)).partition([2] * len(rows)))
+            positions=masses.reshape(-1, 3)).partition([2] * len(rows)))
+        cranks = np.stack([np.broadcast_to(self.axes, masses.shape), masses], axis=2)   # frames x 2 x 2 x 3
+        recording.send_columns(f"{TROUGH}/rotors/cranks", indexes=index, columns=rr.LineStrips3D.columns(
+            strips=list(cranks.reshape(-1, 2, 3))).partition([2] * len(rows)))
         origin = self.axes.mean(axis=0)
         recording.send_columns(f"{TROUGH}/force", indexes=index, columns=rr.Arrows3D.columns(
             vectors=self.options.force_scale * exciting_force(phi, omega, self.unbalance),
@@ -420,23 +553,32 @@ class _Geometry:
         return positions
 
     def log_static(self, rr, recording) -> None:
+        """The parts that do not change: the trough's outline, rotor circles, styles, labels.
+
+        Colours are mid-tones that read on the viewer's light and dark themes; the labels sit at
+        fixed places beside what they name (on the moving masses or the arrow they would overlap).
+        """
         recording.log(SCENE, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         half = 0.5 * np.asarray(self.options.trough_size, dtype=float)
-        recording.log(f"{TROUGH}/body", rr.Boxes3D(half_sizes=[half], colors=[(150, 150, 160)],
-                                                   labels=["trough"]), static=True)
+        recording.log(f"{TROUGH}/body", rr.Boxes3D(half_sizes=[half], colors=[STEEL], fill_mode="MajorWireframe",
+                                                   radii=[0.003]), static=True)
         angles = np.linspace(0.0, 2.0 * math.pi, 49)
         circle = np.stack([self.drawn_radius * np.cos(angles), self.drawn_radius * np.sin(angles),
                            np.zeros_like(angles)], axis=-1)
         axis_segment = np.array([[0.0, 0.0, -0.06], [0.0, 0.0, 0.06]])
         strips = [a + circle for a in self.axes] + [a + axis_segment for a in self.axes]
-        recording.log(f"{TROUGH}/rotors/axes", rr.LineStrips3D(strips, colors=[(90, 90, 90)], radii=[0.002]),
+        recording.log(f"{TROUGH}/rotors/axes", rr.LineStrips3D(strips, colors=[GREY], radii=[0.002]), static=True)
+        recording.log(f"{TROUGH}/rotors/masses", rr.Points3D.from_fields(radii=[0.025], colors=[BLUE, ORANGE]),
                       static=True)
-        recording.log(f"{TROUGH}/rotors/masses", rr.Points3D.from_fields(
-            radii=[0.015], colors=[(31, 119, 180), (255, 127, 14)], labels=["vibrator 1", "vibrator 2"]),
-            static=True)
-        recording.log(f"{TROUGH}/force", rr.Arrows3D.from_fields(colors=[(214, 39, 40)], radii=[0.006],
-                                                                  labels=["exciting force"]), static=True)
-        recording.log(f"{SCENE}/trail", rr.LineStrips3D.from_fields(colors=[(44, 160, 44)], radii=[0.003]),
+        recording.log(f"{TROUGH}/rotors/cranks", rr.LineStrips3D.from_fields(radii=[0.005], colors=[BLUE, ORANGE]),
+                      static=True)
+        recording.log(f"{TROUGH}/force", rr.Arrows3D.from_fields(colors=[RED], radii=[0.008]), static=True)
+        recording.log(f"{SCENE}/trail", rr.LineStrips3D.from_fields(colors=[GREEN], radii=[0.004]), static=True)
+        below = (0.0, -self.drawn_radius - 0.05, 0.0)       # toward the viewer, clear of the circles
+        labels = {"vibrator 1": self.axes[0] + below, "vibrator 2": self.axes[1] + below,
+                  "trough": (half[0], -half[1], half[2]), "y: along the trough": (0.0, half[1], half[2])}
+        recording.log(f"{TROUGH}/labels", rr.Points3D(list(labels.values()), labels=list(labels), radii=[0.004],
+                                                       colors=LABEL_COLORS, show_labels=True),
                       static=True)
 
 
@@ -444,7 +586,7 @@ def exciting_force(phi: np.ndarray, omega: np.ndarray, unbalance: float) -> np.n
     """Resultant centrifugal force of both vibrators in body axes (frames x 3) [N].
 
     F = m_w e [omega1^2 (cos phi1, sin phi1) + omega2^2 (cos phi2, -sin phi2)] (eq 2.1 positions);
-    alpha = pi gives a force along y only, alpha = 0 along x (NOTES.md).
+    alpha = pi gives a force along y only, alpha = 0 along x (docs/model.md).
     """
     w2 = omega ** 2
     fx = unbalance * (w2[:, 0] * np.cos(phi[:, 0]) + w2[:, 1] * np.cos(phi[:, 1]))
@@ -460,21 +602,87 @@ def _quaternions(rotation_vectors: np.ndarray) -> np.ndarray:
     return np.column_stack([rotation_vectors * factor[:, None], np.cos(0.5 * angle)])
 
 
-def build_blueprint(options: SceneOptions):
-    """The viewer layout: 3D scene and event log on the left, the time series on the right."""
+def nice_ceiling(value: float) -> float:
+    """The smallest of 1, 1.5, 2, 2.5, 3, 4, 5, 6, 8 times a power of ten that is >= ``value`` (> 0)."""
+    decade = 10.0 ** math.floor(math.log10(value))
+    return next(step * decade for step in (1, 1.5, 2, 2.5, 3, 4, 5, 6, 8, 10) if step * decade >= value * (1 - 1e-12))
+
+
+def plot_ranges(parameters: Parameters) -> dict[str, tuple[float, float]]:
+    """Fixed y ranges of the plots, from the parameters (padded: no line lies on a border).
+
+    Vibration: y_C from the desired state alpha = pi, x_C and Psi from the undesired alpha = 0
+    (eq 2.15 in general motion at the base speed; 1.4 and 3 times, for the lag under load and the
+    speeds below). Speed to 1.05 omega_max, torque to 1.1 M_k, the synchronizing moment to
+    1.3 M_sync,max (eq 4.2 at the base speed) or 1.5 M_n, whichever is larger.
+    """
+    from .model import analysis
+
+    omega = parameters.omega_base
+    desired = np.abs(analysis.general_steady_state(parameters, omega, math.pi, damping=True)) * MILLI
+    undesired = np.abs(analysis.general_steady_state(parameters, omega, 0.0, damping=True)) * MILLI
+    top_x = nice_ceiling(max(3.0 * undesired[0], 0.1))
+    top_y = nice_ceiling(max(1.4 * desired[1], 0.1))
+    top_psi = nice_ceiling(max(3.0 * undesired[3], 0.1))
+    top_speed = 1.05 * parameters.omega_max
+    top_torque = nice_ceiling(1.1 * parameters.motor.breakdown_torque)
+    top_sync = nice_ceiling(max(1.3 * float(analysis.general_sync_moment_amplitude(parameters, omega, damping=True)),
+                                1.5 * parameters.motor.rated_torque))
+    pad = 0.04
+    return {
+        "plots/speed": (-pad * top_speed, top_speed),
+        "plots/phase": (-0.35, TWO_PI + 0.35),
+        "plots/amplitude/x": (-pad * top_x, top_x), "plots/raw/x": (-top_x, top_x),
+        "plots/amplitude/y": (-pad * top_y, top_y), "plots/raw/y": (-top_y, top_y),
+        "plots/amplitude/psi": (-pad * top_psi, top_psi), "plots/raw/psi": (-top_psi, top_psi),
+        "plots/sync": (-pad * top_sync, top_sync),
+        "plots/torque": (-top_torque, top_torque),
+    }
+
+
+def build_blueprint(options: SceneOptions, parameters: Parameters):
+    """The viewer layout: the trough, the status table and the events on the left, the plots on the right."""
     import rerun.blueprint as rrb
 
-    recent = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-10.0),
-                                  end=rrb.TimeRangeBoundary.cursor_relative())
-    plots = [("plots/speed", "ω1, ω2, setpoint [rad/s]"), ("plots/phase", "α, δ [rad]"),
-             ("plots/displacement", "x_C, y_C [m]"), ("plots/rotation", "Ψ [rad]"),
-             ("plots/torque", "M_el1, M_el2, ΔM [N m]"), ("plots/sync", "M_sync,max, margin")]
-    scene = rrb.Spatial3DView(origin=SCENE, name=f"Trough (motion ×{options.displacement_scale:g})")
+    ranges = plot_ranges(parameters)
+
+    def window(seconds):
+        return rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds),
+                                    end=rrb.TimeRangeBoundary.cursor_relative())
+
+    def plot(origin, name, seconds=options.plot_window):
+        # No legend box (it would hide data): the view's name says which colour is which.
+        return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=window(seconds),
+                                  axis_y=rrb.ScalarAxis(range=ranges[origin], zoom_lock=False),
+                                  plot_legend=rrb.PlotLegend(visible=False))
+
+    def vibration(kind, seconds, title):
+        return rrb.Horizontal(plot(f"plots/{kind}/x", f"x_C [mm]{title}", seconds),
+                              plot(f"plots/{kind}/y", f"y_C [mm]{title}", seconds),
+                              plot(f"plots/{kind}/psi", f"Ψ [mrad]{title}", seconds),
+                              name=("Vibration: amplitude per revolution" if kind == "amplitude"
+                                    else f"Vibration: raw traces (last {seconds:g} s)"))
+
+    scene = rrb.Spatial3DView(
+        origin=SCENE, name=f"Trough (motion ×{options.displacement_scale:g}, rotation ×{options.rotation_scale:g}): "
+                           "vibrators 1 blue, 2 orange, exciting force red, path of P green",
+        eye_controls=rrb.EyeControls3D(position=(0.45, -1.05, 1.0), look_target=(0.0, -0.05, -0.05),
+                                       eye_up=(0.0, 0.0, 1.0)),
+        line_grid=rrb.LineGrid3D(visible=False))
+    events = rrb.TextLogView(origin=EVENTS, name="Events", columns=rrb.archetypes.TextLogColumns(
+        text_log_columns=[rrb.encodings.TextLogColumn(kind, visible=kind != "EntityPath")
+                          for kind in ("EntityPath", "LogLevel", "Body")]))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(scene, rrb.TextLogView(origin=EVENTS, name="Events"), row_shares=[3, 1]),
-            rrb.Vertical(*[rrb.TimeSeriesView(origin=path, name=name, time_ranges=recent) for path, name in plots]),
-            column_shares=[1, 1]),
+            rrb.Vertical(scene, rrb.TextDocumentView(origin=STATUS, name="Status"), events, row_shares=[4.5, 1.5, 2]),
+            rrb.Vertical(
+                plot("plots/speed", "Rotor speeds [rad/s]: ω1 blue, ω2 orange, setpoint grey, inverter ω_s green"),
+                plot("plots/phase", "Phase difference α = φ2 − φ1 in [0, 2π) [rad]: desired π (grey), undesired 0 = 2π"),
+                rrb.Tabs(vibration("amplitude", options.plot_window, " amplitude"),
+                         vibration("raw", options.raw_window, "")),
+                rrb.Tabs(plot("plots/sync", "Load |ΔM| (red) against M_sync,max (blue) [N m]: the gap is the margin"),
+                         plot("plots/torque", "Motor torques [N m]: M_el1 blue, M_el2 orange"))),
+            column_shares=[1.1, 1]),
         collapse_panels=True)
 
 
@@ -495,7 +703,10 @@ def _attach_sink(rr, recording, kind: str, argument: str | None, blueprint) -> s
         if not viewer_listening(argument):
             LOG.warning("rerun: no viewer listens at %s; live view off (start `rerun` first)", argument)
             return None
-        recording.connect_grpc(argument, default_blueprint=blueprint)
+        # connect_grpc(default_blueprint=...) waits for a peer that accepts TCP but never answers once the
+        # blueprint outgrows the first gRPC window; sent after the connect it is buffered like any data.
+        recording.connect_grpc(argument)
+        recording.send_blueprint(blueprint, make_active=True, make_default=True)
         return f"viewer at {argument}"
     return _spawn(rr, recording, blueprint)
 
