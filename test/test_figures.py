@@ -53,14 +53,66 @@ def test_sync_map_lines_are_sgn_g(tmp_path):
     assert png_shape(figures.save_png(figure, tmp_path / "map.png")) == (WIDTH, HEIGHT)
 
 
+def label_boxes(figure, ax) -> list:
+    renderer = figure.canvas.get_renderer()
+    return [text.get_window_extent(renderer) for text in ax.texts]
+
+
+def test_sync_map_transition_labels_do_not_overlap():
+    """Row 5a's 58.1 and 63.7 rad/s were drawn on top of each other; no label may touch another,
+    the +1 line or the title, and each names its transition speed."""
+    for names in (("table1_5a_7b_7d", "table1_5b_7c"), ("table1_4", "table1_7a_7e")):
+        check_transition_labels({name: load_preset(name) for name in names})
+
+
+def check_transition_labels(presets):
+    figure = figures.sync_map_figure(presets)
+    figure.canvas.draw()
+    for ax, parameters in zip(figure.axes, presets.values()):
+        speeds = analysis.transition_speeds(parameters, parameters.omega_base * 1.05)
+        assert sorted(float(t.get_text()) for t in ax.texts) == pytest.approx(sorted(speeds), abs=0.05)
+        boxes = label_boxes(figure, ax)
+        for i, a in enumerate(boxes):
+            assert not any(a.overlaps(b) for b in boxes[i + 1:]), ax.get_title()
+            plus_one = ax.transData.transform((0.0, 1.0))[1]
+            assert a.y0 > plus_one and a.y1 < ax.get_window_extent().y1    # above the +1 line, inside the axes
+
+
+def drawn_phase(ax):
+    """The phase line of a ramp or staircase panel: x, y with the gaps (NaN) left out."""
+    x, y = ax.lines[0].get_xdata(), ax.lines[0].get_ydata()
+    keep = ~np.isnan(y)
+    return x, y, keep
+
+
+def test_phase_is_drawn_in_0_to_2pi_without_jumps():
+    """The desired state alpha = pi jitters across the wrap of (-pi, pi] (a 'broken square wave' before);
+    drawn in [0, 2 pi) it is one line at pi, and a slip leaves a gap instead of a vertical line."""
+    t = np.linspace(0.0, 10.0, 1001)
+    settle = np.pi * np.clip(5.0 - t, 0.0, 0.5) / 0.5                   # pi until 4.5 s, 0 from 5 s (a switch)
+    alpha = settle + 0.01 * np.sin(40 * t) + np.where(t > 8.0, 2.5 * (t - 8.0), 0.0)   # ... then a slip
+    run = {"t": t, "alpha": np.remainder(alpha + np.pi, 2 * np.pi) - np.pi}       # as vibsync-sim writes it
+    figure = figures.staircase_figure([("A", run)])
+    x, y, keep = drawn_phase(figure.axes[0])
+    np.testing.assert_array_equal(x[keep], t)
+    np.testing.assert_allclose(y[keep], np.mod(run["alpha"], 2 * np.pi))
+    segments = np.split(y, np.flatnonzero(np.isnan(y)))
+    assert max(np.max(np.abs(np.diff(s[~np.isnan(s)])), initial=0.0) for s in segments) < 0.2   # no jump drawn
+    assert np.all((y[keep] >= 0.0) & (y[keep] < 2 * np.pi))
+    assert np.isnan(y[t.size // 2:]).sum() >= 3     # alpha = 0 jitters across the wrap; the slip crosses it
+
+
 def test_ramp_lines_are_the_run_traces(run_csv, tmp_path):
     parameters = load_preset("table1_5b_7c")
     expected = csv_columns(run_csv)
     figure = figures.ramp_figure(figures.read_run(run_csv), parameters)
-    for ax, column, scale in zip(figure.axes, ("omega1", "alpha", "x_c", "y_c"), (1.0, 1.0, 1e3, 1e3)):
+    for ax, column, scale in zip([figure.axes[i] for i in (0, 2, 3)], ("omega1", "x_c", "y_c"), (1.0, 1e3, 1e3)):
         (line,) = ax.lines
         np.testing.assert_array_equal(line.get_xdata(), expected["t"])
         np.testing.assert_array_equal(line.get_ydata(), scale * expected[column])
+    x, y, keep = drawn_phase(figure.axes[1])
+    np.testing.assert_array_equal(x[keep], expected["t"])
+    np.testing.assert_array_equal(y[keep], np.mod(expected["alpha"], 2 * np.pi))
     assert np.ptp(expected["omega1"]) > 10.0 and np.ptp(expected["y_c"]) > 1e-5   # a start-up, not zeros
     assert png_shape(figures.save_png(figure, tmp_path / "ramp.png")) == (WIDTH, HEIGHT)
 
@@ -92,8 +144,9 @@ def test_staircase_lines_are_alpha_per_run(run_csv, tmp_path):
     alpha_axes = [ax for ax in figure.axes if ax.get_ylabel().endswith("α [rad]")]
     assert [ax.get_ylabel().split("\n")[0] for ax in alpha_axes] == ["A", "B"]
     for ax in alpha_axes:
-        np.testing.assert_array_equal(ax.lines[0].get_xdata(), expected["t"])
-        np.testing.assert_array_equal(ax.lines[0].get_ydata(), expected["alpha"])
+        x, y, keep = drawn_phase(ax)
+        np.testing.assert_array_equal(x[keep], expected["t"])
+        np.testing.assert_array_equal(y[keep], np.mod(expected["alpha"], 2 * np.pi))
     assert png_shape(figures.save_png(figure, tmp_path / "stairs.png")) == (WIDTH, HEIGHT)
 
 

@@ -25,6 +25,7 @@ FIGURE_SIZE = (1000, 700)        # [px] width, height of every figure
 RUN_COLUMNS = ("t", "omega1", "omega2", "alpha", "x_c", "y_c")
 """Columns ``read_run`` needs (of vibsync-sim's CSV: t [s], omega [rad/s], alpha [rad], x_c, y_c [m])."""
 UNDESIRED_COLOR = "#f4b6b6"
+TWO_PI = 2.0 * math.pi
 
 
 def new_figure(rows: int, size_px: tuple[int, int] = FIGURE_SIZE):
@@ -50,6 +51,25 @@ def sign_of_g(parameters: Parameters, omega: np.ndarray) -> np.ndarray:
     return np.sign(analysis.synchronization_function(parameters, omega))
 
 
+LABEL_ROWS = (8.0, 20.0)   # heights of the transition labels above the +1 line [points]
+LABEL_GAP = 0.05           # least distance between two labels in one row [fraction of the speed axis]
+
+
+def label_transitions(ax, speeds, top: float) -> None:
+    """Dotted lines at the transition speeds, each labelled above the +1 line, in the lowest
+    row where it does not overlap its neighbour (close transitions, e.g. 58.1 and 63.7 rad/s)."""
+    last_in_row = [-math.inf] * len(LABEL_ROWS)
+    for speed in sorted(speeds):
+        ax.axvline(speed, color="gray", linestyle=":", linewidth=1)
+        row = next((r for r, last in enumerate(last_in_row) if speed - last >= LABEL_GAP * top), None)
+        if row is None:                                  # every row is taken here: the least crowded one
+            row = int(np.argmin(last_in_row))
+        last_in_row[row] = speed
+        ax.annotate(f"{speed:.1f}", (speed, 1.0), xytext=(0.0, LABEL_ROWS[row]), textcoords="offset points",
+                    ha="center", va="center", fontsize=8, color="dimgray",
+                    bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor="none"))
+
+
 def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = None, points: int = 4000):
     """sgn G over the rotor speed, one panel per preset (like Fig. 5); transitions dotted."""
     figure, axes = new_figure(len(presets))
@@ -57,16 +77,15 @@ def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = No
         top = parameters.omega_base * 1.05 if omega_max is None else omega_max
         omega = np.linspace(top / points, top, points)
         ax.plot(omega, sign_of_g(parameters, omega), drawstyle="steps-mid", color="tab:blue", label="sgn G")
-        for speed in analysis.transition_speeds(parameters, top):
-            ax.axvline(speed, color="gray", linestyle=":", linewidth=1)
-            ax.annotate(f"{speed:.1f}", (speed, 1.05), ha="center", va="bottom", fontsize=8, color="gray")
-        ax.set_ylim(-1.4, 1.4)
+        label_transitions(ax, analysis.transition_speeds(parameters, top), top)
+        ax.set_ylim(-1.4, 1.75)
         ax.set_yticks([-1, 1], ["−1: α = 0\n(undesired)", "+1: α = π\n(desired)"])
         ax.set_title(f"{name}: k_x = {parameters.conveyor.k_x:.3g} N/m, k_y = {parameters.conveyor.k_y:.3g} N/m, "
                      f"k_Ψ = {parameters.conveyor.k_psi:.3g} N m/rad", fontsize=10)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("rotor speed ω [rad/s]")
-    figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed")
+    figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed; dotted: transition speeds [rad/s]",
+                    fontsize=11)
     figure.tight_layout()
     return figure
 
@@ -112,6 +131,24 @@ def undesired_intervals(parameters: Parameters, t: np.ndarray, omega: np.ndarray
     return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends) if undesired[a]]
 
 
+def phase_line(t: np.ndarray, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, alpha in [0, 2 pi)) with a NaN (a gap in the drawn line) wherever it wraps.
+
+    In [0, 2 pi) the desired state alpha = pi lies in the middle and never wraps; the undesired
+    alpha = 0 sits on both edges and a slip crosses from one edge to the other, drawn as a gap
+    instead of a vertical line.
+    """
+    wrapped = np.mod(alpha, TWO_PI)
+    jumps = np.flatnonzero(np.abs(np.diff(wrapped)) > math.pi) + 1
+    return np.insert(t, jumps, t[jumps]), np.insert(wrapped, jumps, np.nan)
+
+
+def _phase_axis(ax) -> None:
+    ax.set_ylim(-0.35, TWO_PI + 0.35)
+    ax.set_yticks([0, math.pi / 2, math.pi, 1.5 * math.pi, TWO_PI], ["0", "π/2", "π", "3π/2", "2π"])
+    ax.axhline(math.pi, color="gray", linewidth=0.8, linestyle="--")
+
+
 def ramp_figure(run: dict[str, np.ndarray], parameters: Parameters, title: str = ""):
     """omega1, alpha, x_C, y_C over time (like Fig. 7), the predicted undesired bands shaded.
 
@@ -120,20 +157,19 @@ def ramp_figure(run: dict[str, np.ndarray], parameters: Parameters, title: str =
     figure, axes = new_figure(4)
     t = run["t"]
     mean_speed = running_mean(t, 0.5 * (run["omega1"] + run["omega2"]), BAND_SMOOTHING)
-    traces = [("omega1", "ω1 [rad/s]", 1.0), ("alpha", "α [rad]", 1.0), ("x_c", "x_C [mm]", 1e3),
-              ("y_c", "y_C [mm]", 1e3)]
+    traces = [("ω1 [rad/s]", (t, run["omega1"])), ("α [rad], desired π", phase_line(t, run["alpha"])),
+              ("x_C [mm]", (t, 1e3 * run["x_c"])), ("y_C [mm]", (t, 1e3 * run["y_c"]))]
     bands = undesired_intervals(parameters, t, mean_speed)
-    for ax, (column, label, scale) in zip(axes, traces):
+    for ax, (label, (x, y)) in zip(axes, traces):
         for start, end in bands:
             ax.axvspan(start, end, color=UNDESIRED_COLOR, linewidth=0)
-        ax.plot(t, scale * run[column], color="tab:blue", linewidth=0.8)
+        ax.plot(x, y, color="tab:blue", linewidth=0.8)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-    axes[1].set_ylim(-math.pi * 1.1, math.pi * 1.1)
-    axes[1].set_yticks([-math.pi, 0, math.pi], ["−π", "0", "π"])
+    _phase_axis(axes[1])
     axes[-1].set_xlabel("t [s]")
-    figure.suptitle((title + ": " if title else "") + "shaded: undesired state (α = 0) predicted by sgn G at the "
-                    "run's speed")
+    figure.suptitle((title + ": " if title else "") + "shaded: undesired state (α = 0 ≡ 2π) predicted by sgn G at "
+                    "the run's speed")
     figure.tight_layout()
     return figure
 
@@ -144,9 +180,8 @@ def staircase_figure(runs: Sequence[tuple[str, dict[str, np.ndarray]]]):
     """alpha over time for each run (like Fig. 9, cases A-E), one panel each, with dM on a twin axis."""
     figure, axes = new_figure(len(runs))
     for ax, (label, run) in zip(axes, runs):
-        ax.plot(run["t"], run["alpha"], color="tab:blue", linewidth=0.8, label="α")
-        ax.set_ylim(-math.pi * 1.1, math.pi * 1.1)
-        ax.set_yticks([-math.pi, 0, math.pi], ["−π", "0", "π"])
+        ax.plot(*phase_line(run["t"], run["alpha"]), color="tab:blue", linewidth=0.8, label="α")
+        _phase_axis(ax)
         ax.set_ylabel(f"{label}\nα [rad]")
         ax.grid(alpha=0.3)
         if "delta_m_load" in run:
@@ -154,6 +189,7 @@ def staircase_figure(runs: Sequence[tuple[str, dict[str, np.ndarray]]]):
             load_axis.plot(run["t"], run["delta_m_load"], color="tab:red", linewidth=0.8)
             load_axis.set_ylabel("ΔM [N m]", color="tab:red", fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    figure.suptitle("Load staircase: phase difference α (blue) under the differential load ΔM (red, eq 4.5)")
+    figure.suptitle("Load staircase: phase difference α in [0, 2π) (blue; desired π dashed) under the differential "
+                    "load ΔM (red, eq 4.5)", fontsize=10)
     figure.tight_layout()
     return figure
