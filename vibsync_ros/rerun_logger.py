@@ -63,7 +63,7 @@ TWO_PI = 2.0 * math.pi
 MILLI = 1e3                    # m -> mm, rad -> mrad in the plots
 BLUE, ORANGE, GREY, GREEN, RED = (31, 119, 180), (255, 127, 14), (127, 127, 127), (44, 160, 44), (214, 39, 40)
 STEEL = (70, 110, 160)        # the trough's outline
-LABEL_COLORS = [(25, 100, 170), (205, 95, 0), (55, 90, 135), (55, 90, 135)]   # darker: legible on light and dark
+LABEL_COLORS = [BLUE, (220, 105, 0), (90, 135, 190), (90, 135, 190)]   # contrast >= 3:1 on light and dark
 
 
 @dataclass(frozen=True)
