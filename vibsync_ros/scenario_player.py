@@ -1,6 +1,7 @@
 """``scenario_player``: play a scenario's setpoint and load programs over topics to a running twin.
 
     scenario_player fig7                      # or: scenario_player --ros-args -p scenario:=fig7
+    scenario_player --help                    # parameters, time, exit codes (USAGE below)
 
 Before playing it configures the twin (``configure_twin``, default true): it reads the twin's
 model parameters, sets those that may change at run time to the scenario's values, refuses to
@@ -14,6 +15,9 @@ on the player) the scenario time is the /clock time since the reset and the inpu
 steady wall clock at ``rate`` [Hz]. Each update publishes ``speed_setpoint`` (omega_s [rad/s])
 and ``load_torques`` (M_load1, M_load2) = (common + dM/2, common - dM/2) [N m] (eq 4.5).
 
+It says what it waits for (and every WAIT_REPORT seconds that it still waits), and logs the
+scenario time, setpoint and load every tenth of the scenario while playing.
+
 Exit codes: 0 at the scenario's end, 1 twin not found or not matching, 2 bad scenario or
 option, 130 interrupted (SIGINT, SIGTERM).
 """
@@ -23,6 +27,7 @@ import argparse
 import math
 import signal
 import sys
+import textwrap
 import time
 
 import rclpy
@@ -41,6 +46,54 @@ from .ros_parameters import MODEL_NAMES, ros_name
 from .scenario import Scenario, load_scenario, scenario_names
 
 
+# name -> (default, description): the player's ROS parameters, declared and listed by --help from here.
+PARAMETERS = {
+    "scenario": ("", "shipped scenario name or scenario file path (or give it as the argument)"),
+    "twin": ("conveyor_twin", "node name of the twin whose parameters and reset service it uses"),
+    "configure_twin": (True, "true: set the twin's run-time parameters and initial rotor angles to the "
+                             "scenario's and reset it; false: play into the twin as it is"),
+    "wait_timeout": (30.0, "wall time to wait for the twin, its /clock and its services [s], (0, 3600]"),
+    "rate": (50.0, "input updates per second of the player's clock [Hz], [0.1, 10000]"),
+}
+WAIT_REPORT = 5.0         # [s] wall time between "still waiting" lines
+PROGRESS_STEPS = 10       # progress lines per scenario
+
+USAGE = """\
+Plays a scenario's inverter setpoint and load programs (a shipped name from config/scenarios/ or a
+file in the format vibsync-sim reads) over the topics to a running conveyor_twin in the same
+ROS_DOMAIN_ID and namespace: speed_setpoint (std_msgs/Float64, omega_s [rad/s]) and load_torques
+(std_msgs/Float64MultiArray, (M_load1, M_load2) [N m], eq 4.5).
+
+Before playing it waits for the twin, reads its parameters and (configure_twin) sets the run-time
+ones to the scenario's values, sets initial_rotor_angles and calls its reset service; it refuses
+to play when a read-only parameter differs (start the twin with the scenario's preset).
+Time: the twin's /clock when it publishes one (real_time_factor != 1, or use_sim_time:=true on the
+player), else the player's steady wall clock.
+
+parameters (--ros-args -p NAME:=VALUE; doubles need a decimal point, rate:=100.0):
+{parameters}
+
+exit codes:
+  0    the scenario played to its end
+  1    no twin within wait_timeout, or the twin does not match the scenario (named)
+  2    bad scenario or option (the key and the allowed range named)
+  130  interrupted (SIGINT, SIGTERM)
+
+examples:
+  scenario_player fig7
+  scenario_player --ros-args -p scenario:=my_ramp.yaml -p wait_timeout:=60.0 -r __ns:=/line1
+"""
+
+
+def usage() -> str:
+    """The --help text, its parameter list from PARAMETERS."""
+    def shown(value):
+        return str(value).lower() if isinstance(value, bool) else (value or "none")
+    lines = [textwrap.fill(f"{description}; default {shown(default)}", 100, initial_indent=f"  {name:16s}",
+                           subsequent_indent=" " * 18) for name, (default, description) in PARAMETERS.items()]
+    return USAGE.format(parameters="\n".join(lines))
+
+
 class TwinMismatch(Exception):
     """The twin cannot play this scenario (not found, or a read-only parameter differs)."""
 
@@ -50,12 +103,8 @@ class ScenarioPlayer(Node):
 
     def __init__(self, scenario_name: str | None):
         super().__init__("scenario_player")
-        self.declare_parameter("scenario", "", _describe("shipped scenario name or scenario file path"))
-        self.declare_parameter("rate", 50.0, _describe("input updates per second of the player's clock [Hz]"))
-        self.declare_parameter("twin", "conveyor_twin", _describe("node name of the twin (its parameters, reset)"))
-        self.declare_parameter("configure_twin", True,
-                               _describe("set the twin's run-time parameters and initial angles, then reset it"))
-        self.declare_parameter("wait_timeout", 30.0, _describe("wall time to wait for the twin [s]"))
+        for parameter, (default, description) in PARAMETERS.items():
+            self.declare_parameter(parameter, default, _describe(description))
         name = scenario_name or self.get_parameter("scenario").value
         if not name:
             raise ParameterError(f"no scenario: give one, e.g. 'scenario_player fig7' "
@@ -66,6 +115,8 @@ class ScenarioPlayer(Node):
             raise ParameterError(f"rate = {self.rate!r} Hz is out of range: allowed [0.1, 10000] Hz")
         self.twin = self.get_parameter("twin").value
         self.timeout = self.get_parameter("wait_timeout").value
+        if not (math.isfinite(self.timeout) and 0.0 < self.timeout <= 3600.0):
+            raise ParameterError(f"wait_timeout = {self.timeout!r} s is out of range: allowed (0, 3600] s")
         self.pub_setpoint = self.create_publisher(Float64, "speed_setpoint", COMMAND_QOS)
         self.pub_loads = self.create_publisher(Float64MultiArray, "load_torques", COMMAND_QOS)
         self.start: float | None = None
@@ -75,12 +126,14 @@ class ScenarioPlayer(Node):
         self.next_update = 0.0
         self.finished = False
         self.scenario_time = 0.0
+        self.next_progress = 0.0
 
     # --- preparation ------------------------------------------------------------------------
     def prepare(self) -> None:
         """Wait for the twin, follow its /clock if it publishes one, configure and reset it."""
         self._wait(lambda: self.pub_setpoint.get_subscription_count() > 0 and
-                   self.pub_loads.get_subscription_count() > 0, "the twin's speed_setpoint and load_torques")
+                   self.pub_loads.get_subscription_count() > 0,
+                   "a twin subscribed to speed_setpoint and load_torques")
         twin_values = self._get_twin_parameters(["real_time_factor"] + [ros_name(*n) for n in MODEL_NAMES])
         self.sim_time = twin_values["real_time_factor"] != 1.0 or self.get_parameter("use_sim_time").value
         if self.sim_time:
@@ -144,11 +197,21 @@ class ScenarioPlayer(Node):
             self.destroy_client(client)
 
     def _wait(self, condition, what: str) -> None:
-        deadline = time.monotonic() + self.timeout
+        """Spin until ``condition()``; say what it waits for when that takes a while, give up after wait_timeout."""
+        start = time.monotonic()
+        next_report = start + 0.5           # discovery alone takes 0.2-0.5 s: no line for that
         while not condition():
-            if time.monotonic() > deadline:
-                raise TwinMismatch(f"no {what} after {self.timeout:g} s: is conveyor_twin running in this "
-                                   f"ROS_DOMAIN_ID?")
+            now = time.monotonic()
+            if now - start > self.timeout:
+                raise TwinMismatch(f"gave up after {self.timeout:g} s waiting for {what}: is {self.twin} running in "
+                                   f"ROS_DOMAIN_ID {self.context.get_domain_id()}, namespace "
+                                   f"{self.get_namespace()}? (wait_timeout sets how long to wait)")
+            if now >= next_report:
+                self.get_logger().info(
+                    f"still waiting for {what} ({int(now - start)} of {self.timeout:g} s)" if now - start > 1.0 else
+                    f"waiting up to {self.timeout:g} s for {what} (ROS_DOMAIN_ID {self.context.get_domain_id()}, "
+                    f"namespace {self.get_namespace()})")
+                next_report = now + WAIT_REPORT
             rclpy.spin_once(self, timeout_sec=0.05)
 
     # --- playing ----------------------------------------------------------------------------
@@ -169,9 +232,20 @@ class ScenarioPlayer(Node):
         self.scenario_time = min(t, self.scenario.duration)
         self._send(self.scenario_time)
         self.next_update = max(self.next_update + 1.0 / self.rate, t)
+        if self.scenario_time >= self.next_progress and t < self.scenario.duration:
+            self._report_progress(self.scenario_time)
         if t >= self.scenario.duration:
             self.finished = True
             self.get_logger().info(f"scenario '{self.scenario.name}' done at t = {self.scenario.duration:g} s")
+
+    def _report_progress(self, t: float) -> None:
+        """One line every tenth of the scenario: its time, the setpoint and the loads just sent."""
+        step = self.scenario.duration / PROGRESS_STEPS
+        self.next_progress = (math.floor(t / step) + 1) * step
+        delta_m, common = self.scenario.loads_at(t)
+        self.get_logger().info(f"t = {t:.1f} of {self.scenario.duration:g} s ({100 * t / self.scenario.duration:.0f} %): "
+                               f"setpoint {self.scenario.setpoint_at(t):.2f} rad/s, dM {delta_m:+.3f} N m, "
+                               f"common {common:+.3f} N m")
 
     def _send(self, t: float) -> None:
         delta_m, common = self.scenario.loads_at(t)
@@ -190,11 +264,13 @@ def _interrupt(signum, frame):
 def main(args=None) -> int:
     """Entry point ``scenario_player``; see the module docstring for arguments and exit codes."""
     argv = sys.argv if args is None else args
-    options = argparse.ArgumentParser(prog="scenario_player", description=__doc__.split("\n")[0])
-    options.add_argument("scenario", nargs="?", help="shipped scenario name or scenario file path")
+    options = argparse.ArgumentParser(prog="scenario_player", usage="scenario_player [SCENARIO] [--ros-args ...]",
+                                      description=usage(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    options.add_argument("scenario", nargs="?", metavar="SCENARIO",
+                         help="shipped scenario name (e.g. fig7) or scenario file path; or the scenario parameter")
+    cli = options.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])   # --help ends here, before any ROS
     rclpy.init(args=argv)
     signal.signal(signal.SIGTERM, _interrupt)
-    cli = options.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     player, code = None, 0
     try:
         player = ScenarioPlayer(cli.scenario)

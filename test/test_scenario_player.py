@@ -1,0 +1,77 @@
+"""scenario_player's command line, run as its real executable: --help, waiting for a twin, progress, exit codes."""
+from __future__ import annotations
+
+import re
+import subprocess
+import time
+
+from ros_probe import REPO, RosProcess, executable, ros_environment, unique_domain_id
+
+SCENARIO = """\
+preset: table1_7a_7e
+duration: 5.0
+setpoint:
+  - {type: step, t: 0.0, omega_s: 100.0}
+loads:
+  delta_m_load:
+    - {type: step, t: 2.0, value: 0.1}
+"""
+
+
+def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing():
+    start = time.monotonic()
+    result = subprocess.run(executable("scenario_player", "vibsync_ros.scenario_player") + ["--help"], cwd=REPO,
+                            env=ros_environment(unique_domain_id()), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    text = result.stdout
+    for parameter in ("scenario", "twin", "configure_twin", "wait_timeout", "rate"):
+        assert re.search(rf"^  {parameter} +\S", text, re.MULTILINE), parameter
+    for code in ("0", "1", "2", "130"):
+        assert re.search(rf"^  {code} +\S", text, re.MULTILINE), code
+    assert "``" not in text and "speed_setpoint" in text and "load_torques" in text
+    assert "waiting" not in result.stderr                      # it did not start looking for a twin
+    assert time.monotonic() - start < 30.0
+
+
+def test_without_a_twin_it_says_what_it_waits_for_and_gives_up_with_exit_1(tmp_path):
+    domain = unique_domain_id()
+    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", ["-p", "wait_timeout:=3.0"], domain,
+                        tmp_path, args=["fig7"])
+    assert player.process.wait(60.0) == 1
+    log = player.log()
+    assert (f"waiting up to 3 s for a twin subscribed to speed_setpoint and load_torques (ROS_DOMAIN_ID {domain}, "
+            "namespace /)") in log
+    assert (f"gave up after 3 s waiting for a twin subscribed to speed_setpoint and load_torques: is conveyor_twin "
+            f"running in ROS_DOMAIN_ID {domain}, namespace /?") in log
+    player.stop()
+
+
+def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
+    """The player starts first, the twin 2 s later (at 2x real time: the player follows its /clock)."""
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text(SCENARIO)
+    domain = unique_domain_id()
+    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=[str(scenario)])
+    twin = None
+    try:
+        time.sleep(2.0)
+        twin = RosProcess("conveyor_twin", "vibsync_ros.node",
+                          ["-p", "rerun:=off", "-p", "preset:=table1_7a_7e", "-p", "real_time_factor:=2.0"], domain,
+                          tmp_path)
+        code = player.process.wait(90.0)
+    finally:
+        player.stop()
+        if twin is not None:
+            twin.stop()
+    log = player.log()
+    assert code == 0, log
+    assert "waiting up to 30 s for a twin subscribed to speed_setpoint and load_torques" in log
+    progress = re.findall(r"t = (\d+\.\d) of 5 s \((\d+) %\): setpoint (\S+) rad/s, dM (\S+) N m", log)
+    # A line in each tenth of the 5 s that the player's clock reaches (on a loaded machine it may skip one).
+    tenths = [int(float(t) / 0.5) for t, _, _, _ in progress]
+    assert tenths[0] == 0 and len(tenths) >= 6 and tenths == sorted(set(tenths)) and tenths[-1] <= 9, progress
+    assert all(abs(int(percent) - 20 * float(t)) <= 1.5 for t, percent, _, _ in progress)
+    assert {setpoint for _, _, setpoint, _ in progress} == {"100.00"}
+    for t, _, _, dm in progress:                                           # the load steps to 0.1 N m at 2 s
+        assert dm in (("+0.100",) if float(t) > 2.05 else ("+0.000",) if float(t) < 1.95 else ("+0.000", "+0.100"))
+    assert "scenario 'short' done at t = 5 s" in log
