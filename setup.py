@@ -56,6 +56,7 @@ setup(
             "scenario_player = vibsync_ros.scenario_player:main",
             "vibsync-sim = vibsync_ros.sim_cli:main",
             "vibsync-plot = vibsync_ros.plot_cli:main",
+            "vibsync-status = vibsync_ros.status_cli:main",
         ],
     },
 )
