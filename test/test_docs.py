@@ -1,0 +1,88 @@
+"""The README and docs/ stand on their own and their commands stay runnable as written.
+
+The repository must not point outside itself (the paper's scan and the early notes are not in it:
+docs/model.md is the project's own model notes); every repository path the docs name exists;
+every command in a shell block runs the venv's executables, which setup.py provides.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+VENV_TOOLS = {"python", "pip", "rerun"}          # what the venv has besides the console scripts
+TOP_FOLDERS = ("docs", "config", "test", "tools", "bench", "vibsync_ros", "launch", "resource", ".ci")
+
+
+def text_of(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+def prose_of(path: Path) -> str:
+    """The text without its fenced code blocks."""
+    return re.sub(r"```.*?```", "", text_of(path), flags=re.S)
+
+
+def shell_lines(path: Path) -> list[str]:
+    """Command lines of the ```sh blocks (comments and continuation-free lines, as written)."""
+    lines = []
+    for block in re.findall(r"```sh\n(.*?)```", text_of(path), re.S):
+        lines += [line.split(" #")[0].strip() for line in block.splitlines() if line.strip() and
+                  not line.lstrip().startswith("#")]
+    return lines
+
+
+def console_scripts() -> set[str]:
+    setup = text_of(REPO / "setup.py")
+    return set(re.findall(r'"([\w-]+) = vibsync_ros\.[\w.]+:main"', setup))
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.relative_to(REPO).as_posix())
+def test_docs_do_not_point_outside_the_repository(path):
+    for pattern in (r"\.\./shared", r"NOTES\.md", r"spec/paper\.md"):
+        assert not re.search(pattern, text_of(path)), f"{path.name} refers to {pattern}: point to docs/model.md"
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.relative_to(REPO).as_posix())
+def test_repository_paths_in_the_docs_exist(path):
+    base = path.parent
+    missing = []
+    for quoted in re.findall(r"`([^`\s]+)`", prose_of(path)) + re.findall(r"\]\(([^)\s]+)\)", prose_of(path)):
+        candidate = quoted.split("::")[0].rstrip(".,:;")
+        if "*" in candidate or "<" in candidate or "://" in candidate or not re.match(r"^[\w./-]+$", candidate):
+            continue
+        first = candidate.split("/")[0]
+        if first in TOP_FOLDERS and "/" in candidate:
+            if not (REPO / candidate).exists():
+                missing.append(candidate)
+        elif candidate.endswith(".md") and "/" not in candidate and path.parent.name == "docs":
+            if not (base / candidate).exists() and not (REPO / candidate).exists():
+                missing.append(candidate)
+    assert not missing, f"{path.name} names paths that do not exist: {missing}"
+
+
+def test_readme_commands_run_the_venvs_executables():
+    """`python tools/drive_study.py` fails outside the venv (no numba): every command names .venv/bin/."""
+    scripts, problems = console_scripts(), []
+    assert {"conveyor_twin", "scenario_player", "vibsync-sim", "vibsync-plot", "vibsync-status"} <= scripts
+    for path in DOCS:
+        for line in shell_lines(path):
+            for command in re.split(r"&&|;|\||\bdo\b|\bthen\b", line):
+                words = command.split()
+                if not words or words[0] in ("for", "done", "fi", "cd", "mkdir", "source", "sudo", "git", "ros2",
+                                             "colcon", "rosdep", "python3", "export", "kill", "apt-get"):
+                    continue
+                executable = words[0]
+                if executable.startswith(".venv/bin/"):
+                    name = executable.removeprefix(".venv/bin/")
+                    if name not in scripts | VENV_TOOLS:
+                        problems.append(f"{path.name}: {line!r}: .venv/bin/{name} is no console script")
+                elif executable in scripts | VENV_TOOLS | {"pytest"}:
+                    problems.append(f"{path.name}: {line!r}: write .venv/bin/{executable}")
+    for path in DOCS:
+        for bare in re.findall(r"`(python (?:-m )?[\w/.-]+[^`]*)`", prose_of(path)):
+            problems.append(f"{path.name}: `{bare}`: write .venv/bin/python")
+    assert not problems, "\n".join(problems)
