@@ -51,6 +51,7 @@ def _random_state(rng):
     return q, u
 
 
+@pytest.mark.slow
 def test_mass_matrix_rhs_and_energy_match_the_symbolic_lagrangian(symbolic):
     M_fn, f_fn, E_fn, names = symbolic
     parameters = _parameters_with_offset_plane()
@@ -72,6 +73,7 @@ def test_mass_matrix_rhs_and_energy_match_the_symbolic_lagrangian(symbolic):
         assert eq.energy(q, u, p) == pytest.approx(float(E_fn(*args)), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_offset_plane_couples_z_theta_phi_to_the_rotors(symbolic):
     """eta10 != 0 (Fig. 9 D, E): the rotor coordinates appear in the theta and phi rows of M."""
     parameters = _parameters_with_offset_plane()

@@ -7,6 +7,7 @@ every command in a shell block runs the venv's executables, which setup.py provi
 from __future__ import annotations
 
 import re
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -86,3 +87,10 @@ def test_readme_commands_run_the_venvs_executables():
         for bare in re.findall(r"`(python (?:-m )?[\w/.-]+[^`]*)`", prose_of(path)):
             problems.append(f"{path.name}: `{bare}`: write .venv/bin/python")
     assert not problems, "\n".join(problems)
+
+
+def test_the_quick_test_command_deselects_a_registered_marker():
+    readme = text_of(REPO / "README.md")
+    assert ".venv/bin/python -m pytest -m 'not slow'" in readme
+    markers = tomllib.loads(text_of(REPO / "pyproject.toml"))["tool"]["pytest"]["ini_options"]["markers"]
+    assert any(marker.startswith("slow:") for marker in markers)

@@ -141,6 +141,7 @@ def test_rk4_converges_at_fourth_order_to_a_dop853_solution():
     assert errors[1] < 1e-6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("J_w", [0.0, None])
 def test_steady_state_at_constant_rotor_speed_matches_eq_2_15(J_w):
     """Rotors held at 157.08 rad/s with alpha = -2.44 (Fig. 4): |A_x|, |A_y|, |A_Psi| within 0.5 % of eq 2.15.

@@ -80,6 +80,7 @@ def ramp_slope(times, speeds, low, high) -> float:
     return float(np.polyfit(times[inside], speeds[inside], 1)[0])
 
 
+@pytest.mark.slow
 def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(tmp_path):
     """--params-file sets ramp_up 50, ramp_down 20 rad/s^2 and a 0 setpoint; steps 0 -> 150 -> 80 rad/s.
 
@@ -209,6 +210,7 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
     assert_all_finite(probe)
 
 
+@pytest.mark.slow
 def test_clock_appears_when_the_real_time_factor_leaves_1_and_runs_faster_than_the_wall_in_free_run(tmp_path):
     twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0"], clock=True)
     probe = twin.probe
@@ -226,6 +228,7 @@ def test_clock_appears_when_the_real_time_factor_leaves_1_and_runs_faster_than_t
     assert simulated / (wall1 - wall0) > 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("rtf", ["1.0", "0.0"], ids=["paced", "free_run"])
 def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rtf):
@@ -326,6 +329,7 @@ def test_synchronization_diagnostic_levels(values, level):
     assert "nan" not in keys.values()
 
 
+@pytest.mark.slow
 def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
     domain = unique_domain_id()
     probe = Probe(domain, topics={"/line1/rotor_states": JointState, "/line1/trough/imu": Imu})
@@ -346,6 +350,7 @@ def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
     ("preset:=no_such_preset", "unknown preset 'no_such_preset'"),
     ("publish_rate:=5000.0", "publish_rate = 5000 Hz is out of range"),
 ])
+@pytest.mark.slow
 def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_path, override, reason):
     process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", override],
                          unique_domain_id(), tmp_path)

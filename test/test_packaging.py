@@ -224,6 +224,7 @@ def prefix_install(tmp_path_factory) -> Path:
     return prefix
 
 
+@pytest.mark.slow
 def test_install_ships_config_launch_and_ament_marker(prefix_install):
     share = prefix_install / "share" / PACKAGE
     for folder in ("config", "launch"):

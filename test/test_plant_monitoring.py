@@ -122,6 +122,7 @@ class PlantMonitor:
                 np.array([np.mean(m.velocity) for m in messages]))
 
 
+@pytest.mark.slow
 def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
     expected = vibsync_sim_changes(tmp_path)
     scenario = load_scenario(SCENARIO)
@@ -168,6 +169,7 @@ def play_short_scenario(tmp_path, real_time_factor: str, duration: float):
     return player, codes, monitor.statuses(), load_scenario(path)
 
 
+@pytest.mark.slow
 def test_the_player_follows_the_twins_clock_in_free_run(tmp_path):
     player, codes, statuses, scenario = play_short_scenario(tmp_path, "0.0", 20.0)
     assert codes == (0, 0), player.log()
@@ -180,6 +182,7 @@ def test_the_player_follows_the_twins_clock_in_free_run(tmp_path):
     assert float(statuses[-1]["delta_m_load_nm"]) == pytest.approx(0.1)
 
 
+@pytest.mark.slow
 def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(tmp_path):
     player, codes, statuses, scenario = play_short_scenario(tmp_path, "1.0", 2.0)
     assert codes == (0, 0), player.log()
@@ -189,6 +192,7 @@ def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(tmp_p
     assert float(statuses[-1]["sim_time_s"]) >= 2.0
 
 
+@pytest.mark.slow
 def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(tmp_path):
     domain = unique_domain_id()
     twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"], domain,

@@ -398,6 +398,7 @@ print("closed", flush=True)
 """
 
 
+@pytest.mark.slow
 def test_a_silent_viewer_does_not_hold_the_process(tmp_path):
     """A peer that accepts TCP but never answers gRPC: without the bound, rerun's at-exit flush
     waits for it without end; with it, close() returns and the process exits."""
@@ -560,6 +561,7 @@ print("closed", flush=True)
 """
 
 
+@pytest.mark.slow
 def test_a_viewer_that_goes_away_does_not_hold_the_process(grpc_server):
     server, url = grpc_server
     result = subprocess.run([sys.executable, "-c", VANISHING_VIEWER, f"connect:{url}", str(server.pid)], cwd=REPO,

@@ -5,6 +5,8 @@ import re
 import subprocess
 import time
 
+import pytest
+
 from ros_probe import REPO, RosProcess, executable, ros_environment, unique_domain_id
 
 SCENARIO = """\
@@ -35,17 +37,18 @@ def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing():
 
 def test_without_a_twin_it_says_what_it_waits_for_and_gives_up_with_exit_1(tmp_path):
     domain = unique_domain_id()
-    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", ["-p", "wait_timeout:=3.0"], domain,
+    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", ["-p", "wait_timeout:=2.0"], domain,
                         tmp_path, args=["fig7"])
     assert player.process.wait(60.0) == 1
     log = player.log()
-    assert (f"waiting up to 3 s for a twin subscribed to speed_setpoint and load_torques (ROS_DOMAIN_ID {domain}, "
+    assert (f"waiting up to 2 s for a twin subscribed to speed_setpoint and load_torques (ROS_DOMAIN_ID {domain}, "
             "namespace /)") in log
-    assert (f"gave up after 3 s waiting for a twin subscribed to speed_setpoint and load_torques: is conveyor_twin "
+    assert (f"gave up after 2 s waiting for a twin subscribed to speed_setpoint and load_torques: is conveyor_twin "
             f"running in ROS_DOMAIN_ID {domain}, namespace /?") in log
     player.stop()
 
 
+@pytest.mark.slow
 def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
     """The player starts first, the twin 2 s later (at 2x real time: the player follows its /clock)."""
     scenario = tmp_path / "short.yaml"

@@ -93,6 +93,7 @@ def test_bad_options_exit_2(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_console_script_module_runs(tmp_path):
     """python -m vibsync_ros.sim_cli (what the `vibsync-sim` console script calls) exits 2 with the message."""
     bad = tmp_path / "bad.yaml"

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from ros_probe import REPO, RosProcess, executable, ros_environment, unique_domain_id
+from ros_probe import REPO, RosProcess, executable, rclpy, ros_environment, unique_domain_id
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402  (after ros_probe's skip)
 from sensor_msgs.msg import JointState  # noqa: E402
 
@@ -29,6 +29,7 @@ def twin(tmp_path_factory):
     process.stop()
 
 
+@pytest.mark.slow
 def test_snapshot_of_a_twin_in_a_namespace(twin):
     result = run_status(twin, "--namespace", "/line1", "--timeout", "30")
     assert result.returncode == 0, result.stderr
@@ -43,6 +44,7 @@ def test_snapshot_of_a_twin_in_a_namespace(twin):
     assert re.search(r"^phase_difference:\n  data: -?\d", out, re.MULTILINE)
 
 
+@pytest.mark.slow
 def test_echo_prints_count_messages(twin):
     result = run_status(twin, "-n", "line1", "--echo", "phase_difference", "--count", "3", "--timeout", "30")
     assert result.returncode == 0, result.stderr
@@ -50,12 +52,14 @@ def test_echo_prints_count_messages(twin):
     assert result.stdout.count("---\n") == 3
 
 
+@pytest.mark.slow
 def test_follow_prints_each_diagnostics_update(twin):
     result = run_status(twin, "--follow", "--count", "2", "--timeout", "30", "--ros-args", "-r", "__ns:=/line1")
     assert result.returncode == 0, result.stderr
     assert result.stdout.count("conveyor_twin: synchronization [") == 2
 
 
+@pytest.mark.slow
 def test_another_namespace_gets_nothing_and_exits_1(twin):
     """/diagnostics is global: the /line1 twin's statuses must not pass for those of /conveyor_twin."""
     start = time.monotonic()
@@ -66,17 +70,22 @@ def test_another_namespace_gets_nothing_and_exits_1(twin):
     assert time.monotonic() - start < 30.0
 
 
-def test_help_and_bad_options_start_no_ros():
-    help_text = run_status(unique_domain_id(), "--help")
-    assert help_text.returncode == 0
+def test_help_and_bad_options_end_before_ros(capsys):
+    """In-process: --help and bad options end in argparse, before rclpy.init."""
+    with pytest.raises(SystemExit) as stop:
+        status_cli.main(["vibsync-status", "--help"])
+    assert stop.value.code == 0
+    help_text = capsys.readouterr().out
     for text in ("--namespace", "--echo", "--follow", "--count", "--timeout", "rotor_states", "exit codes:"):
-        assert text in help_text.stdout
+        assert text in help_text
     for argv, message in ((["--count", "2"], "--count 2: give a count >= 1 together with --echo or --follow"),
                           (["--echo", "no_topic"], "invalid choice: 'no_topic'"),
                           (["--timeout", "-1"], "-1 s is out of range"),
                           (["--ros-args", "--follow"], "put the options before --ros-args")):
-        result = run_status(unique_domain_id(), *argv)
-        assert result.returncode == 2 and message in result.stderr, (argv, result.stderr)
+        with pytest.raises(SystemExit) as stop:
+            status_cli.main(["vibsync-status", *argv])
+        assert stop.value.code == 2 and message in capsys.readouterr().err, argv
+    assert not rclpy.ok()
 
 
 def status(name: str, hardware_id: str) -> DiagnosticStatus:
