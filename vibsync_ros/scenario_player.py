@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 import textwrap
 import time
@@ -33,7 +32,6 @@ import time
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMessage, ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -41,6 +39,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from .model.parameters import ParameterError, describe, to_dict
+from .ros_cli import parse_own_arguments, run_in_ros
 from .ros_interface import CLOCK_QOS, COMMAND_QOS
 from .ros_parameters import MODEL_NAMES, ros_name
 from .scenario import Scenario, load_scenario, scenario_names
@@ -257,10 +256,6 @@ def _describe(text: str) -> ParameterDescriptor:
     return ParameterDescriptor(description=text, read_only=True)
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(args=None) -> int:
     """Entry point ``scenario_player``; see the module docstring for arguments and exit codes."""
     argv = sys.argv if args is None else args
@@ -268,31 +263,19 @@ def main(args=None) -> int:
                                       description=usage(), formatter_class=argparse.RawDescriptionHelpFormatter)
     options.add_argument("scenario", nargs="?", metavar="SCENARIO",
                          help="shipped scenario name (e.g. fig7) or scenario file path; or the scenario parameter")
-    cli = options.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])   # --help ends here, before any ROS
-    rclpy.init(args=argv)
-    signal.signal(signal.SIGTERM, _interrupt)
-    player, code = None, 0
-    try:
+    cli = parse_own_arguments(options, argv)
+
+    def play(nodes: list) -> None:
         player = ScenarioPlayer(cli.scenario)
+        nodes.append(player)
         player.prepare()
         while not player.finished:
             rclpy.spin_once(player, timeout_sec=0.1)
         linger = time.monotonic() + 0.2  # let the last commands leave before the node goes
         while time.monotonic() < linger:
             rclpy.spin_once(player, timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except ParameterError as error:
-        print(f"scenario_player: {error}", file=sys.stderr)
-        code = 2
-    except TwinMismatch as error:
-        print(f"scenario_player: {error}", file=sys.stderr)
-        code = 1
-    finally:
-        if player is not None:
-            player.destroy_node()
-        rclpy.try_shutdown()
-    return code
+
+    return run_in_ros("scenario_player", argv, play, {ParameterError: 2, TwinMismatch: 1})
 
 
 if __name__ == "__main__":

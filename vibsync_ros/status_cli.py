@@ -20,17 +20,17 @@ from __future__ import annotations
 
 import argparse
 import re
-import signal
 import sys
 import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import AccelStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
+
+from .ros_cli import parse_own_arguments, run_in_ros
 
 TOPICS = {
     "/diagnostics": DiagnosticArray, "rotor_states": JointState, "phase_difference": Float64,
@@ -209,42 +209,25 @@ def stream(reader: StatusReader, topic: str, count: int, timeout: float) -> None
         rclpy.spin_once(reader.node, timeout_sec=0.1)
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(args=None) -> int:
     """Entry point ``vibsync-status``; see the module docstring for the exit codes."""
     argv = sys.argv if args is None else args
     parser = build_parser()
-    try:
-        own = rclpy.utilities.remove_ros_args(argv)[1:]
-    except RuntimeError as error:     # rclpy UnknownROSArgsError: options after --ros-args without a closing --
-        parser.error(f"not ROS arguments: {error}; put the options before --ros-args (or end them with --)")
-    options = parser.parse_args(own)                            # --help and bad options end here, before any ROS
+    options = parse_own_arguments(parser, argv)
     if options.count < 0 or (options.count and not (options.echo or options.follow)):
         parser.error(f"--count {options.count}: give a count >= 1 together with --echo or --follow")
-    rclpy.init(args=argv)
-    signal.signal(signal.SIGTERM, _interrupt)
-    reader, code = None, 0
-    try:
-        topic = options.echo or "/diagnostics"
+    topic = options.echo or "/diagnostics"
+
+    def look(nodes: list) -> None:
         topics = [topic] if options.echo or options.follow else ["/diagnostics", "rotor_states", "phase_difference"]
         reader = StatusReader(options.namespace, options.twin, topics)
+        nodes.append(reader.node)
         if options.echo or options.follow:
             stream(reader, topic, options.count, options.timeout)
         else:
             print(snapshot(reader, options.timeout), flush=True)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except NoAnswer as error:
-        print(f"vibsync-status: {error}", file=sys.stderr)
-        code = 1
-    finally:
-        if reader is not None:
-            reader.node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+
+    return run_in_ros("vibsync-status", argv, look, {NoAnswer: 1})
 
 
 if __name__ == "__main__":

@@ -1,0 +1,49 @@
+"""What the rclpy command lines (scenario_player, vibsync-status) share: their own arguments, and a run
+in an rclpy context that always ends with an exit code and a clean shutdown."""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+INTERRUPTED = 130
+
+
+def parse_own_arguments(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
+    """``parser`` on ``argv`` without its ROS arguments; --help and bad options exit here, before any ROS."""
+    try:
+        own = rclpy.utilities.remove_ros_args(argv)[1:]
+    except RuntimeError as error:    # rclpy's UnknownROSArgsError: options after --ros-args without a closing --
+        parser.error(f"not ROS arguments: {error}; put the options before --ros-args (or end them with --)")
+    return parser.parse_args(own)
+
+
+def run_in_ros(prog: str, argv: list[str], work: Callable[[list], None], failures: dict[type, int]) -> int:
+    """rclpy.init, then ``work(nodes)``; the nodes it appends are destroyed and rclpy shut down afterwards.
+
+    Exit code: 0 when ``work`` returns, 130 on SIGINT or SIGTERM, else the code ``failures`` gives for
+    the first exception class the error is an instance of (its message printed as 'prog: message').
+    """
+    rclpy.init(args=argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+    nodes: list = []
+    try:
+        work(nodes)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return INTERRUPTED
+    except tuple(failures) as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return next(code for kind, code in failures.items() if isinstance(error, kind))
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
