@@ -137,6 +137,7 @@ def test_closed_form_runs_as_plain_python():
     np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-10 * np.abs(expected).max())
 
 
+@pytest.mark.slow
 def test_generated_closed_form_is_up_to_date():
     pytest.importorskip("sympy")
     sys.path.insert(0, str(ROOT / "tools"))

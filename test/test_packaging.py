@@ -237,6 +237,7 @@ def test_install_ships_config_launch_and_ament_marker(prefix_install):
         assert (prefix_install / "bin" / script).is_file(), f"console script {script} not installed"
 
 
+@pytest.mark.slow
 def test_installed_package_finds_its_config(prefix_install, tmp_path):
     """config_dir() of a non-editable install is <prefix>/share/vibsync_ros/config, with no ament index."""
     site = Path(sysconfig.get_path("purelib", vars={"base": str(prefix_install)}))
