@@ -1,0 +1,427 @@
+"""Synchronization state of the vibrators from a trough IMU alone (issue 14 §2): no rotor angles, no model.
+
+What the state looks like on the trough (eq 2.15 and the text after it): in the *desired* state
+(alpha = pi) the trough moves on a straight line along the trough (y) at the rotor speed; in the
+*undesired* state (alpha = 0) it moves across it (x) and rocks about z (Psi). Two counter-rotating
+forces of one speed always add to a force on a straight line, at -alpha/2 from x, so a locked pair
+of either kind gives a straight-line motion that keeps its direction. *Unsynchronized* rotors turn
+at different speeds: the line turns as alpha drifts (slowly: the direction and the along-trough
+amplitude beat), and once the speeds differ by more than a window can resolve the motion at the
+dominant frequency is one rotor's rotating force, i.e. an ellipse. *Starting*: no vibration to
+speak of, or a rotor speed still changing fast, as the twin's estimator says (model/estimator.py).
+
+``VibrationMonitor.add(t, specific_force, angular_velocity)`` takes one sample (sensor time [s],
+REP-145 specific force [m/s^2] and angular velocity [rad/s], both in body axes at the sensor);
+every ``update_period`` of sensor time it analyses the last ``window``:
+
+1. dominant frequency: the largest least-squares sinusoid (constant + cos + sin per axis, so the
+   static specific force, a tilt and irregular or missing samples do no harm) of the three
+   acceleration axes, on a grid of 4 points per 1/window Hz, refined by parabolas; the rotor speed
+   is 2 pi f (the unbalance turns once per vibration period);
+2. the phasors of all six axes at that frequency; the translation at the centre C follows from
+   a_C = a_P - d(omega)/dt x r (``sensor_position`` r, body axes; centripetal terms are of second
+   order), which takes the rocking about z out of a sensor that is not at C;
+3. the ellipse of the horizontal (x, y) translation: major semi-axis (the amplitude), ellipticity
+   (minor / major: 0 is a straight line), direction of the major axis from the trough axis y;
+   rocking amplitude |Omega_z| / omega;
+4. drift: the angle between this window's normalized (x, y) phasor pair and that of one window
+   earlier (invariant to their common phase: the direction change of a straight line), per
+   second; the rotor acceleration the same way.
+
+States (same names as the twin's; ``MonitorSettings`` holds the thresholds):
+  starting        no tone (amplitude < min_amplitude, or the tone's power < min_snr x the rest
+                  of the signal's power) or, until the start-up has ended, |rotor acceleration|
+                  above start_rate within the last start_hold;
+  unsynchronized  ellipticity > max_ellipticity, or drift > drift_enter (left below drift_exit);
+  desired         |direction| < pi/4 - direction_hysteresis (along the trough);
+  undesired       |direction| > pi/4 + direction_hysteresis (across it); in between the last
+                  locked state is kept.
+A new state is adopted after it has been indicated for state_hold (debounce), except that the end
+of a start-up (which start_hold already waited for) is reported at once.
+
+Samples with a non-finite value or a time not after the previous one are rejected and counted; a
+time more than ``window`` before the previous one restarts the monitor (the source was restarted).
+Sample rate: the fundamental needs more than 2 samples per period (Nyquist); with at least
+MIN_SAMPLES_PER_PERIOD = 3 the alias of the second harmonic (fs - 2 f) cannot fall below the
+fundamental either, so the monitor needs fs >= 3 max_rotor_speed / 2 pi and flags a lower rate.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .estimator import STATES
+from .parameters import ParameterError
+
+MIN_SAMPLES_PER_PERIOD = 3.0
+"""Samples per vibration period the monitor needs (see the module docstring)."""
+GRID_OVERSAMPLING = 4
+"""Frequency grid points per 1/window [Hz] of the dominant-frequency search."""
+REFINEMENTS = 3
+"""Parabolic refinements of the dominant frequency, each on a grid 4 times finer."""
+LOWEST_FREQUENCY = 0.5
+"""[Hz] Lowest vibration frequency searched (rotor speed 3.1 rad/s; the twin counts < 5 rad/s as starting)."""
+MIN_SAMPLES = 8
+"""Fewest samples in a window that are analysed."""
+MIN_COVERAGE = 0.5
+"""Fraction of ``window`` the samples of a window must span to be analysed."""
+
+TWO_PI = 2.0 * math.pi
+
+
+def _setting(default, unit: str, low: float, high: float, doc: str):
+    """Field of MonitorSettings: default, SI unit, allowed range [low, high], description (for ROS descriptors)."""
+    return field(default=default, metadata=dict(unit=unit, low=low, high=high, doc=doc))
+
+
+@dataclass(frozen=True)
+class MonitorSettings:
+    """Window, sensor position and thresholds of the vibration monitor (SI units; ranges in the metadata)."""
+
+    window: float = _setting(1.0, "s", 0.2, 60.0, "length of the analysed signal window")
+    update_period: float = _setting(0.1, "s", 0.01, 10.0, "sensor time between two analyses")
+    max_rotor_speed: float = _setting(
+        188.5, "rad/s", 1.0, 1e4, "highest rotor speed expected (60 Hz on a 4-pole motor: 188.5); the sample rate "
+        f"must be at least {MIN_SAMPLES_PER_PERIOD:g} x max_rotor_speed / 2 pi")
+    min_amplitude: float = _setting(0.5, "m/s^2", 0.0, 1e4, "horizontal acceleration amplitude below which the "
+                                    "machine counts as stopped (starting)")
+    min_snr: float = _setting(0.3, "1", 0.0, 1e6, "power of the dominant sinusoid over the power of the rest of "
+                              "the signal below which no vibration is seen (starting)")
+    max_ellipticity: float = _setting(0.5, "1", 0.0, 1.0, "minor / major semi-axis of the horizontal motion above "
+                                      "which the rotors are unsynchronized (one rotating unbalance draws an ellipse)")
+    drift_enter: float = _setting(0.3, "rad/s", 0.0, 100.0, "turning rate of the vibration pattern above which the "
+                                  "rotors are unsynchronized")
+    drift_exit: float = _setting(0.1, "rad/s", 0.0, 100.0, "turning rate below which unsynchronized rotors may "
+                                 "lock again")
+    direction_hysteresis: float = _setting(0.2, "rad", 0.0, math.pi / 4, "band around 45 deg from the trough axis "
+                                           "in which the last locked state is kept")
+    start_rate: float = _setting(2.0, "rad/s^2", 0.0, 1e5, "rotor acceleration below which a start-up has ended")
+    start_hold: float = _setting(0.5, "s", 0.0, 60.0, "how long the rotor acceleration must stay below start_rate")
+    state_hold: float = _setting(0.2, "s", 0.0, 60.0, "how long a new state must be indicated before it is reported")
+    sensor_position: tuple = _setting(
+        (0.0, 0.0, 0.0), "m", -100.0, 100.0, "position (x, y, z) of the sensor relative to the centre of mass C in "
+        "body axes (x across, y along the trough, z up); separates the rocking about z from the translation when "
+        "the sensor is not at C")
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            meta, value = f.metadata, getattr(self, f.name)
+            vector = isinstance(f.default, tuple)
+            values = tuple(value) if vector and isinstance(value, (tuple, list)) else (value,)
+            if vector and len(values) != len(f.default):
+                raise ParameterError(f"{f.name} = {value!r}: expected {len(f.default)} numbers [{meta['unit']}]")
+            if not all(_number_in(v, meta["low"], meta["high"]) for v in values):
+                raise ParameterError(f"{f.name} = {value!r} is out of range: allowed "
+                                     f"[{meta['low']:g}, {meta['high']:g}] {meta['unit']}")
+        if self.drift_exit > self.drift_enter:
+            raise ParameterError(f"drift_exit = {self.drift_exit:g} rad/s must not exceed drift_enter = "
+                                 f"{self.drift_enter:g} rad/s")
+        if self.update_period > self.window:
+            raise ParameterError(f"update_period = {self.update_period:g} s must not exceed window = {self.window:g} s")
+
+    @property
+    def required_sample_rate(self) -> float:
+        """Lowest sample rate for rotor speeds up to max_rotor_speed [Hz]."""
+        return MIN_SAMPLES_PER_PERIOD * self.max_rotor_speed / TWO_PI
+
+
+def _number_in(value, low: float, high: float) -> bool:
+    return (not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+            and low <= value <= high)
+
+
+@dataclass(frozen=True)
+class Tone:
+    """The dominant sinusoid of a window: frequency and phasors (y ~ mean + Re(phasor exp(i 2 pi f (t - t_end))))."""
+
+    frequency: float           # [Hz]
+    phasors: np.ndarray        # complex, one per channel
+    snr: float                 # power of the sinusoids of the search channels / power of the rest [1]
+
+
+@dataclass(frozen=True)
+class Ellipse:
+    """Ellipse drawn by the horizontal (x, y) phasors."""
+
+    major: float               # major semi-axis (the amplitude)
+    minor: float               # minor semi-axis
+    direction: float           # major axis from the trough axis y towards x, in (-pi/2, pi/2] [rad]
+
+    @property
+    def ellipticity(self) -> float:
+        """minor / major [1]: 0 straight line, 1 circle (nan without motion)."""
+        return self.minor / self.major if self.major > 0.0 else math.nan
+
+
+@dataclass(frozen=True)
+class VibrationStatus:
+    """What the monitor reports (SI units; nan where the window holds no vibration to measure)."""
+
+    t: float                     # sensor time of the newest sample [s]
+    state: str                   # one of STATES
+    reason: str                  # why, in words
+    frequency: float             # dominant vibration frequency [Hz]
+    rotor_speed: float           # 2 pi frequency [rad/s]
+    rotor_acceleration: float    # change of rotor_speed over the last window [rad/s^2]
+    direction: float             # major axis of the horizontal motion from the trough axis y towards x [rad]
+    ellipticity: float           # minor / major semi-axis of the horizontal motion [1]
+    amplitude: float             # major semi-axis of the horizontal acceleration at C [m/s^2]
+    along_amplitude: float       # amplitude of the acceleration along the trough (y) [m/s^2]
+    across_amplitude: float      # amplitude of the acceleration across the trough (x) [m/s^2]
+    displacement: float          # amplitude / rotor_speed^2: major semi-axis of the displacement [m]
+    rocking: float               # amplitude of the rocking angle about z, |Omega_z| / rotor_speed [rad]
+    drift_rate: float            # turning rate of the horizontal vibration pattern [rad/s]
+    snr: float                   # power of the dominant sinusoid / power of the rest [1]
+    sample_rate: float           # samples per second over the last window [Hz]
+    sample_rate_low: bool        # sample_rate below MonitorSettings.required_sample_rate
+    samples_rejected: int        # non-finite or out-of-order samples since start
+
+
+def dominant_tone(t: np.ndarray, channels: np.ndarray, search: int, low: float, high: float,
+                  resolution: float) -> Tone | None:
+    """Least-squares dominant sinusoid of ``channels`` (N x K; the first ``search`` columns choose it).
+
+    Frequencies in [low, high] Hz on a grid of ``resolution`` Hz, then refined; None if the
+    range is empty. Each channel is fitted with its own constant, so a static offset and irregular
+    time steps do not bias the phasors.
+    """
+    if not high > low:
+        return None
+    tau = t - t[-1]
+    grid = np.arange(low, high + 0.5 * resolution, resolution)
+    power = _fitted_power(tau, channels[:, :search], grid)
+    best = int(np.argmax(power))
+    frequency, step = float(grid[best]), resolution
+    for _ in range(REFINEMENTS):
+        trial = np.clip(frequency + step * np.array([-1.0, 0.0, 1.0]), low, high)
+        p_lo, p_mid, p_hi = _fitted_power(tau, channels[:, :search], trial)
+        curvature = p_lo - 2.0 * p_mid + p_hi
+        if curvature < 0.0:
+            frequency = float(np.clip(trial[1] + 0.5 * step * (p_lo - p_hi) / curvature, trial[1] - step,
+                                      trial[1] + step))
+        step /= 4.0
+    coefficients, basis = _fit(tau, channels, np.array([frequency]))
+    _, cosine, sine = coefficients[0]
+    phasors = cosine - 1j * sine
+    fitted = basis[0].T @ coefficients[0]                             # N x K
+    residual = float(np.mean((channels[:, :search] - fitted[:, :search]) ** 2))
+    tone_power = 0.5 * float(np.sum(np.abs(phasors[:search]) ** 2)) / search
+    snr = tone_power / residual if residual > 0.0 else math.inf
+    return Tone(frequency=frequency, phasors=phasors, snr=snr)
+
+
+def _fit(tau: np.ndarray, channels: np.ndarray, frequencies: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares (constant, cos, sin) coefficients per frequency and channel: (F x 3 x K), and the basis."""
+    phase = TWO_PI * np.outer(frequencies, tau)                       # F x N
+    basis = np.stack([np.ones_like(phase), np.cos(phase), np.sin(phase)], axis=1)  # F x 3 x N
+    normal = basis @ basis.transpose(0, 2, 1)                         # F x 3 x 3
+    normal += np.eye(3) * (1e-12 * len(tau))                          # keeps f near 0 or Nyquist solvable
+    right = basis @ channels                                          # F x 3 x K
+    return np.linalg.solve(normal, right), basis
+
+
+def _fitted_power(tau: np.ndarray, channels: np.ndarray, frequencies: np.ndarray) -> np.ndarray:
+    """Mean square of the fitted sinusoids (without the constants), summed over channels, per frequency."""
+    coefficients, _ = _fit(tau, channels, frequencies)
+    return 0.5 * np.sum(coefficients[:, 1, :] ** 2 + coefficients[:, 2, :] ** 2, axis=1)
+
+
+def horizontal_ellipse(x: complex, y: complex) -> Ellipse:
+    """Ellipse of the motion Re(x e^{i w t}), Re(y e^{i w t}) in the x-y plane."""
+    sxx, syy, sxy = 0.5 * abs(x) ** 2, 0.5 * abs(y) ** 2, 0.5 * (x * np.conj(y)).real
+    mean, half = 0.5 * (sxx + syy), math.hypot(0.5 * (sxx - syy), sxy)
+    from_x = 0.5 * math.atan2(2.0 * sxy, sxx - syy)                   # major axis from x, in (-pi/2, pi/2]
+    direction = 0.5 * math.pi - from_x                                 # from y towards x, in [0, pi)
+    if direction > 0.5 * math.pi:
+        direction -= math.pi
+    return Ellipse(major=math.sqrt(2.0 * (mean + half)), minor=math.sqrt(max(2.0 * (mean - half), 0.0)),
+                   direction=direction)
+
+
+@dataclass(frozen=True)
+class _Measurement:
+    """What one window shows of a vibration."""
+
+    tone: Tone
+    omega: float               # rotor speed 2 pi f [rad/s]
+    translation: np.ndarray    # acceleration phasors at C, body axes [m/s^2]
+    ellipse: Ellipse           # of the horizontal translation
+    rocking: float             # amplitude of Psi [rad]
+
+    @property
+    def pattern(self) -> np.ndarray:
+        """The horizontal (x, y) phasors normalized: its change is the drift."""
+        horizontal = self.translation[:2]
+        return horizontal / np.linalg.norm(horizontal)
+
+
+@dataclass(frozen=True)
+class _Analysis:
+    """One window's result, kept for the drift and the rotor acceleration of later windows."""
+
+    t: float
+    measured: _Measurement | None  # None: no vibration in that window
+
+
+class VibrationMonitor:
+    """Sample-by-sample classifier of the vibration seen by a trough IMU (see the module docstring)."""
+
+    def __init__(self, settings: MonitorSettings | None = None):
+        self.set_settings(settings or MonitorSettings())
+        self.samples_rejected = 0
+        self.reset()
+
+    def set_settings(self, settings: MonitorSettings) -> None:
+        """Use new settings from the next sample on (the signal and the state are kept)."""
+        self.settings = settings
+        self._position = np.array(settings.sensor_position, dtype=float)
+
+    def reset(self) -> None:
+        """Forget the signal and the state (the rejected count is kept)."""
+        self._samples: deque = deque()
+        self._history: deque[_Analysis] = deque()
+        self._next_analysis = math.nan
+        self._state = "starting"
+        self._candidate, self._candidate_since = "starting", math.nan
+        self._unsteady_since = math.nan     # last time the start-up was seen accelerating
+        self.status = self._empty_status(math.nan, "no samples yet")
+
+    # --- samples --------------------------------------------------------------------------------------
+    def add(self, t: float, specific_force, angular_velocity) -> bool:
+        """Take one sample; returns whether it was used. Analyses (``self.status``) every update_period."""
+        try:
+            values = (float(t), *(float(v) for v in specific_force), *(float(v) for v in angular_velocity))
+        except (TypeError, ValueError):
+            values = ()
+        if len(values) != 7 or not all(math.isfinite(v) for v in values):
+            self.samples_rejected += 1
+            return False
+        t = values[0]
+        if self._samples:
+            last = self._samples[-1][0]
+            if t < last - self.settings.window:
+                self.reset()
+            elif t <= last:
+                self.samples_rejected += 1
+                return False
+        self._samples.append(values)
+        while self._samples[0][0] <= t - self.settings.window:
+            self._samples.popleft()
+        if not t < self._next_analysis:
+            self._next_analysis = t + self.settings.update_period
+            self.status = self._analyse(t)
+        return True
+
+    # --- analysis -------------------------------------------------------------------------------------
+    def _analyse(self, t: float) -> VibrationStatus:
+        data = np.array(self._samples)
+        times = data[:, 0]
+        span = times[-1] - times[0]
+        sample_rate = (len(times) - 1) / span if span > 0.0 else math.nan
+        measured, reason = self._measure(times, data[:, 1:], sample_rate)
+        earlier = self._lagged(t)
+        self._remember(_Analysis(t, measured))
+        drift = acceleration = math.nan
+        if measured is not None and earlier is not None and earlier.measured is not None:
+            elapsed = t - earlier.t
+            drift = math.acos(min(1.0, abs(np.vdot(earlier.measured.pattern, measured.pattern)))) / elapsed
+            acceleration = (measured.omega - earlier.measured.omega) / elapsed
+        if measured is None:
+            indicated, self._unsteady_since = "starting", t
+        else:
+            indicated, reason = self._indicated(t, measured.ellipse, drift, acceleration)
+        self._debounce(t, indicated)
+        if self._state != self._candidate:
+            reason = f"{reason} (for less than {self.settings.state_hold:g} s)"
+        return self._report(t, measured, reason, drift, acceleration, sample_rate)
+
+    def _measure(self, times: np.ndarray, channels: np.ndarray, sample_rate: float) -> tuple:
+        """(_Measurement, "") of the window's vibration, or (None, why there is none)."""
+        s = self.settings
+        if len(times) < MIN_SAMPLES or times[-1] - times[0] < MIN_COVERAGE * s.window:
+            return None, "too few samples in the window"
+        # Search up to the expected rotor speed, within what the samples carry (0.45: clear of Nyquist).
+        high = min(1.1 * s.max_rotor_speed / TWO_PI, 0.45 * sample_rate)
+        tone = dominant_tone(times, channels, 3, LOWEST_FREQUENCY, high,
+                             1.0 / (GRID_OVERSAMPLING * (times[-1] - times[0])))
+        if tone is None:
+            return None, f"sample rate {sample_rate:.3g} Hz too low to search above {LOWEST_FREQUENCY:g} Hz"
+        omega = TWO_PI * tone.frequency
+        rate_phasors = tone.phasors[3:]
+        translation = tone.phasors[:3] - np.cross(1j * omega * rate_phasors, self._position)
+        ellipse = horizontal_ellipse(translation[0], translation[1])
+        if not (ellipse.major >= s.min_amplitude and tone.snr >= s.min_snr):
+            return None, (f"no vibration: amplitude {ellipse.major:.3g} m/s^2 (min {s.min_amplitude:g}), "
+                          f"signal/rest {tone.snr:.3g} (min {s.min_snr:g})")
+        return _Measurement(tone, omega, translation, ellipse, abs(rate_phasors[2]) / omega), ""
+
+    def _lagged(self, t: float) -> _Analysis | None:
+        """The analysis about one window before ``t`` (None before there is one)."""
+        lag = self.settings.window - 0.5 * self.settings.update_period
+        candidates = [a for a in self._history if a.t <= t - lag]
+        return candidates[-1] if candidates else None
+
+    def _remember(self, analysis: _Analysis) -> None:
+        self._history.append(analysis)
+        while self._history[0].t < analysis.t - 2.0 * self.settings.window:
+            self._history.popleft()
+
+    # --- classification --------------------------------------------------------------------------------
+    def _indicated(self, t: float, ellipse: Ellipse, drift: float, acceleration: float) -> tuple[str, str]:
+        """The state the measurement indicates before the debounce, and why."""
+        s = self.settings
+        if self._state == "starting":
+            if not abs(acceleration) < s.start_rate:
+                self._unsteady_since = t
+            if not t - self._unsteady_since >= s.start_hold:
+                return "starting", (f"rotor speed still changing ({acceleration:.3g} rad/s^2)"
+                                    if math.isfinite(acceleration) else "vibration just seen")
+        if ellipse.ellipticity > s.max_ellipticity:
+            return "unsynchronized", (f"elliptic motion (ellipticity {ellipse.ellipticity:.2f}): the rotors turn at "
+                                      f"different speeds")
+        threshold = s.drift_exit if self._state == "unsynchronized" else s.drift_enter
+        if drift > threshold:
+            return "unsynchronized", f"vibration direction turning at {drift:.3g} rad/s"
+        across = abs(ellipse.direction)
+        if across < 0.25 * math.pi - s.direction_hysteresis:
+            locked = "desired"
+        elif across > 0.25 * math.pi + s.direction_hysteresis:
+            locked = "undesired"
+        elif self._state in ("desired", "undesired"):
+            locked = self._state
+        else:
+            locked = "desired" if across < 0.25 * math.pi else "undesired"
+        where = "along the trough" if locked == "desired" else "across the trough"
+        return locked, f"straight-line motion {where} ({math.degrees(ellipse.direction):.0f} deg from its axis)"
+
+    def _debounce(self, t: float, indicated: str) -> None:
+        if indicated != self._candidate:
+            self._candidate, self._candidate_since = indicated, t
+        held = t - self._candidate_since >= self.settings.state_hold - 1e-9
+        if indicated != self._state and (held or self._state == "starting"):   # start_hold did the waiting
+            self._state = indicated
+
+    def _report(self, t, measured, reason, drift, acceleration, sample_rate) -> VibrationStatus:
+        low_rate = not sample_rate >= self.settings.required_sample_rate
+        if measured is None:
+            return dataclasses.replace(self._empty_status(t, reason), sample_rate=sample_rate, sample_rate_low=low_rate)
+        ellipse, omega = measured.ellipse, measured.omega
+        return VibrationStatus(
+            t=t, state=self._state, reason=reason, frequency=measured.tone.frequency, rotor_speed=omega,
+            rotor_acceleration=acceleration, direction=ellipse.direction, ellipticity=ellipse.ellipticity,
+            amplitude=ellipse.major, along_amplitude=abs(measured.translation[1]),
+            across_amplitude=abs(measured.translation[0]), displacement=ellipse.major / omega ** 2,
+            rocking=measured.rocking, drift_rate=drift, snr=measured.tone.snr, sample_rate=sample_rate,
+            sample_rate_low=low_rate, samples_rejected=self.samples_rejected)
+
+    def _empty_status(self, t: float, reason: str) -> VibrationStatus:
+        nan = math.nan
+        return VibrationStatus(t=t, state=self._state, reason=reason, frequency=nan, rotor_speed=nan,
+                               rotor_acceleration=nan, direction=nan, ellipticity=nan, amplitude=nan,
+                               along_amplitude=nan, across_amplitude=nan, displacement=nan, rocking=nan,
+                               drift_rate=nan, snr=nan, sample_rate=nan, sample_rate_low=False,
+                               samples_rejected=self.samples_rejected)
