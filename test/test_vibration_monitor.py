@@ -194,7 +194,20 @@ def test_irregular_and_missing_samples_give_the_same_answer():
     assert status.amplitude == pytest.approx(regular.amplitude, rel=0.01)
     assert status.rotor_speed == pytest.approx(regular.rotor_speed, abs=0.05)
     assert status.rocking == pytest.approx(regular.rocking, rel=0.01)
-    assert status.sample_rate == pytest.approx(0.7 * RATE, rel=0.1)
+    assert status.received_rate == pytest.approx(0.7 * RATE, rel=0.1)
+    assert status.sample_rate > 0.9 * RATE        # losses leave the sensor's rate as it is
+
+
+def test_a_burst_of_lost_samples_holds_the_state_until_the_window_fills_again():
+    """80 % of the samples lost for 1.5 s (a busy reader on a best-effort link): too few to judge."""
+    times, force, gyro = signals(UNDESIRED, seconds=8.0)
+    burst = (times > 4.0) & (times < 5.5)
+    kept = ~burst | (np.arange(times.size) % 5 == 0)
+    _, statuses = run(times[kept], force[kept], gyro[kept])
+    during = [s for s, t in zip(statuses, times[kept]) if 4.8 < t < 5.5]
+    assert during and all(s.held and s.state == "undesired" for s in during)
+    assert all(s.received_rate < 0.5 * RATE and s.sample_rate == pytest.approx(RATE) for s in during)
+    assert not statuses[-1].held and statuses[-1].state == "undesired"
 
 
 def test_non_finite_and_out_of_order_samples_are_rejected_and_counted():
@@ -261,6 +274,7 @@ def test_the_ellipse_of_known_phasors():
     (dict(sensor_position=(0.0, 0.0, 500.0)), "allowed [-100, 100] m"),
     (dict(drift_exit=0.5, drift_enter=0.3), "drift_exit = 0.5 rad/s must not exceed drift_enter = 0.3 rad/s"),
     (dict(update_period=2.0), "update_period = 2 s must not exceed window = 1 s"),
+    (dict(start_rate=20.0), "start_rate = 20 rad/s^2 must not exceed restart_rate = 10 rad/s^2"),
     (dict(max_ellipticity=True), "max_ellipticity = True is out of range"),
 ])
 def test_settings_out_of_range_are_refused_with_the_field_and_its_range(changes, message):

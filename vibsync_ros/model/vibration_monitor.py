@@ -16,8 +16,8 @@ every ``update_period`` of sensor time it analyses the last ``window``:
 
 1. dominant frequency: the largest least-squares sinusoid (constant + cos + sin per axis, so the
    static specific force, a tilt and irregular or missing samples do no harm) of the three
-   acceleration axes, on a grid of 4 points per 1/window Hz, refined by parabolas; the rotor speed
-   is 2 pi f (the unbalance turns once per vibration period);
+   acceleration axes: the periodogram peak on a grid of 4 points per 1/window Hz, refined by
+   parabolas through exact fits; the rotor speed is 2 pi f (the unbalance turns once per period);
 2. the phasors of all six axes at that frequency; the translation at the centre C follows from
    a_C = a_P - d(omega)/dt x r (``sensor_position`` r, body axes; centripetal terms are of second
    order), which takes the rocking about z out of a sensor that is not at C;
@@ -30,8 +30,10 @@ every ``update_period`` of sensor time it analyses the last ``window``:
 
 States (same names as the twin's; ``MonitorSettings`` holds the thresholds):
   starting        no tone (amplitude < min_amplitude, or the tone's power < min_snr x the rest
-                  of the signal's power) or, until the start-up has ended, |rotor acceleration|
-                  above start_rate within the last start_hold;
+                  of the signal's power), or |rotor acceleration| above restart_rate (a run-up,
+                  a stop), and then until the vibration has stayed steady for start_hold (|rotor
+                  acceleration| < start_rate, |d ln amplitude / dt| < steady_amplitude_rate: a
+                  resonance passed on the way up rings on at its own frequency while it decays);
   unsynchronized  ellipticity > max_ellipticity, or drift > drift_enter (left below drift_exit);
   desired         |direction| < pi/4 - direction_hysteresis (along the trough);
   undesired       |direction| > pi/4 + direction_hysteresis (across it); in between the last
@@ -41,6 +43,8 @@ of a start-up (which start_hold already waited for) is reported at once.
 
 Samples with a non-finite value or a time not after the previous one are rejected and counted; a
 time more than ``window`` before the previous one restarts the monitor (the source was restarted).
+A window with less than MIN_RECEIVED of the samples the sensor's rate gives (lost samples, a pause)
+is not judged: the state is held and the status says so (``held``).
 Sample rate: the fundamental needs more than 2 samples per period (Nyquist); with at least
 MIN_SAMPLES_PER_PERIOD = 3 the alias of the second harmonic (fs - 2 f) cannot fall below the
 fundamental either, so the monitor needs fs >= 3 max_rotor_speed / 2 pi and flags a lower rate.
@@ -65,8 +69,14 @@ REFINEMENTS = 3
 """Parabolic refinements of the dominant frequency, each on a grid 4 times finer."""
 LOWEST_FREQUENCY = 0.5
 """[Hz] Lowest vibration frequency searched (rotor speed 3.1 rad/s; the twin counts < 5 rad/s as starting)."""
+RATE_MEMORY = 10.0
+"""[s] of sensor time over which the highest window rate (1 / median sample interval) stands for the sensor's
+rate: lost samples (a busy reader, a best-effort link) lengthen intervals, the sensor's rate stays."""
 MIN_SAMPLES = 8
 """Fewest samples in a window that are analysed."""
+MIN_RECEIVED = 0.5
+"""Fraction of the samples that the sensor's rate gives in a window that must be there to judge it (bursts of
+lost samples leave clusters from which the frequency is ambiguous)."""
 MIN_COVERAGE = 0.5
 """Fraction of ``window`` the samples of a window must span to be analysed."""
 
@@ -85,7 +95,7 @@ class MonitorSettings:
     window: float = _setting(1.0, "s", 0.2, 60.0, "length of the analysed signal window")
     update_period: float = _setting(0.1, "s", 0.01, 10.0, "sensor time between two analyses")
     max_rotor_speed: float = _setting(
-        188.5, "rad/s", 1.0, 1e4, "highest rotor speed expected (60 Hz on a 4-pole motor: 188.5); the sample rate "
+        188.5, "rad/s", 5.0, 1e4, "highest rotor speed expected (60 Hz on a 4-pole motor: 188.5); the sample rate "
         f"must be at least {MIN_SAMPLES_PER_PERIOD:g} x max_rotor_speed / 2 pi")
     min_amplitude: float = _setting(0.5, "m/s^2", 0.0, 1e4, "horizontal acceleration amplitude below which the "
                                     "machine counts as stopped (starting)")
@@ -100,7 +110,13 @@ class MonitorSettings:
     direction_hysteresis: float = _setting(0.2, "rad", 0.0, math.pi / 4, "band around 45 deg from the trough axis "
                                            "in which the last locked state is kept")
     start_rate: float = _setting(2.0, "rad/s^2", 0.0, 1e5, "rotor acceleration below which a start-up has ended")
-    start_hold: float = _setting(0.5, "s", 0.0, 60.0, "how long the rotor acceleration must stay below start_rate")
+    restart_rate: float = _setting(10.0, "rad/s^2", 0.0, 1e5, "rotor acceleration above which the machine is "
+                                   "starting again (a run-up, a stop; the inverter ramps of Fig. 7 are 0.5 rad/s^2)")
+    steady_amplitude_rate: float = _setting(
+        0.2, "1/s", 0.0, 1e3, "relative change of the amplitude per second below which a start-up has ended (a "
+        "resonance passed on the way up rings down at its damping ratio x its frequency: 1/s at 99 rad/s in Fig. 7)")
+    start_hold: float = _setting(0.5, "s", 0.0, 60.0, "how long the rotor acceleration and the amplitude must stay "
+                                 "steady before a start-up has ended")
     state_hold: float = _setting(0.2, "s", 0.0, 60.0, "how long a new state must be indicated before it is reported")
     sensor_position: tuple = _setting(
         (0.0, 0.0, 0.0), "m", -100.0, 100.0, "position (x, y, z) of the sensor relative to the centre of mass C in "
@@ -120,6 +136,9 @@ class MonitorSettings:
         if self.drift_exit > self.drift_enter:
             raise ParameterError(f"drift_exit = {self.drift_exit:g} rad/s must not exceed drift_enter = "
                                  f"{self.drift_enter:g} rad/s")
+        if self.start_rate > self.restart_rate:
+            raise ParameterError(f"start_rate = {self.start_rate:g} rad/s^2 must not exceed restart_rate = "
+                                 f"{self.restart_rate:g} rad/s^2")
         if self.update_period > self.window:
             raise ParameterError(f"update_period = {self.update_period:g} s must not exceed window = {self.window:g} s")
 
@@ -170,30 +189,35 @@ class VibrationStatus:
     direction: float             # major axis of the horizontal motion from the trough axis y towards x [rad]
     ellipticity: float           # minor / major semi-axis of the horizontal motion [1]
     amplitude: float             # major semi-axis of the horizontal acceleration at C [m/s^2]
+    amplitude_rate: float        # relative change of the amplitude over the last window, d ln(amplitude)/dt [1/s]
     along_amplitude: float       # amplitude of the acceleration along the trough (y) [m/s^2]
     across_amplitude: float      # amplitude of the acceleration across the trough (x) [m/s^2]
     displacement: float          # amplitude / rotor_speed^2: major semi-axis of the displacement [m]
     rocking: float               # amplitude of the rocking angle about z, |Omega_z| / rotor_speed [rad]
     drift_rate: float            # turning rate of the horizontal vibration pattern [rad/s]
     snr: float                   # power of the dominant sinusoid / power of the rest [1]
-    sample_rate: float           # samples per second over the last window [Hz]
+    sample_rate: float           # the sensor's rate: 1 / median sample interval [Hz] (the highest of the windows
+                                 # of the last RATE_MEMORY)
+    received_rate: float         # samples received per second over the window [Hz] (lower: samples lost)
     sample_rate_low: bool        # sample_rate below MonitorSettings.required_sample_rate
+    held: bool                   # too few samples in the window to judge: the state is the last one judged
     samples_rejected: int        # non-finite or out-of-order samples since start
 
 
 def dominant_tone(t: np.ndarray, channels: np.ndarray, search: int, low: float, high: float,
-                  resolution: float) -> Tone | None:
+                  resolution: float) -> Tone:
     """Least-squares dominant sinusoid of ``channels`` (N x K; the first ``search`` columns choose it).
 
-    Frequencies in [low, high] Hz on a grid of ``resolution`` Hz, then refined; None if the
-    range is empty. Each channel is fitted with its own constant, so a static offset and irregular
+    Frequencies in [low, high] Hz on a grid of ``resolution`` Hz, then refined. Each channel is fitted with its own constant, so a static offset and irregular
     time steps do not bias the phasors.
     """
     if not high > low:
-        return None
+        raise ValueError(f"empty frequency range [{low:g}, {high:g}] Hz")
     tau = t - t[-1]
     grid = np.arange(low, high + 0.5 * resolution, resolution)
-    power = _fitted_power(tau, channels[:, :search], grid)
+    # Coarse search on the periodogram of the centred samples (one matrix product), refined by exact fits.
+    centred = channels[:, :search] - channels[:, :search].mean(axis=0)
+    power = np.sum(np.abs(np.exp(-2j * math.pi * np.outer(grid, tau)) @ centred) ** 2, axis=1)
     best = int(np.argmax(power))
     frequency, step = float(grid[best]), resolution
     for _ in range(REFINEMENTS):
@@ -260,6 +284,24 @@ class _Measurement:
 
 
 @dataclass(frozen=True)
+class _Trend:
+    """How the vibration changed from one window to the next (nan unless both show a vibration)."""
+
+    drift: float = math.nan            # angle between the normalized horizontal phasors per second [rad/s]
+    acceleration: float = math.nan     # change of the rotor speed per second [rad/s^2]
+    amplitude_rate: float = math.nan   # change of ln(amplitude) per second [1/s]
+
+    @classmethod
+    def between(cls, earlier: "_Analysis | None", t: float, measured: _Measurement | None) -> "_Trend":
+        if measured is None or earlier is None or earlier.measured is None:
+            return cls()
+        before, elapsed = earlier.measured, t - earlier.t
+        return cls(drift=math.acos(min(1.0, abs(np.vdot(before.pattern, measured.pattern)))) / elapsed,
+                   acceleration=(measured.omega - before.omega) / elapsed,
+                   amplitude_rate=math.log(measured.ellipse.major / before.ellipse.major) / elapsed)
+
+
+@dataclass(frozen=True)
 class _Analysis:
     """One window's result, kept for the drift and the rotor acceleration of later windows."""
 
@@ -284,6 +326,7 @@ class VibrationMonitor:
         """Forget the signal and the state (the rejected count is kept)."""
         self._samples: deque = deque()
         self._history: deque[_Analysis] = deque()
+        self._sensor_rates: deque[tuple[float, float]] = deque()    # (t, rate [Hz]) of the recent windows
         self._next_analysis = math.nan
         self._state = "starting"
         self._candidate, self._candidate_since = "starting", math.nan
@@ -320,36 +363,53 @@ class VibrationMonitor:
     def _analyse(self, t: float) -> VibrationStatus:
         data = np.array(self._samples)
         times = data[:, 0]
-        span = times[-1] - times[0]
-        sample_rate = (len(times) - 1) / span if span > 0.0 else math.nan
-        measured, reason = self._measure(times, data[:, 1:], sample_rate)
+        rates = self._rates(t, times)
+        gap = self._gap(times, rates[0])
+        if gap:
+            return self._report(t, None, f"{gap}: state held", _Trend(), rates, held=True)
+        measured, reason = self._measure(times, data[:, 1:], rates[0])
         earlier = self._lagged(t)
         self._remember(_Analysis(t, measured))
-        drift = acceleration = math.nan
-        if measured is not None and earlier is not None and earlier.measured is not None:
-            elapsed = t - earlier.t
-            drift = math.acos(min(1.0, abs(np.vdot(earlier.measured.pattern, measured.pattern)))) / elapsed
-            acceleration = (measured.omega - earlier.measured.omega) / elapsed
+        trend = _Trend.between(earlier, t, measured)
         if measured is None:
             indicated, self._unsteady_since = "starting", t
         else:
-            indicated, reason = self._indicated(t, measured.ellipse, drift, acceleration)
+            indicated, reason = self._indicated(t, measured.ellipse, trend)
         self._debounce(t, indicated)
         if self._state != self._candidate:
             reason = f"{reason} (for less than {self.settings.state_hold:g} s)"
-        return self._report(t, measured, reason, drift, acceleration, sample_rate)
+        return self._report(t, measured, reason, trend, rates)
+
+    def _rates(self, t: float, times: np.ndarray) -> tuple[float, float]:
+        """(the sensor's sample rate, the received rate) [Hz]; nan before two samples.
+
+        The sensor's rate is the highest of the last RATE_MEMORY: a window thinned throughout by lost
+        samples does not lower it (nor what the search may expect the samples to carry).
+        """
+        if len(times) < 2:
+            return math.nan, math.nan
+        self._sensor_rates.append((t, 1.0 / float(np.median(np.diff(times)))))
+        while self._sensor_rates[0][0] < t - RATE_MEMORY:
+            self._sensor_rates.popleft()
+        return max(rate for _, rate in self._sensor_rates), (len(times) - 1) / (times[-1] - times[0])
+
+    def _gap(self, times: np.ndarray, sample_rate: float) -> str:
+        """Why the window holds too little of the signal to judge (lost samples, a pause), or ""."""
+        expected = MIN_RECEIVED * self.settings.window * sample_rate
+        if len(times) < max(MIN_SAMPLES, expected) or times[-1] - times[0] < MIN_COVERAGE * self.settings.window:
+            span = times[-1] - times[0]
+            return f"too few samples: {len(times)} in {span:.3g} s of the {self.settings.window:g} s window"
+        return ""
 
     def _measure(self, times: np.ndarray, channels: np.ndarray, sample_rate: float) -> tuple:
         """(_Measurement, "") of the window's vibration, or (None, why there is none)."""
         s = self.settings
-        if len(times) < MIN_SAMPLES or times[-1] - times[0] < MIN_COVERAGE * s.window:
-            return None, "too few samples in the window"
-        # Search up to the expected rotor speed, within what the samples carry (0.45: clear of Nyquist).
+        # Up to the expected rotor speed, clear of the sensor's Nyquist frequency (there the fit is ill-conditioned).
         high = min(1.1 * s.max_rotor_speed / TWO_PI, 0.45 * sample_rate)
+        if not high > LOWEST_FREQUENCY:
+            return None, f"sample rate {sample_rate:.3g} Hz too low to search above {LOWEST_FREQUENCY:g} Hz"
         tone = dominant_tone(times, channels, 3, LOWEST_FREQUENCY, high,
                              1.0 / (GRID_OVERSAMPLING * (times[-1] - times[0])))
-        if tone is None:
-            return None, f"sample rate {sample_rate:.3g} Hz too low to search above {LOWEST_FREQUENCY:g} Hz"
         omega = TWO_PI * tone.frequency
         rate_phasors = tone.phasors[3:]
         translation = tone.phasors[:3] - np.cross(1j * omega * rate_phasors, self._position)
@@ -360,9 +420,9 @@ class VibrationMonitor:
         return _Measurement(tone, omega, translation, ellipse, abs(rate_phasors[2]) / omega), ""
 
     def _lagged(self, t: float) -> _Analysis | None:
-        """The analysis about one window before ``t`` (None before there is one)."""
+        """The analysis about one window before ``t``; None if there is none (the start, or after a gap)."""
         lag = self.settings.window - 0.5 * self.settings.update_period
-        candidates = [a for a in self._history if a.t <= t - lag]
+        candidates = [a for a in self._history if t - 1.5 * self.settings.window <= a.t <= t - lag]
         return candidates[-1] if candidates else None
 
     def _remember(self, analysis: _Analysis) -> None:
@@ -371,21 +431,22 @@ class VibrationMonitor:
             self._history.popleft()
 
     # --- classification --------------------------------------------------------------------------------
-    def _indicated(self, t: float, ellipse: Ellipse, drift: float, acceleration: float) -> tuple[str, str]:
+    def _indicated(self, t: float, ellipse: Ellipse, trend: _Trend) -> tuple[str, str]:
         """The state the measurement indicates before the debounce, and why."""
         s = self.settings
-        if self._state == "starting":
-            if not abs(acceleration) < s.start_rate:
+        if self._state == "starting" or abs(trend.acceleration) > s.restart_rate:
+            if not (abs(trend.acceleration) < s.start_rate and abs(trend.amplitude_rate) < s.steady_amplitude_rate):
                 self._unsteady_since = t
             if not t - self._unsteady_since >= s.start_hold:
-                return "starting", (f"rotor speed still changing ({acceleration:.3g} rad/s^2)"
-                                    if math.isfinite(acceleration) else "vibration just seen")
+                return "starting", (f"vibration not steady yet: rotor speed changing {trend.acceleration:.3g} rad/s^2, "
+                                    f"amplitude {trend.amplitude_rate:.3g} /s" if math.isfinite(trend.acceleration)
+                                    else "vibration just seen")
         if ellipse.ellipticity > s.max_ellipticity:
             return "unsynchronized", (f"elliptic motion (ellipticity {ellipse.ellipticity:.2f}): the rotors turn at "
                                       f"different speeds")
         threshold = s.drift_exit if self._state == "unsynchronized" else s.drift_enter
-        if drift > threshold:
-            return "unsynchronized", f"vibration direction turning at {drift:.3g} rad/s"
+        if trend.drift > threshold:
+            return "unsynchronized", f"vibration direction turning at {trend.drift:.3g} rad/s"
         across = abs(ellipse.direction)
         if across < 0.25 * math.pi - s.direction_hysteresis:
             locked = "desired"
@@ -405,23 +466,27 @@ class VibrationMonitor:
         if indicated != self._state and (held or self._state == "starting"):   # start_hold did the waiting
             self._state = indicated
 
-    def _report(self, t, measured, reason, drift, acceleration, sample_rate) -> VibrationStatus:
+    def _report(self, t, measured, reason, trend, rates, held=False) -> VibrationStatus:
+        sample_rate, received_rate = rates
         low_rate = not sample_rate >= self.settings.required_sample_rate
         if measured is None:
-            return dataclasses.replace(self._empty_status(t, reason), sample_rate=sample_rate, sample_rate_low=low_rate)
+            return dataclasses.replace(self._empty_status(t, reason), sample_rate=sample_rate,
+                                       received_rate=received_rate, sample_rate_low=low_rate, held=held)
         ellipse, omega = measured.ellipse, measured.omega
         return VibrationStatus(
             t=t, state=self._state, reason=reason, frequency=measured.tone.frequency, rotor_speed=omega,
-            rotor_acceleration=acceleration, direction=ellipse.direction, ellipticity=ellipse.ellipticity,
-            amplitude=ellipse.major, along_amplitude=abs(measured.translation[1]),
+            rotor_acceleration=trend.acceleration, direction=ellipse.direction, ellipticity=ellipse.ellipticity,
+            amplitude=ellipse.major, amplitude_rate=trend.amplitude_rate, along_amplitude=abs(measured.translation[1]),
             across_amplitude=abs(measured.translation[0]), displacement=ellipse.major / omega ** 2,
-            rocking=measured.rocking, drift_rate=drift, snr=measured.tone.snr, sample_rate=sample_rate,
-            sample_rate_low=low_rate, samples_rejected=self.samples_rejected)
+            rocking=measured.rocking, drift_rate=trend.drift, snr=measured.tone.snr, sample_rate=sample_rate,
+            received_rate=received_rate, sample_rate_low=low_rate, held=False, samples_rejected=self.samples_rejected)
 
     def _empty_status(self, t: float, reason: str) -> VibrationStatus:
         nan = math.nan
         return VibrationStatus(t=t, state=self._state, reason=reason, frequency=nan, rotor_speed=nan,
                                rotor_acceleration=nan, direction=nan, ellipticity=nan, amplitude=nan,
-                               along_amplitude=nan, across_amplitude=nan, displacement=nan, rocking=nan,
-                               drift_rate=nan, snr=nan, sample_rate=nan, sample_rate_low=False,
+                               amplitude_rate=nan, along_amplitude=nan, across_amplitude=nan, displacement=nan,
+                               rocking=nan,
+                               drift_rate=nan, snr=nan, sample_rate=nan, received_rate=nan, sample_rate_low=False,
+                               held=False,
                                samples_rejected=self.samples_rejected)
