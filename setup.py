@@ -54,6 +54,7 @@ setup(
         "console_scripts": [
             "conveyor_twin = vibsync_ros.node:main",
             "scenario_player = vibsync_ros.scenario_player:main",
+            "sync_monitor = vibsync_ros.sync_monitor:main",
             "vibsync-sim = vibsync_ros.sim_cli:main",
             "vibsync-plot = vibsync_ros.plot_cli:main",
         ],

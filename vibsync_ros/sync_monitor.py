@@ -1,0 +1,256 @@
+"""``sync_monitor``: the vibrators' synchronization state from a trough IMU alone (issue 14 §2).
+
+    sync_monitor                                         # next to the twin: reads trough/imu
+    sync_monitor --ros-args -r trough/imu:=/plant/accel  # a real accelerometer's sensor_msgs/Imu
+    sync_monitor --ros-args -p sensor_position:=[0.0,0.6,0.1]
+
+A thin adapter: every sensor_msgs/Imu sample (header stamp, linear_acceleration = specific force,
+angular_velocity, both in body axes) goes to model.vibration_monitor.VibrationMonitor; its status
+goes out on /diagnostics as ``<node>: synchronization`` every ``diagnostic_period`` of sensor time
+and at once on a change of state or level. Levels as the twin's synchronization status: ERROR undesired or
+unsynchronized, WARN starting (or no samples, or a sample rate too low to trust), OK desired.
+The monitor knows nothing of the model; its parameters are the window, the sensor position and
+the thresholds (MonitorSettings), all changeable at run time.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import signal
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from sensor_msgs.msg import Imu
+
+from .model.parameters import ParameterError
+from .model.vibration_monitor import MonitorSettings, VibrationMonitor, VibrationStatus
+from .ros_parameters import Setting, setting_descriptor
+
+IMU_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.VOLATILE)
+"""Best effort (REP-2003 for sensor data) matches a reliable publisher (the twin) and a sensor-data one (most
+IMU drivers); the least-squares fit does not need every sample (a lost one thins the window). A reader on a
+busy machine loses whole seconds this way: against a reliable publisher, set the standard override
+``qos_overrides./trough/imu.subscription.reliability:=reliable`` (the topic as resolved, after remapping)."""
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+STALE_CHECK_PERIOD = 1.0
+"""Wall time between checks for a silent IMU topic [s]."""
+SIGNAL_POLL = 0.25
+"""Longest wait of the executor [s], so that Python runs the signal handlers promptly."""
+
+_LEVELS = {"desired": DiagnosticStatus.OK, "starting": DiagnosticStatus.WARN,
+           "undesired": DiagnosticStatus.ERROR, "unsynchronized": DiagnosticStatus.ERROR}
+
+
+def monitor_settings() -> tuple[Setting, ...]:
+    """The monitor's parameters, one per MonitorSettings field (description with unit and range)."""
+    settings = []
+    for f in dataclasses.fields(MonitorSettings):
+        meta, vector = f.metadata, isinstance(f.default, tuple)
+        description = f"{meta['doc']} [{meta['unit']}], allowed [{meta['low']:g}, {meta['high']:g}]"
+        settings.append(Setting(f.name, list(f.default) if vector else f.default, description,
+                                None if vector else meta["low"], None if vector else meta["high"], runtime=True))
+    return tuple(settings)
+
+
+NODE_SETTINGS: tuple[Setting, ...] = (
+    Setting("diagnostic_period", 1.0, "period of /diagnostics in sensor time [s] (also sent on a state change)",
+            0.01, 3600.0, runtime=True),
+    Setting("stale_timeout", 3.0, "WARN 'no samples' when no IMU message arrived for this wall time [s]",
+            0.1, 3600.0, runtime=True),
+    Setting("hardware_id", "", "hardware_id of the status; empty: 'imu <topic> (<frame_id of the samples>)'"),
+)
+SETTINGS = monitor_settings() + NODE_SETTINGS
+
+
+class SyncMonitor(Node):
+    """Subscribes to sensor_msgs/Imu and publishes the synchronization state it sees (module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__("sync_monitor", **kwargs)
+        for setting in SETTINGS:
+            self.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
+        self.monitor = VibrationMonitor(self._settings({}))
+        self.status_name = f"{self.get_fully_qualified_name().lstrip('/')}: synchronization"
+        overrides = QoSOverridingOptions.with_default_policies()
+        self.subscription = self.create_subscription(Imu, "trough/imu", self._on_imu, IMU_QOS,
+                                                     qos_overriding_options=overrides)
+        self.topic = self.subscription.topic_name
+        self.frame_id = ""
+        self.publisher = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        self.next_diagnostic = -math.inf
+        self.reported = (None, False, False)  # (state, held, sample_rate_low) published last; a change goes out at once
+        self.last_sample_wall = time.monotonic()
+        self.stale_reported = False
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.create_timer(STALE_CHECK_PERIOD, self._check_stale)
+        settings, reliability = self.monitor.settings, self.subscription.qos_profile.reliability.name.lower()
+        self.get_logger().info(
+            f"monitoring {self.topic} ({reliability}): window {settings.window:g} s, needs >= "
+            f"{settings.required_sample_rate:.3g} Hz for rotor speeds up to {settings.max_rotor_speed:g} rad/s; "
+            f"status '{self.status_name}'")
+
+    def value(self, name: str):
+        return self.get_parameter(name).value
+
+    # --- parameters -------------------------------------------------------------------------------------
+    def _settings(self, changes: dict) -> MonitorSettings:
+        """MonitorSettings from the current parameters with ``changes``; ParameterError naming the field."""
+        values = {f.name: changes.get(f.name, self.value(f.name)) for f in dataclasses.fields(MonitorSettings)}
+        values["sensor_position"] = tuple(values["sensor_position"])
+        return MonitorSettings(**values)
+
+    def _check_parameters(self, changes) -> SetParametersResult:
+        values = {change.name: change.value for change in changes}
+        try:
+            settings = self._settings(values)
+        except ParameterError as error:
+            self.get_logger().warning(f"rejected {error}")
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, changes) -> None:
+        self.monitor.set_settings(self._settings({}))
+
+    # --- samples --------------------------------------------------------------------------------------------
+    def _on_imu(self, message: Imu) -> None:
+        self.last_sample_wall = time.monotonic()
+        self.frame_id = message.header.frame_id
+        a, w = message.linear_acceleration, message.angular_velocity
+        t = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+        if not self.monitor.add(t, (a.x, a.y, a.z), (w.x, w.y, w.z)):
+            self.get_logger().warning(f"rejected an IMU sample at t = {t:.9g} s (non-finite or out of order); "
+                                      f"{self.monitor.samples_rejected} so far", throttle_duration_sec=5.0)
+            return
+        status = self.monitor.status
+        condition = (status.state, status.held, status.sample_rate_low)
+        if condition != self.reported or t >= self.next_diagnostic or self.stale_reported:
+            if status.state != self.reported[0]:
+                self.get_logger().info(f"state {status.state}: {status.reason}")
+            self.next_diagnostic = t + self.value("diagnostic_period")
+            self.reported, self.stale_reported = condition, False
+            self._publish(diagnostic_status(status, self.status_name, self._hardware_id(),
+                                            self.monitor.settings.required_sample_rate), message.header.stamp)
+
+    def _check_stale(self) -> None:
+        silent = time.monotonic() - self.last_sample_wall
+        if silent < self.value("stale_timeout"):
+            return
+        text = f"no samples on {self.topic} for {silent:.1f} s"
+        status = DiagnosticStatus(level=DiagnosticStatus.WARN, name=self.status_name, hardware_id=self._hardware_id(),
+                                  message=text, values=[KeyValue(key="state", value="starting"),
+                                                        KeyValue(key="held", value="true")])
+        if not self.stale_reported:
+            self.get_logger().warning(text)
+        self.stale_reported = True
+        self._publish(status, self.get_clock().now().to_msg())
+
+    def _hardware_id(self) -> str:
+        return self.value("hardware_id") or f"imu {self.topic} ({self.frame_id or 'no samples yet'})"
+
+    def _publish(self, status: DiagnosticStatus, stamp) -> None:
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = stamp
+        self.publisher.publish(array)
+
+
+def _number(value: float, style: str = ".6g") -> str:
+    """Diagnostic value text of a number; 'none' for a non-finite one (never 'nan')."""
+    return format(value, style) if math.isfinite(value) else "none"
+
+
+def diagnostic_status(status: VibrationStatus, name: str, hardware_id: str,
+                      required_sample_rate: float) -> DiagnosticStatus:
+    """The /diagnostics status of a VibrationStatus (values as strings, SI units)."""
+    level, message = _LEVELS[status.state], f"{status.state}: {status.reason}"
+    if status.held:
+        level = max(level, DiagnosticStatus.WARN)
+    if status.sample_rate_low:
+        level = max(level, DiagnosticStatus.WARN)
+        message += (f"; sample rate {status.sample_rate:.3g} Hz is below the {required_sample_rate:.3g} Hz needed "
+                    f"(3 samples per period at max_rotor_speed)")
+    values = {
+        "state": status.state,
+        "direction_rad": _number(status.direction, ".4f"),
+        "direction_deg": _number(math.degrees(status.direction), ".1f"),
+        "ellipticity": _number(status.ellipticity, ".3f"),
+        "amplitude_m_s2": _number(status.amplitude),
+        "amplitude_rate_1_s": _number(status.amplitude_rate, ".3g"),
+        "along_trough_amplitude_m_s2": _number(status.along_amplitude),
+        "across_trough_amplitude_m_s2": _number(status.across_amplitude),
+        "displacement_amplitude_m": _number(status.displacement),
+        "rocking_amplitude_rad": _number(status.rocking),
+        "frequency_hz": _number(status.frequency),
+        "rotor_speed_rad_s": _number(status.rotor_speed),
+        "rotor_acceleration_rad_s2": _number(status.rotor_acceleration, ".3g"),
+        "drift_rate_rad_s": _number(status.drift_rate, ".3g"),
+        "signal_to_rest": _number(status.snr, ".3g"),
+        "sample_rate_hz": _number(status.sample_rate, ".4g"),
+        "received_rate_hz": _number(status.received_rate, ".4g"),
+        "required_sample_rate_hz": _number(required_sample_rate, ".4g"),
+        "held": str(status.held).lower(),
+        "samples_rejected": str(status.samples_rejected),
+        "sensor_time_s": _number(status.t, ".9g"),
+    }
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+
+def usage() -> argparse.ArgumentParser:
+    """The --help text: what the monitor reads and publishes, and every parameter with its default."""
+    lines = [f"  {s.name} (default {s.default!r}): {s.description}" for s in SETTINGS]
+    parser = argparse.ArgumentParser(
+        prog="sync_monitor", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__.replace("``", ""),
+        epilog="ROS parameters (-p NAME:=VALUE after --ros-args; doubles need a decimal point):\n" + "\n".join(lines))
+    return parser
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None) -> int:
+    """Entry point ``sync_monitor``: spin until SIGINT or SIGTERM (exit code 0); 1 on bad parameters."""
+    argv = sys.argv if args is None else args
+    usage().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])   # --help prints and exits 0 here
+    rclpy.init(args=argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node, code = None, 0
+    try:
+        node = SyncMonitor()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SIGNAL_POLL)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+    except (ParameterError, ParameterException) as error:
+        print(f"sync_monitor: {error}", file=sys.stderr)
+        code = 1
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
