@@ -65,7 +65,7 @@ def monitor_settings() -> tuple[Setting, ...]:
 
 
 NODE_SETTINGS: tuple[Setting, ...] = (
-    Setting("diagnostic_period", 1.0, "period of /diagnostics in sensor time [s] (also sent on a state change)",
+    Setting("diagnostic_period", 1.0, "period of /diagnostics in sensor time [s] (also sent at once on a change of state or level)",
             0.01, 3600.0, runtime=True),
     Setting("stale_timeout", 3.0, "WARN 'no samples' when no IMU message arrived for this wall time [s]",
             0.1, 3600.0, runtime=True),

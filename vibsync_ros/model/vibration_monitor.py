@@ -111,7 +111,7 @@ class MonitorSettings:
                                            "in which the last locked state is kept")
     start_rate: float = _setting(2.0, "rad/s^2", 0.0, 1e5, "rotor acceleration below which a start-up has ended")
     restart_rate: float = _setting(10.0, "rad/s^2", 0.0, 1e5, "rotor acceleration above which the machine is "
-                                   "starting again (a run-up, a stop; the inverter ramps of Fig. 7 are 0.5 rad/s^2)")
+                                   "starting again (a run-up, a stop; Fig. 7 slows down at 0.51 rad/s^2)")
     steady_amplitude_rate: float = _setting(
         0.2, "1/s", 0.0, 1e3, "relative change of the amplitude per second below which a start-up has ended (a "
         "resonance passed on the way up rings down at its damping ratio x its frequency: 1/s at 99 rad/s in Fig. 7)")
