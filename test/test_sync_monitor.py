@@ -7,7 +7,6 @@ AGREEMENT of the time outside SWITCH_MARGIN around each change of the twin's sta
 """
 from __future__ import annotations
 
-import math
 import subprocess
 
 import numpy as np

@@ -7,8 +7,9 @@
 A thin adapter: every sensor_msgs/Imu sample (header stamp, linear_acceleration = specific force,
 angular_velocity, both in body axes) goes to model.vibration_monitor.VibrationMonitor; its status
 goes out on /diagnostics as ``<node>: synchronization`` every ``diagnostic_period`` of sensor time
-and at once on a change of state or level. Levels as the twin's synchronization status: ERROR undesired or
-unsynchronized, WARN starting (or no samples, or a sample rate too low to trust), OK desired.
+and at once on a change of state or level. Levels as the twin's synchronization status: ERROR
+undesired or unsynchronized, WARN starting (or no samples, a window held for want of samples, a
+sample rate too low to trust), OK desired.
 The monitor knows nothing of the model; its parameters are the window, the sensor position and
 the thresholds (MonitorSettings), all changeable at run time.
 """
@@ -17,16 +18,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import signal
 import sys
 import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -46,8 +45,6 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliabi
                              durability=DurabilityPolicy.VOLATILE)
 STALE_CHECK_PERIOD = 1.0
 """Wall time between checks for a silent IMU topic [s]."""
-SIGNAL_POLL = 0.25
-"""Longest wait of the executor [s], so that Python runs the signal handlers promptly."""
 
 _LEVELS = {"desired": DiagnosticStatus.OK, "starting": DiagnosticStatus.WARN,
            "undesired": DiagnosticStatus.ERROR, "unsynchronized": DiagnosticStatus.ERROR}
@@ -65,8 +62,8 @@ def monitor_settings() -> tuple[Setting, ...]:
 
 
 NODE_SETTINGS: tuple[Setting, ...] = (
-    Setting("diagnostic_period", 1.0, "period of /diagnostics in sensor time [s] (also sent at once on a change of state or level)",
-            0.01, 3600.0, runtime=True),
+    Setting("diagnostic_period", 1.0, "period of /diagnostics in sensor time [s] (also sent at once on a change of "
+            "state or level)", 0.01, 3600.0, runtime=True),
     Setting("stale_timeout", 3.0, "WARN 'no samples' when no IMU message arrived for this wall time [s]",
             0.1, 3600.0, runtime=True),
     Setting("hardware_id", "", "hardware_id of the status; empty: 'imu <topic> (<frame_id of the samples>)'"),
@@ -115,7 +112,7 @@ class SyncMonitor(Node):
     def _check_parameters(self, changes) -> SetParametersResult:
         values = {change.name: change.value for change in changes}
         try:
-            settings = self._settings(values)
+            self._settings(values)
         except ParameterError as error:
             self.get_logger().warning(f"rejected {error}")
             return SetParametersResult(successful=False, reason=str(error))
@@ -218,38 +215,25 @@ def usage() -> argparse.ArgumentParser:
     return parser
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(args=None) -> int:
     """Entry point ``sync_monitor``: spin until SIGINT or SIGTERM (exit code 0); 1 on bad parameters."""
     argv = sys.argv if args is None else args
     usage().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])   # --help prints and exits 0 here
-    rclpy.init(args=argv)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node, code = None, 0
+    rclpy.init(args=argv)   # rclpy's own handlers turn SIGINT and SIGTERM into a shutdown
     try:
         node = SyncMonitor()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=SIGNAL_POLL)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        if rclpy.ok():
-            raise
     except (ParameterError, ParameterException) as error:
         print(f"sync_monitor: {error}", file=sys.stderr)
-        code = 1
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.destroy_node()
         rclpy.try_shutdown()
-    return code
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == "__main__":

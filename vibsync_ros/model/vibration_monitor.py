@@ -208,8 +208,8 @@ def dominant_tone(t: np.ndarray, channels: np.ndarray, search: int, low: float, 
                   resolution: float) -> Tone:
     """Least-squares dominant sinusoid of ``channels`` (N x K; the first ``search`` columns choose it).
 
-    Frequencies in [low, high] Hz on a grid of ``resolution`` Hz, then refined. Each channel is fitted with its own constant, so a static offset and irregular
-    time steps do not bias the phasors.
+    Frequencies in [low, high] Hz on a grid of ``resolution`` Hz, then refined. Each channel is fitted
+    with its own constant, so a static offset and irregular time steps do not bias the phasors.
     """
     if not high > low:
         raise ValueError(f"empty frequency range [{low:g}, {high:g}] Hz")
