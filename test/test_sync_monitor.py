@@ -160,6 +160,7 @@ def fig7_run(tmp_path_factory):
 
 
 @pytest.mark.parametrize("monitor", [CLEAN, NOISY])
+@pytest.mark.slow
 def test_the_monitor_agrees_with_the_twins_state_over_the_fig7_ramp(fig7_run, monitor):
     run = fig7_run
     assert run["player_code"] == 0, run["logs"]["player"]
@@ -174,6 +175,7 @@ def test_the_monitor_agrees_with_the_twins_state_over_the_fig7_ramp(fig7_run, mo
     assert result["fraction"] >= AGREEMENT, (result, timeline(run["statuses"][monitor]))
 
 
+@pytest.mark.slow
 def test_the_statuses_name_each_monitor_and_its_topic_and_say_what_they_measure(fig7_run):
     clean, noisy = ([s for s in fig7_run["statuses"][name] if s.get("held") == "false"][-1] for name in (CLEAN, NOISY))
     assert fig7_run["relayed"] > 0
