@@ -39,6 +39,12 @@ low-passed signals (time constant SIGNAL_TAU), low-passed again (RATE_TAU).
 Bad samples (non-finite angles, speeds, time or load) are ignored: the last status is
 returned and ``rejected_samples`` counts them. A sample whose time is not after the
 previous one restarts the estimator (the simulation was reset).
+
+Compiled: the state machine (``_update`` and the functions it calls) is numba code on two
+float arrays, the estimator's memory (indices M_*) and the tables it reads (``pack_tables``),
+so that batch.py runs it inside its compiled loop and ``update`` costs one compiled call;
+the same source runs as plain Python with NUMBA_DISABLE_JIT=1 (test/test_estimator.py holds
+the two together).
 """
 from __future__ import annotations
 
@@ -46,6 +52,7 @@ import bisect
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from . import analysis
@@ -67,6 +74,9 @@ RATE_TAU = 0.3             # [s] low-pass of the differentiated rates
 GRID_POINTS = 2049         # speeds of the precomputed M_sync,max table in [0, 1.05 omega_max]
 
 TWO_PI = 2.0 * math.pi
+STARTING, DESIRED, UNDESIRED, UNSYNCHRONIZED = range(4)   # codes of STATES in the compiled state machine
+
+_compile = numba.njit(cache=True, nogil=True)
 
 
 @dataclass(frozen=True)
@@ -87,12 +97,23 @@ class SyncStatus:
     nearest_transition: float  # speed [rad/s] nearest to omega where the prediction changes; math.nan if none in [0, omega_max]
 
 
+@_compile
 def _wrap(angle: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    wrapped = math.remainder(angle, TWO_PI)
+    """Angle wrapped to (-pi, pi]: math.remainder(angle, 2 pi) as CPython computes it (exact; numba lacks it)."""
+    magnitude = abs(angle)
+    rest = np.fmod(magnitude, TWO_PI)
+    complement = TWO_PI - rest
+    if rest < complement:
+        wrapped = rest
+    elif rest > complement:
+        wrapped = -complement
+    else:  # half way: round to even
+        wrapped = rest - 2.0 * np.fmod(0.5 * (magnitude - rest), TWO_PI)
+    wrapped = math.copysign(1.0, angle) * wrapped
     return math.pi if wrapped == -math.pi else wrapped
 
 
+@_compile
 def _blend(tau: float, dt: float) -> float:
     """Weight of the new value in a first-order low-pass of time constant tau over a step dt."""
     return 1.0 - math.exp(-dt / tau)
@@ -128,6 +149,36 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         rated_torque=parameters.motor.rated_torque)
 
 
+# --- the arrays the compiled state machine works on ---------------------------------------
+
+(M_T, M_PHI_DIFFERENCE, M_ALPHA, M_ALPHA_FILTERED, M_OMEGA_FILTERED, M_ALPHA_RATE, M_ACCELERATION, M_ANCHOR,
+ M_SLIPS, M_LAST_SLIP, M_STEADY_SINCE, M_STATE, M_CANDIDATE, M_CANDIDATE_SINCE, M_DELTA_M, M_REJECTED) = range(16)
+MEMORY_SIZE = 16
+"""The estimator's memory, one float each: time [s] and phi2 - phi1 [rad] of the last sample; alpha
+unwrapped by its wrapped increments, and low-passed; low-passed mean rotor speed [rad/s]; the
+filtered rates d alpha/dt [rad/s] and d omega/dt [rad/s^2]; the unwrapped alpha slips are counted
+from [rad]; the slip count; time of the last slip; time since which |d omega/dt| < ACCEL_THRESHOLD;
+state and candidate state (codes of STATES) and since when the candidate is indicated [s]; dM of
+the last sample [N m]; samples rejected as not finite."""
+
+(T_GRID_STEP, T_DESIRED_AT_REST, T_RATED_TORQUE, T_GRID_POINTS) = range(4)
+T_GRID = 4
+"""Packed tables (``pack_tables``): grid step [rad/s], desired at rest (1/0), M_n [N m], the number
+of grid points, then M_sync,max on the grid [N m] from index T_GRID, then the transition speeds [rad/s]."""
+
+STATUS_FIELDS = ("t", "state", "alpha", "alpha_rate", "phase_lag", "slip_count", "omega", "delta_m_load",
+                 "m_sync_max", "margin", "c_factor")
+"""The SyncStatus fields that ``_update`` writes into its ``status`` array, in this order (state as its code)."""
+(S_T, S_STATE, S_ALPHA, S_ALPHA_RATE, S_PHASE_LAG, S_SLIP_COUNT, S_OMEGA, S_DELTA_M_LOAD, S_M_SYNC_MAX, S_MARGIN,
+ S_C_FACTOR) = range(len(STATUS_FIELDS))
+
+
+def pack_tables(tables: AnalysisTables) -> np.ndarray:
+    """The AnalysisTables fields the compiled state machine reads, as one float array (layout T_*)."""
+    header = [tables.grid_step, float(tables.desired_at_rest), tables.rated_torque, len(tables.m_sync_max)]
+    return np.array(header + list(tables.m_sync_max) + list(tables.transitions), float)
+
+
 class SynchronizationEstimator:
     """Step-by-step estimate of the vibrators' synchronization state (see the module docstring)."""
 
@@ -135,6 +186,8 @@ class SynchronizationEstimator:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} s is out of range: allowed (0, inf) s")
         self.dt = float(dt)
+        self.memory = np.empty(MEMORY_SIZE)
+        self.status_values = np.empty(len(STATUS_FIELDS))
         self.set_parameters(parameters)
         self.reset()
 
@@ -147,141 +200,48 @@ class SynchronizationEstimator:
         """Use tables built by ``analysis_tables`` (e.g. in another thread); the state is kept. Costs nothing."""
         self.tables = tables
         self.parameters = tables.parameters
-        self._grid_step = tables.grid_step
-        self._m_sync_max = tables.m_sync_max
         self._transitions = tables.transitions
         self._desired_at_rest = tables.desired_at_rest
-        self._rated_torque = tables.rated_torque
+        self.packed_tables = pack_tables(tables)
 
     def reset(self) -> None:
         """Forget the history: the next sample starts a new run."""
         self._last: SyncStatus | None = None
-        self._t = math.nan
-        self._phi_difference = math.nan
-        self._alpha = math.nan          # unwrapped
-        self._alpha_filtered = math.nan
-        self._omega_filtered = math.nan
-        self._alpha_rate = 0.0
-        self._acceleration = 0.0
-        self._anchor = math.nan
-        self._slips = 0
-        self._last_slip = -math.inf
-        self._steady_since = math.nan   # time since which |acceleration| < ACCEL_THRESHOLD
-        self._state = "starting"
-        self._candidate = "starting"
-        self._candidate_since = math.nan
-        self.rejected_samples = 0
+        _forget(self.memory)
+        self.memory[M_REJECTED] = 0.0
+        self.status_values[:] = math.nan      # as _empty_status
+        self.status_values[[S_STATE, S_SLIP_COUNT]] = STARTING, 0
+
+    @property
+    def rejected_samples(self) -> int:
+        """Samples ignored since the last reset because a value was not finite."""
+        return int(self.memory[M_REJECTED])
 
     # --- update ---------------------------------------------------------------------
     def update(self, sample) -> SyncStatus:
         """Digest one ``simulation.Sample`` and return the current status."""
         values = _read(sample)
         if values is None:
-            self.rejected_samples += 1
+            self.memory[M_REJECTED] += 1.0
             return self._last if self._last is not None else self._empty_status(sample)
-        t, phi_difference, omega, delta_m = values
-        if not (self._t < t):                        # first sample, or time went back: restart
-            if self._last is not None:
-                rejected = self.rejected_samples
-                self.reset()
-                self.rejected_samples = rejected
-            self._start(t, phi_difference, omega)
-        else:
-            self._advance(t, phi_difference, omega)
-        self._classify(t, omega, delta_m)
-        self._last = self._status(t, delta_m)
+        _update(self.memory, self.packed_tables, *values, self.status_values)
+        self._last = self._status()
         return self._last
 
-    def _start(self, t: float, phi_difference: float, omega: float) -> None:
-        self._t, self._phi_difference = t, phi_difference
-        self._alpha = self._alpha_filtered = phi_difference
-        self._omega_filtered = omega
-        self._steady_since = t
-        self._candidate_since = t
-
-    def _advance(self, t: float, phi_difference: float, omega: float) -> None:
-        step = t - self._t
-        self._t = t
-        self._alpha += _wrap(phi_difference - self._phi_difference)
-        self._phi_difference = phi_difference
-        k_signal, k_rate = _blend(SIGNAL_TAU, step), _blend(RATE_TAU, step)
-        alpha_filtered = self._alpha_filtered + k_signal * (self._alpha - self._alpha_filtered)
-        omega_filtered = self._omega_filtered + k_signal * (omega - self._omega_filtered)
-        self._alpha_rate += k_rate * ((alpha_filtered - self._alpha_filtered) / step - self._alpha_rate)
-        self._acceleration += k_rate * ((omega_filtered - self._omega_filtered) / step - self._acceleration)
-        self._alpha_filtered, self._omega_filtered = alpha_filtered, omega_filtered
-        if abs(self._acceleration) >= ACCEL_THRESHOLD:
-            self._steady_since = t
-        self._count_slips(t)
-
-    def _count_slips(self, t: float) -> None:
-        if self._state == "starting":
-            return
-        while abs(self._alpha - self._anchor) >= TWO_PI:
-            self._anchor += math.copysign(TWO_PI, self._alpha - self._anchor)
-            self._slips += 1
-            self._last_slip = t
-
-    # --- classification -------------------------------------------------------------
-    def _indicated(self, t: float, omega: float, delta_m: float) -> str:
-        """The state the current signals indicate, before the debounce."""
-        starting = self._state == "starting"
-        if omega < STOPPED_SPEED or (starting and t - self._steady_since < START_HOLD):
-            return "starting"
-        rate = abs(self._alpha_rate)
-        if rate > RATE_ENTER or t - self._last_slip < SLIP_HOLD:
-            return "unsynchronized"
-        if self._state == "unsynchronized" and rate >= RATE_EXIT:
-            return "unsynchronized"
-        locked = self._locked_band()
-        overloaded = self._state == "unsynchronized" and abs(delta_m) > self._m_sync_max_at(omega)
-        if (locked != self._predicted(omega) or overloaded) and rate > DRIFT_RATE:
-            return "unsynchronized"
-        return locked
-
-    def _locked_band(self) -> str:
-        """desired or undesired, by the band alpha is in (with hysteresis)."""
-        distance = abs(_wrap(self._alpha - math.pi))
-        if distance < 0.5 * math.pi - BAND_HYSTERESIS:
-            return "desired"
-        if distance > 0.5 * math.pi + BAND_HYSTERESIS:
-            return "undesired"
-        return self._state if self._state in ("desired", "undesired") else \
-            ("desired" if distance < 0.5 * math.pi else "undesired")
-
-    def _classify(self, t: float, omega: float, delta_m: float) -> None:
-        indicated = self._indicated(t, omega, delta_m)
-        if indicated != self._candidate:
-            self._candidate, self._candidate_since = indicated, t
-        slipped = indicated == "unsynchronized" and self._last_slip == t
-        if indicated != self._state and (slipped or t - self._candidate_since >= STATE_HOLD - 1e-12
-                                         or self._state == "starting" and indicated != "starting"):
-            self._enter(indicated)
-
-    def _enter(self, state: str) -> None:
-        if state in ("desired", "undesired") or self._state == "starting":
-            self._anchor = self._alpha
-        self._state = state
+    def resume(self) -> None:
+        """Take up the status after samples that batch.advance gave the compiled state machine directly."""
+        if math.isfinite(self.memory[M_T]):
+            self._last = self._status()
 
     # --- output ---------------------------------------------------------------------
-    def _status(self, t: float, delta_m: float) -> SyncStatus:
-        omega = self._omega_filtered
-        m_sync_max = self._m_sync_max_at(omega)
-        c = m_sync_max / self._rated_torque
-        alpha = _wrap(self._alpha)
+    def _status(self) -> SyncStatus:
+        t, state, alpha, alpha_rate, phase_lag, slips, omega, delta_m, m_sync_max, margin, c = \
+            self.status_values.tolist()
         return SyncStatus(
-            t=t, state=self._state, alpha=alpha, alpha_rate=self._alpha_rate,
-            phase_lag=_wrap(alpha - math.pi), slip_count=self._slips, omega=omega,
-            delta_m_load=delta_m, m_sync_max=m_sync_max, margin=m_sync_max - abs(delta_m),
+            t=t, state=STATES[int(state)], alpha=alpha, alpha_rate=alpha_rate, phase_lag=phase_lag,
+            slip_count=int(slips), omega=omega, delta_m_load=delta_m, m_sync_max=m_sync_max, margin=margin,
             c_factor=c, machine_class=analysis.machine_class(c),
             predicted_state=self._predicted(omega), nearest_transition=self._nearest_transition(omega))
-
-    def _m_sync_max_at(self, omega: float) -> float:
-        """M_sync,max at ``omega`` by linear interpolation in the uniform speed grid (plain floats: cheap)."""
-        position = min(max(omega / self._grid_step, 0.0), GRID_POINTS - 1.0)
-        index = min(int(position), GRID_POINTS - 2)
-        fraction = position - index
-        return (1.0 - fraction) * self._m_sync_max[index] + fraction * self._m_sync_max[index + 1]
 
     def _predicted(self, omega: float) -> str:
         crossed = bisect.bisect_left(self._transitions, abs(omega))
@@ -314,3 +274,143 @@ def _read(sample) -> tuple[float, float, float, float] | None:
     if all(math.isfinite(v) for v in (t, phi_difference, omega, delta_m)):
         return t, phi_difference, omega, delta_m
     return None
+
+
+# --- the compiled state machine: m is the memory (M_*), tables the packed tables (T_*) -------
+
+@_compile
+def _forget(m) -> None:
+    """The memory of a new run (the count of rejected samples is kept)."""
+    for index in (M_T, M_PHI_DIFFERENCE, M_ALPHA, M_ALPHA_FILTERED, M_OMEGA_FILTERED, M_ANCHOR, M_STEADY_SINCE,
+                  M_CANDIDATE_SINCE, M_DELTA_M):
+        m[index] = math.nan
+    m[M_ALPHA_RATE] = m[M_ACCELERATION] = m[M_SLIPS] = 0.0
+    m[M_LAST_SLIP] = -math.inf
+    m[M_STATE] = m[M_CANDIDATE] = STARTING
+
+
+@_compile
+def _update(m, tables, t: float, phi_difference: float, omega: float, delta_m: float, status) -> None:
+    """Digest one sample's (t, phi2 - phi1, mean rotor speed, dM), all finite; status[:] = its STATUS_FIELDS."""
+    if not (m[M_T] < t):                     # first sample, or time went back: restart
+        _forget(m)
+        _start(m, t, phi_difference, omega)
+    else:
+        _advance(m, t, phi_difference, omega)
+    _classify(m, tables, t, omega, delta_m)
+    m[M_DELTA_M] = delta_m
+    _status_into(m, tables, status)
+
+
+@_compile
+def _start(m, t: float, phi_difference: float, omega: float) -> None:
+    m[M_T] = m[M_STEADY_SINCE] = m[M_CANDIDATE_SINCE] = t
+    m[M_PHI_DIFFERENCE] = m[M_ALPHA] = m[M_ALPHA_FILTERED] = phi_difference
+    m[M_OMEGA_FILTERED] = omega
+
+
+@_compile
+def _advance(m, t: float, phi_difference: float, omega: float) -> None:
+    step = t - m[M_T]
+    m[M_T] = t
+    m[M_ALPHA] += _wrap(phi_difference - m[M_PHI_DIFFERENCE])
+    m[M_PHI_DIFFERENCE] = phi_difference
+    k_signal, k_rate = _blend(SIGNAL_TAU, step), _blend(RATE_TAU, step)
+    alpha_filtered = m[M_ALPHA_FILTERED] + k_signal * (m[M_ALPHA] - m[M_ALPHA_FILTERED])
+    omega_filtered = m[M_OMEGA_FILTERED] + k_signal * (omega - m[M_OMEGA_FILTERED])
+    m[M_ALPHA_RATE] += k_rate * ((alpha_filtered - m[M_ALPHA_FILTERED]) / step - m[M_ALPHA_RATE])
+    m[M_ACCELERATION] += k_rate * ((omega_filtered - m[M_OMEGA_FILTERED]) / step - m[M_ACCELERATION])
+    m[M_ALPHA_FILTERED], m[M_OMEGA_FILTERED] = alpha_filtered, omega_filtered
+    if abs(m[M_ACCELERATION]) >= ACCEL_THRESHOLD:
+        m[M_STEADY_SINCE] = t
+    _count_slips(m, t)
+
+
+@_compile
+def _count_slips(m, t: float) -> None:
+    if m[M_STATE] == STARTING:
+        return
+    while abs(m[M_ALPHA] - m[M_ANCHOR]) >= TWO_PI:
+        m[M_ANCHOR] += math.copysign(TWO_PI, m[M_ALPHA] - m[M_ANCHOR])
+        m[M_SLIPS] += 1.0
+        m[M_LAST_SLIP] = t
+
+
+@_compile
+def _indicated(m, tables, t: float, omega: float, delta_m: float) -> int:
+    """The state the current signals indicate, before the debounce."""
+    state = m[M_STATE]
+    if omega < STOPPED_SPEED or (state == STARTING and t - m[M_STEADY_SINCE] < START_HOLD):
+        return STARTING
+    rate = abs(m[M_ALPHA_RATE])
+    if rate > RATE_ENTER or t - m[M_LAST_SLIP] < SLIP_HOLD:
+        return UNSYNCHRONIZED
+    if state == UNSYNCHRONIZED and rate >= RATE_EXIT:
+        return UNSYNCHRONIZED
+    locked = _locked_band(m)
+    predicted = DESIRED if desired_predicted(tables, omega) else UNDESIRED
+    overloaded = state == UNSYNCHRONIZED and abs(delta_m) > m_sync_max_at(tables, omega)
+    if (locked != predicted or overloaded) and rate > DRIFT_RATE:
+        return UNSYNCHRONIZED
+    return locked
+
+
+@_compile
+def _locked_band(m) -> int:
+    """DESIRED or UNDESIRED, by the band alpha is in (with hysteresis)."""
+    distance = abs(_wrap(m[M_ALPHA] - math.pi))
+    if distance < 0.5 * math.pi - BAND_HYSTERESIS:
+        return DESIRED
+    if distance > 0.5 * math.pi + BAND_HYSTERESIS:
+        return UNDESIRED
+    if m[M_STATE] == DESIRED or m[M_STATE] == UNDESIRED:
+        return int(m[M_STATE])
+    return DESIRED if distance < 0.5 * math.pi else UNDESIRED
+
+
+@_compile
+def _classify(m, tables, t: float, omega: float, delta_m: float) -> None:
+    indicated = _indicated(m, tables, t, omega, delta_m)
+    if indicated != m[M_CANDIDATE]:
+        m[M_CANDIDATE], m[M_CANDIDATE_SINCE] = indicated, t
+    slipped = indicated == UNSYNCHRONIZED and m[M_LAST_SLIP] == t
+    if indicated != m[M_STATE] and (slipped or t - m[M_CANDIDATE_SINCE] >= STATE_HOLD - 1e-12
+                                    or m[M_STATE] == STARTING and indicated != STARTING):
+        _enter(m, indicated)
+
+
+@_compile
+def _enter(m, state: int) -> None:
+    if state == DESIRED or state == UNDESIRED or m[M_STATE] == STARTING:
+        m[M_ANCHOR] = m[M_ALPHA]
+    m[M_STATE] = state
+
+
+@_compile
+def m_sync_max_at(tables, omega: float) -> float:
+    """M_sync,max at ``omega`` by linear interpolation in the uniform speed grid [N m]."""
+    last = int(tables[T_GRID_POINTS]) - 1
+    position = min(max(omega / tables[T_GRID_STEP], 0.0), float(last))
+    index = min(int(position), last - 1)
+    fraction = position - index
+    return (1.0 - fraction) * tables[T_GRID + index] + fraction * tables[T_GRID + index + 1]
+
+
+@_compile
+def desired_predicted(tables, omega: float) -> bool:
+    """True where the analysis predicts the desired state at ``omega`` (as SynchronizationEstimator._predicted)."""
+    transitions = tables[T_GRID + int(tables[T_GRID_POINTS]):]
+    crossed = np.searchsorted(transitions, abs(omega))
+    return (tables[T_DESIRED_AT_REST] != 0.0) ^ (crossed % 2 == 1)
+
+
+@_compile
+def _status_into(m, tables, status) -> None:
+    """status[:] = the STATUS_FIELDS after the last sample."""
+    omega, delta_m = m[M_OMEGA_FILTERED], m[M_DELTA_M]
+    m_sync_max = m_sync_max_at(tables, omega)
+    alpha = _wrap(m[M_ALPHA])
+    status[S_T], status[S_STATE], status[S_ALPHA], status[S_ALPHA_RATE] = m[M_T], m[M_STATE], alpha, m[M_ALPHA_RATE]
+    status[S_PHASE_LAG], status[S_SLIP_COUNT] = _wrap(alpha - math.pi), m[M_SLIPS]
+    status[S_OMEGA], status[S_DELTA_M_LOAD], status[S_M_SYNC_MAX] = omega, delta_m, m_sync_max
+    status[S_MARGIN], status[S_C_FACTOR] = m_sync_max - abs(delta_m), m_sync_max / tables[T_RATED_TORQUE]
