@@ -1,6 +1,6 @@
 """The paper's figures reproduced by the full model: each test cites its figure and its number.
 
-The runs are the shipped scenarios (config/scenarios/) through ``sim_cli.run_scenario``, the
+The runs are the shipped scenarios (config/scenarios/) through ``runner.run_scenario``, the
 same path as ``vibsync-sim``; the synchronization state is the estimator's. The long ones
 (Fig. 7, 8, 9: 175-150 s of simulated time each) are marked slow. README "Reproducing the
 paper" lists the paper's value next to the twin's for every test here.
@@ -12,27 +12,30 @@ import numpy as np
 import pytest
 
 from vibsync_ros.model import analysis
+from vibsync_ros.model.batch import ROW
+from vibsync_ros.model.estimator import STATES
 from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.runner import locked_switches, run_scenario
 from vibsync_ros.scenario import load_scenario, parse_scenario
-from vibsync_ros.sim_cli import locked_switches, run_scenario
 
 
 class Trace:
     """Observer keeping the columns the tests need (one row per output sample)."""
 
-    def __init__(self):
-        self.rows = []
-        self.states = []
+    NAMES = ("t", "phi1", "alpha", "x_c", "y_c", "psi", "delta_m_load")
 
-    def __call__(self, sample, status):
-        self.rows.append((sample.t, sample.phi[0], sample.alpha, sample.omega.mean(), sample.body[0],
-                          sample.body[1], sample.body[3], sample.delta_m_load))
-        self.states.append(status.state)
+    def __init__(self):
+        self.blocks = []
+
+    def __call__(self, rows):
+        self.blocks.append(rows)
 
     def columns(self) -> dict:
-        data = np.array(self.rows)
-        names = ("t", "phi1", "alpha", "omega", "x_c", "y_c", "psi", "delta_m_load")
-        return dict(zip(names, data.T), state=np.array(self.states))
+        rows = np.concatenate(self.blocks)
+        columns = {name: rows[:, getattr(ROW, name)] for name in self.NAMES}
+        columns["omega"] = 0.5 * (rows[:, ROW.omega1] + rows[:, ROW.omega2])   # mean rotor speed
+        columns["state"] = np.array(STATES)[rows[:, ROW.state].astype(int)]
+        return columns
 
 
 def run(scenario):

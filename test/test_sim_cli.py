@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
+from vibsync_ros.csv_block import FLOAT, INTEGER, LABEL, format_rows
+from vibsync_ros.runner import RunSummary, run_scenario_per_sample
 from vibsync_ros.scenario import load_scenario
-from vibsync_ros.sim_cli import CSV_COLUMNS, RunSummary, main
+from vibsync_ros.sim_cli import CSV_COLUMNS, csv_row, main
 
 REQUIRED_COLUMNS = ("t", "omega1", "omega2", "phi1", "phi2", "alpha", "x_c", "y_c", "z_c", "psi", "theta", "phi",
                     "m_el1", "m_el2", "delta_m_load", "state")
@@ -129,3 +131,55 @@ def test_rerun_recording(tmp_path):
     out = tmp_path / "run.rrd"
     assert main([str(short_scenario(tmp_path)), "--rerun", str(out), "--quiet"]) == 0
     assert out.stat().st_size > 0
+
+
+EVERY_INPUT = {"preset": "fig9_a", "duration": 16.0, "decimation": 7,   # 16000 steps: the last output after 5
+               "initial": {"phi2": 3.0, "omega1": 157.0, "omega2": 157.0, "omega_s": 157.08},
+               "setpoint": [{"type": "step", "t": 0.0, "frequency_hz": 50.0},
+                            {"type": "ramp", "t0": 11.0, "t1": 16.0, "omega_s": 140.0}],
+               "loads": {"delta_m_load": [{"type": "staircase", "t": 1.0, "value": 0.3, "increment": 0.9,
+                                           "period": 2.5, "count": 3},
+                                          {"type": "ramp", "t0": 8.5, "t1": 10.0, "value": 0.1}],
+                         "m_load_common": [{"type": "step", "t": 0.5, "value": 0.05}]}}
+"""Steps, ramps and a staircase on both load channels and the setpoint; 2.1 N m (M_sync,max 0.59) slips a turn."""
+
+
+def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(tmp_path):
+    """vibsync-sim's compiled blocks (runner.run_scenario) against the readable per-sample loop: identical files."""
+    scenario_file = tmp_path / "every_input.yaml"
+    scenario_file.write_text(yaml.safe_dump(EVERY_INPUT))
+    out_csv, out_json = tmp_path / "compiled.csv", tmp_path / "compiled.json"
+    assert main([str(scenario_file), "--csv", str(out_csv), "--json", str(out_json), "--quiet"]) == 0
+
+    reference_csv = tmp_path / "per_sample.csv"
+    with open(reference_csv, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(CSV_COLUMNS)
+        summary = run_scenario_per_sample(load_scenario(scenario_file),
+                                          [lambda sample, status: writer.writerow(csv_row(sample, status))])
+    assert out_csv.read_bytes() == reference_csv.read_bytes()
+
+    compiled, reference = json.loads(out_json.read_text()), summary.as_dict()
+    for timing in ("wall_time_s", "real_time_factor"):
+        del compiled[timing], reference[timing]
+    assert compiled == reference
+    assert compiled["synchronism_lost"]["delta_m_load"] == pytest.approx(2.1) and compiled["final"]["slip_count"] == 1
+    assert [c["to"] for c in compiled["state_changes"]] == ["desired", "unsynchronized", "desired"]
+
+
+def test_compiled_csv_text_is_what_python_formats():
+    """csv_block.format_rows writes "%.10g" character for character: all magnitudes, ties at the 10th digit, specials."""
+    rng = np.random.default_rng(7)
+    numbers = np.concatenate([
+        rng.uniform(-1.0, 1.0, 200_000) * 10.0 ** rng.integers(-20, 12, 200_000),    # the CSV's range, widened
+        np.exp(rng.uniform(-700.0, 700.0, 20_000)) * rng.choice([-1.0, 1.0], 20_000),  # down to subnormals
+        np.arange(1_000_000_000, 1_000_010_000) + 0.5,              # exact ties: round half to even
+        (np.arange(1, 10_001) + 0.5) / 2.0 ** rng.integers(0, 30, 10_000),
+        [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1.7976931348623157e308, 9999999999.5, 0.99999999995,
+         1e-5, 1e-4, 999999999.95, 0.7000000000000001]])
+    table = np.resize(numbers, (len(numbers) // 10 + 1, 10))
+    expected = "".join(",".join("%.10g" % v for v in row) + "\r\n" for row in table.tolist())
+    assert format_rows(table, [FLOAT] * 10) == expected
+    labelled = np.array([[1.0, 3.0, 0.25], [0.0, 12.0, -1e-7]])
+    assert format_rows(labelled, [LABEL, INTEGER, FLOAT], ("starting", "desired")) == \
+        "desired,3,0.25\r\nstarting,12,-1e-07\r\n"

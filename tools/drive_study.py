@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vibsync_ros.scenario import parse_scenario, scenarios_dir  # noqa: E402
-from vibsync_ros.sim_cli import locked_switches, run_scenario  # noqa: E402
+from vibsync_ros.runner import locked_switches, run_scenario  # noqa: E402
 
 CASE_A_M_SYNC_MAX = 0.5955   # [N m] full model, Fig. 9 case A at 50 Hz
 CASE_A_LOAD = 0.6            # [N m] the step during which the paper's case A is lost

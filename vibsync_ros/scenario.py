@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
+
 from .model.drive import frequency_to_omega_s
 from .model.equations import N_DOF, PHI1, PHI2
 from .model.parameters import (DEFAULT_PRESET, ParameterError, Parameters, _read_yaml, config_dir, from_dict,
@@ -92,17 +94,16 @@ class Segment:
             return math.inf if self.count is None else self.start + (self.count - 1) * self.period
         return self.start
 
-    def value_at(self, t: float, before: float) -> float:
-        """Value at ``t`` >= start, given the value ``before`` the segment began."""
+    def value_at(self, t: np.ndarray, before: np.ndarray) -> np.ndarray:
+        """Values at the times ``t`` >= start, given the values ``before`` the segment began (arrays)."""
         if self.kind == "step":
-            return self.value
+            return np.full_like(t, self.value)
         if self.kind == "ramp":
-            if t >= self.end:
-                return self.value
-            return before + (self.value - before) * (t - self.start) / (self.end - self.start)
-        level = math.floor((t - self.start) / self.period + 1e-9)
+            rising = before + (self.value - before) * (t - self.start) / (self.end - self.start)
+            return np.where(t >= self.end, self.value, rising)
+        level = np.floor((t - self.start) / self.period + 1e-9)
         if self.count is not None:
-            level = min(level, self.count - 1)
+            level = np.minimum(level, self.count - 1)
         return self.value + level * self.increment
 
 
@@ -113,13 +114,16 @@ class Program:
     initial: float
     segments: tuple[Segment, ...] = ()
 
-    def at(self, t: float) -> float:
-        value = self.initial
+    def at(self, t):
+        """Value at time t [s]; for an array of times (vibsync-sim evaluates a block at once), an array."""
+        times = np.asarray(t, float)
+        value = np.full_like(times, self.initial)
         for segment in self.segments:
-            if t < segment.start:
+            started = times >= segment.start
+            if not started.any():
                 break
-            value = segment.value_at(t, value)
-        return value
+            value = np.where(started, segment.value_at(times, value), value)
+        return float(value) if value.ndim == 0 else value
 
 
 # --- the scenario ------------------------------------------------------------------------
@@ -416,7 +420,7 @@ def _check_staircase_levels(program: Program, path: str, duration: float, limits
         if segment.kind != "staircase":
             continue
         last_time = min(segment.finish, max(segment.start, duration))
-        highest = segment.value_at(last_time, 0.0)
+        highest = float(segment.value_at(np.array(last_time), np.array(0.0)))
         if not low <= highest <= high:
             raise ScenarioError(f"{path}[{index}]: the staircase reaches {highest:g} {unit} at t = {last_time:g} s, "
                                 f"out of range: allowed [{low:g}, {high:g}] {unit}")

@@ -1,0 +1,204 @@
+"""Run a scenario (scenario.py) to its end and summarize it: the compiled path and the per-sample path.
+
+``run_scenario`` (vibsync-sim, vibsync-sweep, the reproduction tests) evaluates the input
+programs for a block of output samples at once and hands the block to batch.advance, which
+steps the model, samples it and updates the synchronization estimator in compiled code;
+each block of rows (batch.ROW_FIELDS) goes to the summary and the observers.
+``run_scenario_per_sample`` is the readable path: before each output sample it applies the
+scenario's setpoint and loads, steps ConveyorSimulation by ``decimation`` steps, takes a
+Sample and updates SynchronizationEstimator with it, and hands both to the observers (the
+Rerun logger needs them). The two give the same CSV and JSON bit for bit (test_sim_cli.py).
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+
+from .model import batch
+from .model.batch import ROW
+from .model.estimator import STATES, SynchronizationEstimator
+from .model.simulation import Sample
+from .scenario import Scenario
+
+SYNCHRONIZED = ("desired", "undesired")
+BLOCK_SAMPLES = 1000
+"""Output samples per compiled call (10 s of simulated time at the default 100 Hz output)."""
+
+RowsObserver = Callable[[np.ndarray], None]
+SampleObserver = Callable[[Sample, object], None]
+
+
+class RunSummary:
+    """What the JSON summary reports: state changes, loss of synchronism, final values.
+
+    Fed rows (``add_rows``, the compiled path) or one Sample and SyncStatus at a time (a call,
+    the per-sample path). The rotor speed of a state change is the estimator's (mean of both
+    rotors, low-passed over a tenth of a second), free of the ripple within a revolution.
+    Synchronism counts as lost when a locked state turns unsynchronized and the rotors then
+    slip a full turn before they lock again; the loss is dated at the turn to unsynchronized.
+    (A switch between the desired and the undesired state, Fig. 7, may pass through
+    unsynchronized without a slip.)
+    """
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.state_changes: list[dict] = []
+        self.synchronism_lost: dict | None = None
+        self._unlocked: dict | None = None  # the last turn from a locked state to unsynchronized
+        self._state: str | None = None
+        self._slips = 0
+        self.final: dict | None = None
+        self.wall_time = math.nan
+
+    def __call__(self, sample: Sample, status) -> None:
+        self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
+        self.final = {"t": sample.t, "omega1": sample.omega[0], "omega2": sample.omega[1], "alpha": sample.alpha,
+                      "state": status.state, "phase_lag": status.phase_lag, "slip_count": status.slip_count,
+                      "delta_m_load": sample.delta_m_load}
+
+    def add_rows(self, rows: np.ndarray) -> None:
+        """The rows of a block (batch.ROW_FIELDS); only those where the state or the slip count changes matter."""
+        if not len(rows):
+            return
+        before = -1 if self._state is None else STATES.index(self._state)
+        changed = ((np.diff(rows[:, ROW.state], prepend=before) != 0)
+                   | (np.diff(rows[:, ROW.slip_count], prepend=self._slips) != 0))
+        for i in np.flatnonzero(changed).tolist():
+            row = rows[i]
+            self._observe(row[ROW.t], STATES[int(row[ROW.state])], row[ROW.omega], row[ROW.delta_m_load],
+                          int(row[ROW.slip_count]))
+        last = rows[-1]
+        self.final = {"t": last[ROW.t], "omega1": last[ROW.omega1], "omega2": last[ROW.omega2],
+                      "alpha": last[ROW.alpha], "state": STATES[int(last[ROW.state])],
+                      "phase_lag": last[ROW.phase_lag], "slip_count": last[ROW.slip_count],
+                      "delta_m_load": last[ROW.delta_m_load]}
+
+    def _observe(self, t: float, state: str, omega: float, delta_m_load: float, slip_count: int) -> None:
+        previous = self._state
+        if previous is not None and state != previous:
+            t = round(float(t), 9)  # without the float error accumulated over many steps
+            change = {"t": t, "omega": float(omega), "from": previous, "to": state,
+                      "delta_m_load": float(delta_m_load)}
+            self.state_changes.append(change)
+            self._unlocked = change if state == "unsynchronized" and previous in SYNCHRONIZED else None
+        slipped = previous is not None and slip_count > self._slips
+        if slipped and self._unlocked is not None and self.synchronism_lost is None:
+            unlocked = self._unlocked
+            self.synchronism_lost = {"t": unlocked["t"], "delta_m_load": unlocked["delta_m_load"],
+                                     "omega": unlocked["omega"]}
+        self._state, self._slips = state, slip_count
+
+    def as_dict(self) -> dict:
+        final, scenario = self.final, self.scenario
+        return {
+            "scenario": scenario.name,
+            "source": str(scenario.source) if scenario.source else None,
+            "duration": scenario.duration, "dt": scenario.dt, "decimation": scenario.decimation,
+            "final": {"t": round(float(final["t"]), 9), "omega1": float(final["omega1"]),
+                      "omega2": float(final["omega2"]), "alpha": float(final["alpha"]), "state": final["state"],
+                      "phase_lag": float(final["phase_lag"]), "slip_count": int(final["slip_count"]),
+                      "delta_m_load": float(final["delta_m_load"])},
+            "state_changes": self.state_changes,
+            "synchronism_lost": self.synchronism_lost,
+            "wall_time_s": self.wall_time,
+            "real_time_factor": final["t"] / self.wall_time if self.wall_time > 0 else math.inf,
+        }
+
+
+def locked_switches(summary: dict, after: float = 0.0) -> list[tuple[float, str, str]]:
+    """(speed, from, to) for each change between desired and undesired after ``after`` [s] in a summary (``as_dict``).
+
+    The speed is the one at which the phase leaves the old locked state (the switch starts;
+    the paper reads it off Fig. 7 the same way); a passage through "unsynchronized" on the way
+    is part of the switch.
+    """
+    switches, locked, left_at = [], None, None
+    for change in summary["state_changes"]:
+        if change["from"] == locked:
+            left_at = change["omega"]
+        if change["to"] not in SYNCHRONIZED:
+            continue
+        if locked is not None and change["to"] != locked and change["t"] >= after:
+            switches.append((left_at, locked, change["to"]))
+        locked = change["to"]
+    return switches
+
+
+def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = ()) -> RunSummary:
+    """Run ``scenario`` to its end on the compiled path; every block of rows goes to the summary and the observers."""
+    summary = RunSummary(scenario)
+    targets = (summary.add_rows, *observers)
+    blocks = _blocks(scenario)
+    started = time.perf_counter()
+    for rows in blocks:
+        for observe in targets:
+            observe(rows)
+    summary.wall_time = time.perf_counter() - started
+    return summary
+
+
+def _blocks(scenario: Scenario) -> Iterator[np.ndarray]:
+    """The output rows of ``scenario``, BLOCK_SAMPLES at a time; the first row is the state at t = 0.
+
+    The simulation and the estimator are made before the first block is asked for (they are
+    not part of the run's wall time). Each sample's inputs are the programs' values at the
+    time before its steps (rounded to 1e-9 s against the float error accumulated in t), as
+    ``Scenario.apply_inputs`` sets them.
+    """
+    simulation = scenario.create_simulation()
+    synchronization = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
+    steps = _steps_before_each_output(scenario)
+    dt, t = scenario.dt, 0.0
+
+    def generate():
+        nonlocal t
+        for first in range(0, len(steps), BLOCK_SAMPLES):
+            block = steps[first:first + BLOCK_SAMPLES]
+            inputs_at, times = [], []
+            for n in block:
+                inputs_at.append(round(t, 9))
+                t += n * dt
+                times.append(t)
+            rows = batch.advance(simulation, synchronization, times, block, scenario.setpoint.at(inputs_at),
+                                 scenario.delta_m_load.at(inputs_at), scenario.m_load_common.at(inputs_at))
+            yield rows
+            if len(rows) < len(block):
+                raise FloatingPointError(f"the model diverged at t = {simulation.t:.6g} s; "
+                                         "state kept at the last finite step")
+
+    return generate()
+
+
+def _steps_before_each_output(scenario: Scenario) -> list[int]:
+    """Model steps before each output sample: none before the first, then ``decimation`` (the last: the rest)."""
+    whole, rest = divmod(scenario.n_steps, scenario.decimation)
+    return [0] + [scenario.decimation] * whole + ([rest] if rest else [])
+
+
+def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserver] = ()) -> RunSummary:
+    """Run ``scenario`` to its end one output sample at a time; each Sample and SyncStatus goes to the observers."""
+    simulation = scenario.create_simulation()
+    estimator = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
+    summary = RunSummary(scenario)
+    targets = (summary, *observers)
+    started = time.perf_counter()
+
+    def emit() -> None:
+        sample = simulation.sample()
+        status = estimator.update(sample)
+        for observe in targets:
+            observe(sample, status)
+
+    emit()
+    steps_left = scenario.n_steps
+    while steps_left > 0:
+        chunk = min(scenario.decimation, steps_left)
+        scenario.apply_inputs(simulation)
+        simulation.step(chunk)
+        steps_left -= chunk
+        emit()
+    summary.wall_time = time.perf_counter() - started
+    return summary
