@@ -31,7 +31,6 @@ import functools
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from . import equations as eq
 from .parameters import ConveyorParameters, Parameters
@@ -382,15 +381,29 @@ def general_transition_speeds(parameters: Parameters, omega_max: float | None = 
     """Speeds in (0, omega_max] where the stable state of the general model changes [rad/s].
 
     Sign changes of the undamped ``general_sync_moment_amplitude`` (zeros and resonances) on
-    a uniform grid of ``points`` speeds, refined with brentq. For eta10 = 0 these are the
-    ``transition_speeds`` of eq 3.3 shifted by the rotors' spin inertia J_w (0.3 % for 0.02 kg m^2).
+    a uniform grid of ``points`` speeds, refined by bisection to 1e-9 rad/s. For eta10 = 0 these
+    are the ``transition_speeds`` of eq 3.3 shifted by the rotors' spin inertia J_w (0.3 % for 0.02 kg m^2).
     """
     top = parameters.omega_max if omega_max is None else float(omega_max)
     grid = np.linspace(top / points, top, points)
     sign = np.sign(general_sync_moment_amplitude(parameters, grid))
     changes = np.nonzero(sign[1:] * sign[:-1] < 0)[0]
-    moment = lambda w: float(general_sync_moment_amplitude(parameters, w))
-    return np.array([brentq(moment, grid[i], grid[i + 1], xtol=1e-9) for i in changes])
+    return _bisect_sign_changes(lambda w: general_sync_moment_amplitude(parameters, w), grid[changes],
+                                grid[changes + 1], 1e-9)
+
+
+def _bisect_sign_changes(f, low: np.ndarray, high: np.ndarray, tolerance: float) -> np.ndarray:
+    """Where the vectorized ``f`` changes sign in each bracket [low, high], all brackets bisected at once.
+
+    Numpy only: scipy.optimize's brentq would cost every start-up (the estimator's tables call
+    this) 0.3 s of imports.
+    """
+    sign_low = np.sign(f(low))
+    while np.any(high - low > tolerance):
+        middle = 0.5 * (low + high)
+        same = np.sign(f(middle)) == sign_low
+        low, high = np.where(same, middle, low), np.where(same, high, middle)
+    return 0.5 * (low + high)
 
 
 # --- eq 4.4, Table 2: technical stability --------------------------------------------------
