@@ -151,31 +151,42 @@ def _blocks(scenario: Scenario) -> Iterator[np.ndarray]:
     simulation = scenario.create_simulation()
     synchronization = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
     steps = _steps_before_each_output(scenario)
-    dt, t = scenario.dt, 0.0
 
     def generate():
-        nonlocal t
+        t = 0.0
         for first in range(0, len(steps), BLOCK_SAMPLES):
             block = steps[first:first + BLOCK_SAMPLES]
-            inputs_at, times = [], []
-            for n in block:
-                inputs_at.append(round(t, 9))
-                t += n * dt
-                times.append(t)
-            rows = batch.advance(simulation, synchronization, times, block, scenario.setpoint.at(inputs_at),
+            times = np.add.accumulate(np.concatenate([[t], block * scenario.dt]))   # t += n dt, in order
+            inputs_at = rounded_to_nanoseconds(times[:-1])
+            rows = batch.advance(simulation, synchronization, times[1:], block, scenario.setpoint.at(inputs_at),
                                  scenario.delta_m_load.at(inputs_at), scenario.m_load_common.at(inputs_at))
             yield rows
             if len(rows) < len(block):
                 raise FloatingPointError(f"the model diverged at t = {simulation.t:.6g} s; "
                                          "state kept at the last finite step")
+            t = times[-1]
 
     return generate()
 
 
-def _steps_before_each_output(scenario: Scenario) -> list[int]:
+def _steps_before_each_output(scenario: Scenario) -> np.ndarray:
     """Model steps before each output sample: none before the first, then ``decimation`` (the last: the rest)."""
     whole, rest = divmod(scenario.n_steps, scenario.decimation)
-    return [0] + [scenario.decimation] * whole + ([rest] if rest else [])
+    return np.array([0] + [scenario.decimation] * whole + ([rest] if rest else []), np.int64)
+
+
+def rounded_to_nanoseconds(times: np.ndarray) -> np.ndarray:
+    """Python's round(t, 9) of each time [s] (|t| < 1e6 s), vectorized.
+
+    Python rounds the exact decimal value half to even; np.rint(t * 1e9) rounds the product,
+    which is within 1/16 of it below 1e15. Where the product lies within 1/4 of a tie the two
+    may differ: Python rounds those.
+    """
+    scaled = times * 1e9
+    rounded = np.rint(scaled) / 1e9
+    near_tie = np.abs(scaled - np.floor(scaled) - 0.5) < 0.25
+    rounded[near_tie] = [round(t, 9) for t in times[near_tie].tolist()]
+    return rounded
 
 
 def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserver] = ()) -> RunSummary:
