@@ -1,8 +1,11 @@
 """`vibsync-sim` (vibsync_ros/sim_cli.py): options, outputs, summary, exit codes."""
 import csv
+import io
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -183,3 +186,43 @@ def test_compiled_csv_text_is_what_python_formats():
     labelled = np.array([[1.0, 3.0, 0.25], [0.0, 12.0, -1e-7]])
     assert format_rows(labelled, [LABEL, INTEGER, FLOAT], ("starting", "desired")) == \
         "desired,3,0.25\r\nstarting,12,-1e-07\r\n"
+
+
+class Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("stream, options, shown", [(Terminal, [], True), (Terminal, ["--quiet"], False),
+                                                    (io.StringIO, [], False)])
+def test_progress_line_on_a_terminal_only(tmp_path, monkeypatch, stream, options, shown):
+    """Long runs were silent: a progress line on stderr when it is a terminal, none with --quiet or into a file."""
+    monkeypatch.setattr(sys, "stderr", stream())
+    assert main([str(short_scenario(tmp_path))] + options) == 0
+    text = sys.stderr.getvalue()
+    assert ("of 0.3 s simulated (" in text) == shown
+    assert not shown or text.endswith("\r")      # the line is cleared at the end
+
+
+def test_ctrl_c_exits_130_and_leaves_a_complete_csv_and_a_json_marked_interrupted(tmp_path):
+    """Ctrl-C gave a KeyboardInterrupt traceback, a cut CSV and no JSON (an old one stayed beside the new CSV)."""
+    long_run = short_scenario(tmp_path, duration=3000.0, decimation=10)
+    out_csv, out_json = tmp_path / "run.csv", tmp_path / "run.json"
+    out_json.write_text('{"old": true}\n')
+    process = subprocess.Popen([sys.executable, "-m", "vibsync_ros.sim_cli", str(long_run), "--csv", str(out_csv),
+                                "--json", str(out_json)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    deadline = time.monotonic() + 120
+    while not (out_csv.exists() and out_csv.stat().st_size > 100_000) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "interrupted at t = " in err
+    summary = json.loads(out_json.read_text())
+    assert summary["interrupted"] is True and 0.0 < summary["final"]["t"] < 3000.0
+    text = out_csv.read_text()
+    assert text.endswith("\n")
+    last = list(csv.DictReader(io.StringIO(text)))[-1]
+    assert float(last["t"]) == pytest.approx(summary["final"]["t"], abs=1e-9)
+    assert int(last["slip_count"]) == summary["final"]["slip_count"]

@@ -52,6 +52,7 @@ class RunSummary:
         self._slips = 0
         self.final: dict | None = None
         self.wall_time = math.nan
+        self.interrupted = False            # the run was stopped before its end
 
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
@@ -103,6 +104,7 @@ class RunSummary:
                       "delta_m_load": float(final["delta_m_load"])},
             "state_changes": self.state_changes,
             "synchronism_lost": self.synchronism_lost,
+            "interrupted": self.interrupted,
             "wall_time_s": self.wall_time,
             "real_time_factor": final["t"] / self.wall_time if self.wall_time > 0 else math.inf,
         }
@@ -127,8 +129,12 @@ def locked_switches(summary: dict, after: float = 0.0) -> list[tuple[float, str,
     return switches
 
 
-def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = ()) -> RunSummary:
-    """Run ``scenario`` to its end on the compiled path; every block of rows goes to the summary and the observers."""
+def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = (),
+                 stop: Callable[[], bool] = lambda: False) -> RunSummary:
+    """Run ``scenario`` on the compiled path; every block of rows goes to the summary and the observers.
+
+    The run ends early, its summary marked ``interrupted``, when ``stop()`` is true after a block.
+    """
     summary = RunSummary(scenario)
     targets = (summary.add_rows, *observers)
     blocks = _blocks(scenario)
@@ -136,6 +142,9 @@ def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = ()) -> 
     for rows in blocks:
         for observe in targets:
             observe(rows)
+        if stop():
+            summary.interrupted = True
+            break
     summary.wall_time = time.perf_counter() - started
     return summary
 
@@ -189,8 +198,9 @@ def rounded_to_nanoseconds(times: np.ndarray) -> np.ndarray:
     return rounded
 
 
-def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserver] = ()) -> RunSummary:
-    """Run ``scenario`` to its end one output sample at a time; each Sample and SyncStatus goes to the observers."""
+def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserver] = (),
+                            stop: Callable[[], bool] = lambda: False) -> RunSummary:
+    """Run ``scenario`` one output sample at a time; each Sample and SyncStatus goes to the observers (``stop``: as above)."""
     simulation = scenario.create_simulation()
     estimator = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
     summary = RunSummary(scenario)
@@ -211,5 +221,8 @@ def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserv
         simulation.step(chunk)
         steps_left -= chunk
         emit()
+        if stop():
+            summary.interrupted = True
+            break
     summary.wall_time = time.perf_counter() - started
     return summary

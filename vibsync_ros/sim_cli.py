@@ -4,16 +4,23 @@ The run (runner.py) goes in compiled blocks of output samples: the model stepped
 ``decimation`` steps with the scenario's setpoint and loads, sampled, the synchronization
 estimator updated; the CSV is written a block at a time. With ``--rerun`` it goes one sample
 at a time (the Rerun logger takes a Sample and a SyncStatus each). The options are parsed
-before the model is imported, so that ``--help`` and option errors come at once.
-Exit codes: 0 done, 1 the model diverged, 2 bad scenario, option or output path.
+before the model is imported, so that ``--help`` and option errors come at once. On a
+terminal a progress line shows how far the run is. Ctrl-C ends the run after the current
+block: the CSV keeps the rows so far and the JSON summary, marked ``interrupted``, describes them.
+Exit codes: 0 done, 1 the model diverged, 2 bad scenario, option or output path, 130 interrupted.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
+import signal
 import sys
+import time
 from pathlib import Path
+
+PROGRESS_INTERVAL = 0.25  # [s] of wall time between updates of the progress line
 
 CSV_COLUMNS = ("t", "omega1", "omega2", "phi1", "phi2", "alpha", "x_c", "y_c", "z_c", "psi", "theta", "phi",
                "m_el1", "m_el2", "delta_m_load", "state", "omega_s", "setpoint", "m_sync_max", "margin",
@@ -55,8 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run a vibratory-conveyor scenario (the full 8-DOF model with its drive) faster than "
                     "real time and write its time series and a summary.",
         epilog="Shipped scenarios: " + ", ".join(_shipped()) + ". Scenario format: see vibsync_ros/scenario.py "
-               "and README 'Reproducing the paper'. Exit codes: 0 done, 1 the model diverged, "
-               "2 bad scenario, option or output path.")
+               "and README 'Reproducing the paper'. A progress line shows on a terminal (not with --quiet). "
+               "Ctrl-C stops the run: the CSV keeps the rows so far, the JSON is marked interrupted. "
+               "Exit codes: 0 done, 1 the model diverged, 2 bad scenario, option or output path, 130 interrupted.")
     parser.add_argument("scenario", metavar="SCENARIO",
                         help="shipped scenario name (e.g. fig7) or path to a scenario YAML file")
     source = parser.add_mutually_exclusive_group()
@@ -76,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "at which delta_m_load synchronism was lost, wall time, real-time factor")
     parser.add_argument("--rerun", metavar="OUT.rrd", type=Path,
                         help="Rerun recording of the run (needs rerun-sdk)")
-    parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    parser.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress line either)")
     return parser
 
 
@@ -92,20 +100,28 @@ def _shipped() -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from .model.parameters import ParameterError
-    from .model.simulation import InputError
-    from .scenario import load_scenario
-
     try:
-        scenario = load_scenario(args.scenario, preset=args.preset, parameter_file=args.params)
-        scenario = scenario.replace(duration=args.duration, dt=args.dt, decimation=args.decimation)
-        summary = _run_with_outputs(scenario, args)
-    except (ParameterError, InputError, OSError, UsageError) as error:
-        print(f"vibsync-sim: error: {error}", file=sys.stderr)
-        return 2
-    except FloatingPointError as error:
-        print(f"vibsync-sim: {error}", file=sys.stderr)
-        return 1
+        from .model.parameters import ParameterError
+        from .model.simulation import InputError
+        from .scenario import load_scenario
+
+        try:
+            scenario = load_scenario(args.scenario, preset=args.preset, parameter_file=args.params)
+            scenario = scenario.replace(duration=args.duration, dt=args.dt, decimation=args.decimation)
+            summary = _run_with_outputs(scenario, args)
+        except (ParameterError, InputError, OSError, UsageError) as error:
+            print(f"vibsync-sim: error: {error}", file=sys.stderr)
+            return 2
+        except FloatingPointError as error:
+            print(f"vibsync-sim: {error}", file=sys.stderr)
+            return 1
+    except KeyboardInterrupt:  # before the run started (imports, tables)
+        print("vibsync-sim: interrupted", file=sys.stderr)
+        return 130
+    if summary["interrupted"]:
+        print(f"vibsync-sim: interrupted at t = {summary['final']['t']:g} s of {summary['duration']:g} s; "
+              "the CSV and the JSON (marked interrupted) hold the run so far", file=sys.stderr)
+        return 130
     if not args.quiet:
         _print_summary(summary)
     return 0
@@ -113,25 +129,34 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run_with_outputs(scenario, args) -> dict:
     from . import runner
+    from .model.batch import ROW
 
     observers, closers = [], []
+    progress = Progress(scenario.name, scenario.duration) if not args.quiet and sys.stderr.isatty() else None
     try:
         if args.csv:
             handle = open(args.csv, "w", newline="")
             closers.append(handle.close)
             csv.writer(handle).writerow(CSV_COLUMNS)
-        if args.rerun:  # one Sample and SyncStatus per output sample
-            logger = _open_rerun(args.rerun, scenario)
-            closers.append(logger.close)
-            if args.csv:
-                writer = csv.writer(handle)
-                observers.append(lambda sample, status: writer.writerow(csv_row(sample, status)))
-            observers.append(logger.log)
-            summary = runner.run_scenario_per_sample(scenario, observers)
-        else:
-            if args.csv:
-                observers.append(lambda rows: handle.write(csv_text(rows)))
-            summary = runner.run_scenario(scenario, observers)
+        if progress:
+            closers.append(progress.close)
+        with _ctrl_c_stops_the_run() as stop:
+            if args.rerun:  # one Sample and SyncStatus per output sample
+                logger = _open_rerun(args.rerun, scenario)
+                closers.append(logger.close)
+                if args.csv:
+                    writer = csv.writer(handle)
+                    observers.append(lambda sample, status: writer.writerow(csv_row(sample, status)))
+                observers.append(logger.log)
+                if progress:
+                    observers.append(lambda sample, status: progress.show(sample.t))
+                summary = runner.run_scenario_per_sample(scenario, observers, stop)
+            else:
+                if args.csv:
+                    observers.append(lambda rows: handle.write(csv_text(rows)))
+                if progress:
+                    observers.append(lambda rows: progress.show(rows[-1, ROW.t]))
+                summary = runner.run_scenario(scenario, observers, stop)
     finally:
         for close in reversed(closers):
             close()
@@ -139,6 +164,55 @@ def _run_with_outputs(scenario, args) -> dict:
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+@contextlib.contextmanager
+def _ctrl_c_stops_the_run():
+    """Within: Ctrl-C (SIGINT) sets a flag that the run reads between blocks; yields the test of that flag.
+
+    So the run stops where its outputs are complete, instead of a KeyboardInterrupt in the
+    middle of a block. Outside the main thread signals cannot be caught, and a process started
+    with SIGINT ignored (a background job) keeps ignoring it: there Ctrl-C stays as it is.
+    """
+    pressed = []
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+            raise ValueError("SIGINT is ignored")
+        previous = signal.signal(signal.SIGINT, lambda number, frame: pressed.append(number))
+    except ValueError:
+        yield lambda: False
+        return
+    try:
+        yield lambda: bool(pressed)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class Progress:
+    """One line on stderr, rewritten at most every PROGRESS_INTERVAL: simulated time, share done, speed."""
+
+    def __init__(self, name: str, duration: float, stream=None):
+        self.name, self.duration, self.stream = name, duration, stream or sys.stderr
+        self.started = time.perf_counter()
+        self._shown_at, self._width = -float("inf"), 0
+
+    def show(self, t: float) -> None:
+        now = time.perf_counter()
+        if now - self._shown_at < PROGRESS_INTERVAL:
+            return
+        self._shown_at = now
+        elapsed = now - self.started
+        speed = f", {t / elapsed:,.0f}x real time" if elapsed > 0 else ""
+        line = f"{self.name}: {t:,.1f} of {self.duration:,g} s simulated ({100 * t / self.duration:.0f} %){speed}"
+        self.stream.write("\r" + line.ljust(self._width))
+        self.stream.flush()
+        self._width = len(line)
+
+    def close(self) -> None:
+        """Clears the line."""
+        if self._width:
+            self.stream.write("\r" + " " * self._width + "\r")
+            self.stream.flush()
 
 
 def _open_rerun(path: Path, scenario):
