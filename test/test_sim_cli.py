@@ -226,3 +226,18 @@ def test_ctrl_c_exits_130_and_leaves_a_complete_csv_and_a_json_marked_interrupte
     last = list(csv.DictReader(io.StringIO(text)))[-1]
     assert float(last["t"]) == pytest.approx(summary["final"]["t"], abs=1e-9)
     assert int(last["slip_count"]) == summary["final"]["slip_count"]
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--preset", "nope", "unknown preset 'nope'; available: fig9_a, "),
+    ("--preset", "_common", "unknown preset '_common'; available: fig9_a, "),   # a part presets inherit
+    ("--params", "{dir}/bad_params.yaml", "{dir}/bad_params.yaml: conveyor.k_x = -5.0 is out of range"),
+    ("--params", "{dir}/missing.yaml", "{dir}/missing.yaml: cannot read"),
+])
+def test_preset_and_params_errors_name_their_own_source(tmp_path, capsys, option, value, message):
+    """Errors of --preset and --params were blamed on the scenario file, and _common was listed and accepted."""
+    (tmp_path / "bad_params.yaml").write_text("inherits: table1_4\nconveyor: {k_x: -5.0}\n")
+    assert main(["fig4", option, value.format(dir=tmp_path), "--duration", "0.01", "--quiet"]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith("vibsync-sim: error: " + message.format(dir=tmp_path))
+    assert "fig4.yaml" not in error and "_common," not in error

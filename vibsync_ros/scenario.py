@@ -221,13 +221,17 @@ def load_scenario(name_or_path: str | Path, *, preset: str | None = None,
     """A shipped scenario by name (``"fig7"``) or a scenario file by path.
 
     ``preset`` or ``parameter_file`` replace the scenario's own parameter source; its
-    ``overrides`` still apply on top.
+    ``overrides`` still apply on top. An error names where it is: the scenario file, or the
+    preset or parameter file given here.
     """
+    if preset is not None and parameter_file is not None:
+        raise ScenarioError("give a preset or a parameter file, not both")
+    given = load_preset(preset) if preset is not None else \
+        load_file(parameter_file) if parameter_file is not None else None
     path = _scenario_path(name_or_path)
     data = _read_yaml(path)
     try:
-        return parse_scenario(data, name=path.stem, base_dir=path.parent, preset=preset,
-                              parameter_file=parameter_file, source=path)
+        return parse_scenario(data, name=path.stem, base_dir=path.parent, parameters=given, source=path)
     except ScenarioError as error:
         raise ScenarioError(f"{path}: {error}") from None
 
@@ -245,13 +249,15 @@ def _scenario_path(name_or_path: str | Path) -> Path:
 
 
 def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Path | None = None, *,
-                   preset: str | None = None, parameter_file: str | Path | None = None,
-                   source: Path | None = None) -> Scenario:
-    """Validate a scenario mapping (the YAML's content) into a Scenario."""
+                   parameters: Parameters | None = None, source: Path | None = None) -> Scenario:
+    """Validate a scenario mapping (the YAML's content) into a Scenario.
+
+    ``parameters`` replace the scenario's preset or parameter file (its overrides still apply).
+    """
     if not isinstance(data, Mapping):
         raise ScenarioError("expected a mapping at the top level")
     _check_keys(data, "", _TOP_KEYS, required=("duration",))
-    parameters = _parameters(data, base_dir or Path.cwd(), preset, parameter_file)
+    parameters = _parameters(data, base_dir or Path.cwd(), parameters)
     duration = _CHECKS["duration"](data["duration"], "duration")
     omega_max = parameters.omega_max
     return Scenario(
@@ -266,10 +272,10 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
         source=source)
 
 
-def _parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_file) -> Parameters:
-    """The base parameter set (the arguments win over the file's preset/parameter_file) plus overrides."""
+def _parameters(data: Mapping, base_dir: Path, given: Parameters | None) -> Parameters:
+    """The base parameter set (``given``, else the file's preset or parameter_file) plus overrides."""
     try:
-        base = _base_parameters(data, base_dir, preset, parameter_file)
+        base = given or _base_parameters(data, base_dir)
     except ScenarioError:
         raise
     except ParameterError as error:  # unknown preset, bad parameter file
@@ -289,13 +295,7 @@ def _parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_fil
         raise ScenarioError(str(error)) from None
 
 
-def _base_parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_file) -> Parameters:
-    if preset is not None and parameter_file is not None:
-        raise ScenarioError("give a preset or a parameter file, not both")
-    if preset is not None:
-        return load_preset(preset)
-    if parameter_file is not None:
-        return load_file(parameter_file)
+def _base_parameters(data: Mapping, base_dir: Path) -> Parameters:
     if "preset" in data and "parameter_file" in data:
         raise ScenarioError("preset and parameter_file: give one of them, not both")
     if "preset" in data:

@@ -360,7 +360,9 @@ def load_file(path: str | Path) -> Parameters:
 
 
 def load_preset(name: str) -> Parameters:
-    """Parameters of a shipped preset, e.g. ``load_preset("table1_5b_7c")``."""
+    """Parameters of a shipped preset, e.g. ``load_preset("table1_5b_7c")`` (``_common`` is no preset: they inherit it)."""
+    if name not in preset_names():
+        raise ParameterError(f"unknown preset '{name}'; available: {', '.join(preset_names())}")
     path = _preset_path(name, config_dir() / "presets")
     return from_dict(_resolve(path), source=f"preset '{name}'")
 
