@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from vibsync_ros.csv_block import FLOAT, INTEGER, LABEL, format_rows
+from vibsync_ros.model import analysis
 from vibsync_ros.runner import RunSummary, run_scenario_per_sample
 from vibsync_ros.scenario import load_scenario
 from vibsync_ros.sim_cli import CSV_COLUMNS, csv_row, main
@@ -115,7 +116,8 @@ def test_summary_records_state_changes_and_the_loss_of_synchronism():
              (62.0, "undesired", 0.4, 0), (80.0, "desired", 0.6, 0), (85.0, "unsynchronized", 0.6, 0),
              (88.0, "unsynchronized", 0.6, 1), (90.0, "desired", 0.7, 1), (95.0, "unsynchronized", 0.7, 2)]
     for t, state, load, slips in trace:
-        sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load)
+        sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load,
+                                 phi=np.array([150.0 * t, 150.0 * t + 3.0]), body=np.zeros(6), body_velocity=np.zeros(6))
         summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=slips, omega=151.0))
     summary.wall_time = 2.0
     result = summary.as_dict()
@@ -241,3 +243,32 @@ def test_preset_and_params_errors_name_their_own_source(tmp_path, capsys, option
     error = capsys.readouterr().err
     assert error.startswith("vibsync-sim: error: " + message.format(dir=tmp_path))
     assert "fig4.yaml" not in error and "_common," not in error
+
+
+def test_json_has_the_steady_amplitudes_of_eq_2_15(tmp_path):
+    """The JSON had no vibration amplitudes: half the peak-to-peak of y_C in the CSV includes the start-up transient."""
+    out_csv, out_json = tmp_path / "fig4.csv", tmp_path / "fig4.json"
+    assert main(["fig4", "--csv", str(out_csv), "--json", str(out_json), "--quiet"]) == 0
+    amplitudes = json.loads(out_json.read_text())["amplitudes"]
+    assert (amplitudes["from_t"], amplitudes["to_t"]) == (28.0, 30.0)        # the last 2 s of the run
+    with open(out_csv, newline="") as handle:
+        rows = [r for r in csv.DictReader(handle) if float(r["t"]) >= 28.0]
+    omega = np.mean([0.5 * (float(r["omega1"]) + float(r["omega2"])) for r in rows])
+    alpha = float(np.angle(np.mean([np.exp(1j * float(r["alpha"])) for r in rows])))
+    expected = np.abs(analysis.steady_state_amplitudes(load_scenario("fig4").parameters, omega, alpha, damping=True))
+    for name, value in zip(("x_c", "y_c", "psi"), expected):
+        assert amplitudes[name] == pytest.approx(value, rel=2e-3)            # 0.712 mm, 1.864 mm, 1.355 mrad
+    with open(out_csv, newline="") as handle:
+        y_c = [float(r["y_c"]) for r in csv.DictReader(handle)]
+    assert 0.5 * (max(y_c) - min(y_c)) > 3 * amplitudes["y_c"]              # the start-up through the resonances
+
+
+def test_json_gives_loads_as_the_scenario_does(tmp_path):
+    """0.1 + 6 x 0.1 N m was 0.7000000000000001 in the JSON (and dM split over the rotors with a common load)."""
+    staircase = {"delta_m_load": [{"type": "staircase", "t": 0.05, "value": 0.1, "increment": 0.1, "period": 0.02,
+                                   "count": 7}],
+                 "m_load_common": [{"type": "step", "t": 0.0, "value": 0.05}]}
+    out_json = tmp_path / "run.json"
+    assert main([str(short_scenario(tmp_path, duration=1.0, loads=staircase)), "--json", str(out_json), "--quiet"]) == 0
+    summary = json.loads(out_json.read_text())
+    assert summary["final"]["delta_m_load"] == 0.7 and summary["state_changes"][-1]["delta_m_load"] == 0.7

@@ -11,6 +11,7 @@ Rerun logger needs them). The two give the same CSV and JSON bit for bit (test_s
 """
 from __future__ import annotations
 
+import collections
 import math
 import time
 from typing import Callable, Iterable, Iterator
@@ -26,6 +27,10 @@ from .scenario import Scenario
 SYNCHRONIZED = ("desired", "undesired")
 BLOCK_SAMPLES = 1000
 """Output samples per compiled call (10 s of simulated time at the default 100 Hz output)."""
+AMPLITUDE_WINDOW = 2.0
+"""[s] the end of a run over which the summary's steady vibration amplitudes are taken."""
+_AMPLITUDE_COLUMNS = [getattr(ROW, name) for name in
+                      ("t", "phi1", "omega1", "x_c", "y_c", "psi", "x_c_rate", "y_c_rate", "psi_rate")]
 
 RowsObserver = Callable[[np.ndarray], None]
 SampleObserver = Callable[[Sample, object], None]
@@ -40,7 +45,8 @@ class RunSummary:
     Synchronism counts as lost when a locked state turns unsynchronized and the rotors then
     slip a full turn before they lock again; the loss is dated at the turn to unsynchronized.
     (A switch between the desired and the undesired state, Fig. 7, may pass through
-    unsynchronized without a slip.)
+    unsynchronized without a slip.) Loads are reported as the scenario gives them (``as_given``);
+    the vibration amplitudes are those of the run's last AMPLITUDE_WINDOW (``steady_amplitudes``).
     """
 
     def __init__(self, scenario: Scenario):
@@ -53,12 +59,15 @@ class RunSummary:
         self.final: dict | None = None
         self.wall_time = math.nan
         self.interrupted = False            # the run was stopped before its end
+        self._window = collections.deque(maxlen=math.ceil(AMPLITUDE_WINDOW / scenario.output_interval) + 1)
 
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
         self.final = {"t": sample.t, "omega1": sample.omega[0], "omega2": sample.omega[1], "alpha": sample.alpha,
                       "state": status.state, "phase_lag": status.phase_lag, "slip_count": status.slip_count,
                       "delta_m_load": sample.delta_m_load}
+        q, rate = sample.body, sample.body_velocity
+        self._window.append((sample.t, sample.phi[0], sample.omega[0], q[0], q[1], q[3], rate[0], rate[1], rate[3]))
 
     def add_rows(self, rows: np.ndarray) -> None:
         """The rows of a block (batch.ROW_FIELDS); only those where the state or the slip count changes matter."""
@@ -76,13 +85,14 @@ class RunSummary:
                       "alpha": last[ROW.alpha], "state": STATES[int(last[ROW.state])],
                       "phase_lag": last[ROW.phase_lag], "slip_count": last[ROW.slip_count],
                       "delta_m_load": last[ROW.delta_m_load]}
+        self._window.extend(rows[-self._window.maxlen:, _AMPLITUDE_COLUMNS].tolist())
 
     def _observe(self, t: float, state: str, omega: float, delta_m_load: float, slip_count: int) -> None:
         previous = self._state
         if previous is not None and state != previous:
             t = round(float(t), 9)  # without the float error accumulated over many steps
             change = {"t": t, "omega": float(omega), "from": previous, "to": state,
-                      "delta_m_load": float(delta_m_load)}
+                      "delta_m_load": as_given(delta_m_load)}
             self.state_changes.append(change)
             self._unlocked = change if state == "unsynchronized" and previous in SYNCHRONIZED else None
         slipped = previous is not None and slip_count > self._slips
@@ -101,13 +111,42 @@ class RunSummary:
             "final": {"t": round(float(final["t"]), 9), "omega1": float(final["omega1"]),
                       "omega2": float(final["omega2"]), "alpha": float(final["alpha"]), "state": final["state"],
                       "phase_lag": float(final["phase_lag"]), "slip_count": int(final["slip_count"]),
-                      "delta_m_load": float(final["delta_m_load"])},
+                      "delta_m_load": as_given(final["delta_m_load"])},
+            "amplitudes": steady_amplitudes(np.array(self._window)),
             "state_changes": self.state_changes,
             "synchronism_lost": self.synchronism_lost,
             "interrupted": self.interrupted,
             "wall_time_s": self.wall_time,
             "real_time_factor": final["t"] / self.wall_time if self.wall_time > 0 else math.inf,
         }
+
+
+def as_given(value: float) -> float:
+    """An input value without the float error of its arithmetic: 12 significant digits [its unit].
+
+    A staircase's 0.1 + 6 x 0.1 N m is 0.7000000000000001 in floats, and dM of a common load
+    split over the rotors (eq 4.5) comes back with an error of its own; the scenario says 0.7.
+    """
+    return float(f"{float(value):.12g}")
+
+
+def steady_amplitudes(window: np.ndarray) -> dict | None:
+    """First-harmonic amplitudes of x_C, y_C [m] and Psi [rad] over the rows of ``window``; None at rest.
+
+    Rows: t, phi1, omega1, then x_C, y_C, Psi and their rates, the last AMPLITUDE_WINDOW of a run.
+    With q = q0 + Re[A exp(i phi1)] each sample gives A = ((q - q0) - i q'/omega1) exp(-i phi1),
+    whatever the sampling (output samples at 100 Hz hit a 25 Hz vibration at four fixed phases),
+    and the mean over the window averages out what is not the first harmonic. |A| is half the
+    peak-to-peak of the steady vibration, free of the start-up transient that an eye on the
+    CSV would take in (eq 2.15 gives it for the plane model).
+    """
+    window = window[window[:, 0] >= window[-1, 0] - AMPLITUDE_WINDOW - 1e-9] if len(window) else window
+    if len(window) < 2 or np.min(window[:, 2]) < 1.0:   # rotor 1 (nearly) at rest: no vibration to speak of
+        return None
+    t, phi1, omega1, q, rate = window[:, 0], window[:, 1], window[:, 2], window[:, 3:6], window[:, 6:9]
+    phasors = ((q - q.mean(axis=0)) - 1j * rate / omega1[:, None]) * np.exp(-1j * phi1)[:, None]
+    x_c, y_c, psi = np.abs(phasors.mean(axis=0)).tolist()
+    return {"x_c": x_c, "y_c": y_c, "psi": psi, "from_t": round(float(t[0]), 9), "to_t": round(float(t[-1]), 9)}
 
 
 def locked_switches(summary: dict, after: float = 0.0) -> list[tuple[float, str, str]]:
