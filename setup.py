@@ -25,6 +25,7 @@ def share_tree(folder: str) -> list[tuple[str, list[str]]]:
 ROS = ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"]
 VIZ = ["rerun-sdk>=0.41,<0.42"]
 PLOT = ["matplotlib>=3.8"]
+CLUSTER = ["distributed>=2024.1"]   # vibsync-sweep --scheduler: runs a study on a Dask cluster
 
 setup(
     name=PACKAGE,
@@ -47,7 +48,8 @@ setup(
         "ros": ROS,
         "viz": VIZ,
         "plot": PLOT,
-        "test": ["pytest>=8", "sympy>=1.12", "catkin_pkg>=1.0", *VIZ, *PLOT],
+        "cluster": CLUSTER,
+        "test": ["pytest>=8", "sympy>=1.12", "catkin_pkg>=1.0", *VIZ, *PLOT, *CLUSTER],
     },
     zip_safe=False,
     entry_points={
@@ -55,6 +57,7 @@ setup(
             "conveyor_twin = vibsync_ros.node:main",
             "scenario_player = vibsync_ros.scenario_player:main",
             "vibsync-sim = vibsync_ros.sim_cli:main",
+            "vibsync-sweep = vibsync_ros.sweep:main",
             "vibsync-plot = vibsync_ros.plot_cli:main",
         ],
     },

@@ -38,6 +38,7 @@ PYTHON_DEPENDENCIES = {
     "numba": ("python3-numba", "numba"),
     "matplotlib": ("python3-matplotlib", "matplotlib"),
     "rerun": (None, "rerun-sdk"),
+    "distributed": (None, "distributed"),   # vibsync-sweep --scheduler (extra cluster), pip only
 }
 # ROS packages imported only by the launch file (not on PyPI: the ros extra cannot bring them).
 LAUNCH_ONLY = {"launch", "launch_ros"}

@@ -12,6 +12,7 @@ Rerun logger needs them). The two give the same CSV and JSON bit for bit (test_s
 from __future__ import annotations
 
 import collections
+import functools
 import math
 import time
 from typing import Callable, Iterable, Iterator
@@ -20,7 +21,8 @@ import numpy as np
 
 from .model import batch
 from .model.batch import ROW
-from .model.estimator import STATES, SynchronizationEstimator
+from .model.estimator import STATES, AnalysisTables, SynchronizationEstimator, analysis_tables
+from .model.parameters import Parameters
 from .model.simulation import Sample
 from .scenario import Scenario
 
@@ -64,13 +66,17 @@ class RunSummary:
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
         self.final = {"t": sample.t, "omega1": sample.omega[0], "omega2": sample.omega[1], "alpha": sample.alpha,
-                      "state": status.state, "phase_lag": status.phase_lag, "slip_count": status.slip_count,
-                      "delta_m_load": sample.delta_m_load}
+                      "state": status.state, "predicted_state": status.predicted_state,
+                      "phase_lag": status.phase_lag, "slip_count": status.slip_count,
+                      "delta_m_load": sample.delta_m_load, "m_sync_max": status.m_sync_max, "margin": status.margin}
         q, rate = sample.body, sample.body_velocity
         self._window.append((sample.t, sample.phi[0], sample.omega[0], q[0], q[1], q[3], rate[0], rate[1], rate[3]))
 
-    def add_rows(self, rows: np.ndarray) -> None:
-        """The rows of a block (batch.ROW_FIELDS); only those where the state or the slip count changes matter."""
+    def add_rows(self, rows: np.ndarray, last_status) -> None:
+        """The rows of a block (batch.ROW_FIELDS) and the estimator's SyncStatus after its last row.
+
+        Only the rows where the state or the slip count changes matter for the state changes.
+        """
         if not len(rows):
             return
         before = -1 if self._state is None else STATES.index(self._state)
@@ -83,8 +89,10 @@ class RunSummary:
         last = rows[-1]
         self.final = {"t": last[ROW.t], "omega1": last[ROW.omega1], "omega2": last[ROW.omega2],
                       "alpha": last[ROW.alpha], "state": STATES[int(last[ROW.state])],
+                      "predicted_state": last_status.predicted_state if last_status else "desired",
                       "phase_lag": last[ROW.phase_lag], "slip_count": last[ROW.slip_count],
-                      "delta_m_load": last[ROW.delta_m_load]}
+                      "delta_m_load": last[ROW.delta_m_load], "m_sync_max": last[ROW.m_sync_max],
+                      "margin": last[ROW.margin]}
         self._window.extend(rows[-self._window.maxlen:, _AMPLITUDE_COLUMNS].tolist())
 
     def _observe(self, t: float, state: str, omega: float, delta_m_load: float, slip_count: int) -> None:
@@ -110,8 +118,9 @@ class RunSummary:
             "duration": scenario.duration, "dt": scenario.dt, "decimation": scenario.decimation,
             "final": {"t": round(float(final["t"]), 9), "omega1": float(final["omega1"]),
                       "omega2": float(final["omega2"]), "alpha": float(final["alpha"]), "state": final["state"],
-                      "phase_lag": float(final["phase_lag"]), "slip_count": int(final["slip_count"]),
-                      "delta_m_load": as_given(final["delta_m_load"])},
+                      "predicted_state": final["predicted_state"], "phase_lag": float(final["phase_lag"]),
+                      "slip_count": int(final["slip_count"]), "delta_m_load": as_given(final["delta_m_load"]),
+                      "m_sync_max": float(final["m_sync_max"]), "margin": float(final["margin"])},
             "amplitudes": steady_amplitudes(np.array(self._window)),
             "state_changes": self.state_changes,
             "synchronism_lost": self.synchronism_lost,
@@ -175,11 +184,11 @@ def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = (),
     The run ends early, its summary marked ``interrupted``, when ``stop()`` is true after a block.
     """
     summary = RunSummary(scenario)
-    targets = (summary.add_rows, *observers)
     blocks = _blocks(scenario)
     started = time.perf_counter()
-    for rows in blocks:
-        for observe in targets:
+    for rows, last_status in blocks:
+        summary.add_rows(rows, last_status)
+        for observe in observers:
             observe(rows)
         if stop():
             summary.interrupted = True
@@ -188,8 +197,9 @@ def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = (),
     return summary
 
 
-def _blocks(scenario: Scenario) -> Iterator[np.ndarray]:
-    """The output rows of ``scenario``, BLOCK_SAMPLES at a time; the first row is the state at t = 0.
+def _blocks(scenario: Scenario) -> Iterator[tuple[np.ndarray, object]]:
+    """The output rows of ``scenario``, BLOCK_SAMPLES at a time (the first row: the state at t = 0),
+    each block with the estimator's SyncStatus after its last row.
 
     The simulation and the estimator are made before the first block is asked for (they are
     not part of the run's wall time). Each sample's inputs are the programs' values at the
@@ -197,7 +207,8 @@ def _blocks(scenario: Scenario) -> Iterator[np.ndarray]:
     ``Scenario.apply_inputs`` sets them.
     """
     simulation = scenario.create_simulation()
-    synchronization = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
+    synchronization = SynchronizationEstimator(scenario.parameters, scenario.output_interval,
+                                               _analysis_tables(scenario.parameters))
     steps = _steps_before_each_output(scenario)
 
     def generate():
@@ -208,13 +219,19 @@ def _blocks(scenario: Scenario) -> Iterator[np.ndarray]:
             inputs_at = rounded_to_nanoseconds(times[:-1])
             rows = batch.advance(simulation, synchronization, times[1:], block, scenario.setpoint.at(inputs_at),
                                  scenario.delta_m_load.at(inputs_at), scenario.m_load_common.at(inputs_at))
-            yield rows
+            yield rows, synchronization.last_status
             if len(rows) < len(block):
                 raise FloatingPointError(f"the model diverged at t = {simulation.t:.6g} s; "
                                          "state kept at the last finite step")
             t = times[-1]
 
     return generate()
+
+
+@functools.lru_cache(maxsize=8)
+def _analysis_tables(parameters: Parameters) -> AnalysisTables:
+    """The estimator's tables, built once per parameter set in a process (the runs of a study share them)."""
+    return analysis_tables(parameters)
 
 
 def _steps_before_each_output(scenario: Scenario) -> np.ndarray:

@@ -182,13 +182,14 @@ def pack_tables(tables: AnalysisTables) -> np.ndarray:
 class SynchronizationEstimator:
     """Step-by-step estimate of the vibrators' synchronization state (see the module docstring)."""
 
-    def __init__(self, parameters: Parameters, dt: float):
+    def __init__(self, parameters: Parameters, dt: float, tables: AnalysisTables | None = None):
+        """``tables``: ``analysis_tables(parameters)`` built before (a study reuses them), else built here."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} s is out of range: allowed (0, inf) s")
         self.dt = float(dt)
         self.memory = np.empty(MEMORY_SIZE)
         self.status_values = np.empty(len(STATUS_FIELDS))
-        self.set_parameters(parameters)
+        self.set_tables(tables if tables is not None else analysis_tables(parameters))
         self.reset()
 
     # --- configuration --------------------------------------------------------------
@@ -226,6 +227,11 @@ class SynchronizationEstimator:
             return self._last if self._last is not None else self._empty_status(sample)
         _update(self.memory, self.packed_tables, *values, self.status_values)
         self._last = self._status()
+        return self._last
+
+    @property
+    def last_status(self) -> SyncStatus | None:
+        """The status after the last sample (None before the first)."""
         return self._last
 
     def resume(self) -> None:

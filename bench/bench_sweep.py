@@ -1,0 +1,53 @@
+"""vibsync-sweep: runs per minute of the Fig. 5b study on 1 and 2 cores (scaling), local processes and Dask.
+
+    PYTHONPATH=. python bench/bench_sweep.py [--study fig5b_speeds] [--dask]
+
+Runs the whole study (config/sweeps/, default fig5b_speeds: 82 runs of 30 s) in this process
+(one core), on 2 local processes, and with --dask on a Dask LocalCluster of 2 worker
+processes; checks that all give the same rows and prints runs per minute, the speed-up over
+one core and the load average (a busy machine leaves fewer cores than it has).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import benchlib
+from vibsync_ros.sweep import load_study, run_study
+
+
+def timed(study, **executor) -> tuple[float, list[dict]]:
+    start = time.perf_counter()
+    rows = run_study(study, **executor)
+    return time.perf_counter() - start, rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--study", default="fig5b_speeds", help="shipped study name or study file")
+    parser.add_argument("--dask", action="store_true", help="also on a Dask LocalCluster of 2 worker processes")
+    args = parser.parse_args()
+    print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()}")
+    benchlib.require_fast_matches_reference()
+    study = load_study(args.study)
+    simulated = sum(float(run.scenario["duration"]) for run in study.runs)
+    results = [("in this process (1 core)", *timed(study, workers=1)),
+               ("2 local processes", *timed(study, workers=2))]
+    if args.dask:
+        from distributed import LocalCluster
+
+        with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+            results.append(("Dask LocalCluster, 2 worker processes", *timed(study, scheduler=cluster.scheduler_address)))
+    reference = results[0][2]
+    print(f"\n{study.name}: {len(study.runs)} runs, {simulated:g} s simulated in all, {os.cpu_count()} cores\n")
+    print("| executor | wall [s] | runs per minute | speed-up | same rows |")
+    print("|---|---|---|---|---|")
+    for name, wall, rows in results:
+        print(f"| {name} | {wall:.2f} | {60 * len(rows) / wall:.0f} | {results[0][1] / wall:.2f}x | "
+              f"{'yes' if rows == reference else 'NO'} |")
+    print(f"\nload average {benchlib.load_average()}")
+
+
+if __name__ == "__main__":
+    main()
