@@ -57,11 +57,9 @@ def median(runs, index: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser()
     parser.add_argument("--repeats", type=int, default=5, help="interleaved repeats of every measurement")
-    args = parser.parse_args()
-    print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()}")
-    benchlib.require_fast_matches_reference()
+    args = benchlib.start(__doc__, parser)
     scenario = load_scenario(SCENARIO)
     with tempfile.TemporaryDirectory() as folder:
         outputs = ["--csv", str(Path(folder) / "run.csv"), "--json", str(Path(folder) / "run.json"), "--quiet"]

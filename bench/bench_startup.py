@@ -8,7 +8,8 @@ Each figure is the wall time of a new Python process (interpreter start included
     start-up, the first step and 10 ms of simulated time.
 "cold" uses an empty numba cache (NUMBA_CACHE_DIR in a new temporary folder: everything is
 compiled), "warm" the same folder again (machine code loaded from disk). Target: warm
-vibsync-sim start-up <= 2 s. The bare interpreter (python -c pass) is the baseline.
+vibsync-sim start-up <= 1 s (issue 13; bench_sim_cli.py measures it against its baselines in one run).
+The bare interpreter (python -c pass) is the baseline.
 """
 from __future__ import annotations
 
@@ -89,8 +90,8 @@ def main() -> None:
     name, runs = ("vibsync-sim start-up", cli) if cli else ("import + first compiled step", warm)
     wall = statistics.median(r[0] for r in runs)
     cpu = statistics.median(r[1] for r in runs)
-    print(f"\n{name} with a warm cache: {wall:.2f} s wall, {cpu:.2f} s CPU (target <= 2 s: "
-          f"{'met' if wall <= 2.0 else 'NOT met'} on wall time at load average {benchlib.load_average()})")
+    print(f"\n{name} with a warm cache: {wall:.2f} s wall, {cpu:.2f} s CPU (target <= 1 s: "
+          f"{'met' if wall <= 1.0 else 'NOT met'} on wall time at load average {benchlib.load_average()})")
 
 
 if __name__ == "__main__":

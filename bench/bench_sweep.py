@@ -24,12 +24,10 @@ def timed(study, **executor) -> tuple[float, list[dict]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser()
     parser.add_argument("--study", default="fig5b_speeds", help="shipped study name or study file")
     parser.add_argument("--dask", action="store_true", help="also on a Dask LocalCluster of 2 worker processes")
-    args = parser.parse_args()
-    print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()}")
-    benchlib.require_fast_matches_reference()
+    args = benchlib.start(__doc__, parser)
     study = load_study(args.study)
     simulated = sum(float(run.scenario["duration"]) for run in study.runs)
     results = [("in this process (1 core)", *timed(study, workers=1)),

@@ -6,6 +6,7 @@ Run from the repository root: ``PYTHONPATH=. python bench/<script>.py``.
 """
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import statistics
@@ -125,3 +126,13 @@ def plain_rhs(parameters: Parameters, packed: np.ndarray, rotor_loads: np.ndarra
         return derivative(y, omega_s_of_t(t), rotor_loads, packed)
 
     return rhs
+
+
+def start(doc: str, parser: argparse.ArgumentParser | None = None) -> argparse.Namespace:
+    """The script's options (``parser``, else none but --help), then the machine, the load and the gate."""
+    parser = parser or argparse.ArgumentParser()
+    parser.description = doc.splitlines()[0]
+    args = parser.parse_args()
+    print(f"machine: {machine()}; load average {load_average()}")
+    require_fast_matches_reference()
+    return args
