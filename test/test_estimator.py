@@ -232,27 +232,21 @@ def test_synchronization_plane_below_c_cases_d_e():
         assert low.m_sync_max > 1.5 * flat.m_sync_max
 
 
-INTERPRETED_RUN = """
-import dataclasses, json, math, sys
-sys.path.insert(0, {test_dir!r})
-from test_estimator import _run, load_preset, SynchronizationEstimator
-def alpha(t):  # locked, a slow slip through the other band, locked again, then a run of fast slips
-    return math.pi + 2 * math.pi * min(1.0, max(t - 1.5, 0.0) / 2.0) + (math.pi * (t - 5.0) if t > 5.0 else 0.0)
-estimator = SynchronizationEstimator(load_preset("fig9_a"), 1e-3)
-statuses = _run(estimator, 7.0, alpha, noise=0.02, delta_m=0.3)
-print(json.dumps([dataclasses.astuple(s) for s in statuses[::7]]))
-"""
+def _slips_and_relocks():
+    """Locked, a slow slip through the other band, locked again, then a run of fast slips: every state but one."""
+    def alpha(t):
+        return math.pi + 2 * math.pi * min(1.0, max(t - 1.5, 0.0) / 2.0) + (math.pi * (t - 5.0) if t > 5.0 else 0.0)
+    estimator = SynchronizationEstimator(load_preset("fig9_a"), 2e-3)
+    return [dataclasses.astuple(s) for s in _run(estimator, 8.0, alpha, dt=2e-3, noise=0.02, delta_m=0.3)[::7]]
 
 
 def test_the_compiled_state_machine_computes_what_its_python_source_says():
     """The same estimator source run as plain Python (NUMBA_DISABLE_JIT=1) gives the compiled statuses bit for bit."""
-    code = INTERPRETED_RUN.format(test_dir=str(Path(__file__).parent))
-    outputs = []
-    for disable_jit in ("1", "0"):
-        env = dict(os.environ, NUMBA_DISABLE_JIT=disable_jit)
-        done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
-        assert done.returncode == 0, done.stderr
-        outputs.append(json.loads(done.stdout))
-    interpreted, compiled = outputs
+    code = (f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            "from test_estimator import _slips_and_relocks; print(json.dumps(_slips_and_relocks()))")
+    done = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, NUMBA_DISABLE_JIT="1"),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    compiled = json.loads(json.dumps(_slips_and_relocks()))
     assert {s[1] for s in compiled} == {"starting", "desired", "unsynchronized"} and compiled[-1][5] >= 2
-    assert interpreted == compiled
+    assert json.loads(done.stdout) == compiled
