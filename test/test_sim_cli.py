@@ -273,3 +273,25 @@ def test_json_gives_loads_as_the_scenario_does(tmp_path):
     assert main([str(short_scenario(tmp_path, duration=1.0, loads=staircase)), "--json", str(out_json), "--quiet"]) == 0
     summary = json.loads(out_json.read_text())
     assert summary["final"]["delta_m_load"] == 0.7 and summary["state_changes"][-1]["delta_m_load"] == 0.7
+
+
+STARTS_WITHOUT_SCIPY = """
+import sys
+import numba, numpy as np
+from vibsync_ros import sim_cli
+assert sim_cli.main(["fig4", "--duration", "0.01", "--quiet"]) == 0
+print("scipy.linalg" in sys.modules)
+@numba.njit
+def blas_users(a, b):
+    return np.dot(a, b), np.linalg.solve(a, b), np.correlate(b, b)
+product, solution, correlation = blas_users(2.0 * np.eye(3), np.ones(3))
+print(product.tolist(), solution.tolist(), correlation.tolist())
+"""
+
+
+def test_start_up_without_scipy_and_numba_linear_algebra_still_compiles():
+    """model/jit.py keeps numba's BLAS probe from importing scipy.linalg at start-up (a third of it), and only that."""
+    done = subprocess.run([sys.executable, "-c", STARTS_WITHOUT_SCIPY], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:2] == ["False", "[2.0, 2.0, 2.0] [0.5, 0.5, 0.5] [3.0]"]

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from collections import namedtuple
 
-import numba
 import numpy as np
 
 from . import estimator, fast
@@ -21,6 +20,7 @@ from .equations import N_DOF, PHI, PHI1, PHI2, PSI, THETA, X, Y, Z
 from .estimator import (M_REJECTED, S_M_SYNC_MAX, S_MARGIN, S_OMEGA, S_PHASE_LAG, S_SLIP_COUNT, S_STATE,
                         SynchronizationEstimator)
 from .integrator import N_STATE
+from .jit import numba
 from .simulation import ConveyorSimulation
 
 ROW_FIELDS = ("t", "omega1", "omega2", "phi1", "phi2", "alpha", "x_c", "y_c", "z_c", "psi", "theta", "phi",

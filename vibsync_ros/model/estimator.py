@@ -52,10 +52,10 @@ import bisect
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from . import analysis
+from .jit import numba
 from .parameters import Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
