@@ -21,6 +21,7 @@ FLOAT, INTEGER, LABEL = range(3)
 
 SIGNIFICANT_DIGITS = 10
 _LARGEST, _SMALLEST = 10 ** SIGNIFICANT_DIGITS, 10 ** (SIGNIFICANT_DIGITS - 1)   # mantissa bounds
+_LOG10_2 = math.log10(2.0)
 ROUNDING_MARGIN = 1e-5
 """Distance [units of the last digit] from a rounding boundary below which Python formats the number."""
 
@@ -126,7 +127,7 @@ def _write_float(out, n, value, digits):
     if magnitude == 0.0:
         out[n] = _ZERO
         return n + 1
-    exponent = int(math.floor(math.log10(magnitude)))
+    exponent = int(math.floor((math.frexp(magnitude)[1] - 1) * _LOG10_2))   # within one of log10 (fixed below)
     scaled = _scaled(magnitude, exponent)
     if scaled >= _LARGEST:                              # log10 rounded up across a power of ten
         exponent += 1
