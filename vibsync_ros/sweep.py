@@ -293,8 +293,19 @@ def run_study(study: Study, workers: int | None = None, scheduler: str | None = 
 
 
 def _on_processes(workers: int, runs: list[Run]) -> Iterable[dict]:
+    """The runs on a pool of ``workers`` processes, forked (where the platform forks) from a warm parent.
+
+    One time step of the first run here loads the compiled code and builds the estimator's
+    tables (runner caches them per parameter set): forked workers inherit both instead of
+    each spending ~0.5 s on them.
+    """
     from concurrent.futures import ProcessPoolExecutor
 
+    from .runner import run_scenario
+    from .scenario import parse_scenario
+
+    first = parse_scenario(runs[0].scenario, base_dir=Path(runs[0].base_dir))
+    run_scenario(first.replace(duration=first.dt))
     with ProcessPoolExecutor(max_workers=workers) as pool:
         yield from pool.map(run_point, runs)
 
