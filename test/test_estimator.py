@@ -250,3 +250,16 @@ def test_the_compiled_state_machine_computes_what_its_python_source_says():
     compiled = json.loads(json.dumps(_slips_and_relocks()))
     assert {s[1] for s in compiled} == {"starting", "desired", "unsynchronized"} and compiled[-1][5] >= 2
     assert json.loads(done.stdout) == compiled
+
+
+def test_the_compiled_lookups_read_the_tables_as_the_status_does():
+    """The state machine's predicted state (compiled) is the status' predicted_state at every speed and preset."""
+    from vibsync_ros.model.estimator import desired_predicted
+    from vibsync_ros.model.parameters import preset_names
+
+    for name in preset_names():
+        estimator = SynchronizationEstimator(load_preset(name), DT)
+        speeds = np.concatenate([np.linspace(0.0, 1.05 * estimator.parameters.omega_max, 2001),
+                                 np.asarray(estimator.tables.transitions)])
+        compiled = ["desired" if desired_predicted(estimator.packed_tables, w) else "undesired" for w in speeds]
+        assert compiled == [estimator._predicted(w) for w in speeds], name

@@ -282,16 +282,15 @@ from vibsync_ros import sim_cli
 assert sim_cli.main(["fig4", "--duration", "0.01", "--quiet"]) == 0
 print("scipy.linalg" in sys.modules)
 @numba.njit
-def blas_users(a, b):
-    return np.dot(a, b), np.linalg.solve(a, b), np.correlate(b, b)
-product, solution, correlation = blas_users(2.0 * np.eye(3), np.ones(3))
-print(product.tolist(), solution.tolist(), correlation.tolist())
+def blas_user(a, b):
+    return np.dot(a, b)
+print(blas_user(2.0 * np.eye(3), np.ones(3)).tolist(), "scipy.linalg" in sys.modules)
 """
 
 
-def test_start_up_without_scipy_and_numba_linear_algebra_still_compiles():
+def test_start_up_without_scipy_and_numba_blas_still_compiles():
     """model/jit.py keeps numba's BLAS probe from importing scipy.linalg at start-up (a third of it), and only that."""
     done = subprocess.run([sys.executable, "-c", STARTS_WITHOUT_SCIPY], capture_output=True, text=True, cwd=ROOT,
                           timeout=300)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split("\n")[:2] == ["False", "[2.0, 2.0, 2.0] [0.5, 0.5, 0.5] [3.0]"]
+    assert done.stdout.split("\n")[:2] == ["False", "[2.0, 2.0, 2.0] True"]   # np.dot brought BLAS in

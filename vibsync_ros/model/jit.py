@@ -5,7 +5,7 @@ loaded from the cache, and that module imports scipy.linalg (0.15-0.25 s of CPU,
 numpy and numba themselves) only to decide whether np.correlate and np.convolve use BLAS.
 The model's compiled code calls neither. Importing arraymath here, with that probe failing,
 makes those two use numba's own loop; np.dot and np.linalg still import scipy's BLAS when
-code that uses them is first compiled (test/test_sim_cli.py). Modules that import this one
+code that uses them is first compiled (test/test_sim_cli.py: np.dot). Modules that import this one
 before the first compiled call (estimator.py: the node, vibsync-sim, vibsync-sweep) start
 without scipy.
 """
