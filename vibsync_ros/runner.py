@@ -89,7 +89,7 @@ class RunSummary:
         last = rows[-1]
         self.final = {"t": last[ROW.t], "omega1": last[ROW.omega1], "omega2": last[ROW.omega2],
                       "alpha": last[ROW.alpha], "state": STATES[int(last[ROW.state])],
-                      "predicted_state": last_status.predicted_state if last_status else "desired",
+                      "predicted_state": last_status.predicted_state if last_status else None,
                       "phase_lag": last[ROW.phase_lag], "slip_count": last[ROW.slip_count],
                       "delta_m_load": last[ROW.delta_m_load], "m_sync_max": last[ROW.m_sync_max],
                       "margin": last[ROW.margin]}
