@@ -1,6 +1,6 @@
 """vibsync-sweep: runs per minute of the Fig. 5b study on 1 and 2 cores (scaling), local processes and Dask.
 
-    PYTHONPATH=. python bench/bench_sweep.py [--study fig5b_speeds] [--dask]
+    PYTHONPATH=. python bench/bench_sweep.py [--study fig5b_speeds] [--dask] [--duration S]
 
 Runs the whole study (config/sweeps/, default fig5b_speeds: 82 runs of 30 s) in this process
 (one core), on 2 local processes, and with --dask on a Dask LocalCluster of 2 worker
@@ -11,6 +11,7 @@ not counted) and the load average (a busy machine leaves fewer cores than it has
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import resource
 import time
@@ -35,8 +36,12 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--study", default="fig5b_speeds", help="shipped study name or study file")
     parser.add_argument("--dask", action="store_true", help="also on a Dask LocalCluster of 2 worker processes")
+    parser.add_argument("--duration", type=float, help="every run this long [s] (default: the study's)")
     args = benchlib.start(__doc__, parser)
     study = load_study(args.study)
+    if args.duration:
+        study = dataclasses.replace(study, runs=tuple(
+            dataclasses.replace(run, scenario={**run.scenario, "duration": args.duration}) for run in study.runs))
     simulated = sum(float(run.scenario["duration"]) for run in study.runs)
     results = [("in this process (1 core)", *timed(study, workers=1)),
                ("2 local processes", *timed(study, workers=2))]
