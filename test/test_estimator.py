@@ -1,6 +1,11 @@
 """SynchronizationEstimator on synthetic sample sequences and on the full model."""
 import dataclasses
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -233,3 +238,36 @@ def test_synchronization_plane_below_c_cases_d_e():
         low = _run(SynchronizationEstimator(load_preset(lowered), DT), 1.0, lambda t: math.pi)[-1]
         flat = _run(SynchronizationEstimator(load_preset(plain), DT), 1.0, lambda t: math.pi)[-1]
         assert low.m_sync_max > 1.5 * flat.m_sync_max
+
+
+def _slips_and_relocks():
+    """Locked, a slow slip through the other band, locked again, then a run of fast slips: every state but one."""
+    def alpha(t):
+        return math.pi + 2 * math.pi * min(1.0, max(t - 1.5, 0.0) / 2.0) + (math.pi * (t - 5.0) if t > 5.0 else 0.0)
+    estimator = SynchronizationEstimator(load_preset("fig9_a"), 2e-3)
+    return [dataclasses.astuple(s) for s in _run(estimator, 8.0, alpha, dt=2e-3, noise=0.02, delta_m=0.3)[::7]]
+
+
+def test_the_compiled_state_machine_computes_what_its_python_source_says():
+    """The same estimator source run as plain Python (NUMBA_DISABLE_JIT=1) gives the compiled statuses bit for bit."""
+    code = (f"import json, sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            "from test_estimator import _slips_and_relocks; print(json.dumps(_slips_and_relocks()))")
+    done = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, NUMBA_DISABLE_JIT="1"),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    compiled = json.loads(json.dumps(_slips_and_relocks()))
+    assert {s[1] for s in compiled} == {"starting", "desired", "unsynchronized"} and compiled[-1][5] >= 2
+    assert json.loads(done.stdout) == compiled
+
+
+def test_the_compiled_lookups_read_the_tables_as_the_status_does():
+    """The state machine's predicted state (compiled) is the status' predicted_state at every speed and preset."""
+    from vibsync_ros.model.estimator import predicted_at
+    from vibsync_ros.model.parameters import preset_names
+
+    for name in preset_names():
+        estimator = SynchronizationEstimator(load_preset(name), DT)
+        speeds = np.concatenate([np.linspace(0.0, 1.05 * estimator.parameters.omega_max, 2001),
+                                 np.asarray(estimator.tables.transitions)])
+        compiled = [STATES[predicted_at(estimator.packed_tables, w)] for w in speeds]
+        assert compiled == [estimator._predicted(w) for w in speeds], name

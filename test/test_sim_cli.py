@@ -1,8 +1,11 @@
 """`vibsync-sim` (vibsync_ros/sim_cli.py): options, outputs, summary, exit codes."""
 import csv
+import io
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -10,8 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
+from vibsync_ros.csv_block import FLOAT, INTEGER, LABEL, format_rows
+from vibsync_ros.model import analysis
+from vibsync_ros.runner import RunSummary, run_scenario_per_sample
 from vibsync_ros.scenario import load_scenario
-from vibsync_ros.sim_cli import CSV_COLUMNS, RunSummary, main
+from vibsync_ros.sim_cli import CSV_COLUMNS, csv_row, main
 
 REQUIRED_COLUMNS = ("t", "omega1", "omega2", "phi1", "phi2", "alpha", "x_c", "y_c", "z_c", "psi", "theta", "phi",
                     "m_el1", "m_el2", "delta_m_load", "state")
@@ -111,8 +117,10 @@ def test_summary_records_state_changes_and_the_loss_of_synchronism():
              (62.0, "undesired", 0.4, 0), (80.0, "desired", 0.6, 0), (85.0, "unsynchronized", 0.6, 0),
              (88.0, "unsynchronized", 0.6, 1), (90.0, "desired", 0.7, 1), (95.0, "unsynchronized", 0.7, 2)]
     for t, state, load, slips in trace:
-        sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load)
-        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=slips, omega=151.0))
+        sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load,
+                                 phi=np.array([150.0 * t, 150.0 * t + 3.0]), body=np.zeros(6), body_velocity=np.zeros(6))
+        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=slips, omega=151.0,
+                                        predicted_state="desired", m_sync_max=0.59, margin=0.59 - load))
     summary.wall_time = 2.0
     result = summary.as_dict()
     assert [(c["t"], c["from"], c["to"]) for c in result["state_changes"]] == [
@@ -130,3 +138,160 @@ def test_rerun_recording(tmp_path):
     out = tmp_path / "run.rrd"
     assert main([str(short_scenario(tmp_path)), "--rerun", str(out), "--quiet"]) == 0
     assert out.stat().st_size > 0
+
+
+EVERY_INPUT = {"preset": "fig9_a", "duration": 16.0, "decimation": 7,   # 16000 steps: the last output after 5
+               "initial": {"phi2": 3.0, "omega1": 157.0, "omega2": 157.0, "omega_s": 157.08},
+               "setpoint": [{"type": "step", "t": 0.0, "frequency_hz": 50.0},
+                            {"type": "ramp", "t0": 11.0, "t1": 16.0, "omega_s": 140.0}],
+               "loads": {"delta_m_load": [{"type": "staircase", "t": 1.0, "value": 0.3, "increment": 0.9,
+                                           "period": 2.5, "count": 3},
+                                          {"type": "ramp", "t0": 8.5, "t1": 10.0, "value": 0.1}],
+                         "m_load_common": [{"type": "step", "t": 0.5, "value": 0.05}]}}
+"""Steps, ramps and a staircase on both load channels and the setpoint; 1.2 N m (M_sync,max 0.59) slips a turn."""
+
+
+def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(tmp_path):
+    """vibsync-sim's compiled blocks (runner.run_scenario) against the readable per-sample loop: identical files."""
+    scenario_file = tmp_path / "every_input.yaml"
+    scenario_file.write_text(yaml.safe_dump(EVERY_INPUT))
+    out_csv, out_json = tmp_path / "compiled.csv", tmp_path / "compiled.json"
+    assert main([str(scenario_file), "--csv", str(out_csv), "--json", str(out_json), "--quiet"]) == 0
+
+    reference_csv = tmp_path / "per_sample.csv"
+    with open(reference_csv, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(CSV_COLUMNS)
+        summary = run_scenario_per_sample(load_scenario(scenario_file),
+                                          [lambda sample, status: writer.writerow(csv_row(sample, status))])
+    assert out_csv.read_bytes() == reference_csv.read_bytes()
+
+    compiled, reference = json.loads(out_json.read_text()), summary.as_dict()
+    for timing in ("wall_time_s", "real_time_factor"):
+        del compiled[timing], reference[timing]
+    assert compiled == reference
+    assert compiled["synchronism_lost"]["delta_m_load"] == pytest.approx(1.2) and compiled["final"]["slip_count"] >= 1
+    assert [c["to"] for c in compiled["state_changes"]] == ["desired", "unsynchronized", "desired"]
+
+
+def test_compiled_csv_text_is_what_python_formats():
+    """csv_block.format_rows writes "%.10g" character for character: all magnitudes, ties at the 10th digit, specials."""
+    rng = np.random.default_rng(7)
+    numbers = np.concatenate([
+        rng.uniform(-1.0, 1.0, 200_000) * 10.0 ** rng.integers(-20, 12, 200_000),    # the CSV's range, widened
+        np.exp(rng.uniform(-700.0, 700.0, 20_000)) * rng.choice([-1.0, 1.0], 20_000),  # down to subnormals
+        np.arange(1_000_000_000, 1_000_010_000) + 0.5,              # exact ties: round half to even
+        (np.arange(1, 10_001) + 0.5) / 2.0 ** rng.integers(0, 30, 10_000),
+        [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 1.7976931348623157e308, 9999999999.5, 0.99999999995,
+         1e-5, 1e-4, 999999999.95, 0.7000000000000001]])
+    table = np.resize(numbers, (len(numbers) // 10 + 1, 10))
+    expected = "".join(",".join("%.10g" % v for v in row) + "\r\n" for row in table.tolist())
+    assert format_rows(table, [FLOAT] * 10) == expected
+    labelled = np.array([[1.0, 3.0, 0.25], [0.0, 12.0, -1e-7]])
+    assert format_rows(labelled, [LABEL, INTEGER, FLOAT], ("starting", "desired")) == \
+        "desired,3,0.25\r\nstarting,12,-1e-07\r\n"
+
+
+class Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("stream, options, shown", [(Terminal, [], True), (Terminal, ["--quiet"], False),
+                                                    (io.StringIO, [], False)])
+def test_progress_line_on_a_terminal_only(tmp_path, monkeypatch, stream, options, shown):
+    """Long runs were silent: a progress line on stderr when it is a terminal, none with --quiet or into a file."""
+    monkeypatch.setattr(sys, "stderr", stream())
+    assert main([str(short_scenario(tmp_path))] + options) == 0
+    text = sys.stderr.getvalue()
+    assert ("of 0.3 s simulated (" in text) == shown
+    assert not shown or text.endswith("\r")      # the line is cleared at the end
+
+
+def test_ctrl_c_exits_130_and_leaves_a_complete_csv_and_a_json_marked_interrupted(tmp_path):
+    """Ctrl-C gave a KeyboardInterrupt traceback, a cut CSV and no JSON (an old one stayed beside the new CSV)."""
+    long_run = short_scenario(tmp_path, duration=3000.0, decimation=10)
+    out_csv, out_json = tmp_path / "run.csv", tmp_path / "run.json"
+    out_json.write_text('{"old": true}\n')
+    process = subprocess.Popen([sys.executable, "-m", "vibsync_ros.sim_cli", str(long_run), "--csv", str(out_csv),
+                                "--json", str(out_json)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    deadline = time.monotonic() + 120
+    while not (out_csv.exists() and out_csv.stat().st_size > 100_000) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "interrupted at t = " in err
+    summary = json.loads(out_json.read_text())
+    assert summary["interrupted"] is True and 0.0 < summary["final"]["t"] < 3000.0
+    text = out_csv.read_text()
+    assert text.endswith("\n")
+    last = list(csv.DictReader(io.StringIO(text)))[-1]
+    assert float(last["t"]) == pytest.approx(summary["final"]["t"], abs=1e-9)
+    assert int(last["slip_count"]) == summary["final"]["slip_count"]
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--preset", "nope", "unknown preset 'nope'; available: fig9_a, "),
+    ("--preset", "_common", "unknown preset '_common'; available: fig9_a, "),   # a part presets inherit
+    ("--params", "{dir}/bad_params.yaml", "{dir}/bad_params.yaml: conveyor.k_x = -5.0 is out of range"),
+    ("--params", "{dir}/missing.yaml", "{dir}/missing.yaml: cannot read"),
+])
+def test_preset_and_params_errors_name_their_own_source(tmp_path, capsys, option, value, message):
+    """Errors of --preset and --params were blamed on the scenario file, and _common was listed and accepted."""
+    (tmp_path / "bad_params.yaml").write_text("inherits: table1_4\nconveyor: {k_x: -5.0}\n")
+    assert main(["fig4", option, value.format(dir=tmp_path), "--duration", "0.01", "--quiet"]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith("vibsync-sim: error: " + message.format(dir=tmp_path))
+    assert "fig4.yaml" not in error and "_common," not in error
+
+
+def test_json_has_the_steady_amplitudes_of_eq_2_15(tmp_path):
+    """The JSON had no vibration amplitudes: half the peak-to-peak of y_C in the CSV includes the start-up transient."""
+    out_csv, out_json = tmp_path / "fig4.csv", tmp_path / "fig4.json"
+    assert main(["fig4", "--csv", str(out_csv), "--json", str(out_json), "--quiet"]) == 0
+    amplitudes = json.loads(out_json.read_text())["amplitudes"]
+    assert (amplitudes["from_t"], amplitudes["to_t"]) == (28.0, 30.0)        # the last 2 s of the run
+    with open(out_csv, newline="") as handle:
+        rows = [r for r in csv.DictReader(handle) if float(r["t"]) >= 28.0]
+    omega = np.mean([0.5 * (float(r["omega1"]) + float(r["omega2"])) for r in rows])
+    alpha = float(np.angle(np.mean([np.exp(1j * float(r["alpha"])) for r in rows])))
+    expected = np.abs(analysis.steady_state_amplitudes(load_scenario("fig4").parameters, omega, alpha, damping=True))
+    for name, value in zip(("x_c", "y_c", "psi"), expected):
+        assert amplitudes[name] == pytest.approx(value, rel=2e-3)            # 0.712 mm, 1.864 mm, 1.355 mrad
+    with open(out_csv, newline="") as handle:
+        y_c = [float(r["y_c"]) for r in csv.DictReader(handle)]
+    assert 0.5 * (max(y_c) - min(y_c)) > 3 * amplitudes["y_c"]              # the start-up through the resonances
+
+
+def test_json_gives_loads_as_the_scenario_does(tmp_path):
+    """0.1 + 6 x 0.1 N m was 0.7000000000000001 in the JSON (and dM split over the rotors with a common load)."""
+    staircase = {"delta_m_load": [{"type": "staircase", "t": 0.05, "value": 0.1, "increment": 0.1, "period": 0.02,
+                                   "count": 7}],
+                 "m_load_common": [{"type": "step", "t": 0.0, "value": 0.05}]}
+    out_json = tmp_path / "run.json"
+    assert main([str(short_scenario(tmp_path, duration=1.0, loads=staircase)), "--json", str(out_json), "--quiet"]) == 0
+    summary = json.loads(out_json.read_text())
+    assert summary["final"]["delta_m_load"] == 0.7 and summary["state_changes"][-1]["delta_m_load"] == 0.7
+
+
+STARTS_WITHOUT_SCIPY = """
+import sys
+import numba, numpy as np
+from vibsync_ros import sim_cli
+assert sim_cli.main(["fig4", "--duration", "0.01", "--quiet"]) == 0
+print("scipy.linalg" in sys.modules)
+@numba.njit
+def blas_user(a, b):
+    return np.dot(a, b)
+print(blas_user(2.0 * np.eye(3), np.ones(3)).tolist(), "scipy.linalg" in sys.modules)
+"""
+
+
+def test_start_up_without_scipy_and_numba_blas_still_compiles():
+    """model/jit.py keeps numba's BLAS probe from importing scipy.linalg at start-up (a third of it), and only that."""
+    done = subprocess.run([sys.executable, "-c", STARTS_WITHOUT_SCIPY], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[:2] == ["False", "[2.0, 2.0, 2.0] True"]   # np.dot brought BLAS in

@@ -296,7 +296,7 @@ def model_imu(sample, gravity=(0.0, 0.0, -GRAVITY)):
 def test_over_the_fig7_ramp_with_10_percent_noise_the_monitor_agrees_with_the_twins_estimator():
     """Issue 14 §3 offline: >= 95 % agreement outside 2 s around each switch of the estimator's state."""
     from vibsync_ros.scenario import load_scenario
-    from vibsync_ros.sim_cli import run_scenario
+    from vibsync_ros.runner import run_scenario_per_sample
 
     times, twin, force, gyro = [], [], [], []
 
@@ -304,7 +304,7 @@ def test_over_the_fig7_ramp_with_10_percent_noise_the_monitor_agrees_with_the_tw
         f, w = model_imu(sample)
         times.append(sample.t), twin.append(status.state), force.append(f), gyro.append(w)
 
-    run_scenario(load_scenario("fig7"), [record])
+    run_scenario_per_sample(load_scenario("fig7"), [record])
     times = np.array(times)
     _, statuses = run(times, with_noise(np.array(force), seed=7), with_noise(np.array(gyro), seed=8))
     switches = [times[i] for i in range(1, len(twin)) if twin[i] != twin[i - 1]]

@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
+
 from .model.drive import frequency_to_omega_s
 from .model.equations import N_DOF, PHI1, PHI2
 from .model.parameters import (DEFAULT_PRESET, ParameterError, Parameters, _read_yaml, config_dir, from_dict,
@@ -92,17 +94,16 @@ class Segment:
             return math.inf if self.count is None else self.start + (self.count - 1) * self.period
         return self.start
 
-    def value_at(self, t: float, before: float) -> float:
-        """Value at ``t`` >= start, given the value ``before`` the segment began."""
+    def value_at(self, t: np.ndarray, before: np.ndarray) -> np.ndarray:
+        """Values at the times ``t`` >= start, given the values ``before`` the segment began (arrays)."""
         if self.kind == "step":
-            return self.value
+            return np.full_like(t, self.value)
         if self.kind == "ramp":
-            if t >= self.end:
-                return self.value
-            return before + (self.value - before) * (t - self.start) / (self.end - self.start)
-        level = math.floor((t - self.start) / self.period + 1e-9)
+            rising = before + (self.value - before) * (t - self.start) / (self.end - self.start)
+            return np.where(t >= self.end, self.value, rising)
+        level = np.floor((t - self.start) / self.period + 1e-9)
         if self.count is not None:
-            level = min(level, self.count - 1)
+            level = np.minimum(level, self.count - 1)
         return self.value + level * self.increment
 
 
@@ -113,13 +114,16 @@ class Program:
     initial: float
     segments: tuple[Segment, ...] = ()
 
-    def at(self, t: float) -> float:
-        value = self.initial
+    def at(self, t):
+        """Value at time t [s]; for an array of times (vibsync-sim evaluates a block at once), an array."""
+        times = np.asarray(t, float)
+        value = np.full_like(times, self.initial)
         for segment in self.segments:
-            if t < segment.start:
+            started = times >= segment.start
+            if not started.any():
                 break
-            value = segment.value_at(t, value)
-        return value
+            value = np.where(started, segment.value_at(times, value), value)
+        return float(value) if value.ndim == 0 else value
 
 
 # --- the scenario ------------------------------------------------------------------------
@@ -217,13 +221,17 @@ def load_scenario(name_or_path: str | Path, *, preset: str | None = None,
     """A shipped scenario by name (``"fig7"``) or a scenario file by path.
 
     ``preset`` or ``parameter_file`` replace the scenario's own parameter source; its
-    ``overrides`` still apply on top.
+    ``overrides`` still apply on top. An error names where it is: the scenario file, or the
+    preset or parameter file given here.
     """
+    if preset is not None and parameter_file is not None:
+        raise ScenarioError("give a preset or a parameter file, not both")
+    given = load_preset(preset) if preset is not None else \
+        load_file(parameter_file) if parameter_file is not None else None
     path = _scenario_path(name_or_path)
     data = _read_yaml(path)
     try:
-        return parse_scenario(data, name=path.stem, base_dir=path.parent, preset=preset,
-                              parameter_file=parameter_file, source=path)
+        return parse_scenario(data, name=path.stem, base_dir=path.parent, parameters=given, source=path)
     except ScenarioError as error:
         raise ScenarioError(f"{path}: {error}") from None
 
@@ -241,13 +249,15 @@ def _scenario_path(name_or_path: str | Path) -> Path:
 
 
 def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Path | None = None, *,
-                   preset: str | None = None, parameter_file: str | Path | None = None,
-                   source: Path | None = None) -> Scenario:
-    """Validate a scenario mapping (the YAML's content) into a Scenario."""
+                   parameters: Parameters | None = None, source: Path | None = None) -> Scenario:
+    """Validate a scenario mapping (the YAML's content) into a Scenario.
+
+    ``parameters`` replace the scenario's preset or parameter file (its overrides still apply).
+    """
     if not isinstance(data, Mapping):
         raise ScenarioError("expected a mapping at the top level")
     _check_keys(data, "", _TOP_KEYS, required=("duration",))
-    parameters = _parameters(data, base_dir or Path.cwd(), preset, parameter_file)
+    parameters = _parameters(data, base_dir or Path.cwd(), parameters)
     duration = _CHECKS["duration"](data["duration"], "duration")
     omega_max = parameters.omega_max
     return Scenario(
@@ -262,10 +272,10 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
         source=source)
 
 
-def _parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_file) -> Parameters:
-    """The base parameter set (the arguments win over the file's preset/parameter_file) plus overrides."""
+def _parameters(data: Mapping, base_dir: Path, given: Parameters | None) -> Parameters:
+    """The base parameter set (``given``, else the file's preset or parameter_file) plus overrides."""
     try:
-        base = _base_parameters(data, base_dir, preset, parameter_file)
+        base = given or _base_parameters(data, base_dir)
     except ScenarioError:
         raise
     except ParameterError as error:  # unknown preset, bad parameter file
@@ -285,13 +295,7 @@ def _parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_fil
         raise ScenarioError(str(error)) from None
 
 
-def _base_parameters(data: Mapping, base_dir: Path, preset: str | None, parameter_file) -> Parameters:
-    if preset is not None and parameter_file is not None:
-        raise ScenarioError("give a preset or a parameter file, not both")
-    if preset is not None:
-        return load_preset(preset)
-    if parameter_file is not None:
-        return load_file(parameter_file)
+def _base_parameters(data: Mapping, base_dir: Path) -> Parameters:
     if "preset" in data and "parameter_file" in data:
         raise ScenarioError("preset and parameter_file: give one of them, not both")
     if "preset" in data:
@@ -416,7 +420,7 @@ def _check_staircase_levels(program: Program, path: str, duration: float, limits
         if segment.kind != "staircase":
             continue
         last_time = min(segment.finish, max(segment.start, duration))
-        highest = segment.value_at(last_time, 0.0)
+        highest = float(segment.value_at(np.array(last_time), np.array(0.0)))
         if not low <= highest <= high:
             raise ScenarioError(f"{path}[{index}]: the staircase reaches {highest:g} {unit} at t = {last_time:g} s, "
                                 f"out of range: allowed [{low:g}, {high:g}] {unit}")

@@ -36,7 +36,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import brentq
 
 from . import equations as eq
 from .parameters import ConveyorParameters, Parameters
@@ -631,7 +630,7 @@ def general_transition_speeds(parameters: Parameters, omega_max: float | None = 
     """Speeds in (0, omega_max] where the statically stable state of the general model changes [rad/s].
 
     Sign changes of ``general_sync_stiffness`` (its zeros and, undamped, the resonances) on a uniform
-    grid of ``points`` speeds, refined with brentq. With ``constant_speed`` and eta10 = 0 these are the
+    grid of ``points`` speeds, refined by bisection to 1e-9 rad/s. With ``constant_speed`` and eta10 = 0 these are the
     ``transition_speeds`` of eq 3.3 with the rotors' spin inertia J_w added to J_eta*.
     """
     top = parameters.omega_max if omega_max is None else float(omega_max)
@@ -639,11 +638,22 @@ def general_transition_speeds(parameters: Parameters, omega_max: float | None = 
     stiffness = general_sync_stiffness(parameters, grid, damping, constant_speed)
     sign = np.sign(np.where(np.isfinite(stiffness), stiffness, 0.0))
     changes = np.nonzero(sign[1:] * sign[:-1] < 0)[0]
+    return _bisect_sign_changes(lambda w: general_sync_stiffness(parameters, w, damping, constant_speed),
+                                grid[changes], grid[changes + 1], 1e-9)
 
-    def moment(w: float) -> float:
-        return float(general_sync_stiffness(parameters, w, damping, constant_speed))
 
-    return np.array([brentq(moment, grid[i], grid[i + 1], xtol=1e-9) for i in changes])
+def _bisect_sign_changes(f, low: np.ndarray, high: np.ndarray, tolerance: float) -> np.ndarray:
+    """Where the vectorized ``f`` changes sign in each bracket [low, high], all brackets bisected at once.
+
+    Numpy only: scipy.optimize's brentq would cost every start-up (the estimator's tables call
+    this) 0.3 s of imports.
+    """
+    sign_low = np.sign(f(low))
+    while np.any(high - low > tolerance):
+        middle = 0.5 * (low + high)
+        same = np.sign(f(middle)) == sign_low
+        low, high = np.where(same, middle, low), np.where(same, high, middle)
+    return 0.5 * (low + high)
 
 
 def general_settled_alpha(parameters: Parameters, omega: float, delta_m_load: float, damping: bool = True,
@@ -667,6 +677,8 @@ def general_settled_alpha(parameters: Parameters, omega: float, delta_m_load: fl
     def excess(lag: float) -> float:
         return direction * float(general_sync_moment(parameters, omega, start + lag, damping, constant_speed)) \
             - abs(delta_m_load)
+
+    from scipy.optimize import brentq  # here only: scipy costs every start-up 0.3 s of imports
 
     lag = 0.0 if delta_m_load == 0.0 else brentq(excess, 0.0, float(delta[peak]), xtol=1e-12) \
         if peak > 0 else math.nan
