@@ -1,8 +1,8 @@
 """The reference equations of motion (equations.py) against the symbolic derivation (tools/lagrangian.py).
 
-tools/lagrangian.py writes the Lagrangian straight from eqs 2.1, 2.4, 2.5, 2.7, 2.8-2.10 and lets
-sympy form Lagrange's equations; here the code's M(q), right-hand side and energy must match it at
-random states, to rounding.
+tools/lagrangian.py writes the Lagrangian straight from eqs 2.1, 2.2, 2.5, 2.6, 2.8-2.10 (the exact
+rotation, no small-angle shortcut) and lets sympy form Lagrange's equations; here the code's M(q),
+right-hand side and energy must match it at random states, to rounding.
 """
 import sys
 from pathlib import Path
@@ -35,16 +35,18 @@ def _parameters_with_offset_plane():
 
 def _symbolic_values(parameters, torques):
     c = parameters.conveyor
-    values = dict(m_k=c.m_k, m_w=c.m_w, J_xi=c.J_xi, J_eta=c.J_eta, J_zeta=c.J_zeta, J_w=c.J_w, J_xy=c.J_xy,
-                  e=c.e, xi10=c.xi10, zeta10=c.zeta10, eta10=c.eta10, b_w=parameters.motor.friction,
-                  M_1=torques[0], M_2=torques[1])
+    values = dict(m_k=c.m_k, m_w1=c.m_w, m_w2=c.m_w, J_xi=c.J_xi, J_eta=c.J_eta, J_zeta=c.J_zeta, J_w=c.J_w,
+                  J_xy=c.J_xy, e=c.e, xi10=c.xi10, zeta10=c.zeta10, eta10=c.eta10, b_w1=parameters.motor.friction,
+                  b_w2=parameters.motor.friction, M_1=torques[0], M_2=torques[1])
     for name, k, b in zip(("x", "y", "z", "psi", "theta", "phi"), c.stiffness(), c.damping()):
         values["k_" + name], values["b_" + name] = k, b
     return values
 
 
 def _random_state(rng):
+    """Body rotations of tenths of a radian: every nonlinear term of the exact rotation counts."""
     q = rng.normal(scale=0.02, size=8)
+    q[3:6] = rng.uniform(-0.4, 0.4, 3)
     q[6:] = rng.uniform(-np.pi, np.pi, 2)
     u = rng.normal(scale=0.5, size=8)
     u[6:] = rng.uniform(50, 160, 2)

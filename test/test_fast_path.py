@@ -28,6 +28,7 @@ def _presets():
 def _random_state(rng):
     y = np.empty(16)
     y[:6] = rng.normal(scale=0.01, size=6)
+    y[3:6] *= rng.choice([1.0, 30.0])  # body rotations of mrad and of tenths of a radian
     y[6:8] = rng.uniform(-300.0, 300.0, 2)
     y[8:14] = rng.normal(scale=0.5, size=6)
     y[14:] = rng.uniform(-20.0, 190.0, 2)
@@ -152,6 +153,7 @@ def test_sample_is_the_same_on_both_paths():
         sim.set_loads(0.3)
         sim.step(2500)
     fast_sample, reference_sample = (sim.sample() for sim in sims)
-    for name in ("body_acceleration", "point_position", "point_acceleration", "point_velocity", "m_el"):
+    for name in ("body_acceleration", "point_position", "point_acceleration", "point_velocity", "m_el",
+                 "imu_specific_force", "imu_angular_velocity", "imu_orientation"):
         expected = getattr(reference_sample, name)
         np.testing.assert_allclose(getattr(fast_sample, name), expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())

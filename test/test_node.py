@@ -275,14 +275,16 @@ def a_sample(**changes):
 
 
 def test_the_imu_reports_specific_force_and_rates_in_the_rotated_body_axes():
+    from vibsync_ros.model.simulation import ConveyorSimulation
     from vibsync_ros.ros_interface import stamp, trough_imu
-    body = np.array([0.0, 0.0, 0.0, math.pi / 2, 0.0, 0.0])          # Psi = 90 deg about z
-    sample = a_sample(body=body, body_velocity=np.array([0, 0, 0, 0.5, 0, 0.0]),
-                      point_acceleration=np.array([1.0, 0.0, 0.0]))
-    imu = trough_imu(sample, stamp(1.5), "imu", np.array([0.0, 0.0, -GRAVITY]))
+    sim = ConveyorSimulation(PRESET)
+    sim.y[3], sim.y[8 + 3] = math.pi / 2, 0.5                         # Psi = 90 deg about z, turning at 0.5 rad/s
+    sample = sim.sample()                                             # the model computes the IMU (Sample.imu_*)
+    imu = trough_imu(sample, stamp(1.5), "imu")
     a, w, q = imu.linear_acceleration, imu.angular_velocity, imu.orientation
-    # world (1, 0, g) seen from axes turned by +90 deg about z: (0, -1, g)
-    assert (a.x, a.y, a.z) == pytest.approx((0.0, -1.0, GRAVITY))
+    # world a_P - g = (a_x, a_y, a_z + g) seen from axes turned by +90 deg about z: (a_y, -a_x, a_z + g)
+    a_p = sample.point_acceleration
+    assert (a.x, a.y, a.z) == pytest.approx((a_p[1], -a_p[0], a_p[2] + GRAVITY))
     assert (w.x, w.y, w.z) == pytest.approx((0.0, 0.0, 0.5))
     assert (q.x, q.y, q.z, q.w) == pytest.approx((0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
     assert (imu.header.stamp.sec, imu.header.stamp.nanosec) == (1, 500_000_000)

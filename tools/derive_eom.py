@@ -1,19 +1,25 @@
 """Generate vibsync_ros/model/closed_form.py: the full model's right-hand side in closed form.
 
-The equations are those of tools/lagrangian.py (eq 2.8 formed by sympy from the Lagrangian of
-eqs 2.1-2.10), written in the packed parameters of ``equations.pack``. Structure used for speed:
+The equations are those of tools/lagrangian.py in its body-axis form (Kirchhoff's equations of the
+Lagrangian of eqs 2.1, 2.2, 2.5, 2.6: the exact rotation), written in the packed parameters of
+``equations.pack``. Structure used for speed:
 
-* the rotor block of M(q) is diagonal and constant, d = J_w + m_w e^2 (asserted here);
-* so u' follows from the 6x6 Schur complement onto the body coordinates,
-      S = M_bb - M_br D^-1 M_rb,   S a_b = f_b - M_br D^-1 f_r,   a_r = D^-1 (f_r - M_rb a_b),
-  solved by block elimination (S is symmetric positive definite; z couples to neither x, y nor
-  the rotors): the x-y pair and z in closed form, the rotations' 3x3 Schur complement by its
-  cofactors, which keeps the chain of dependent operations short;
-* common subexpressions of M and f are computed once (sympy.cse).
+* the rotation enters only through R (eq 2.2) and E (eq 2.6): the suspension's force and moment
+  are turned into body axes first (F = R^T Q_r, M = E^-T Q_a), then the body-axis unknowns
+  X = (a, omega', phi1'', phi2'') solve N(phi1, phi2) X = b, and at the end r_C'' = R a and
+  (Psi'', theta'', phi'') = E^-1 (omega' - E' (Psi', theta', phi'));
+* the rotor block of N is diagonal and constant, d_i = J_w + m_w_i e^2 (asserted here);
+* so X follows from the 6x6 Schur complement onto the body,
+      S = N_bb - N_br D^-1 N_rb,   S X_b = b_b - N_br D^-1 b_r,   X_r = D^-1 (b_r - N_rb X_b),
+  solved by block elimination (S is symmetric positive definite; the body-axis z acceleration couples
+  to neither x, y nor the rotors): the x-y pair and z in closed form, the rotations' 3x3 Schur
+  complement by its cofactors, which keeps the chain of dependent operations short;
+* common subexpressions are computed once (sympy.cse).
 
 The generated function is plain Python on floats (no arrays inside), so numba compiles it
 to straight-line code (vibsync_ros/model/fast.py). test/test_fast_path.py checks that the
-committed file is what this script writes.
+committed file is what this script writes and that it agrees with the reference path
+(equations.py: Lagrange's equations in the coordinates of eq 2.8).
 
 Usage: python tools/derive_eom.py [--check]
 """
@@ -41,40 +47,92 @@ ROTORS = (eq.PHI1, eq.PHI2)
 BODY_SUFFIXES = ("x", "y", "z", "psi", "theta", "phi")
 # lagrangian.py parameter symbol -> index into equations.pack()
 PACKED_INDEX = {
-    "m_k": eq.P_M_K, "m_w": eq.P_M_W, "J_X": eq.P_J_X, "J_Y": eq.P_J_Y, "J_eta": eq.P_J_Z, "J_w": eq.P_J_W,
-    "e": eq.P_E, "xi10": eq.P_XI10, "zeta10": eq.P_ZETA10, "eta10": eq.P_ETA10, "b_w": eq.P_FRICTION,
+    "m_k": eq.P_M_K, "m_w1": eq.P_M_W.start, "m_w2": eq.P_M_W.start + 1, "J_X": eq.P_J_X, "J_Y": eq.P_J_Y,
+    "J_eta": eq.P_J_Z, "J_w": eq.P_J_W, "e": eq.P_E, "xi10": eq.P_XI10, "zeta10": eq.P_ZETA10, "eta10": eq.P_ETA10,
+    "b_w1": eq.P_FRICTION.start, "b_w2": eq.P_FRICTION.start + 1,
     **{f"k_{s}": eq.P_K.start + i for i, s in enumerate(BODY_SUFFIXES)},
     **{f"b_{s}": eq.P_B.start + i for i, s in enumerate(BODY_SUFFIXES)},
 }
 TORQUE_NAMES = {"M_1": "torque1", "M_2": "torque2"}
+# Body-axis unknowns in the order of the solve: a (x, y, z), then omega' about z, y, x (the axes of
+# Psi, theta, phi, as in eq 2.8's order), then the rotors.
+SOLVE_ORDER = (0, 1, 2, 5, 4, 3, 6, 7)
+TRIG = {name: (sp.Symbol("s_" + name), sp.Symbol("c_" + name)) for name in ("psi", "theta", "phi", "phi1", "phi2")}
+INV_C_THETA = sp.Symbol("inv_c_theta")
+
+
+def _trig_symbols(expr):
+    """sin/cos of the coordinates as the symbols s_<name>, c_<name> that the generated code computes once."""
+    return expr.xreplace({f(sp.Symbol(n)): t for n, (s, c) in TRIG.items() for f, t in ((sp.sin, s), (sp.cos, c))})
+
+
+def _rate_matrices():
+    """E of eq 2.6 (omega = E (Psi', theta', phi')), its inverse (checked) and E^-1 E' (Psi', theta', phi')."""
+    psi, theta, phi = (sp.Symbol(n) for n in ("psi", "theta", "phi"))
+    rates = sp.Matrix([sp.Symbol(n) for n in RATE_NAMES[3:6]])
+    E = lagrangian.body_rates(theta, phi, *rates).jacobian(rates)
+    s_t, c_t, s_p, c_p = sp.sin(theta), sp.cos(theta), sp.sin(phi), sp.cos(phi)
+    inverse = sp.Matrix([[0, s_p / c_t, c_p / c_t], [0, c_p, -s_p], [1, s_p * s_t / c_t, c_p * s_t / c_t]])
+    if sp.simplify(E * inverse) != sp.eye(3):
+        raise AssertionError("E^-1 is not the inverse of eq 2.6's E")
+    E_dot_rates = sum((sp.diff(E, c) * r for c, r in zip((psi, theta, phi), rates)), sp.zeros(3)) * rates
+    inverse_E_dot_rates = sp.simplify(inverse * E_dot_rates)
+    plain = lambda m: m.applyfunc(lambda x: _trig_symbols(sp.expand(x).xreplace({1 / c_t: INV_C_THETA})))  # noqa: E731
+    return plain(E), plain(inverse), plain(inverse_E_dot_rates)
+
+
+def frame_expressions():
+    """[(name, expression)] of R, omega and the suspension's force and moment in body axes (eqs 2.5, 2.10).
+
+    F = R^T Q_r, M = E^-T Q_a: the generalized forces -k q - b q' of the translations and the
+    rotations, as a force and a moment with the same virtual work.
+    """
+    E, inverse, _ = _rate_matrices()
+    coordinates = [sp.Symbol(n) for n in COORDINATE_NAMES[:6]]
+    rates = [sp.Symbol(n) for n in RATE_NAMES[:6]]
+    forces = [-sp.Symbol(f"k_{s}") * c - sp.Symbol(f"b_{s}") * r for s, c, r in zip(BODY_SUFFIXES, coordinates, rates)]
+    R = _trig_symbols(lagrangian.rotation(*coordinates[3:6]))
+    R_names = sp.Matrix(3, 3, lambda i, j: sp.Symbol(f"r{i}_{j}"))
+    rows = [(f"r{i}_{j}", R[i, j]) for i in range(3) for j in range(3)]
+    rows += [(f"omega_{a}", x) for a, x in zip("xyz", E * sp.Matrix(rates[3:]))]
+    rows += [(f"F_{a}", x) for a, x in zip("xyz", R_names.T * sp.Matrix(forces[:3]))]
+    rows += [(f"M_{a}", sp.expand(x)) for a, x in zip("xyz", inverse.T * sp.Matrix(forces[3:]))]
+    return rows
+
+
+def coordinate_accelerations():
+    """[(out index, expression)]: r_C'' = R a, (Psi'', theta'', phi'') = E^-1 (omega' - E' rates), phi_i''."""
+    _, inverse, inverse_E_dot_rates = _rate_matrices()
+    omega_dot = sp.Matrix([sp.Symbol(f"a{SOLVE_ORDER.index(i)}") for i in (3, 4, 5)])  # about x, y, z
+    R_names = sp.Matrix(3, 3, lambda i, j: sp.Symbol(f"r{i}_{j}"))
+    rows = list(enumerate(R_names * sp.Matrix([sp.Symbol(f"a{i}") for i in range(3)]), start=8))
+    rows += list(enumerate((sp.expand(x) for x in inverse * omega_dot - inverse_E_dot_rates), start=11))
+    return rows + [(8 + r, sp.Symbol(f"a{r}")) for r in ROTORS]
 
 
 def packed_equations():
-    """(M, f) of lagrangian.py in the packed parameters and readable coordinate names.
+    """(N, b) of lagrangian.body_frame_equations in the packed parameters, in the solve order.
 
-    pack() holds J_X = J_zeta + 2 J_xy and J_Y = J_xi + 2 J_xy (eq 2.7: the rotors' transverse
-    inertia turns with the body), so J_xy must drop out.
+    pack() holds J_X = J_zeta + 2 J_xy and J_Y = J_xi + 2 J_xy (the rotors' transverse inertia turns
+    with the body), so J_xy must drop out.
     """
-    M, f, _, _, qs, us = lagrangian.equations()
+    N, b, sym = lagrangian.body_frame_equations()
     _, _, par = lagrangian.symbols()
     J_X, J_Y = sp.symbols("J_X J_Y")
     rename = {par["J_zeta"]: J_X - 2 * par["J_xy"], par["J_xi"]: J_Y - 2 * par["J_xy"]}
-    rename.update({s: sp.Symbol(n) for s, n in zip(qs, COORDINATE_NAMES)})
-    rename.update({s: sp.Symbol(n) for s, n in zip(us, RATE_NAMES)})
     rename.update({par[k]: sp.Symbol(v) for k, v in TORQUE_NAMES.items()})
-    sin_squared = {sp.sin(sp.Symbol(n)) ** 2: 1 - sp.cos(sp.Symbol(n)) ** 2 for n in ("phi1", "phi2")}
-    tidy = lambda x: sp.expand(sp.expand(x.xreplace(rename)).subs(sin_squared))  # noqa: E731
-    M, f = M.applyfunc(tidy), f.applyfunc(tidy)
-    rates = [sp.Symbol(n) for n in RATE_NAMES]
+    rates = [sp.Symbol(n) for n in ("omega_x", "omega_y", "omega_z", "dphi1", "dphi2")]
     velocity_monomials = [a * b for a, b in itertools.combinations_with_replacement(rates, 2)] + rates
-    f = f.applyfunc(lambda x: sp.collect(x, velocity_monomials))  # fewer operations after cse
-    if par["J_xy"] in M.free_symbols | f.free_symbols:
+    sin_squared = {TRIG[n][0] ** 2: 1 - TRIG[n][1] ** 2 for n in ("phi1", "phi2")}
+    tidy = lambda x: sp.expand(_trig_symbols(sp.expand(x.xreplace(rename))).subs(sin_squared))  # noqa: E731
+    N = sp.Matrix(8, 8, lambda i, j: tidy(N[SOLVE_ORDER[i], SOLVE_ORDER[j]]))
+    b = sp.Matrix([sp.collect(tidy(b[i]), velocity_monomials) for i in SOLVE_ORDER])  # fewer operations after cse
+    if par["J_xy"] in N.free_symbols | b.free_symbols:
         raise AssertionError("J_xy did not drop out: the packed inertias do not match the Lagrangian")
-    coordinates = {sp.Symbol(n) for n in COORDINATE_NAMES}
     for r in ROTORS:
-        if M[r, ROTORS[0] + ROTORS[1] - r] != 0 or M[r, r].free_symbols & coordinates:
-            raise AssertionError("the rotor block of M is not diagonal and constant")
-    return M, f
+        if N[r, ROTORS[0] + ROTORS[1] - r] != 0 or N[r, r].free_symbols - {sp.Symbol(n) for n in ("J_w", "e", "m_w1", "m_w2")}:
+            raise AssertionError("the rotor block of N is not diagonal and constant")
+    return N, b
 
 
 class _Code:
@@ -161,26 +219,28 @@ def _solve_lines(m: dict, fn: dict) -> list[str]:
     return code.lines
 
 
+def _assignments(rows, printer, temporaries) -> list[str]:
+    """name = expression lines for [(name, expression)], common subexpressions first."""
+    replacements, reduced = sp.cse([x for _, x in rows], symbols=temporaries, order="none")
+    return ([f"{s} = {printer.doprint(x)}" for s, x in replacements]
+            + [f"{name} = {printer.doprint(x)}" for (name, _), x in zip(rows, reduced)])
+
+
 def generate() -> str:
     """The source text of closed_form.py."""
-    M, f = packed_equations()
-    entries = [(("m", i, j), M[i, j]) for i in range(8) for j in range(i, 8) if M[i, j] != 0]
-    entries += [(("f", i), f[i]) for i in range(8) if f[i] != 0]
+    N, b = packed_equations()
     printer = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})
-    replacements, reduced = sp.cse([expr for _, expr in entries], symbols=sp.numbered_symbols("t"), order="none")
-    body = [f"{s} = {printer.doprint(x)}" for s, x in replacements]
-    m, fn = {}, {}
-    for (key, _), expr in zip(entries, reduced):
-        name = f"m{key[1]}_{key[2]}" if key[0] == "m" else f"f{key[1]}"
-        body.append(f"{name} = {printer.doprint(expr)}")
-        if key[0] == "m":
-            m[key[1], key[2]] = name
-        else:
-            fn[key[1]] = name
-    m = {(i, j): m.get((min(i, j), max(i, j))) for i in range(8) for j in range(8)}
-    body += _solve_lines(m, {i: fn.get(i) for i in range(8)})
+    temporaries = sp.numbered_symbols("t")
+    trig = [f"{s} = math.sin({n})\n    {c} = math.cos({n})" for n, (s, c) in TRIG.items()]
+    body = trig + [f"{INV_C_THETA} = 1.0 / c_theta"]
+    body += _assignments(frame_expressions(), printer, temporaries)
+    entries = [(f"m{i}_{j}", N[i, j]) for i in range(8) for j in range(i, 8) if N[i, j] != 0]
+    entries += [(f"f{i}", b[i]) for i in range(8) if b[i] != 0]
+    body += _assignments(entries, printer, temporaries)
+    m = {(i, j): f"m{min(i, j)}_{max(i, j)}" if N[i, j] != 0 else None for i in range(8) for j in range(8)}
+    body += _solve_lines(m, {i: f"f{i}" if b[i] != 0 else None for i in range(8)})
+    body += _assignments([(f"out[{i}]", x) for i, x in coordinate_accelerations()], printer, temporaries)
     body += [f"out[{i}] = {rate}" for i, rate in enumerate(RATE_NAMES)]
-    body += [f"out[{8 + i}] = a{i}" for i in range(8)]
     used = sorted(PACKED_INDEX, key=PACKED_INDEX.get)
     reads = [f"{n} = y[{i}]" for i, n in enumerate(COORDINATE_NAMES + RATE_NAMES)]
     reads += [f"{n} = p[{PACKED_INDEX[n]}]" for n in used]
@@ -190,10 +250,12 @@ def generate() -> str:
 
 HEADER = '''"""Closed-form right-hand side of the full model. GENERATED by tools/derive_eom.py: do not edit.
 
-The equations of tools/lagrangian.py (eq 2.8 from the Lagrangian of eqs 2.1-2.10) in the
-packed parameters of equations.pack(): M(q) from its common subexpressions, u' from the
-Schur complement onto the six body coordinates (the rotor block of M is J_w + m_w e^2 on
-the diagonal) and block elimination in closed form. Plain Python on floats: fast.py compiles it.
+The equations of tools/lagrangian.py in body axes (Kirchhoff's equations of the Lagrangian of
+eqs 2.1, 2.2, 2.5, 2.6, exact in the rotation) in the packed parameters of equations.pack():
+the suspension's force and moment turned into body axes, N(phi1, phi2) X = b for the body-axis
+accelerations X solved by the Schur complement onto the body (the rotor block of N is
+J_w + m_w_i e^2 on the diagonal) and block elimination in closed form, then the coordinate
+accelerations r_C'' = R a and E^-1 (omega' - E' rates). Plain Python on floats: fast.py compiles it.
 """
 import math
 

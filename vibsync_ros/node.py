@@ -16,7 +16,6 @@ import threading
 import time
 from typing import NoReturn
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
@@ -61,13 +60,12 @@ class ConveyorTwin(Node):
         self.parameters = declare_model_parameters(self, initial_parameters(self))
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         dt = value("dt")
-        self.sim = ConveyorSimulation(self.parameters, dt, value("point_p"))
+        self.sim = ConveyorSimulation(self.parameters, dt, value("point_p"), gravity=value("gravity"))
         self.initial_rotor_angles = tuple(value("initial_rotor_angles"))
         self._reset_model()
         self.steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
         self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt)
         self.diagnostic_period = value("diagnostic_period")
-        self.gravity = np.array(value("gravity"), dtype=float)
         self.trough_frame_id, self.imu_frame_id = value("trough_frame_id"), value("imu_frame_id")
         self.margin_warn = value("margin_warn")
         self.transition_warn_distance = value("transition_warn_distance")
@@ -107,7 +105,7 @@ class ConveyorTwin(Node):
         empty = self.sim.sample()
         self.outgoing = (ri.rotor_states(empty, ri.stamp(0.0)), Float64(),
                          ri.trough_accel(empty, ri.stamp(0.0), self.trough_frame_id),
-                         ri.trough_imu(empty, ri.stamp(0.0), self.imu_frame_id, self.gravity))
+                         ri.trough_imu(empty, ri.stamp(0.0), self.imu_frame_id))
         self.pub_rotors = self.create_publisher(JointState, "rotor_states", ri.STATE_QOS)
         self.pub_alpha = self.create_publisher(Float64, "phase_difference", ri.STATE_QOS)
         self.pub_accel = self.create_publisher(AccelStamped, "trough/accel", ri.STATE_QOS)
@@ -271,8 +269,8 @@ class ConveyorTwin(Node):
             (self.pub_rotors, ri.rotor_states(sample, stamp, rotors), (sample.phi, sample.omega, sample.m_el)),
             (self.pub_alpha, alpha, (sample.alpha,)),
             (self.pub_accel, ri.trough_accel(sample, stamp, self.trough_frame_id, accel), (sample.body_acceleration,)),
-            (self.pub_imu, ri.trough_imu(sample, stamp, self.imu_frame_id, self.gravity, imu),
-             (sample.body, sample.body_velocity, sample.point_acceleration)),
+            (self.pub_imu, ri.trough_imu(sample, stamp, self.imu_frame_id, imu),
+             (sample.imu_orientation, sample.imu_angular_velocity, sample.imu_specific_force)),
         )
         for publisher, message, inputs in messages:
             if sample.finite or ri.finite(*inputs):

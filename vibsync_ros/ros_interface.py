@@ -90,47 +90,20 @@ def trough_accel(sample: Sample, time: Time, frame_id: str, message: AccelStampe
     return message
 
 
-def _rotate_back(rotation: tuple[float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
-    """R(rotation)^T v for a rotation vector [rad] (Rodrigues, plain floats: this runs 100 times a second)."""
-    angle = math.sqrt(rotation[0] ** 2 + rotation[1] ** 2 + rotation[2] ** 2)
-    if angle < 1e-300:
-        return v
-    kx, ky, kz = (r / angle for r in rotation)
-    c, s_ = math.cos(angle), -math.sin(angle)  # the transpose rotates by -angle
-    dot = (kx * v[0] + ky * v[1] + kz * v[2]) * (1.0 - c)
-    return (v[0] * c + (ky * v[2] - kz * v[1]) * s_ + kx * dot,
-            v[1] * c + (kz * v[0] - kx * v[2]) * s_ + ky * dot,
-            v[2] * c + (kx * v[1] - ky * v[0]) * s_ + kz * dot)
+def trough_imu(sample: Sample, time: Time, frame_id: str, message: Imu | None = None) -> Imu:
+    """Virtual IMU at P (REP-145): the model's specific force a_P - g and angular velocity in body axes, orientation.
 
-
-def quaternion(rotation: tuple[float, float, float]) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation vector [rad]."""
-    angle = math.sqrt(rotation[0] ** 2 + rotation[1] ** 2 + rotation[2] ** 2)
-    if angle < 1e-300:
-        return 0.0, 0.0, 0.0, 1.0
-    scale = math.sin(0.5 * angle) / angle
-    return rotation[0] * scale, rotation[1] * scale, rotation[2] * scale, math.cos(0.5 * angle)
-
-
-def trough_imu(sample: Sample, time: Time, frame_id: str, gravity: np.ndarray, message: Imu | None = None) -> Imu:
-    """Virtual IMU at P (REP-145): specific force a_P - g and angular velocity in body axes, orientation.
-
-    The orientation is that of the trough's body axes relative to the world frame, built from the
-    small rotations (phi, theta, Psi) of eq 2.3 taken as a rotation vector.
+    The physics is the model's (``Sample.imu_*``, model/kinematics.py: exact rotation, gravity of the simulation).
     """
-    rotation = body_angular(sample.body)
-    a_p = sample.point_acceleration
-    specific_force = _rotate_back(rotation, (float(a_p[0] - gravity[0]), float(a_p[1] - gravity[1]),
-                                             float(a_p[2] - gravity[2])))
-    rate = _rotate_back(rotation, body_angular(sample.body_velocity))
     if message is None:
         message = _new_imu(frame_id)
     message.header.stamp = time
     o = message.orientation
-    o.x, o.y, o.z, o.w = quaternion(rotation)
-    message.angular_velocity.x, message.angular_velocity.y, message.angular_velocity.z = rate
+    o.x, o.y, o.z, o.w = (float(v) for v in sample.imu_orientation)
+    w = message.angular_velocity
+    w.x, w.y, w.z = (float(v) for v in sample.imu_angular_velocity)
     a = message.linear_acceleration
-    a.x, a.y, a.z = specific_force
+    a.x, a.y, a.z = (float(v) for v in sample.imu_specific_force)
     return message
 
 

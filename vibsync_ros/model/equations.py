@@ -2,29 +2,33 @@
 
 Generalized coordinates (eq 2.8): q = (x_C, y_C, z_C, Psi, theta, phi, phi1, phi2).
 
-The kinetic energy of eq 2.5 (with the 1/2 on m_k that the scan lost) is a sum of
-weighted squares of "channel" velocities, each linear in the generalized velocities u:
+The kinetic energy of eq 2.5 (with the 1/2 on m_k that the scan lost), with the exact rotation of
+eqs 2.2 and 2.6 (kinematics.py: R = Rz(Psi) Ry(theta) Rx(phi), omega = E(theta, phi) (Psi', theta', phi')),
+is a sum of weighted squares of "channel" velocities, each linear in the generalized velocities u:
 
     T = 1/2 sum_k w_k (A_k(q) . u)^2,     M(q) = A^T W A
 
-    channel                         weight w_k               source
-    body translation x, y, z        m_k                      eq 2.5
+    channel                         weight w_k               velocity
+    body translation x, y, z        m_k                      r_C' (world axes)
     body rotation about x, y, z     J_zeta+2J_xy, J_xi+2J_xy, J_eta
                                     (the rotors' transverse inertia J_xy turns with the body)
-                                                             eqs 2.5, 2.7
-    per rotor: mass velocity        m_w (x3)                 eq 2.4
-    per rotor: spin about its axis  J_w                      eq 2.5, omega_eta1,2 = +-phi_i' + omega_eta
+                                                             omega = E (Psi', theta', phi')   (eq 2.6)
+    per rotor: mass velocity        m_w_i (x3)               R^T r_C' + omega x rho_i + (d rho_i/d phi_i) phi_i'
+                                                             (body axes; the time derivative of r_C + R rho_i)
+    per rotor: spin about its axis  J_w                      omega_z +- phi_i'                (eq 2.5)
 
-with the small-rotation kinematics of eqs 2.4 and 2.7. Rotor angles are relative to the
-trough, so the motor torque is the generalized force of phi_i alone and its reaction on
-the trough comes from the kinematics (no Q_Psi of eq 2.9 on top).
+with rho_i the mass centre of eq 2.1 in body axes. No small-angle shortcut (eqs 2.3, 2.4, 2.7):
+test/test_equations.py checks T against finite differences of exact point positions. Rotor angles
+are relative to the trough, so the motor torque is the generalized force of phi_i alone and its
+reaction on the trough comes from the kinematics (no Q_Psi of eq 2.9 on top). Vibrator i has its
+own mass m_w_i, bearing loss and motor data in the packed vector.
 
 Lagrange's equation (2.8) with this T reads
 
     M u' = Q - K q - B u - Adot^T W c - A^T W Adot u + [c^T W (dA/dq_j) u]_j,   c = A u,
 
-where A depends on theta, phi (through eq 2.7) and on phi1, phi2 only.
-docs/derivation.md and tools/derive_eom.py derive the same equations symbolically;
+where A depends on Psi, theta, phi (through R and E) and on phi1, phi2.
+tools/lagrangian.py derives the same equations symbolically from eqs 2.1, 2.2, 2.5, 2.6;
 test/test_derivation.py holds this code to them.
 
 All functions take the packed parameter vector of ``pack`` so that the step is free of
@@ -34,6 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kinematics
 from .parameters import Parameters
 
 # Coordinate indices.
@@ -41,14 +46,19 @@ X, Y, Z, PSI, THETA, PHI, PHI1, PHI2 = range(8)
 N_DOF = 8
 ROTOR_INDEX = (PHI1, PHI2)
 ROTOR_SIGN = (1.0, -1.0)  # rotor 2 counter-rotates (NOTES.md)
+ANGLES = slice(PSI, PHI + 1)  # (Psi, theta, phi), the arguments of kinematics.py
 
-# Packed parameter vector layout.
-(P_M_K, P_M_W, P_J_X, P_J_Y, P_J_Z, P_J_W, P_E, P_XI10, P_ZETA10, P_ETA10) = range(10)
-P_K = slice(10, 16)        # stiffness of x, y, z, Psi, theta, phi
-P_B = slice(16, 22)        # damping coefficients b of eq 2.10
-P_FRICTION = 22            # rotor bearing loss [N m s/rad]
-(P_BREAKDOWN_TORQUE, P_BREAKDOWN_SLIP_SPEED, P_OMEGA_BASE, P_RAMP_UP, P_RAMP_DOWN) = range(23, 28)
-N_PACKED = 28
+# Packed parameter vector layout; per-rotor values as slices (rotor 1, rotor 2).
+P_M_K = 0
+P_M_W = slice(1, 3)              # vibrator masses m_w_i [kg]
+(P_J_X, P_J_Y, P_J_Z, P_J_W, P_E, P_XI10, P_ZETA10, P_ETA10) = range(3, 11)
+P_K = slice(11, 17)              # stiffness of x, y, z, Psi, theta, phi
+P_B = slice(17, 23)              # damping coefficients b of eq 2.10
+P_FRICTION = slice(23, 25)       # rotor bearing loss [N m s/rad]
+P_BREAKDOWN_TORQUE = slice(25, 27)      # M_k of each motor [N m]; 0 while it has no supply
+P_BREAKDOWN_SLIP_SPEED = slice(27, 29)  # s_k omega_base of each motor [rad/s]
+(P_OMEGA_BASE, P_RAMP_UP, P_RAMP_DOWN) = range(29, 32)
+N_PACKED = 32
 N_CHANNELS = 14
 
 
@@ -56,8 +66,9 @@ def pack(parameters: Parameters) -> np.ndarray:
     """The flat float64 parameter vector used by the equations and the stepper."""
     c, m, inv = parameters.conveyor, parameters.motor, parameters.inverter
     p = np.zeros(N_PACKED)
-    p[:10] = (c.m_k, c.m_w, c.J_zeta + 2 * c.J_xy, c.J_xi + 2 * c.J_xy, c.J_eta, c.J_w, c.e,
-              c.xi10, c.zeta10, c.eta10)
+    p[P_M_K] = c.m_k
+    p[P_M_W] = c.m_w
+    p[P_J_X:P_ETA10 + 1] = (c.J_zeta + 2 * c.J_xy, c.J_xi + 2 * c.J_xy, c.J_eta, c.J_w, c.e, c.xi10, c.zeta10, c.eta10)
     p[P_K] = c.stiffness()
     p[P_B] = c.damping()
     p[P_FRICTION] = m.friction
@@ -71,40 +82,56 @@ def pack(parameters: Parameters) -> np.ndarray:
 
 def channel_weights(p: np.ndarray) -> np.ndarray:
     """w_k of the 14 channels."""
-    m_w, j_w = p[P_M_W], p[P_J_W]
-    return np.array([p[P_M_K]] * 3 + [p[P_J_X], p[P_J_Y], p[P_J_Z]] + [m_w, m_w, m_w, j_w] * 2)
+    m_w1, m_w2 = p[P_M_W]
+    j_w = p[P_J_W]
+    return np.array([p[P_M_K]] * 3 + [p[P_J_X], p[P_J_Y], p[P_J_Z]] + [m_w1, m_w1, m_w1, j_w, m_w2, m_w2, m_w2, j_w])
 
 
 def vibrator_position(phi_i: float, sign: float, p: np.ndarray) -> np.ndarray:
-    """Vibrator mass centre in body axes (eq 2.1): (+-zeta10 + e cos, xi10 +- e sin, eta10)."""
+    """Vibrator mass centre rho_i in body axes (eq 2.1): (+-zeta10 + e cos, xi10 +- e sin, eta10)."""
     e = p[P_E]
     return np.array([sign * p[P_ZETA10] + e * np.cos(phi_i), p[P_XI10] + sign * e * np.sin(phi_i), p[P_ETA10]])
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    """[r]x: [r]x v = r x v."""
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
 
 
 def channel_jacobian(q: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A(q) (14 x 8) and its partial derivatives dA/dq_j (8 x 14 x 8)."""
     A = np.zeros((N_CHANNELS, N_DOF))
     dA = np.zeros((N_DOF, N_CHANNELS, N_DOF))
-    theta, phi, e = q[THETA], q[PHI], p[P_E]
-    A[0, X] = A[1, Y] = A[2, Z] = 1.0
-    # eq 2.7: omega_x = phi' - theta Psi', omega_y = theta' + phi Psi', omega_z = Psi' + phi theta'
-    A[3, PHI], A[3, PSI], dA[THETA, 3, PSI] = 1.0, -theta, -1.0
-    A[4, THETA], A[4, PSI], dA[PHI, 4, PSI] = 1.0, phi, 1.0
-    A[5, PSI], A[5, THETA], dA[PHI, 5, THETA] = 1.0, phi, 1.0
+    psi, theta, phi = q[ANGLES]
+    R = kinematics.rotation_matrix(psi, theta, phi)
+    dR = dict(zip((PSI, THETA, PHI), kinematics.rotation_matrix_partials(psi, theta, phi)))
+    E = kinematics.rate_matrix(theta, phi)
+    dE = dict(zip((THETA, PHI), kinematics.rate_matrix_partials(theta, phi)))
+    e = p[P_E]
+    A[0:3, X:Z + 1] = np.eye(3)
+    A[3:6, ANGLES] = E
+    for j, d in dE.items():
+        dA[j, 3:6, ANGLES] = d
     for rotor, (j, sign) in enumerate(zip(ROTOR_INDEX, ROTOR_SIGN)):
-        row = 6 + 4 * rotor
-        r = vibrator_position(q[j], sign, p)
-        d = np.array([-e * np.sin(q[j]), sign * e * np.cos(q[j]), 0.0])   # dr/dphi_i
-        dd = np.array([-e * np.cos(q[j]), -sign * e * np.sin(q[j]), 0.0])  # d2r/dphi_i2
-        for r_, d_, target in ((r, d, A), (d, dd, dA[j])):
-            # eq 2.4: v = r_C' + (phi', theta', Psi') x r + r_phi phi_i'
-            target[row + 0, THETA], target[row + 0, PSI] = r_[2], -r_[1]
-            target[row + 1, PSI], target[row + 1, PHI] = r_[0], -r_[2]
-            target[row + 2, PHI], target[row + 2, THETA] = r_[1], -r_[0]
-            target[row + 0, j], target[row + 1, j] = d_[0], d_[1]
-        A[row + 0, X] = A[row + 1, Y] = A[row + 2, Z] = 1.0
-        # spin about the rotor axis: omega_eta_i = sign phi_i' + omega_z
-        A[row + 3, j], A[row + 3, PSI], A[row + 3, THETA], dA[PHI, row + 3, THETA] = sign, 1.0, phi, 1.0
+        mass, spin = slice(6 + 4 * rotor, 9 + 4 * rotor), 9 + 4 * rotor
+        rho = vibrator_position(q[j], sign, p)
+        d_rho = np.array([-e * np.sin(q[j]), sign * e * np.cos(q[j]), 0.0])    # d rho / d phi_i
+        dd_rho = np.array([-e * np.cos(q[j]), -sign * e * np.sin(q[j]), 0.0])  # d^2 rho / d phi_i^2
+        # mass velocity R^T r_C' + omega x rho + d_rho phi_i' = R^T r_C' - [rho]x E angles' + d_rho phi_i'
+        A[mass, X:Z + 1] = R.T
+        A[mass, ANGLES] = -_skew(rho) @ E
+        A[mass, j] = d_rho
+        for k, d in dR.items():
+            dA[k, mass, X:Z + 1] = d.T
+        for k, d in dE.items():
+            dA[k, mass, ANGLES] = -_skew(rho) @ d
+        dA[j, mass, ANGLES] = -_skew(d_rho) @ E
+        dA[j, mass, j] = dd_rho
+        # spin about the rotor axis: omega_z + sign phi_i'
+        A[spin, ANGLES] = E[2]
+        A[spin, j] = sign
+        for k, d in dE.items():
+            dA[k, spin, ANGLES] = d[2]
     return A, dA
 
 
@@ -122,8 +149,8 @@ def passive_forces(q: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     A_dot = np.tensordot(u, dA, axes=1)
     f = -(A_dot.T @ wc) - A.T @ (w * (A_dot @ u)) + np.einsum("k,jkl,l->j", wc, dA, u)
     f[:6] -= p[P_K] * q[:6] + p[P_B] * u[:6]
-    f[PHI1] -= p[P_FRICTION] * u[PHI1]
-    f[PHI2] -= p[P_FRICTION] * u[PHI2]
+    f[PHI1] -= p[P_FRICTION][0] * u[PHI1]
+    f[PHI2] -= p[P_FRICTION][1] * u[PHI2]
     return f
 
 
@@ -138,22 +165,3 @@ def accelerations(q: np.ndarray, u: np.ndarray, rotor_torques: np.ndarray, p: np
 def energy(q: np.ndarray, u: np.ndarray, p: np.ndarray) -> float:
     """Total mechanical energy T + V (eq 2.5) [J]."""
     return 0.5 * u @ mass_matrix(q, p) @ u + 0.5 * np.sum(p[P_K] * q[:6] ** 2)
-
-
-def _cross(a, b) -> np.ndarray:
-    """a x b for 3-vectors (np.cross costs ~30x more on such small arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def point_kinematics(r_body: np.ndarray, q: np.ndarray, u: np.ndarray, u_dot: np.ndarray):
-    """Position, velocity, acceleration of a body point P (body coordinates r_body relative to C).
-
-    Small rotations as in eq 2.3: r_P = r_C + r_body + (phi, theta, Psi) x r_body.
-    """
-    rotation = (q[PHI], q[THETA], q[PSI])
-    rate = (u[PHI], u[THETA], u[PSI])
-    rate_dot = (u_dot[PHI], u_dot[THETA], u_dot[PSI])
-    position = q[:3] + r_body + _cross(rotation, r_body)
-    velocity = u[:3] + _cross(rate, r_body)
-    acceleration = u_dot[:3] + _cross(rate_dot, r_body)
-    return position, velocity, acceleration

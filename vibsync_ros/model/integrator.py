@@ -17,8 +17,8 @@ N_STATE = 2 * N_DOF
 
 def motor_torques(u: np.ndarray, omega_s: float, p: np.ndarray) -> np.ndarray:
     """Electromagnetic torques (M_el1, M_el2) [N m] of both motors fed at synchronous speed omega_s."""
-    args = (omega_s, p[P_BREAKDOWN_TORQUE], p[P_BREAKDOWN_SLIP_SPEED], p[P_OMEGA_BASE])
-    return np.array([drive.kloss_torque(u[PHI1], *args), drive.kloss_torque(u[PHI2], *args)])
+    return np.array([drive.kloss_torque(u[j], omega_s, torque, slip_speed, p[P_OMEGA_BASE]) for j, torque, slip_speed
+                     in zip((PHI1, PHI2), p[P_BREAKDOWN_TORQUE], p[P_BREAKDOWN_SLIP_SPEED])])
 
 
 def derivative(y: np.ndarray, omega_s: float, rotor_loads: np.ndarray, p: np.ndarray) -> np.ndarray:

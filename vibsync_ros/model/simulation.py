@@ -9,18 +9,21 @@ and the same RK4 step.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import equations as eq
-from . import fast
+from . import fast, kinematics
 from .integrator import N_STATE, derivative, motor_torques, rk4_step
 from .parameters import Parameters, ParameterError
 
 DEFAULT_DT = 1e-3
 """Default model step [s]; chosen from the convergence study (bench/bench_convergence.py, bench/README.md):
 RK4 error 1e-6 rad in alpha and 0.02 % in the default preset's x_C amplitude at 1 ms (0.3 % at 2 ms)."""
+
+GRAVITY = (0.0, 0.0, -9.80665)
+"""Default gravity in the world frame for the IMU's specific force [m/s^2] (the equations of motion have none, eq 2.5)."""
 
 PATHS = ("fast", "reference")
 """Integration paths of ConveyorSimulation: compiled (fast.py) or readable (integrator.py)."""
@@ -54,7 +57,14 @@ class Sample:
     point_position: np.ndarray  # point P [m] (absolute, fixed-frame axes, origin at C's rest position)
     point_velocity: np.ndarray
     point_acceleration: np.ndarray
-    finite: bool = True         # every output above is finite (a consumer publishes nothing else)
+    finite: bool = True         # every output is finite (a consumer publishes nothing else)
+    # The virtual IMU at P (REP-145), kinematics.body_point; defaults only for hand-made samples.
+    imu_specific_force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """a_P - g in body axes [m/s^2] (at rest: -g, e.g. (0, 0, +9.80665))"""
+    imu_angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """body angular velocity omega in body axes (eq 2.6) [rad/s]"""
+    imu_orientation: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+    """quaternion (x, y, z, w) of the body axes in the world frame, R = Rz(Psi) Ry(theta) Rx(phi)"""
 
     @property
     def delta_m_load(self) -> float:
@@ -66,7 +76,7 @@ class ConveyorSimulation:
     """The full 8-DOF conveyor with its drive, stepped at a fixed dt."""
 
     def __init__(self, parameters: Parameters, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0),
-                 path: str = "fast"):
+                 path: str = "fast", gravity=GRAVITY):
         if not (math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
             raise InputError(f"dt = {dt!r} s is out of range: allowed [1e-06, 0.01] s")
         if path not in PATHS:
@@ -74,6 +84,7 @@ class ConveyorSimulation:
         self.dt = float(dt)
         self.path = path
         self.point_p = _finite_vector("point_p", point_p, 3)
+        self.gravity = _finite_vector("gravity", gravity, 3, "m/s^2")
         self.set_parameters(parameters)
         self.reset()
         if path == "fast":
@@ -143,21 +154,23 @@ class ConveyorSimulation:
         q, u = state[:eq.N_DOF], state[eq.N_DOF:]
         if self.path == "fast":  # one compiled call (the node samples 100 times a second)
             out = np.empty(fast.OUTPUT_SIZE)
-            finite = fast.outputs_into(state, self.omega_s, self.rotor_loads, self.packed, self.point_p, out)
-            u_dot, kinematics, m_el = out[eq.N_DOF:N_STATE], out[N_STATE:N_STATE + 9], out[N_STATE + 9:]
-            position, velocity, acceleration = kinematics[:3], kinematics[3:6], kinematics[6:]
+            finite = fast.outputs_into(state, self.omega_s, self.rotor_loads, self.packed, self.point_p,
+                                       self.gravity, out)
+            u_dot, point, m_el = out[eq.N_DOF:N_STATE], out[N_STATE:N_STATE + 19], out[N_STATE + 19:]
         else:
             y_dot = derivative(state, self.omega_s, self.rotor_loads, self.packed)
             u_dot, m_el = y_dot[eq.N_DOF:], motor_torques(u, self.omega_s, self.packed)
-            position, velocity, acceleration = eq.point_kinematics(self.point_p, q, u, u_dot)
-            finite = bool(np.isfinite(y_dot).all() and np.isfinite(q).all())
+            point = np.empty(19)
+            kinematics.body_point(self.point_p, self.gravity, q[:6], u[:6], u_dot[:6], point)
+            finite = bool(np.isfinite(y_dot).all() and np.isfinite(q).all() and np.isfinite(point).all())
         phi = q[6:]
         return Sample(
             t=self.t, phi=phi, omega=u[6:], m_el=m_el,
             rotor_loads=self.rotor_loads.copy(), alpha=wrap_angle(phi[1] - phi[0]),
             omega_s=self.omega_s, setpoint=self.setpoint,
             body=q[:6], body_velocity=u[:6], body_acceleration=u_dot[:6],
-            point_position=position, point_velocity=velocity, point_acceleration=acceleration,
+            point_position=point[0:3], point_velocity=point[3:6], point_acceleration=point[6:9],
+            imu_specific_force=point[9:12], imu_angular_velocity=point[12:15], imu_orientation=point[15:19],
             finite=bool(finite))
 
 
@@ -174,11 +187,11 @@ def _check_load(name: str, value: float) -> None:
         raise InputError(f"{name} = {value!r} N m is out of range: allowed [-{LOAD_LIMIT:g}, {LOAD_LIMIT:g}] N m")
 
 
-def _finite_vector(name: str, values, size: int) -> np.ndarray:
+def _finite_vector(name: str, values, size: int, unit: str = "m") -> np.ndarray:
     try:
         array = np.asarray(values, dtype=float).reshape(size)
     except (TypeError, ValueError):
-        raise ParameterError(f"{name} = {values!r}: expected {size} numbers [m]") from None
+        raise ParameterError(f"{name} = {values!r}: expected {size} numbers [{unit}]") from None
     if not np.all(np.isfinite(array)):
-        raise ParameterError(f"{name} = {values!r}: expected {size} finite numbers [m]")
+        raise ParameterError(f"{name} = {values!r}: expected {size} finite numbers [{unit}]")
     return array
