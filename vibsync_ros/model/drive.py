@@ -1,4 +1,5 @@
-"""Drive: two induction motors with a static Kloss characteristic on one V/f frequency inverter.
+"""Drive: two induction motors with a static Kloss characteristic on one V/f frequency inverter,
+and the loads on the rotor shafts.
 
 NOTES.md: M_el = 2 M_k / (s/s_k + s_k/s), s = (omega_s - omega)/omega_s, omega_s = 2 pi f / p.
 Under V/f control below base frequency the flux is constant, so the breakdown torque M_k
@@ -7,6 +8,13 @@ and the breakdown slip *speed* s_k omega_s stay at their base-frequency values; 
 characteristic has no singularity at s = 0 or at omega_s = 0:
 
     M_el = 2 M_k x / (1 + x^2),   x = (omega_s - omega) / (s_k omega_base).
+
+Loads (eq 4.5): M_load_i > 0 is a resisting moment, like dry friction: it opposes the rotor's motion
+relative to the trough with its full magnitude while the rotor turns (it cannot accelerate it), and
+at standstill it holds the rotor against up to that magnitude and no more. M_load_i < 0 aids the
+rotor in its forward direction and is applied as it is (eq 4.5 gives rotor 2 the aiding -dM/2).
+The stepper keeps the sliding direction of each rotor fixed over a step (so RK4 sees smooth forces)
+and locates the instant a resisting load stops a rotor (integrator.rk4_step, fast.rk4_steps).
 """
 from __future__ import annotations
 
@@ -31,3 +39,50 @@ def ramp_toward(omega_s: float, setpoint: float, ramp_up: float, ramp_down: floa
 def frequency_to_omega_s(frequency: float, pole_pairs: int) -> float:
     """Synchronous speed omega_s = 2 pi f / p [rad/s] of an inverter frequency f [Hz]."""
     return 2.0 * math.pi * frequency / pole_pairs
+
+
+def sliding_direction(omega: float) -> float:
+    """+1 or -1 while a rotor turns forward or backward relative to the trough [rad/s], 0 at standstill."""
+    return 1.0 if omega > 0.0 else (-1.0 if omega < 0.0 else 0.0)
+
+
+def load_torque(load: float, direction: float) -> float:
+    """Generalized force [N m] of the load ``load`` on a rotor turning in ``direction`` (not at standstill).
+
+    A resisting load (> 0) opposes the motion with its full magnitude; an aiding one (<= 0) pushes forward.
+    """
+    return -load * direction if load > 0.0 else -load
+
+
+def is_held(load: float, direction: float) -> bool:
+    """A resisting load on a rotor at standstill: it holds the rotor (``hold_torques``) up to its magnitude."""
+    return load > 0.0 and direction == 0.0
+
+
+def hold_torques(free1: float, free2: float, g11: float, g12: float, g21: float, g22: float,
+                 limit1: float, limit2: float, held1: bool, held2: bool) -> tuple[float, float, bool, bool]:
+    """Torques of resisting loads that hold rotors at standstill: (lambda1, lambda2, holds1, holds2) [N m].
+
+    free_i: rotor i's acceleration without them [rad/s^2]; g_ij: rotor i's acceleration per N m on
+    rotor j. A held rotor gets the torque that keeps its acceleration at 0, within +-limit_i (the
+    load's magnitude); where that is not enough it gets +-limit_i (it breaks away, holds_i False)
+    and the other held rotor's torque is found again with that one fixed.
+    """
+    lambda1 = lambda2 = 0.0
+    holds1, holds2 = held1, held2
+    for _ in range(2):
+        if holds1 and holds2:
+            det = g11 * g22 - g12 * g21
+            lambda1 = (-free1 * g22 + free2 * g12) / det
+            lambda2 = (-free2 * g11 + free1 * g21) / det
+        elif holds1:
+            lambda1 = -(free1 + g12 * lambda2) / g11
+        elif holds2:
+            lambda2 = -(free2 + g21 * lambda1) / g22
+        if holds1 and abs(lambda1) > limit1:
+            lambda1, holds1 = math.copysign(limit1, lambda1), False
+        elif holds2 and abs(lambda2) > limit2:
+            lambda2, holds2 = math.copysign(limit2, lambda2), False
+        else:
+            break
+    return lambda1, lambda2, holds1, holds2

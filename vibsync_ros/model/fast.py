@@ -4,8 +4,8 @@
   Lagrangian of eqs 2.1-2.10 with the exact rotation, the same equations as equations.py), with the
   Kloss/V-f drive of drive.py and the rotor loads, exactly as integrator.derivative;
 * outputs: point P and its IMU by kinematics.body_point (the same code as the reference path's);
-* step: classical RK4 with the inverter ramp evaluated at the stage times, exactly as
-  integrator.rk4_step, repeated n times in one compiled call.
+* step: classical RK4 with the inverter ramp evaluated at the stage times and the stops of rotors
+  under resisting loads located, exactly as integrator.rk4_step, repeated n times in one compiled call.
 
 Everything is compiled by numba (nopython, cached on disk: a warm start loads machine code
 instead of compiling). The hot path reads floats from arrays and writes into preallocated
@@ -22,20 +22,26 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from . import closed_form, drive, kinematics
+from . import closed_form, drive, integrator, kinematics
 from .equations import N_DOF, P_BREAKDOWN_SLIP_SPEED, P_BREAKDOWN_TORQUE, P_OMEGA_BASE, P_RAMP_DOWN, P_RAMP_UP
 from .integrator import N_STATE, derivative, rk4_step
 
 _TORQUE1, _TORQUE2 = P_BREAKDOWN_TORQUE.start, P_BREAKDOWN_TORQUE.start + 1  # ints: numba reads them as constants
 _SLIP1, _SLIP2 = P_BREAKDOWN_SLIP_SPEED.start, P_BREAKDOWN_SLIP_SPEED.start + 1
 
-N_WORK_ROWS = 5
-"""Rows of the RK4 work array: stage state and the four stage derivatives."""
+N_WORK_ROWS = 6
+"""Rows of the RK4 work array: stage state, the four stage derivatives and the candidate end of a step."""
 
 _compile = numba.njit(cache=True, nogil=True, error_model="numpy")
 _compile_rhs = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract", "reassoc", "nsz", "arcp"})
 _kloss_torque = _compile(drive.kloss_torque)
 _ramp_toward = _compile(drive.ramp_toward)
+_sliding_direction = _compile(drive.sliding_direction)
+_load_torque = _compile(drive.load_torque)
+_is_held = _compile(drive.is_held)
+_hold_torques = _compile(drive.hold_torques)
+_stop_fraction = _compile(integrator.stop_fraction)
+_stand_still = _compile(integrator.stand_still)
 _state_derivative = _compile_rhs(closed_form.state_derivative)
 _body_point = _compile(kinematics.body_point)
 
@@ -46,17 +52,48 @@ def new_work() -> np.ndarray:
 
 
 @_compile
-def derivative_into(y, omega_s, rotor_loads, p, out):
-    """out[:] = dy/dt of the full model (integrator.derivative without allocation)."""
-    torque1, torque2 = _motor_torques(y, omega_s, p)
-    _state_derivative(y, torque1 - rotor_loads[0], torque2 - rotor_loads[1], p, out)
-
-
-@_compile
 def _motor_torques(y, omega_s, p):
     """(M_el1, M_el2) as integrator.motor_torques."""
     return (_kloss_torque(y[N_DOF + 6], omega_s, p[_TORQUE1], p[_SLIP1], p[P_OMEGA_BASE]),
             _kloss_torque(y[N_DOF + 7], omega_s, p[_TORQUE2], p[_SLIP2], p[P_OMEGA_BASE]))
+
+
+@_compile
+def _sliding_directions(y, out):
+    out[0], out[1] = _sliding_direction(y[N_DOF + 6]), _sliding_direction(y[N_DOF + 7])
+
+
+@_compile
+def _derivative(y, omega_s, rotor_loads, directions, p, out):
+    """out[:] = dy/dt with the resisting loads opposing ``directions`` (integrator.derivative)."""
+    m_el1, m_el2 = _motor_torques(y, omega_s, p)
+    torque1 = m_el1 + _load_torque(rotor_loads[0], directions[0])
+    torque2 = m_el2 + _load_torque(rotor_loads[1], directions[1])
+    _state_derivative(y, torque1, torque2, p, out)
+    held1, held2 = _is_held(rotor_loads[0], directions[0]), _is_held(rotor_loads[1], directions[1])
+    if held1 or held2:
+        response = np.empty((2, N_STATE))  # per N m on rotor 1, 2
+        _state_derivative(y, torque1 + 1.0, torque2, p, response[0])
+        _state_derivative(y, torque1, torque2 + 1.0, p, response[1])
+        response[0] -= out
+        response[1] -= out
+        lambda1, lambda2, holds1, holds2 = _hold_torques(
+            out[N_DOF + 6], out[N_DOF + 7], response[0, N_DOF + 6], response[1, N_DOF + 6],
+            response[0, N_DOF + 7], response[1, N_DOF + 7], rotor_loads[0], rotor_loads[1], held1, held2)
+        for i in range(N_DOF, N_STATE):
+            out[i] += lambda1 * response[0, i] + lambda2 * response[1, i]
+        if holds1:
+            out[N_DOF + 6] = 0.0
+        if holds2:
+            out[N_DOF + 7] = 0.0
+
+
+@_compile
+def derivative_into(y, omega_s, rotor_loads, p, out):
+    """out[:] = dy/dt of the full model (integrator.derivative without allocation)."""
+    directions = np.empty(2)
+    _sliding_directions(y, directions)
+    _derivative(y, omega_s, rotor_loads, directions, p, out)
 
 
 OUTPUT_SIZE = N_STATE + 21
@@ -80,6 +117,45 @@ def _stage(y, k, h, out):
 
 
 @_compile
+def _rk4(y, omega_s, setpoint, rotor_loads, directions, p, h, work):
+    """work[5] = one classical RK4 step of length h from y with the sliding directions held; returns omega_s at its end."""
+    stage, k1, k2, k3, k4, end = work[0], work[1], work[2], work[3], work[4], work[5]
+    omega_half = _ramp_toward(omega_s, setpoint, p[P_RAMP_UP], p[P_RAMP_DOWN], 0.5 * h)
+    omega_end = _ramp_toward(omega_s, setpoint, p[P_RAMP_UP], p[P_RAMP_DOWN], h)
+    _derivative(y, omega_s, rotor_loads, directions, p, k1)
+    _stage(y, k1, 0.5 * h, stage)
+    _derivative(stage, omega_half, rotor_loads, directions, p, k2)
+    _stage(y, k2, 0.5 * h, stage)
+    _derivative(stage, omega_half, rotor_loads, directions, p, k3)
+    _stage(y, k3, h, stage)
+    _derivative(stage, omega_end, rotor_loads, directions, p, k4)
+    for i in range(y.shape[0]):
+        end[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return omega_end
+
+
+@_compile
+def _step(y, omega_s, setpoint, rotor_loads, p, dt, work, directions):
+    """Advance y in place by one step of dt as integrator.rk4_step (a rotor's stop located inside it); new omega_s."""
+    remaining = dt
+    for _ in range(3):  # at most one stop per rotor, then the rest of the step
+        _sliding_directions(y, directions)
+        omega_end = _rk4(y, omega_s, setpoint, rotor_loads, directions, p, remaining, work)
+        fraction, stopped = _stop_fraction(y, work[5], rotor_loads, directions)
+        if stopped < 0:
+            y[:] = work[5]
+            return omega_end
+        h = fraction * remaining
+        omega_s = _rk4(y, omega_s, setpoint, rotor_loads, directions, p, h, work)
+        y[:] = work[5]
+        _stand_still(y, rotor_loads, directions, stopped)
+        remaining -= h
+        if remaining <= 0.0:
+            break
+    return omega_s
+
+
+@_compile
 def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
     """Advance y in place by n RK4 steps of dt [s]; returns (omega_s at the end [rad/s], finite).
 
@@ -88,26 +164,13 @@ def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
     ``work`` is an array from ``new_work``. Stops at the first step whose result is not
     finite and returns finite = False (the caller discards y then).
     """
-    stage, k1, k2, k3, k4 = work[0], work[1], work[2], work[3], work[4]
-    ramp_up, ramp_down = p[P_RAMP_UP], p[P_RAMP_DOWN]
-    finite = True
+    directions = np.empty(2)
     for _ in range(n):
-        omega_half = _ramp_toward(omega_s, setpoint, ramp_up, ramp_down, 0.5 * dt)
-        omega_end = _ramp_toward(omega_s, setpoint, ramp_up, ramp_down, dt)
-        derivative_into(y, omega_s, rotor_loads, p, k1)
-        _stage(y, k1, 0.5 * dt, stage)
-        derivative_into(stage, omega_half, rotor_loads, p, k2)
-        _stage(y, k2, 0.5 * dt, stage)
-        derivative_into(stage, omega_half, rotor_loads, p, k3)
-        _stage(y, k3, dt, stage)
-        derivative_into(stage, omega_end, rotor_loads, p, k4)
-        for i in range(y.shape[0]):
-            y[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-            finite = finite and np.isfinite(y[i])
-        omega_s = omega_end
-        if not finite:
-            break
-    return omega_s, finite
+        omega_s = _step(y, omega_s, setpoint, rotor_loads, p, dt, work, directions)
+        for value in y:
+            if not np.isfinite(value):
+                return omega_s, False
+    return omega_s, True
 
 
 def check_against_reference(p: np.ndarray, rtol: float = 1e-9) -> None:

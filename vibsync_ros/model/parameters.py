@@ -145,10 +145,17 @@ class InverterParameters:
 
 @dataclass(frozen=True)
 class LoadParameters:
-    """Load torques on the rotor shafts, opposing rotation (eq 4.5, NOTES.md)."""
+    """Load torques on the rotor shafts (eq 4.5): M_load_i = common +- dM/2 on rotor 1, 2.
 
-    delta_m_load: float = _param("N m", -1e3, 1e3, "differential load: M_load1 = +dM/2, M_load2 = -dM/2 (eq 4.5)", runtime=True)
-    m_load_common: float = _param("N m", -1e3, 1e3, "common-mode load added to both rotors", runtime=True)
+    A positive M_load_i resists rotor i like dry friction: it opposes its rotation relative to the trough,
+    cannot accelerate it, and at standstill holds it against up to M_load_i. A negative one aids the rotor
+    in its forward direction and acts as it is (eq 4.5 gives rotor 2 the aiding -dM/2). drive.py.
+    """
+
+    delta_m_load: float = _param("N m", -1e3, 1e3, "differential load: M_load1 = +dM/2, M_load2 = -dM/2 (eq 4.5); "
+                                 "positive M_load_i resists rotor i (dry friction), negative aids it", runtime=True)
+    m_load_common: float = _param("N m", -1e3, 1e3, "common-mode load added to both rotors (positive: resisting)",
+                                  runtime=True)
 
 
 @dataclass(frozen=True)
