@@ -30,8 +30,8 @@ def _energy(sim):
     return eq.energy(sim.y[:8], sim.y[8:], sim.packed)
 
 
-def _worst_energy_drift(dt, duration=10.0):
-    sim = _spinning(_conservative(), dt)
+def _worst_energy_drift(dt, duration=10.0, parameters=None):
+    sim = _spinning(parameters or _conservative(), dt)
     e0, worst = _energy(sim), 0.0
     for _ in range(100):
         sim.step(round(duration / dt / 100))
@@ -49,6 +49,13 @@ def test_energy_is_conserved_without_damping_drive_or_load():
     assert abs(sim.y[8 + eq.THETA]) > 1e-4  # the off-centre rotors did excite theta
     finer, _ = _worst_energy_drift(5e-4)
     assert finer < drift / 10
+
+
+def test_energy_is_conserved_with_unequal_unbalance():
+    """Vibrator 1 with 30 % more mass at radius e, vibrator 2 with 20 % less (faults.unbalance_factor)."""
+    parameters = _conservative().replace("faults", unbalance_factor=(1.3, 0.8))
+    drift, _ = _worst_energy_drift(1e-3, parameters=parameters)
+    assert drift < 1e-5
 
 
 def test_energy_only_decreases_with_damping():

@@ -20,9 +20,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _presets():
-    """Rows with and without the offset plane, distinct rotor inertias, a load and bearing loss."""
+    """Rows with and without the offset plane, distinct rotor inertias, a load and bearing loss, faults."""
     offset = load_preset("fig9_d").replace("conveyor", J_w=0.013, J_xy=0.007, damping_ratio_theta=0.05)
-    return [load_preset("table1_4"), offset.replace("motor", friction=0.02)]
+    faults = dict(motor_supply=(True, False), bearing_loss=(0.01, 0.0), unbalance_factor=(1.2, 0.85),
+                  rated_torque_factor=(0.95, 1.0), rated_slip_factor=(1.0, 1.1))
+    return [load_preset("table1_4"), offset.replace("motor", friction=0.02), offset.replace("faults", **faults)]
 
 
 def _random_state(rng):
@@ -35,7 +37,7 @@ def _random_state(rng):
     return y
 
 
-@pytest.mark.parametrize("parameters", _presets(), ids=["table1_4", "fig9_d_modified"])
+@pytest.mark.parametrize("parameters", _presets(), ids=["table1_4", "fig9_d_modified", "fig9_d_faults"])
 def test_derivative_matches_the_reference_at_random_states(parameters):
     p = eq.pack(parameters)
     rng = np.random.default_rng(11)
@@ -86,8 +88,10 @@ def test_fig4_run_gives_the_reference_alpha():
 def test_inputs_and_parameters_changed_between_steps_reach_the_fast_path():
     sims = [ConveyorSimulation(load_preset("table1_5b_7c"), path=path) for path in ("fast", "reference")]
     stiffer = load_preset("table1_5b_7c").replace("conveyor", k_y=9.0e4, damping_ratio_y=0.04)
+    faulty = stiffer.replace("faults", motor_supply=(False, True), unbalance_factor=(0.9, 1.1), bearing_loss=(0.0, 0.003))
     commands = [lambda s: s.set_speed_setpoint(120.0), lambda s: s.set_loads(0.4, 0.1),
-                lambda s: s.set_rotor_loads(0.3, -0.05), lambda s: s.set_parameters(stiffer)]
+                lambda s: s.set_rotor_loads(0.3, -0.05), lambda s: s.set_parameters(stiffer),
+                lambda s: s.set_parameters(faulty)]
     for command in commands:
         for sim in sims:
             command(sim)

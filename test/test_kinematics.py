@@ -41,20 +41,25 @@ def _axis_points(inertia, mass, arm):
 
 
 def _point_masses(parameters):
-    """The trough and both vibrators as point masses: f(q) -> world positions (n x 3), and the masses (n)."""
+    """The trough and both vibrators as point masses: f(q) -> world positions (n x 3), and the masses (n).
+
+    Vibrator i: mass m_w x its unbalance factor, centred at its mass centre (eq 2.1), with the inertia
+    diag(J_xy, J_xy, J_w) about it in its own axes, which turn with phi_i.
+    """
     c = parameters.conveyor
     body, body_masses = _axis_points((c.J_zeta, c.J_xi, c.J_eta), c.m_k, 1.0)
-    rotor, rotor_masses = _axis_points((c.J_xy, c.J_xy, c.J_w), c.m_w, 0.1)
+    rotors = [_axis_points((c.J_xy, c.J_xy, c.J_w), c.m_w * factor, 0.1) for factor in parameters.faults.unbalance_factor]
+    rotor_offsets = rotors[0][0]  # the same for both: only the masses differ
 
     def positions(q):
         R = _rotation(q[ANGLES])
         points = [q[:3] + body @ R.T]
         for j, sign in zip(eq.ROTOR_INDEX, SIGNS):
             centre = np.array([sign * c.zeta10 + c.e * math.cos(q[j]), c.xi10 + sign * c.e * math.sin(q[j]), c.eta10])
-            points.append(q[:3] + (centre + rotor @ _spin(sign * q[j]).T) @ R.T)  # eq 2.1, turning with phi_i
+            points.append(q[:3] + (centre + rotor_offsets @ _spin(sign * q[j]).T) @ R.T)  # eq 2.1, turning with phi_i
         return np.vstack(points)
 
-    return positions, np.concatenate([body_masses, rotor_masses, rotor_masses])
+    return positions, np.concatenate([body_masses, rotors[0][1], rotors[1][1]])
 
 
 def _derivatives(f, h):
@@ -66,7 +71,8 @@ def _derivatives(f, h):
 
 
 def _offset_plane_parameters():
-    return load_preset("fig9_d").replace("conveyor", J_w=0.013, J_xy=0.007)
+    """Fig. 9 D with distinct rotor inertias and unequal vibrators (faults.unbalance_factor)."""
+    return load_preset("fig9_d").replace("conveyor", J_w=0.013, J_xy=0.007).replace("faults", unbalance_factor=(1.2, 0.8))
 
 
 def _large_angle_state(rng):

@@ -82,3 +82,45 @@ def test_replace_validates():
 def test_round_trip_through_a_mapping():
     p = P.load_preset("fig9_d")
     assert P.from_dict(P.to_dict(p)) == p
+
+
+def test_faults_are_healthy_unless_given(tmp_path):
+    """The faults section is optional, and so is each of its keys."""
+    p = P.load_preset("table1_5b_7c")
+    assert p.faults == P.FaultParameters() and p.faults.active() == ()
+    partial = P.load_file(_write(tmp_path, "inherits: table1_5b_7c\nfaults: {motor_supply: [true, false]}\n"))
+    assert partial.faults.motor_supply == (True, False) and partial.faults.bearing_loss == (0.0, 0.0)
+    assert partial.faults.active() == ("motor_supply[2] = false",)
+
+
+@pytest.mark.parametrize("text, fragments", [
+    ("faults: {motor_suply: [true, true]}\n", ["unknown parameter", "faults.motor_suply", "motor_supply"]),
+    ("faults: {motor_supply: [true, 1]}\n", ["faults.motor_supply[2] = 1", "true or false"]),
+    ("faults: {motor_supply: true}\n", ["faults.motor_supply = True", "expected 2 values"]),
+    ("faults: {bearing_loss: [0.0, -0.1]}\n", ["faults.bearing_loss[2] = -0.1", "[0, 10] N m s/rad"]),
+    ("faults: {bearing_loss: [0.0, 0.1, 0.2]}\n", ["faults.bearing_loss", "expected 2 values", "[0, 10] N m s/rad"]),
+    ("faults: {unbalance_factor: [0.0, 1.0]}\n", ["faults.unbalance_factor[1] = 0.0", "(0, 5] 1"]),
+    ("faults: {rated_slip_factor: [1.0, .nan]}\n", ["faults.rated_slip_factor[2]", "nan", "[0.1, 10] 1"]),
+    ("faults: [1, 2]\n", ["section 'faults'", "not a mapping"]),
+])
+def test_bad_faults_name_the_field_and_range(tmp_path, text, fragments):
+    with pytest.raises(P.ParameterError) as error:
+        P.load_file(_write(tmp_path, "inherits: table1_4\n" + text))
+    for fragment in fragments:
+        assert fragment in str(error.value)
+
+
+def test_per_rotor_fields_say_so_in_their_metadata():
+    assert P.describe("faults", "motor_supply")["per_rotor"] and P.describe("faults", "motor_supply")["element"] is bool
+    assert P.describe("faults", "bearing_loss")["element"] is float and P.describe("faults", "bearing_loss")["runtime"]
+    assert not P.describe("conveyor", "k_x")["per_rotor"] and P.describe("motor", "pole_pairs")["element"] is int
+
+
+def test_faults_round_trip_and_replace():
+    p = P.load_preset("fig9_d").replace("faults", motor_supply=[False, True], unbalance_factor=(1.1, 0.9))
+    assert p.faults.motor_supply == (False, True) and p.faults.unbalance_factor == (1.1, 0.9)
+    assert P.to_dict(p)["faults"]["motor_supply"] == [False, True]   # lists, as YAML and ROS write them
+    assert P.from_dict(P.to_dict(p)) == p
+    assert P.check_value("faults", "bearing_loss", (0, 0.5)) == (0.0, 0.5)
+    with pytest.raises(P.ParameterError, match=r"faults.rated_torque_factor\[1\] = 20.0 is out of range"):
+        p.replace("faults", rated_torque_factor=(20.0, 1.0))

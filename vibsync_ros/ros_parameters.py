@@ -40,10 +40,15 @@ def model_descriptor(section: str, name: str) -> ParameterDescriptor:
     """Descriptor of one model parameter: description with unit, range, read-only unless ``runtime``."""
     meta = describe(section, name)
     left = "(" if meta["low_open"] else "["
-    description = f"{meta['doc']} [{meta['unit']}], allowed {left}{meta['low']:g}, {meta['high']:g}]"
+    allowed = "true or false" if meta["element"] is bool else f"{left}{meta['low']:g}, {meta['high']:g}]"
+    per_rotor = ", per rotor (1, 2), each" if meta["per_rotor"] else ","
+    description = f"{meta['doc']} [{meta['unit']}]{per_rotor} allowed {allowed}"
     descriptor = ParameterDescriptor(name=ros_name(section, name), description=description,
                                      read_only=not meta["runtime"])
-    if meta["integer"]:
+    if meta["per_rotor"]:  # ranges are for scalars: check_value checks each element
+        descriptor.type = (ParameterType.PARAMETER_BOOL_ARRAY if meta["element"] is bool
+                           else ParameterType.PARAMETER_DOUBLE_ARRAY)
+    elif meta["integer"]:
         descriptor.type = ParameterType.PARAMETER_INTEGER
         descriptor.integer_range = [IntegerRange(from_value=int(meta["low"]), to_value=int(meta["high"]), step=1)]
     else:

@@ -43,3 +43,5 @@ inverter:
 loads:
   delta_m_load: 0.0     # [N m] eq 4.5
   m_load_common: 0.0    # [N m]
+# faults: optional (healthy when absent), per rotor [1, 2]; README "Faults", e.g.
+#   faults: {motor_supply: [true, false], bearing_loss: [0.0, 0.002]}

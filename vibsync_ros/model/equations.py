@@ -21,7 +21,7 @@ with rho_i the mass centre of eq 2.1 in body axes. No small-angle shortcut (eqs 
 test/test_equations.py checks T against finite differences of exact point positions. Rotor angles
 are relative to the trough, so the motor torque is the generalized force of phi_i alone and its
 reaction on the trough comes from the kinematics (no Q_Psi of eq 2.9 on top). Vibrator i has its
-own mass m_w_i, bearing loss and motor data in the packed vector.
+own mass m_w_i, bearing loss and motor data in the packed vector (faults, ``pack``).
 
 Lagrange's equation (2.8) with this T reads
 
@@ -63,17 +63,22 @@ N_CHANNELS = 14
 
 
 def pack(parameters: Parameters) -> np.ndarray:
-    """The flat float64 parameter vector used by the equations and the stepper."""
-    c, m, inv = parameters.conveyor, parameters.motor, parameters.inverter
+    """The flat float64 parameter vector used by the equations and the stepper, faults included.
+
+    Per rotor i (parameters.FaultParameters): m_w_i = unbalance factor x m_w; bearing loss
+    motor.friction + bearing_loss_i; breakdown torque M_k x rated-torque factor (0 without supply);
+    breakdown slip speed s_k x rated-slip factor x omega_base (s_k is proportional to s_n).
+    """
+    c, m, inv, faults = parameters.conveyor, parameters.motor, parameters.inverter, parameters.faults
     p = np.zeros(N_PACKED)
     p[P_M_K] = c.m_k
-    p[P_M_W] = c.m_w
+    p[P_M_W] = np.multiply(c.m_w, faults.unbalance_factor)
     p[P_J_X:P_ETA10 + 1] = (c.J_zeta + 2 * c.J_xy, c.J_xi + 2 * c.J_xy, c.J_eta, c.J_w, c.e, c.xi10, c.zeta10, c.eta10)
     p[P_K] = c.stiffness()
     p[P_B] = c.damping()
-    p[P_FRICTION] = m.friction
-    p[P_BREAKDOWN_TORQUE] = m.breakdown_torque
-    p[P_BREAKDOWN_SLIP_SPEED] = m.breakdown_slip * parameters.omega_base
+    p[P_FRICTION] = np.add(m.friction, faults.bearing_loss)
+    p[P_BREAKDOWN_TORQUE] = np.multiply(m.breakdown_torque, faults.rated_torque_factor) * faults.motor_supply
+    p[P_BREAKDOWN_SLIP_SPEED] = np.multiply(m.breakdown_slip * parameters.omega_base, faults.rated_slip_factor)
     p[P_OMEGA_BASE] = parameters.omega_base
     p[P_RAMP_UP] = inv.ramp_up
     p[P_RAMP_DOWN] = inv.ramp_down

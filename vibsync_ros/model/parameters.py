@@ -28,15 +28,30 @@ class ParameterError(ValueError):
     """A parameter file or value that cannot be used; the message names the field."""
 
 
+ROTORS = 2
+"""Per-rotor fields hold one value for rotor (vibrator, motor) 1 and one for rotor 2."""
+
+
 def _param(unit: str, low: float, high: float, doc: str, *, runtime: bool = False,
            low_open: bool = False, integer: bool = False):
     """Field metadata: SI unit, allowed range [low, high] (or (low, high]), description.
 
     ``runtime`` marks a value that may change while the simulation runs (the node
-    exposes the others read-only).
+    exposes the others read-only). ``per_rotor`` (False here) and ``element`` (int or
+    float) let generic code tell a scalar from a per-rotor field (``_rotor_param``).
     """
-    return field(metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=runtime,
-                               low_open=low_open, integer=integer))
+    return field(metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=runtime, low_open=low_open,
+                               integer=integer, per_rotor=False, element=int if integer else float))
+
+
+def _rotor_param(element: type, default: tuple, unit: str, doc: str, low: float = 0.0, high: float = 1.0, *,
+                 low_open: bool = False):
+    """A per-rotor field: a tuple (rotor 1, rotor 2) of ``element`` (bool or float), run-time, default ``default``.
+
+    Metadata as ``_param`` with per_rotor=True; each float element must lie in [low, high] (or (low, high]).
+    """
+    return field(default=default, metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=True,
+                                                low_open=low_open, integer=False, per_rotor=True, element=element))
 
 
 @dataclass(frozen=True)
@@ -159,13 +174,43 @@ class LoadParameters:
 
 
 @dataclass(frozen=True)
+class FaultParameters:
+    """What goes wrong on a real conveyor (issue 14), per rotor (1, 2); healthy by default, all run-time.
+
+    The model reads them through ``equations.pack``: motor i's torque is 0 while it has no supply
+    (the rotor coasts on its bearing loss; with the supply back it runs on the inverter's present
+    frequency again); vibrator i's mass m_w at radius e is scaled by its unbalance factor (its
+    unbalance m_w e and its inertia m_w e^2 with it; J_w, J_xy and the suspension's dampers stay);
+    the factors of motor i scale its rated torque M_n (hence M_k) and its rated slip s_n (hence s_k).
+    """
+
+    motor_supply: tuple[bool, bool] = _rotor_param(bool, (True, True), "1", "motor i has its supply (false: no torque, the rotor coasts)")
+    bearing_loss: tuple[float, float] = _rotor_param(float, (0.0, 0.0), "N m s/rad", "additional viscous bearing loss of rotor i, on top of motor.friction", 0.0, 10.0)
+    unbalance_factor: tuple[float, float] = _rotor_param(float, (1.0, 1.0), "1", "scales vibrator i's mass m_w at radius e, so its unbalance m_w e (material build-up > 1, a lost weight < 1)", 0.0, 5.0, low_open=True)
+    rated_torque_factor: tuple[float, float] = _rotor_param(float, (1.0, 1.0), "1", "scales motor i's rated torque M_n and with it its breakdown torque M_k", 0.1, 10.0)
+    rated_slip_factor: tuple[float, float] = _rotor_param(float, (1.0, 1.0), "1", "scales motor i's rated slip s_n and with it its breakdown slip s_k", 0.1, 10.0)
+
+    def active(self) -> tuple[str, ...]:
+        """The faults that differ from healthy, e.g. ('motor_supply[2] = false', 'bearing_loss[1] = 0.01 N m s/rad')."""
+        healthy = FaultParameters()
+        found = []
+        for f in dataclasses.fields(self):
+            for rotor, (value, normal) in enumerate(zip(getattr(self, f.name), getattr(healthy, f.name)), start=1):
+                if value != normal:
+                    text = str(value).lower() if f.metadata["element"] is bool else f"{value:g} {f.metadata['unit']}"
+                    found.append(f"{f.name}[{rotor}] = {text}")
+        return tuple(found)
+
+
+@dataclass(frozen=True)
 class Parameters:
-    """The complete parameter set of one conveyor twin."""
+    """The complete parameter set of one conveyor twin (``faults`` healthy unless given)."""
 
     conveyor: ConveyorParameters
     motor: MotorParameters
     inverter: InverterParameters
     loads: LoadParameters
+    faults: FaultParameters = FaultParameters()
 
     @property
     def omega_base(self) -> float:
@@ -189,11 +234,14 @@ SECTIONS: dict[str, type] = {
     "motor": MotorParameters,
     "inverter": InverterParameters,
     "loads": LoadParameters,
+    "faults": FaultParameters,
 }
+OPTIONAL_SECTIONS = ("faults",)
+"""Sections a parameter file may leave out (every field has a default: healthy)."""
 
 
 def describe(section: str, name: str) -> dict:
-    """Unit, range, description and run-time flag of one field (for UIs and ROS descriptors)."""
+    """Unit, range, description, run-time flag, per_rotor flag and element type of one field (UIs, ROS descriptors)."""
     for f in dataclasses.fields(SECTIONS[section]):
         if f.name == name:
             return dict(f.metadata)
@@ -201,14 +249,30 @@ def describe(section: str, name: str) -> dict:
 
 
 def _range_text(meta: Mapping) -> str:
+    if meta["element"] is bool:
+        return "true or false"
     left = "(" if meta["low_open"] else "["
     return f"{left}{meta['low']:g}, {meta['high']:g}] {meta['unit']}"
 
 
-def check_value(section: str, name: str, value: Any) -> float | int:
-    """The value as float (or int), or ParameterError naming the field and allowed range."""
+def check_value(section: str, name: str, value: Any) -> float | int | tuple:
+    """The value as float, int or (per-rotor) tuple, or ParameterError naming the field and allowed range."""
     meta = describe(section, name)
     key = f"{section}.{name}"
+    if not meta["per_rotor"]:
+        return _check_number(key, meta, value)
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__") or len(value) != ROTORS:
+        raise ParameterError(f"{key} = {value!r}: expected {ROTORS} values (rotor 1, rotor 2), each "
+                             f"{'true or false' if meta['element'] is bool else 'in ' + _range_text(meta)}")
+    if meta["element"] is bool:
+        for i, v in enumerate(value, start=1):
+            if not isinstance(v, bool):
+                raise ParameterError(f"{key}[{i}] = {v!r}: expected true or false")
+        return tuple(value)
+    return tuple(_check_number(f"{key}[{i}]", meta, v) for i, v in enumerate(value, start=1))
+
+
+def _check_number(key: str, meta: Mapping, value: Any) -> float | int:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"{key} = {value!r}: expected a number in {_range_text(meta)}")
     if meta["integer"]:
@@ -225,15 +289,16 @@ def check_value(section: str, name: str, value: Any) -> float | int:
 
 def _build_section(section: str, values: Mapping[str, Any]):
     cls = SECTIONS[section]
-    names = [f.name for f in dataclasses.fields(cls)]
+    fields = dataclasses.fields(cls)
+    names = [f.name for f in fields]
     unknown = sorted(set(values) - set(names))
     if unknown:
         raise ParameterError(f"unknown parameter(s) {', '.join(section + '.' + u for u in unknown)}; "
                              f"known in '{section}': {', '.join(names)}")
-    missing = [n for n in names if n not in values]
+    missing = [f.name for f in fields if f.name not in values and f.default is dataclasses.MISSING]
     if missing:
         raise ParameterError(f"missing parameter(s) {', '.join(section + '.' + m for m in missing)}")
-    instance = cls(**{n: check_value(section, n, values[n]) for n in names})
+    instance = cls(**{n: check_value(section, n, values[n]) for n in names if n in values})
     _check_consistency(section, instance)
     return instance
 
@@ -255,6 +320,8 @@ def from_dict(data: Mapping[str, Any], source: str = "parameters") -> Parameters
     built = {}
     for section in SECTIONS:
         values = data.get(section)
+        if values is None and section in OPTIONAL_SECTIONS:
+            values = {}
         if not isinstance(values, Mapping):
             raise ParameterError(f"{source}: section '{section}' is missing or not a mapping")
         try:
@@ -268,9 +335,11 @@ def from_dict(data: Mapping[str, Any], source: str = "parameters") -> Parameters
     return parameters
 
 
-def to_dict(parameters: Parameters) -> dict[str, dict[str, float]]:
-    """The nested mapping that ``from_dict`` reads back."""
-    return {section: dataclasses.asdict(getattr(parameters, section)) for section in SECTIONS}
+def to_dict(parameters: Parameters) -> dict[str, dict[str, Any]]:
+    """The nested mapping that ``from_dict`` reads back (per-rotor values as lists, as YAML and ROS write them)."""
+    return {section: {name: list(value) if isinstance(value, tuple) else value
+                      for name, value in dataclasses.asdict(getattr(parameters, section)).items()}
+            for section in SECTIONS}
 
 
 # --- YAML presets -------------------------------------------------------------------------

@@ -1,0 +1,117 @@
+"""Faults in the model (parameters.FaultParameters): a motor's supply, a rotor's bearing loss and unbalance, motor asymmetry.
+
+Default preset (row 5b) at 50 Hz. With its supply lost, vibrator 2 keeps turning in step, driven
+through the trough alone (vibrational maintenance of rotation), as long as the synchronizing
+moment covers its resistance: here up to an added bearing loss of 0.007 N m s/rad (1.1 N m at
+157 rad/s; 0.008 is too much) or a load of 1 N m (1.5 N m is too much).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from vibsync_ros.model import drive
+from vibsync_ros.model import equations as eq
+from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.model.simulation import ConveyorSimulation
+
+HEALTHY = load_preset("table1_5b_7c")
+
+
+def _at_50_hz():
+    sim = ConveyorSimulation(HEALTHY)
+    sim.y[eq.PHI2] = math.pi
+    sim.step(8000)
+    return sim
+
+
+def _record(sim, seconds):
+    """(alpha unwrapped, rotor speeds, M_el) every 10 ms."""
+    samples = []
+    for _ in range(round(seconds / 0.01)):
+        sim.step(10)
+        samples.append(sim.sample())
+    alpha = np.unwrap([s.alpha for s in samples])
+    return alpha, np.array([s.omega for s in samples]), np.array([s.m_el for s in samples])
+
+
+def _faulty(**faults):
+    return HEALTHY.replace("faults", **faults)
+
+
+def test_without_its_supply_a_vibrator_is_kept_in_step_through_the_trough():
+    sim = _at_50_hz()
+    _, healthy_speeds, _ = _record(sim, 2.0)
+    sim.set_parameters(_faulty(motor_supply=(True, False)))
+    alpha, speeds, m_el = _record(sim, 15.0)
+    assert np.all(m_el[:, 1] == 0.0) and m_el[:, 0].mean() > 0.1   # motor 1 drives both
+    assert np.ptp(alpha) < 0.2                                   # no slip: alpha stays locked (near pi)
+    assert abs(math.remainder(alpha[-1] - math.pi, 2 * math.pi)) < 0.1
+    assert np.ptp(alpha[-500:]) < 0.01
+    last = speeds[-500:].mean(axis=0)
+    assert last[1] == pytest.approx(last[0], rel=1e-5)           # in step
+    assert last[1] == pytest.approx(healthy_speeds.mean(), rel=2e-3)
+
+
+@pytest.mark.parametrize("faults, loads, kept", [
+    ({"bearing_loss": (0.0, 0.005)}, (0.0, 0.0), True),
+    ({"bearing_loss": (0.0, 0.007)}, (0.0, 0.0), True),
+    ({"bearing_loss": (0.0, 0.008)}, (0.0, 0.0), False),
+    ({}, (0.0, 1.0), True),
+    ({}, (0.0, 1.5), False),
+], ids=["loss 0.005", "loss 0.007", "loss 0.008", "load 1.0", "load 1.5"])
+def test_an_unsupplied_vibrator_falls_out_of_step_and_runs_down_when_its_resistance_is_too_large(faults, loads, kept):
+    sim = _at_50_hz()
+    sim.set_parameters(_faulty(motor_supply=(True, False), **faults))
+    sim.set_rotor_loads(*loads)
+    alpha, speeds, _ = _record(sim, 10.0)
+    if kept:
+        assert np.ptp(alpha) < 2.0 and np.ptp(alpha[-300:]) < 0.05
+        assert speeds[-1, 1] > 150.0
+    else:
+        assert np.ptp(alpha) > 100 * 2 * math.pi                # slipped, and kept slipping
+        assert abs(speeds[-300:, 1].mean()) < 10.0              # run down (rocked by the trough)
+        assert speeds[-300:, 0].mean() > 155.0                  # vibrator 1 runs on
+
+
+def test_when_the_supply_comes_back_the_vibrator_recovers():
+    """Supply lost and 0.01 N m s/rad more bearing loss for 0.5 s: out of step, down to ~100 rad/s; then healthy again.
+
+    It restarts on the inverter's present frequency (50 Hz) and locks in the desired state again.
+    (Run down below the x resonance at 99 rad/s, this stiff motor, 0.12 N m at standstill, would
+    hang at a trough resonance instead: the Sommerfeld effect.)
+    """
+    sim = _at_50_hz()
+    sim.set_parameters(_faulty(motor_supply=(True, False), bearing_loss=(0.0, 0.01)))
+    alpha_fault, speeds_fault, _ = _record(sim, 0.5)
+    assert np.ptp(alpha_fault) > 2 * math.pi and speeds_fault[-1, 1] < 120.0
+    sim.set_parameters(HEALTHY)
+    alpha, speeds, m_el = _record(sim, 20.0)
+    assert m_el[0, 1] > 0.0
+    assert abs(math.remainder(alpha[-1] - math.pi, 2 * math.pi)) < 0.01 and np.ptp(alpha[-300:]) < 1e-3
+    np.testing.assert_allclose(speeds[-300:].mean(axis=0), 157.0, rtol=1e-3)
+
+
+def test_faults_reach_the_packed_parameters():
+    """Per rotor: m_w x unbalance factor, friction + bearing loss, M_k x torque factor x supply, s_k x slip factor."""
+    p = eq.pack(_faulty(motor_supply=(False, True), bearing_loss=(0.002, 0.0), unbalance_factor=(1.2, 0.9),
+                        rated_torque_factor=(1.0, 0.97), rated_slip_factor=(1.05, 1.0)))
+    m, c = HEALTHY.motor, HEALTHY.conveyor
+    np.testing.assert_allclose(p[eq.P_M_W], (1.2 * c.m_w, 0.9 * c.m_w))
+    np.testing.assert_allclose(p[eq.P_FRICTION], (m.friction + 0.002, m.friction))
+    np.testing.assert_allclose(p[eq.P_BREAKDOWN_TORQUE], (0.0, 0.97 * m.breakdown_torque))
+    np.testing.assert_allclose(p[eq.P_BREAKDOWN_SLIP_SPEED], np.array([1.05, 1.0]) * m.breakdown_slip * HEALTHY.omega_base)
+    assert np.array_equal(eq.pack(HEALTHY), eq.pack(_faulty()))
+
+
+def test_a_weaker_motor_takes_the_lag():
+    """Motor 2 with 3 % less rated torque and 5 % more slip: M_el2 is its own Kloss torque; the pair stays in step."""
+    sim = _at_50_hz()
+    faulty = _faulty(rated_torque_factor=(1.0, 0.97), rated_slip_factor=(1.0, 1.05))
+    sim.set_parameters(faulty)
+    alpha, speeds, m_el = _record(sim, 5.0)
+    p, omega_s = eq.pack(faulty), sim.omega_s
+    expected = drive.kloss_torque(speeds[-1, 1], omega_s, p[eq.P_BREAKDOWN_TORQUE][1], p[eq.P_BREAKDOWN_SLIP_SPEED][1],
+                                  p[eq.P_OMEGA_BASE])
+    assert m_el[-1, 1] == pytest.approx(expected, rel=1e-12)
+    assert np.ptp(alpha[-200:]) < 0.01 and alpha[-1] != pytest.approx(alpha[0], abs=1e-3)  # a new, locked lag
