@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import math
 
+from numba.extending import register_jitable
+
 
 def kloss_torque(omega: float, omega_s: float, breakdown_torque: float, breakdown_slip_speed: float,
                  omega_base: float) -> float:
@@ -86,3 +88,14 @@ def hold_torques(free1: float, free2: float, g11: float, g12: float, g21: float,
         else:
             break
     return lambda1, lambda2, holds1, holds2
+
+
+@register_jitable  # also called by integrator.stop_fraction and stand_still, which fast.py compiles
+def stop_fraction(load: float, direction: float, start_speed: float, end_speed: float) -> float:
+    """Fraction of a step at which a resisting load stops a rotor sliding in ``direction``, or 2.0 if it does not.
+
+    The stop is where the speed, linear from the step's start to its end [rad/s], reaches 0.
+    """
+    if load > 0.0 and direction != 0.0 and direction * end_speed <= 0.0:
+        return start_speed / (start_speed - end_speed)
+    return 2.0

@@ -30,7 +30,9 @@ _TORQUE1, _TORQUE2 = P_BREAKDOWN_TORQUE.start, P_BREAKDOWN_TORQUE.start + 1  # i
 _SLIP1, _SLIP2 = P_BREAKDOWN_SLIP_SPEED.start, P_BREAKDOWN_SLIP_SPEED.start + 1
 
 N_WORK_ROWS = 6
-"""Rows of the RK4 work array: stage state, the four stage derivatives and the candidate end of a step."""
+"""Rows of the RK4 work array: the common step's stage state, four stage derivatives and end; the general
+step (``_rk4``) reuses them as stage state, stage derivative, their weighted sum, end, and two rows for the
+response to unit rotor torques (a held rotor)."""
 
 _compile = numba.njit(cache=True, nogil=True, error_model="numpy")
 _compile_rhs = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract", "reassoc", "nsz", "arcp"})
@@ -40,6 +42,7 @@ _sliding_direction = _compile(drive.sliding_direction)
 _load_torque = _compile(drive.load_torque)
 _is_held = _compile(drive.is_held)
 _hold_torques = _compile(drive.hold_torques)
+_stop_at = _compile(drive.stop_fraction)
 _stop_fraction = _compile(integrator.stop_fraction)
 _stand_still = _compile(integrator.stand_still)
 _state_derivative = _compile_rhs(closed_form.state_derivative)
@@ -59,41 +62,63 @@ def _motor_torques(y, omega_s, p):
 
 
 @_compile
-def _sliding_directions(y, out):
-    out[0], out[1] = _sliding_direction(y[N_DOF + 6]), _sliding_direction(y[N_DOF + 7])
+def _rotor_torques(y, omega_s, rotor_loads, direction1, direction2, p):
+    """Q_phi_i = M_el_i + the load's generalized force (drive.load_torque) of each rotor [N m]."""
+    m_el1, m_el2 = _motor_torques(y, omega_s, p)
+    return m_el1 + _load_torque(rotor_loads[0], direction1), m_el2 + _load_torque(rotor_loads[1], direction2)
 
 
 @_compile
-def _derivative(y, omega_s, rotor_loads, directions, p, out):
-    """out[:] = dy/dt with the resisting loads opposing ``directions`` (integrator.derivative)."""
-    m_el1, m_el2 = _motor_torques(y, omega_s, p)
-    torque1 = m_el1 + _load_torque(rotor_loads[0], directions[0])
-    torque2 = m_el2 + _load_torque(rotor_loads[1], directions[1])
+def _sliding_derivative(y, omega_s, rotor_loads, direction1, direction2, p, out):
+    """out[:] = dy/dt with no rotor held, the resisting loads opposing the given directions."""
+    torque1, torque2 = _rotor_torques(y, omega_s, rotor_loads, direction1, direction2, p)
     _state_derivative(y, torque1, torque2, p, out)
-    held1, held2 = _is_held(rotor_loads[0], directions[0]), _is_held(rotor_loads[1], directions[1])
-    if held1 or held2:
-        response = np.empty((2, N_STATE))  # per N m on rotor 1, 2
-        _state_derivative(y, torque1 + 1.0, torque2, p, response[0])
-        _state_derivative(y, torque1, torque2 + 1.0, p, response[1])
-        response[0] -= out
-        response[1] -= out
-        lambda1, lambda2, holds1, holds2 = _hold_torques(
-            out[N_DOF + 6], out[N_DOF + 7], response[0, N_DOF + 6], response[1, N_DOF + 6],
-            response[0, N_DOF + 7], response[1, N_DOF + 7], rotor_loads[0], rotor_loads[1], held1, held2)
-        for i in range(N_DOF, N_STATE):
-            out[i] += lambda1 * response[0, i] + lambda2 * response[1, i]
-        if holds1:
-            out[N_DOF + 6] = 0.0
-        if holds2:
-            out[N_DOF + 7] = 0.0
+
+
+@_compile
+def _held_derivative(y, omega_s, rotor_loads, direction1, direction2, p, out, response):
+    """out[:] = dy/dt with a rotor held at rest by its resisting load (integrator.derivative; drive.hold_torques).
+
+    response[i]: work for the response of dy/dt to 1 N m on rotor i + 1 (the accelerations are
+    affine in the rotor torques), evaluated for the held rotors only. One call site of the closed
+    form in a loop whose length depends on the data: it is large code, and compiled once.
+    """
+    torque1, torque2 = _rotor_torques(y, omega_s, rotor_loads, direction1, direction2, p)
+    held1, held2 = _is_held(rotor_loads[0], direction1), _is_held(rotor_loads[1], direction2)
+    response[:] = 0.0
+    rotors = (-1, 0, 1) if held1 and held2 else ((-1, 0, 0) if held1 else (-1, 1, 1))
+    for evaluation in range(2 + (held1 and held2)):  # -1: the derivative itself; 0, 1: a unit torque on that rotor
+        rotor = rotors[evaluation]
+        target = out if rotor < 0 else response[rotor]
+        _state_derivative(y, torque1 + (rotor == 0), torque2 + (rotor == 1), p, target)
+        if rotor >= 0:
+            for i in range(N_STATE):
+                target[i] -= out[i]
+    lambda1, lambda2, holds1, holds2 = _hold_torques(
+        out[N_DOF + 6], out[N_DOF + 7], response[0, N_DOF + 6], response[1, N_DOF + 6],
+        response[0, N_DOF + 7], response[1, N_DOF + 7], rotor_loads[0], rotor_loads[1], held1, held2)
+    for i in range(N_DOF, N_STATE):
+        out[i] += lambda1 * response[0, i] + lambda2 * response[1, i]
+    if holds1:
+        out[N_DOF + 6] = 0.0
+    if holds2:
+        out[N_DOF + 7] = 0.0
+
+
+@_compile
+def _derivative(y, omega_s, rotor_loads, direction1, direction2, p, out, response):
+    """out[:] = dy/dt with the resisting loads opposing the given directions, held rotors included."""
+    if _is_held(rotor_loads[0], direction1) or _is_held(rotor_loads[1], direction2):
+        _held_derivative(y, omega_s, rotor_loads, direction1, direction2, p, out, response)
+    else:
+        _sliding_derivative(y, omega_s, rotor_loads, direction1, direction2, p, out)
 
 
 @_compile
 def derivative_into(y, omega_s, rotor_loads, p, out):
-    """out[:] = dy/dt of the full model (integrator.derivative without allocation)."""
-    directions = np.empty(2)
-    _sliding_directions(y, directions)
-    _derivative(y, omega_s, rotor_loads, directions, p, out)
+    """out[:] = dy/dt of the full model (integrator.derivative)."""
+    _derivative(y, omega_s, rotor_loads, _sliding_direction(y[N_DOF + 6]), _sliding_direction(y[N_DOF + 7]), p, out,
+                np.empty((2, N_STATE)))
 
 
 OUTPUT_SIZE = N_STATE + 21
@@ -116,40 +141,60 @@ def _stage(y, k, h, out):
         out[i] = y[i] + h * k[i]
 
 
+STAGE_WEIGHTS = (1.0, 2.0, 2.0, 1.0)
+"""RK4: stage s's derivative counts STAGE_WEIGHTS[s] h / 6; stage s + 1 is taken at y + STAGE_STEPS[s] h k_s."""
+STAGE_STEPS = (0.5, 0.5, 1.0, 0.0)
+
+
 @_compile
 def _rk4(y, omega_s, setpoint, rotor_loads, directions, p, h, work):
-    """work[5] = one classical RK4 step of length h from y with the sliding directions held; returns omega_s at its end."""
-    stage, k1, k2, k3, k4, end = work[0], work[1], work[2], work[3], work[4], work[5]
+    """work[3] = one classical RK4 step of length h from y with the sliding directions held; returns omega_s at its end.
+
+    Same arithmetic as integrator._rk4 (stage inputs y + c h k, the sum k1 + 2 k2 + 2 k3 + k4 left
+    to right); the four stages in a loop, so the closed form is compiled once here, not four times.
+    """
+    stage, k, total, end, response = work[0], work[1], work[2], work[3], work[4:6]
     omega_half = _ramp_toward(omega_s, setpoint, p[P_RAMP_UP], p[P_RAMP_DOWN], 0.5 * h)
     omega_end = _ramp_toward(omega_s, setpoint, p[P_RAMP_UP], p[P_RAMP_DOWN], h)
-    _derivative(y, omega_s, rotor_loads, directions, p, k1)
-    _stage(y, k1, 0.5 * h, stage)
-    _derivative(stage, omega_half, rotor_loads, directions, p, k2)
-    _stage(y, k2, 0.5 * h, stage)
-    _derivative(stage, omega_half, rotor_loads, directions, p, k3)
-    _stage(y, k3, h, stage)
-    _derivative(stage, omega_end, rotor_loads, directions, p, k4)
-    for i in range(y.shape[0]):
-        end[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    for i in range(N_STATE):
+        stage[i], total[i] = y[i], 0.0
+    for s in range(4):
+        omega = (omega_s, omega_half, omega_half, omega_end)[s]
+        _derivative(stage, omega, rotor_loads, directions[0], directions[1], p, k, response)
+        weight, step = STAGE_WEIGHTS[s], STAGE_STEPS[s] * h
+        for i in range(N_STATE):
+            total[i] += weight * k[i]
+            stage[i] = y[i] + step * k[i]
+    for i in range(N_STATE):
+        end[i] = y[i] + h / 6.0 * total[i]
     return omega_end
 
 
 @_compile
-def _step(y, omega_s, setpoint, rotor_loads, p, dt, work, directions):
-    """Advance y in place by one step of dt as integrator.rk4_step (a rotor's stop located inside it); new omega_s."""
-    remaining = dt
-    for _ in range(3):  # at most one stop per rotor, then the rest of the step
-        _sliding_directions(y, directions)
-        omega_end = _rk4(y, omega_s, setpoint, rotor_loads, directions, p, remaining, work)
-        fraction, stopped = _stop_fraction(y, work[5], rotor_loads, directions)
+def _general_step(y, omega_s, setpoint, rotor_loads, p, dt, work, directions):
+    """Advance y in place by one step of dt as integrator.rk4_step, held rotors and stops included; returns omega_s.
+
+    The same steps as integrator.rk4_step, with one call site of ``_rk4`` (large code): the step,
+    redone up to a stop if a resisting load stops a rotor in it, the rest after it.
+    """
+    remaining = h = dt
+    stopped = -1
+    for _ in range(5):  # at most one stop per rotor: full, up to the stop, full rest, up to the stop, rest
+        directions[0], directions[1] = _sliding_direction(y[N_DOF + 6]), _sliding_direction(y[N_DOF + 7])
+        omega_end = _rk4(y, omega_s, setpoint, rotor_loads, directions, p, h, work)
         if stopped < 0:
-            y[:] = work[5]
-            return omega_end
-        h = fraction * remaining
-        omega_s = _rk4(y, omega_s, setpoint, rotor_loads, directions, p, h, work)
-        y[:] = work[5]
+            fraction, stopped = _stop_fraction(y, work[3], rotor_loads, directions)
+            if stopped >= 0:
+                h = fraction * remaining
+                continue
+        y[:] = work[3]
+        omega_s = omega_end
+        if stopped < 0:
+            break
         _stand_still(y, rotor_loads, directions, stopped)
         remaining -= h
+        h = remaining
+        stopped = -1
         if remaining <= 0.0:
             break
     return omega_s
@@ -157,18 +202,45 @@ def _step(y, omega_s, setpoint, rotor_loads, p, dt, work, directions):
 
 @_compile
 def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
-    """Advance y in place by n RK4 steps of dt [s]; returns (omega_s at the end [rad/s], finite).
+    """Advance y in place by n steps of dt [s] as integrator.rk4_step; returns (omega_s at the end [rad/s], finite).
 
     Same arithmetic as integrator.rk4_step: setpoint, loads and p are held over the n steps;
-    omega_s follows drive.ramp_toward from each step's start to its half and its end.
-    ``work`` is an array from ``new_work``. Stops at the first step whose result is not
-    finite and returns finite = False (the caller discards y then).
+    omega_s follows drive.ramp_toward from each step's start to its half and its end. ``work``
+    is an array from ``new_work``. Stops at the first step whose result is not finite and
+    returns finite = False (the caller discards y then).
+
+    The common step (no rotor held, none stopped by its load) is written out here, stage by stage
+    as before loads could stop a rotor: a call per step with array arguments would cost reference
+    counting worth half the step. A step with a held rotor or a stop takes ``_general_step``.
     """
+    stage, k1, k2, k3, k4, end = work[0], work[1], work[2], work[3], work[4], work[5]
     directions = np.empty(2)
+    ramp_up, ramp_down = p[P_RAMP_UP], p[P_RAMP_DOWN]
     for _ in range(n):
-        omega_s = _step(y, omega_s, setpoint, rotor_loads, p, dt, work, directions)
-        for value in y:
-            if not np.isfinite(value):
+        direction1, direction2 = _sliding_direction(y[N_DOF + 6]), _sliding_direction(y[N_DOF + 7])
+        common = not (_is_held(rotor_loads[0], direction1) or _is_held(rotor_loads[1], direction2))
+        if common:
+            omega_half = _ramp_toward(omega_s, setpoint, ramp_up, ramp_down, 0.5 * dt)
+            omega_end = _ramp_toward(omega_s, setpoint, ramp_up, ramp_down, dt)
+            _sliding_derivative(y, omega_s, rotor_loads, direction1, direction2, p, k1)
+            _stage(y, k1, 0.5 * dt, stage)
+            _sliding_derivative(stage, omega_half, rotor_loads, direction1, direction2, p, k2)
+            _stage(y, k2, 0.5 * dt, stage)
+            _sliding_derivative(stage, omega_half, rotor_loads, direction1, direction2, p, k3)
+            _stage(y, k3, dt, stage)
+            _sliding_derivative(stage, omega_end, rotor_loads, direction1, direction2, p, k4)
+            for i in range(N_STATE):
+                end[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            common = (_stop_at(rotor_loads[0], direction1, y[N_DOF + 6], end[N_DOF + 6]) > 1.0
+                      and _stop_at(rotor_loads[1], direction2, y[N_DOF + 7], end[N_DOF + 7]) > 1.0)
+        if common:
+            for i in range(N_STATE):
+                y[i] = end[i]
+            omega_s = omega_end
+        else:
+            omega_s = _general_step(y, omega_s, setpoint, rotor_loads, p, dt, work, directions)
+        for i in range(N_STATE):
+            if not np.isfinite(y[i]):
                 return omega_s, False
     return omega_s, True
 

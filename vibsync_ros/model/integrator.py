@@ -95,20 +95,15 @@ def rk4_step(y: np.ndarray, omega_s: float, setpoint: float, rotor_loads: np.nda
 def stand_still(y: np.ndarray, rotor_loads: np.ndarray, directions: np.ndarray, stopped: int) -> None:
     """Set to exactly 0 the speed of rotor ``stopped`` and of any other that its resisting load has turned back."""
     for rotor, j in enumerate(ROTOR_INDEX):
-        if rotor == stopped or (rotor_loads[rotor] > 0.0 and directions[rotor] * y[N_DOF + j] < 0.0):
+        if rotor == stopped or drive.stop_fraction(rotor_loads[rotor], directions[rotor], 1.0, y[N_DOF + j]) <= 1.0:
             y[N_DOF + j] = 0.0
 
 
 def stop_fraction(y: np.ndarray, candidate: np.ndarray, rotor_loads: np.ndarray, directions: np.ndarray):
-    """(fraction of the step at which a resisting load first stops a rotor, that rotor) or (1.0, -1) if none.
-
-    A rotor stops where its speed, linear between y and the candidate end of the step, reaches 0.
-    """
+    """(fraction of the step at which a resisting load first stops a rotor, that rotor) or (1.0, -1) if none."""
     fraction, stopped = 1.0, -1
     for rotor, j in enumerate(ROTOR_INDEX):
-        start, end = y[N_DOF + j], candidate[N_DOF + j]
-        if rotor_loads[rotor] > 0.0 and directions[rotor] != 0.0 and directions[rotor] * end <= 0.0:
-            at = start / (start - end)
-            if stopped < 0 or at < fraction:
-                fraction, stopped = at, rotor
+        at = drive.stop_fraction(rotor_loads[rotor], directions[rotor], y[N_DOF + j], candidate[N_DOF + j])
+        if at <= 1.0 and (stopped < 0 or at < fraction):
+            fraction, stopped = at, rotor
     return fraction, stopped

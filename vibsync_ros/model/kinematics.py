@@ -13,7 +13,7 @@ tools/lagrangian.py):
 at theta = +-pi/2, far outside a suspension's milliradians. ``body_point`` gives a body point P
 (the virtual IMU) from it: its world position, velocity and acceleration, and what an IMU there reads.
 
-Plain functions of floats and small arrays (no matrix products: numba would need BLAS for them):
+Plain functions of floats, tuples and small arrays (no matrix products: numba would need BLAS for them):
 the reference path calls them as they are and fast.py compiles them (``register_jitable``: plain
 Python when called from Python, compiled inline when called from compiled code).
 """
@@ -88,42 +88,25 @@ def rate_matrix_partials(theta: float, phi: float) -> tuple[np.ndarray, np.ndarr
 
 
 @register_jitable
-def _apply(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+def _apply(m: np.ndarray, v: tuple) -> tuple:
     """m v for a 3x3 m."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = m[i, 0] * v[0] + m[i, 1] * v[1] + m[i, 2] * v[2]
-    return out
+    return (m[0, 0] * v[0] + m[0, 1] * v[1] + m[0, 2] * v[2], m[1, 0] * v[0] + m[1, 1] * v[1] + m[1, 2] * v[2],
+            m[2, 0] * v[0] + m[2, 1] * v[1] + m[2, 2] * v[2])
 
 
 @register_jitable
-def _apply_transpose(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """m^T v for a 3x3 m."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = m[0, i] * v[0] + m[1, i] * v[1] + m[2, i] * v[2]
-    return out
+def _cross(a: tuple, b: tuple) -> tuple:
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
 
 
 @register_jitable
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.empty(3)
-    out[0], out[1], out[2] = a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
-    return out
+def _add(a: tuple, b: tuple) -> tuple:
+    return a[0] + b[0], a[1] + b[1], a[2] + b[2]
 
 
 @register_jitable
-def body_rates(theta: float, phi: float, rates: np.ndarray) -> np.ndarray:
-    """omega in body axes (eq 2.6) from theta, phi and the rates (Psi', theta', phi')."""
-    return _apply(rate_matrix(theta, phi), rates)
-
-
-@register_jitable
-def body_rate_derivative(theta: float, phi: float, rates: np.ndarray, accelerations: np.ndarray) -> np.ndarray:
-    """omega' = E (Psi'', theta'', phi'') + E' (Psi', theta', phi')."""
-    d_theta, d_phi = rate_matrix_partials(theta, phi)
-    E_dot = d_theta * rates[1] + d_phi * rates[2]
-    return _apply(rate_matrix(theta, phi), accelerations) + _apply(E_dot, rates)
+def _scale(a: tuple, factor: float) -> tuple:
+    return a[0] * factor, a[1] * factor, a[2] * factor
 
 
 def body_point(r: np.ndarray, gravity: np.ndarray, body: np.ndarray, body_rate: np.ndarray,
@@ -135,17 +118,26 @@ def body_point(r: np.ndarray, gravity: np.ndarray, body: np.ndarray, body_rate: 
     r_C'' + R (omega' x r + omega x (omega x r)) (3), all world axes [m, m/s, m/s^2]; then the IMU's
     specific force R^T (r_P'' - g) in body axes (3) [m/s^2], its angular velocity omega in body axes (3)
     [rad/s] and the orientation quaternion (x, y, z, w) of the body axes (4).
+    (3-vectors as tuples: compiled, they need no allocation.)
     """
     psi, theta, phi = body[3], body[4], body[5]
-    R = rotation_matrix(psi, theta, phi)
-    omega = body_rates(theta, phi, body_rate[3:6])
-    omega_dot = body_rate_derivative(theta, phi, body_rate[3:6], body_acceleration[3:6])
-    position = body[:3] + _apply(R, r)
-    velocity = body_rate[:3] + _apply(R, _cross(omega, r))
-    acceleration = body_acceleration[:3] + _apply(R, _cross(omega_dot, r) + _cross(omega, _cross(omega, r)))
-    out[0:3], out[3:6], out[6:9] = position, velocity, acceleration
-    out[9:12] = _apply_transpose(R, acceleration - gravity)
-    out[12:15] = omega
+    R, E = rotation_matrix(psi, theta, phi), rate_matrix(theta, phi)
+    d_theta, d_phi = rate_matrix_partials(theta, phi)
+    rates = (body_rate[3], body_rate[4], body_rate[5])
+    r_body = (r[0], r[1], r[2])
+    omega = _apply(E, rates)
+    E_dot_rates = _add(_scale(_apply(d_theta, rates), rates[1]), _scale(_apply(d_phi, rates), rates[2]))
+    omega_dot = _add(_apply(E, (body_acceleration[3], body_acceleration[4], body_acceleration[5])), E_dot_rates)
+    offset, turned = _apply(R, r_body), _apply(R, _cross(omega, r_body))
+    centre = _apply(R, _add(_cross(omega_dot, r_body), _cross(omega, _cross(omega, r_body))))
+    for i in range(3):
+        out[i] = body[i] + offset[i]
+        out[3 + i] = body_rate[i] + turned[i]
+        out[6 + i] = body_acceleration[i] + centre[i]
+    specific = (out[6] - gravity[0], out[7] - gravity[1], out[8] - gravity[2])
+    for i in range(3):
+        out[9 + i] = R[0, i] * specific[0] + R[1, i] * specific[1] + R[2, i] * specific[2]
+        out[12 + i] = omega[i]
     out[15:19] = quaternion(psi, theta, phi)
 
 
