@@ -13,9 +13,9 @@ work arrays: no allocation and no Python objects per step. The packed parameter 
 ``equations.pack`` is read at every stage, so parameters may change between calls.
 
 numba's cache does not notice a change in a *called* function's file (drive.py,
-closed_form.py, kinematics.py); ``check_against_reference`` compares one derivative, one RK4 step
-and point P's outputs with the reference path and ConveyorSimulation runs it whenever it builds a fast stepper, so stale
-compiled code that computes something else cannot go unnoticed.
+closed_form.py, kinematics.py); ``check_against_reference`` compares one derivative, one RK4
+step and point P's outputs with the reference path, and ConveyorSimulation runs it whenever it
+builds a fast stepper, so stale compiled code that computes something else cannot go unnoticed.
 """
 from __future__ import annotations
 
