@@ -548,23 +548,20 @@ def test_the_analysis_runs_on_random_documented_parameters():
 # --- issue 14: vibrational maintenance of a vibrator whose motor lost its supply -------------------
 
 def _motor_2_tripped(parameters, extra_load, seconds, ramp=0.0, dt=5e-4):
-    """Fig. 9 A's conveyor at 50 Hz in the desired state; then motor 2 has no supply (its Kloss torque is
-    cancelled by an equal load at every step: the model's faults are not there yet) and rotor 2 carries
-    ``extra_load`` [N m] more, reached over ``ramp`` seconds. Returns (rotor speeds and lag delta over the
-    last 2 s, whether rotor 2 stayed in step: no slip of alpha and equal speeds)."""
-    from vibsync_ros.model.drive import kloss_torque
+    """Fig. 9 A's conveyor at 50 Hz in the desired state; then motor 2 loses its supply (faults.motor_supply)
+    and rotor 2 carries ``extra_load`` [N m] more, reached over ``ramp`` seconds. Returns (rotor speeds and lag
+    delta over the last 2 s, whether rotor 2 stayed in step: no slip of alpha and equal speeds)."""
     sim = ConveyorSimulation(parameters, dt=dt)
     sim.set_speed_setpoint(NOMINAL)
     omega = 156.5
     a = an.general_steady_state(parameters, omega, math.pi, damping=True)
     sim.y[:6], sim.y[8:14] = a.real, (1j * omega * a).real
     sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = math.pi, omega, omega, NOMINAL
-    drive = (sim.packed[eq.P_BREAKDOWN_TORQUE], sim.packed[eq.P_BREAKDOWN_SLIP_SPEED], sim.packed[eq.P_OMEGA_BASE])
     sim.step(round(3.0 / dt))
+    sim.set_parameters(parameters.replace("faults", motor_supply=(True, False)))
     steps, rows = round(seconds / dt), []
     for k in range(steps):
-        load = extra_load * min(1.0, k * dt / ramp) if ramp else extra_load
-        sim.set_rotor_loads(0.0, kloss_torque(sim.y[8 + eq.PHI2], sim.omega_s, *drive) + load)
+        sim.set_rotor_loads(0.0, extra_load * min(1.0, k * dt / ramp) if ramp else extra_load)
         sim.step(1)
         if k >= steps - round(2.0 / dt):
             rows.append((sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.y[eq.PHI2] - sim.y[eq.PHI1] - math.pi))

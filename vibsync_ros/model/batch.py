@@ -19,7 +19,6 @@ from . import estimator, fast
 from .equations import N_DOF, PHI, PHI1, PHI2, PSI, THETA, X, Y, Z
 from .estimator import (M_REJECTED, S_M_SYNC_MAX, S_MARGIN, S_OMEGA, S_PHASE_LAG, S_SLIP_COUNT, S_STATE,
                         SynchronizationEstimator)
-from .integrator import N_STATE
 from .jit import numba
 from .simulation import ConveyorSimulation
 
@@ -33,7 +32,7 @@ rotor speed ``omega`` [rad/s] and the rates of x_C, y_C [m/s] and Psi [rad/s].""
 ROW = namedtuple("Row", ROW_FIELDS)(*range(len(ROW_FIELDS)))
 """Column of each ROW_FIELDS entry: rows[:, ROW.y_c]."""
 
-M_EL1, M_EL2 = N_STATE + 9, N_STATE + 10
+M_EL1, M_EL2 = fast.OUTPUT_M_EL, fast.OUTPUT_M_EL + 1
 """M_el1, M_el2 in the fast.outputs_into vector (as ConveyorSimulation.sample reads them)."""
 
 _compile = numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -52,7 +51,7 @@ def advance(simulation: ConveyorSimulation, synchronization: SynchronizationEsti
     rows = np.empty((len(steps), len(ROW_FIELDS)))
     done, simulation.omega_s = _advance(
         simulation.y, simulation.omega_s, fast.new_work(), simulation.packed, simulation.dt, simulation.point_p,
-        np.asarray(times, float), np.asarray(steps, np.int64), np.asarray(setpoints, float),
+        simulation.gravity, np.asarray(times, float), np.asarray(steps, np.int64), np.asarray(setpoints, float),
         np.asarray(delta_m_loads, float), np.asarray(common_loads, float),
         synchronization.memory, synchronization.packed_tables, synchronization.status_values, rows)
     synchronization.resume()
@@ -64,7 +63,7 @@ def advance(simulation: ConveyorSimulation, synchronization: SynchronizationEsti
 
 
 @_compile
-def _advance(y, omega_s, work, p, dt, point_p, times, steps, setpoints, delta_m_loads, common_loads,
+def _advance(y, omega_s, work, p, dt, point_p, gravity, times, steps, setpoints, delta_m_loads, common_loads,
              memory, tables, status, rows):
     """The loop of ``advance``; returns (rows written, inverter speed omega_s at the last row)."""
     loads, outputs, before = np.empty(2), np.empty(fast.OUTPUT_SIZE), np.empty_like(y)
@@ -77,7 +76,7 @@ def _advance(y, omega_s, work, p, dt, point_p, times, steps, setpoints, delta_m_
             y[:] = before
             return k, omega_s
         omega_s = stepped
-        fast.outputs_into(y, omega_s, loads, p, point_p, outputs)
+        fast.outputs_into(y, omega_s, loads, p, point_p, gravity, outputs)
         t, phi_difference = times[k], y[PHI2] - y[PHI1]
         omega, delta_m = 0.5 * (y[N_DOF + PHI1] + y[N_DOF + PHI2]), loads[0] - loads[1]
         if np.isfinite(t) and np.isfinite(phi_difference) and np.isfinite(omega) and np.isfinite(delta_m):
