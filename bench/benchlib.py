@@ -26,7 +26,7 @@ from vibsync_ros.model.parameters import Parameters, load_preset  # noqa: E402
 from vibsync_ros.model.simulation import ConveyorSimulation, wrap_angle  # noqa: E402
 
 FIG4_PRESET = "table1_4"
-FIG4_DELTA_M_LOAD = 0.5   # [N m] Fig. 4 (NOTES.md)
+FIG4_DELTA_M_LOAD = 0.5   # [N m] Fig. 4 (docs/model.md)
 ALPHA_TOLERANCE = 1e-4    # [rad] issue 4
 CHECK_DURATION = 10.0     # [s]
 SAMPLE_INTERVAL = 0.01    # [s] alpha compared every 10 ms

@@ -90,7 +90,7 @@ def _body_rhs_rotors_held(omega, phase, p):
 
 
 def _eq_2_14_residual(times, full, omega, phase, parameters):
-    """Eq 2.14 (m_k*, J_eta* of NOTES.md plus the rotors' spin inertia 2 J_w, undamped): LHS - RHS along a trajectory."""
+    """Eq 2.14 (m_k*, J_eta* of docs/model.md plus the rotors' spin inertia 2 J_w, undamped): LHS - RHS along a trajectory."""
     c = parameters.conveyor
     x, y, psi = full[eq.X], full[eq.Y], full[eq.PSI]
     ax, ay, apsi = full[6 + eq.X], full[6 + eq.Y], full[6 + eq.PSI]  # accelerations of x, y, Psi
@@ -153,7 +153,7 @@ def test_rk4_converges_at_fourth_order_to_a_dop853_solution():
 def test_steady_state_at_constant_rotor_speed_matches_eq_2_15(J_w):
     """Rotors held at 157.08 rad/s with alpha = -2.44 (Fig. 4): |A_x|, |A_y|, |A_Psi| within 0.5 % of eq 2.15.
 
-    Eq 2.15's J_eta* (NOTES.md) has no rotor spin inertia; the full model's Psi inertia has 2 J_w more
+    Eq 2.15's J_eta* (docs/model.md) has no rotor spin inertia; the full model's Psi inertia has 2 J_w more
     (eq 2.5: omega_eta_i = +-phi_i' + omega_eta). With J_w = 0 the full model must meet eq 2.15 as
     printed; with the presets' J_w (0.55 % of J_eta*, which alone moves |A_Psi| by 0.6 %) it must
     meet eq 2.15 with J_eta* + 2 J_w. Damped (relative damping 0.1, so the start transient dies

@@ -3,7 +3,7 @@
 Written straight from the printed formulas, independently of vibsync_ros/model/equations.py:
 
 * eq 2.2  the body's rotation matrix R(Psi, theta, phi), exact (not its small-angle form 2.3); with
-          its columns in the body axes (x, y, z) = (zeta, xi, eta) of NOTES.md it is
+          its columns in the body axes (x, y, z) = (zeta, xi, eta) of docs/model.md it is
           R = Rz(Psi) Ry(theta) Rx(phi)
 * eq 2.6  the body's angular velocity in body axes, exact (not its small-angle form 2.7):
           omega_x = phi' - sin(theta) Psi', omega_y = cos(phi) theta' + sin(phi) cos(theta) Psi',

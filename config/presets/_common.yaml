@@ -1,6 +1,6 @@
 # Values shared by every preset. Table 1 of the paper gives m_k, m_w, J_eta, e, L, beta and
 # the stiffness k_x, k_y, k_psi of each row (the row presets set those); everything else the
-# paper leaves out (NOTES.md) is chosen here, once, and documented in README "Parameters".
+# paper leaves out (docs/model.md) is chosen here, once, and documented in README "Parameters".
 # Units: SI (kg, m, rad, N/m, N m/rad, N m, Hz, rad/s, rad/s^2).
 conveyor:
   m_k: 77.34            # [kg] Table 1
@@ -27,7 +27,7 @@ conveyor:
   damping_ratio_psi: 0.01
   damping_ratio_theta: 0.01
   damping_ratio_phi: 0.01
-motor:                  # a small 4-pole vibromotor, M_n ~ 1 N m (NOTES.md); data chosen in docs/drive.md
+motor:                  # a small 4-pole vibromotor, M_n ~ 1 N m (docs/model.md); data chosen in docs/drive.md
   pole_pairs: 2
   rated_torque: 1.0     # [N m]
   rated_slip: 0.005     # [1] at 50 Hz: slip stiffness M_n/(s_n omega_s) ~ 1.3 N m s/rad, stiff enough

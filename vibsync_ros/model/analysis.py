@@ -17,7 +17,7 @@ and each body coordinate is q(t) = Re[A exp(i phi1)]. The printed eq 2.15 uses
 q(t) = Im[A_paper exp(i phi1)], i.e. A_paper = i A (same moduli).
 
 What the scan garbled and how it was corrected (derivations and checks: docs/analysis.md):
-  * eq 2.16 (empty): m_k* = m_k + 2 m_w, J_eta* = J_eta + 2 m_w (L^2 + e^2) (NOTES.md),
+  * eq 2.16 (empty): m_k* = m_k + 2 m_w, J_eta* = J_eta + 2 m_w (L^2 + e^2) (docs/model.md),
     confirmed: with them the printed eq 2.15 equals the linear solve of eq 2.14.
   * eq 3.3: the first term must be divided by Delta^2, not Delta (it fails the dimension
     check otherwise), and its numerator lacks the x-Psi inertia coupling; both together
@@ -99,7 +99,7 @@ def printed_amplitudes(parameters: Parameters, omega, alpha=math.pi) -> np.ndarr
     """Eq 2.15 exactly as printed (no damping; convention q(t) = Im[A exp(i phi1)]).
 
     Equal to 1j * steady_state_amplitudes(...) (test/test_analysis.py): the printed 2.15
-    is intact once eq 2.16 is read as in NOTES.md.
+    is intact once eq 2.16 is read as in docs/model.md.
     """
     c = parameters.conveyor
     w = np.asarray(omega, float)

@@ -1,7 +1,7 @@
 """Drive: two induction motors with a static Kloss characteristic on one V/f frequency inverter,
 and the loads on the rotor shafts.
 
-NOTES.md: M_el = 2 M_k / (s/s_k + s_k/s), s = (omega_s - omega)/omega_s, omega_s = 2 pi f / p.
+docs/model.md: M_el = 2 M_k / (s/s_k + s_k/s), s = (omega_s - omega)/omega_s, omega_s = 2 pi f / p.
 Under V/f control below base frequency the flux is constant, so the breakdown torque M_k
 and the breakdown slip *speed* s_k omega_s stay at their base-frequency values; above it
 (field weakening) M_k falls as (omega_base/omega_s)^2. Written with the slip speed the

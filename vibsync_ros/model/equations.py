@@ -45,7 +45,7 @@ from .parameters import Parameters
 X, Y, Z, PSI, THETA, PHI, PHI1, PHI2 = range(8)
 N_DOF = 8
 ROTOR_INDEX = (PHI1, PHI2)
-ROTOR_SIGN = (1.0, -1.0)  # rotor 2 counter-rotates (NOTES.md)
+ROTOR_SIGN = (1.0, -1.0)  # rotor 2 counter-rotates (docs/model.md)
 ANGLES = slice(PSI, PHI + 1)  # (Psi, theta, phi), the arguments of kinematics.py
 
 # Packed parameter vector layout; per-rotor values as slices (rotor 1, rotor 2).

@@ -1,10 +1,10 @@
 """The twin's parameter set: one typed, frozen, validated source of truth.
 
-Symbols follow the paper (Table 1, eqs 2.1-2.16) and ../shared/spec/NOTES.md; every
+Symbols follow the paper (Table 1, eqs 2.1-2.16) and docs/model.md; every
 field carries its SI unit and allowed range in its metadata, which the YAML loader,
 the ROS parameter descriptors and the error messages all read.
 
-Frame (NOTES.md, Fig. 3b): x transverse to the trough, y along the trough (the
+Frame (docs/model.md, Fig. 3b): x transverse to the trough, y along the trough (the
 conveying direction), z along the rotor axes (vertical: the synchronization plane is
 perpendicular to the trough's vertical working plane). Rotor 1 is mounted at
 (+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10) relative to C, with
@@ -84,22 +84,22 @@ class ConveyorParameters:
 
     @property
     def xi10(self) -> float:
-        """Mounting coordinate along y (NOTES.md: xi10 = L cos beta) [m]."""
+        """Mounting coordinate along y (docs/model.md: xi10 = L cos beta) [m]."""
         return self.L * math.cos(self.beta)
 
     @property
     def zeta10(self) -> float:
-        """Mounting coordinate along x (NOTES.md: zeta10 = L sin beta) [m]."""
+        """Mounting coordinate along x (docs/model.md: zeta10 = L sin beta) [m]."""
         return self.L * math.sin(self.beta)
 
     @property
     def m_k_star(self) -> float:
-        """m_k* = m_k + 2 m_w (eq 2.16 as reconstructed in NOTES.md) [kg]."""
+        """m_k* = m_k + 2 m_w (eq 2.16 as reconstructed in docs/model.md) [kg]."""
         return self.m_k + 2.0 * self.m_w
 
     @property
     def J_eta_star(self) -> float:
-        """J_eta* = J_eta + 2 m_w (L^2 + e^2) (eq 2.16, NOTES.md) [kg m^2]."""
+        """J_eta* = J_eta + 2 m_w (L^2 + e^2) (eq 2.16, docs/model.md) [kg m^2]."""
         return self.J_eta + 2.0 * self.m_w * (self.L ** 2 + self.e ** 2)
 
     @property
@@ -127,7 +127,7 @@ class ConveyorParameters:
 
 @dataclass(frozen=True)
 class MotorParameters:
-    """One induction vibromotor, static Kloss characteristic (NOTES.md); both motors are alike."""
+    """One induction vibromotor, static Kloss characteristic (docs/model.md); both motors are alike."""
 
     pole_pairs: int = _param("1", 1, 12, "pole pairs p: synchronous speed omega_s = 2 pi f / p", integer=True)
     rated_torque: float = _param("N m", 0.0, 1e4, "rated torque M_n (eq 4.4)", low_open=True, runtime=True)
