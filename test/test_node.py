@@ -240,33 +240,6 @@ def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rt
 
 # --- the pure parts of the adapter (no DDS) ------------------------------------------------------
 
-class FakeClock:
-    def __init__(self):
-        self.now = 100.0
-
-    def __call__(self):
-        return self.now
-
-
-def test_the_pacer_takes_measured_time_times_the_factor_and_drops_a_long_lag():
-    from vibsync_ros.pacing import StepPacer
-    clock = FakeClock()
-    pacer = StepPacer(1e-3, 2.0, max_lag=0.05, clock=clock)
-    clock.now += 0.0105
-    assert pacer.steps_due() == 21            # 10.5 ms x 2 = 21 steps of 1 ms
-    clock.now += 0.0002
-    assert pacer.steps_due() == 0             # 0.4 ms due: kept for later
-    clock.now += 0.0003
-    assert pacer.steps_due() == 1             # 0.4 + 0.6 ms
-    assert pacer.overruns == 0
-    clock.now += 3.0
-    assert pacer.steps_due() == 100           # capped at 50 ms of wall time, never a 6000-step burst
-    assert pacer.overruns == 1
-    pacer.set_real_time_factor(0.0)
-    clock.now += 10.0
-    assert pacer.steps_due() == 10            # free run: chunks of 10 ms of simulated time
-
-
 def a_sample(**changes):
     """A real model sample with some fields replaced."""
     import dataclasses

@@ -7,6 +7,7 @@ direction), z up along the rotor axes. Small body rotations (phi, theta, Psi) ab
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -18,9 +19,19 @@ from sensor_msgs.msg import Imu, JointState
 from .model.equations import PHI, PSI, THETA
 from .model.simulation import Sample
 
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
-"""Subscriptions (speed_setpoint, load_torque, load_torques): every command counts; any publisher matches."""
+"""The twin's command subscriptions (speed_setpoint, load_torque, load_torques).
+
+Best effort, so that every publisher matches: a reliable one (default QoS, scenario_player) and a
+best-effort one (sensor-data QoS, teleop and joystick nodes); a reliable subscription refuses the
+latter. Depth 1000: a burst of up to 1000 commands waits in the reader while the executor is busy
+(on one host best effort loses a sample only when that history overflows)."""
+
+COMMANDER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+"""What a program that sends commands to the twin should publish with (scenario_player): reliable,
+a burst of up to 1000 kept for a slow reader."""
 
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
@@ -39,8 +50,18 @@ ROTOR_NAMES = ("vibrator_1", "vibrator_2")
 IMU_COVARIANCE = 1e-12
 """Diagonal of the IMU covariances: the twin is noise-free (known, negligible; all-zero would mean unknown)."""
 
-SYNC_STATUS_NAME = "conveyor_twin: synchronization"
-SIM_STATUS_NAME = "conveyor_twin: simulation"
+SYNCHRONIZATION_TASK, SIMULATION_TASK = "synchronization", "simulation"
+
+
+def status_name(node_name: str, task: str) -> str:
+    """Diagnostic status name ``<fully qualified node name>: <task>``, as diagnostic_updater names them with
+    ``diagnostic_updater.use_fqn``: twins in different namespaces publish different names."""
+    return f"{node_name}: {task}"
+
+
+SYNC_STATUS_NAME = status_name("/conveyor_twin", SYNCHRONIZATION_TASK)
+SIM_STATUS_NAME = status_name("/conveyor_twin", SIMULATION_TASK)
+"""The status names of a twin with the default node name and no namespace."""
 
 
 def stamp(seconds: float) -> Time:
@@ -149,15 +170,21 @@ def _number(value: float) -> str:
     return f"{value:.6g}" if math.isfinite(value) else "none"
 
 
-def synchronization_level(status, margin_warn: float, transition_warn_distance: float) -> tuple[bytes, str]:
+def synchronization_level(status, margin_warn: float, transition_warn_distance: float,
+                          analysis_error: str = "") -> tuple[bytes, str]:
     """Level and message of the synchronization status (issue 5): ERROR undesired or unsynchronized, WARN
-    while starting, when the margin is below ``margin_warn`` [N m], when the analysis predicts the other
-    state at this speed, or when the predicted state changes within ``transition_warn_distance`` [rad/s]
-    of the current speed; OK otherwise."""
+    while starting, when the analysis is not available (``analysis_error``) or gives no margin at this
+    speed, when the margin is below ``margin_warn`` [N m], when the analysis predicts the other state at
+    this speed, or when the predicted state changes within ``transition_warn_distance`` [rad/s] of the
+    current speed; OK otherwise."""
     if status.state in ("undesired", "unsynchronized"):
         return DiagnosticStatus.ERROR, f"{status.state} state"
     if status.state == "starting":
         return DiagnosticStatus.WARN, "starting"
+    if analysis_error:
+        return DiagnosticStatus.WARN, f"desired; analysis not available: {analysis_error}"
+    if not math.isfinite(status.margin):
+        return DiagnosticStatus.WARN, "desired; the analysis gives no M_sync,max at this speed"
     if status.margin < margin_warn:
         return DiagnosticStatus.WARN, f"desired, low margin {status.margin:.3g} N m"
     if status.predicted_state != status.state:
@@ -169,9 +196,11 @@ def synchronization_level(status, margin_warn: float, transition_warn_distance: 
 
 
 def synchronization_status(status, setpoint: float, hardware_id: str, margin_warn: float,
-                           transition_warn_distance: float) -> DiagnosticStatus:
-    """DiagnosticStatus 'conveyor_twin: synchronization' from an estimator SyncStatus."""
-    level, message = synchronization_level(status, margin_warn, transition_warn_distance)
+                           transition_warn_distance: float, name: str = SYNC_STATUS_NAME,
+                           analysis_error: str = "") -> DiagnosticStatus:
+    """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus; without the analysis
+    (``analysis_error``) its predictions read 'none'."""
+    level, message = synchronization_level(status, margin_warn, transition_warn_distance, analysis_error)
     values = {
         "state": status.state,
         "predicted_state": status.predicted_state,
@@ -189,25 +218,45 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
         "slip_count": str(int(status.slip_count)),
         "sim_time_s": _number(status.t),
     }
-    return _status(SYNC_STATUS_NAME, level, message, hardware_id, values)
+    if analysis_error:
+        values.update(predicted_state="none", nearest_transition_rad_s="none")
+    return _status(name, level, message, hardware_id, values)
 
 
-def simulation_status(sim_time: float, target_rtf: float, achieved_rtf: float, overruns: int,
-                      new_overruns: int, halted: str, hardware_id: str) -> DiagnosticStatus:
-    """DiagnosticStatus 'conveyor_twin: simulation': time, target/achieved real-time factor, overruns."""
-    if halted:
-        level, message = DiagnosticStatus.ERROR, halted
-    elif new_overruns:
-        level, message = DiagnosticStatus.WARN, f"{new_overruns} overruns: cannot keep the real-time factor"
+@dataclass(frozen=True)
+class RunFigures:
+    """What the simulation status reports: model time, pace, overruns, commands, halt."""
+
+    sim_time: float            # model time since start or reset [s]
+    target_rtf: float          # real_time_factor [1], 0 = as fast as possible
+    achieved_rtf: float        # over the last RTF window of wall time [1]
+    overruns: int              # since start
+    new_overruns: int          # in the last diagnostic period
+    lost_time: float           # simulated time the overruns dropped, since start [s]
+    commands: int              # commands applied, since start
+    rejected_commands: int     # commands rejected (each logged with its reason), since start
+    halted: str = ""           # why the model is halted ('' while running)
+
+
+def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:
+    """DiagnosticStatus '<node>: simulation': ERROR while halted (with the reason), WARN after overruns."""
+    if figures.halted:
+        level, message = DiagnosticStatus.ERROR, figures.halted
+    elif figures.new_overruns:
+        level, message = (DiagnosticStatus.WARN, f"{figures.new_overruns} overruns: cannot keep the real-time "
+                          f"factor {figures.target_rtf:g} (achieved {figures.achieved_rtf:.3g})")
     else:
         level, message = DiagnosticStatus.OK, "running"
     values = {
-        "sim_time_s": _number(sim_time),
-        "real_time_factor_target": "as fast as possible" if target_rtf == 0.0 else _number(target_rtf),
-        "real_time_factor_achieved": _number(achieved_rtf),
-        "overruns": str(overruns),
+        "sim_time_s": _number(figures.sim_time),
+        "real_time_factor_target": "as fast as possible" if figures.target_rtf == 0.0 else _number(figures.target_rtf),
+        "real_time_factor_achieved": _number(figures.achieved_rtf),
+        "overruns": str(figures.overruns),
+        "lost_time_s": _number(figures.lost_time),
+        "commands": str(figures.commands),
+        "rejected_commands": str(figures.rejected_commands),
     }
-    return _status(SIM_STATUS_NAME, level, message, hardware_id, values)
+    return _status(name, level, message, hardware_id, values)
 
 
 def _status(name: str, level: bytes, message: str, hardware_id: str, values: dict) -> DiagnosticStatus:

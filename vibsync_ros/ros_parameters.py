@@ -71,6 +71,8 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("parameter_file", "", "YAML parameter file in the preset format; overrides preset when set"),
     Setting("real_time_factor", 1.0, "simulated seconds per wall-clock second [1]; 0 runs as fast as possible",
             0.0, 1000.0, runtime=True),
+    Setting("publish_clock", True, "publish /clock (the twin's time) while real_time_factor != 1; false for all "
+            "but one twin of a fleet in one domain", runtime=True),
     Setting("dt", DEFAULT_DT, "fixed model step [s]", 1e-6, 1e-2),
     Setting("publish_rate", 100.0, "state topics per simulated second [Hz] (rounded to whole model steps)",
             0.01, 10000.0),
@@ -111,7 +113,13 @@ def declare_settings(node: Node) -> None:
 
 
 def check_settings(values: dict) -> None:
-    """Cross-checks the descriptors cannot express; ParameterError naming the parameter."""
+    """Ranges, checked strictly (rclpy accepts a double within a relative 1e-6 beyond a bound), and the cross-checks the
+    descriptors cannot express; ParameterError naming the parameter."""
+    for setting in SETTINGS:
+        value = values[setting.name]
+        if setting.low is not None and not (setting.low <= value <= setting.high):
+            raise ParameterError(f"{setting.name} = {value!r} is out of range: allowed [{setting.low:g}, "
+                                 f"{setting.high:g}]")
     for name in ("point_p", "gravity"):
         vector = values[name]
         if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
@@ -125,6 +133,16 @@ def check_settings(values: dict) -> None:
                              f"allowed [0.01, {1.0 / dt:g}] Hz (at most one message per model step dt = {dt:g} s)")
 
 
+def settings_help() -> str:
+    """One line per twin setting (name, default, range, meaning) for ``conveyor_twin --help``."""
+    lines = []
+    for setting in SETTINGS:
+        bounds = f" in [{setting.low:g}, {setting.high:g}]" if setting.low is not None else ""
+        when = "" if setting.runtime else "; start-up only"
+        lines.append(f"  {setting.name} (default {setting.default!r}{bounds}{when}): {setting.description}")
+    return "\n".join(lines)
+
+
 def rerun_sink(value) -> str:
     """The Rerun sink string of the ``rerun`` parameter (YAML reads off/on as booleans)."""
     if isinstance(value, bool):
@@ -132,10 +150,20 @@ def rerun_sink(value) -> str:
     return str(value)
 
 
-def initial_parameters(node: Node) -> Parameters:
-    """The model parameters named by ``parameter_file`` or else ``preset``."""
+def initial_parameters(node: Node) -> tuple[Parameters, str]:
+    """The model parameters named by ``parameter_file`` or else ``preset``, and which one that was."""
     path = node.get_parameter("parameter_file").value
-    return load_file(path) if path else load_preset(node.get_parameter("preset").value)
+    if path:
+        return load_file(path), f"parameter file {path}"
+    name = node.get_parameter("preset").value
+    return load_preset(name), f"preset '{name}'"
+
+
+def overrides(base: Parameters, final: Parameters) -> list[str]:
+    """``name = value (was base value)`` of every model parameter that ``final`` changes from ``base``."""
+    before, after = to_dict(base), to_dict(final)
+    return [f"{ros_name(section, name)} = {after[section][name]!r} (was {before[section][name]!r})"
+            for section, name in MODEL_NAMES if after[section][name] != before[section][name]]
 
 
 def declare_model_parameters(node: Node, parameters: Parameters) -> Parameters:

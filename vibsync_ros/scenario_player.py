@@ -36,7 +36,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from .model.parameters import ParameterError, describe, to_dict
-from .ros_interface import CLOCK_QOS, COMMAND_QOS
+from .ros_interface import CLOCK_QOS, COMMANDER_QOS
 from .ros_parameters import MODEL_NAMES, ros_name
 from .scenario import Scenario, load_scenario, scenario_names
 
@@ -66,8 +66,8 @@ class ScenarioPlayer(Node):
             raise ParameterError(f"rate = {self.rate!r} Hz is out of range: allowed [0.1, 10000] Hz")
         self.twin = self.get_parameter("twin").value
         self.timeout = self.get_parameter("wait_timeout").value
-        self.pub_setpoint = self.create_publisher(Float64, "speed_setpoint", COMMAND_QOS)
-        self.pub_loads = self.create_publisher(Float64MultiArray, "load_torques", COMMAND_QOS)
+        self.pub_setpoint = self.create_publisher(Float64, "speed_setpoint", COMMANDER_QOS)
+        self.pub_loads = self.create_publisher(Float64MultiArray, "load_torques", COMMANDER_QOS)
         self.start: float | None = None
         self.sim_time = False
         self.clock_seen = False

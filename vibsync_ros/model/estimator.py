@@ -131,11 +131,12 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
 class SynchronizationEstimator:
     """Step-by-step estimate of the vibrators' synchronization state (see the module docstring)."""
 
-    def __init__(self, parameters: Parameters, dt: float):
+    def __init__(self, parameters: Parameters, dt: float, tables: AnalysisTables | None = None):
+        """``tables``: ``analysis_tables(parameters)`` built beforehand (or a stand-in); built here when None."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} s is out of range: allowed (0, inf) s")
         self.dt = float(dt)
-        self.set_parameters(parameters)
+        self.set_tables(tables if tables is not None else analysis_tables(parameters))
         self.reset()
 
     # --- configuration --------------------------------------------------------------
