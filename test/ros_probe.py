@@ -6,6 +6,7 @@ and ROS_PYTHON_CHECK_FIELDS=1; the probe is an in-process node on its own Contex
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import shutil
 import signal
@@ -34,6 +35,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 _DOMAIN_COUNTER = itertools.count()
+OK, WARN, ERROR = b"\x00", b"\x01", b"\x02"
 
 
 def unique_domain_id() -> int:
@@ -63,8 +65,8 @@ class RosProcess:
     """A real executable on its own domain; ``stop`` sends a signal and returns (exit code, seconds)."""
 
     def __init__(self, name: str, module: str, ros_args: list[str], domain_id: int, log_dir: Path,
-                 args: list[str] = ()):
-        self.log_path = log_dir / f"{name}-{domain_id}.log"
+                 args: list[str] = (), name_suffix: str = ""):
+        self.log_path = log_dir / f"{name}{name_suffix}-{domain_id}.log"
         self.log_file = self.log_path.open("w")
         self.command = executable(name, module) + list(args) + ["--ros-args"] + ros_args
         self.process = subprocess.Popen(self.command, env=ros_environment(domain_id), cwd=REPO,
@@ -99,7 +101,9 @@ class Probe:
     TOPICS = {"rotor_states": JointState, "phase_difference": Float64, "trough/accel": AccelStamped,
               "trough/imu": Imu, "/diagnostics": DiagnosticArray}
 
-    def __init__(self, domain_id: int, name: str = "probe", topics=None, clock: bool = False):
+    def __init__(self, domain_id: int, name: str = "probe", topics=None, clock: bool = False, qos=None):
+        """``qos``: of the topic and /clock subscriptions (default reliable, depth 1000: every sample; a
+        best-effort depth-1 one sees the newest sample only, however fast the twin publishes)."""
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)
@@ -108,11 +112,11 @@ class Probe:
         self.messages = defaultdict(list)
         self.first_seen = {}
         self.start = time.monotonic()
-        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        qos = qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         for topic, kind in (topics or self.TOPICS).items():
-            self.node.create_subscription(kind, topic, self._recorder(topic), reliable)
+            self.node.create_subscription(kind, topic, self._recorder(topic), qos)
         if clock:
-            self.node.create_subscription(Clock, "/clock", self._recorder("/clock"), QoSProfile(depth=10))
+            self.node.create_subscription(Clock, "/clock", self._recorder("/clock"), qos)
         self.node.create_subscription(Log, "/rosout", self._recorder("/rosout"), QoSProfile(depth=1000))
         self.publishers = {
             "speed_setpoint": self.node.create_publisher(Float64, "speed_setpoint", 10),
@@ -185,3 +189,87 @@ class Probe:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def stamp_seconds(message) -> float:
+    return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+
+
+class Twin:
+    """A running conveyor_twin subprocess (namespace ``namespace``) and a probe on the same fresh domain."""
+
+    def __init__(self, tmp_path, ros_args=(), clock=False, domain=None, namespace="", probe=None):
+        self.namespace = namespace
+        self.domain = unique_domain_id() if domain is None else domain
+        self.node_name = f"{namespace}/conveyor_twin"
+        prefix = f"{namespace}/" if namespace else ""
+        self.probe = probe or Probe(self.domain, clock=clock, topics={
+            (topic if topic.startswith("/") else prefix + topic): kind for topic, kind in Probe.TOPICS.items()})
+        remap = ["-r", f"__ns:={namespace}"] if namespace else []
+        self.process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", *remap, *ros_args],
+                                  self.domain, tmp_path, name_suffix=namespace.replace("/", "_"))
+        self.topic = lambda name: prefix + name  # noqa: E731
+
+    def stop(self, signum=signal.SIGINT):
+        try:
+            return self.process.stop(signum)
+        finally:
+            self.probe.close()
+
+    def statuses(self, task: str) -> list[dict]:
+        return self.probe.statuses(f"{self.node_name}: {task}")
+
+    def wait_for_state(self, state: str, timeout: float = 120.0) -> dict:
+        def reached():
+            statuses = self.statuses("synchronization")
+            return statuses and statuses[-1]["state"] == state and statuses[-1]
+        return self.probe.spin_until(reached, timeout, f"synchronization state {state!r}\n{self.process.log()}")
+
+    def latest_status(self, task: str, timeout: float = 60.0, newer_than: float = -math.inf) -> dict:
+        """The newest status of ``task`` received after wall time ``newer_than`` (monotonic) [s]."""
+        name = f"{self.node_name}: {task}"
+
+        def received():
+            for when, array in reversed(self.probe.messages["/diagnostics"]):
+                if when <= newer_than:
+                    return None
+                for status in array.status:
+                    if status.name == name:
+                        return {kv.key: kv.value for kv in status.values} | {"level": status.level,
+                                                                               "message": status.message}
+            return None
+        return self.probe.spin_until(received, timeout, f"a new status {name!r}\n{self.process.log()[-3000:]}")
+
+
+def _finite_fields(message) -> bool:
+    """Every float field of a ROS message (nested, arrays included) is finite."""
+    for field in message.get_fields_and_field_types():
+        value = getattr(message, field)
+        if isinstance(value, float):
+            if not math.isfinite(value):
+                return False
+        elif hasattr(value, "get_fields_and_field_types"):
+            if not _finite_fields(value):
+                return False
+        elif hasattr(value, "__len__") and not isinstance(value, (str, bytes)) and len(value) and \
+                isinstance(value[0], float) and not all(math.isfinite(v) for v in value):
+            return False
+    return True
+
+
+def assert_all_finite(probe: Probe) -> int:
+    """Nothing non-finite was ever published: every float of every state message, and no diagnostic value
+    reads nan or inf. Returns the number of messages checked."""
+    checked = 0
+    for topic, records in probe.messages.items():
+        if topic in ("/rosout", "/clock"):
+            continue
+        for _, message in records:
+            checked += 1
+            if topic.endswith("/diagnostics"):
+                for status in message.status:
+                    texts = [kv.value.lower() for kv in status.values]
+                    assert not any(t in ("nan", "inf", "-inf") for t in texts), (topic, status)
+            else:
+                assert _finite_fields(message), (topic, message)
+    return checked

@@ -11,7 +11,7 @@ import signal
 import numpy as np
 import pytest
 
-from ros_probe import Probe, RosProcess, double, unique_domain_id
+from ros_probe import ERROR, OK, WARN, Probe, RosProcess, Twin, assert_all_finite, double, stamp_seconds, unique_domain_id
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
@@ -22,46 +22,6 @@ CASE_A = "table1_7a_7e"
 """Fig. 9 case A: soft suspension, desired at 157 rad/s, M_sync,max = 0.54 N m (NOTES.md)."""
 PRESET = load_preset(CASE_A)
 GRAVITY = 9.80665
-OK, WARN, ERROR = b"\x00", b"\x01", b"\x02"
-
-
-class Twin:
-    """A running conveyor_twin subprocess and a probe on the same fresh domain."""
-
-    def __init__(self, tmp_path, ros_args=(), clock=False):
-        domain = unique_domain_id()
-        self.probe = Probe(domain, clock=clock)
-        self.process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", *ros_args], domain,
-                                  tmp_path)
-
-    def stop(self, signum=signal.SIGINT):
-        try:
-            return self.process.stop(signum)
-        finally:
-            self.probe.close()
-
-    def wait_for_state(self, state: str, timeout: float = 120.0) -> dict:
-        def reached():
-            statuses = self.probe.statuses(SYNC_STATUS_NAME)
-            return statuses and statuses[-1]["state"] == state and statuses[-1]
-        return self.probe.spin_until(reached, timeout, f"synchronization state {state!r}\n{self.process.log()}")
-
-
-def stamp_seconds(message) -> float:
-    return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
-
-
-def assert_all_finite(probe: Probe) -> None:
-    """Nothing non-finite was ever published."""
-    for _, m in probe.messages["rotor_states"]:
-        assert np.all(np.isfinite(m.position + m.velocity + m.effort))
-    for _, m in probe.messages["phase_difference"]:
-        assert math.isfinite(m.data)
-    for _, m in probe.messages["trough/imu"]:
-        a = m.linear_acceleration
-        assert all(math.isfinite(v) for v in (a.x, a.y, a.z, m.orientation.w, m.angular_velocity.z))
-    for status in probe.statuses(SYNC_STATUS_NAME):
-        assert "nan" not in status.values() and "inf" not in status.values()
 
 
 @pytest.fixture(scope="module")

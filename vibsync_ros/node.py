@@ -84,7 +84,8 @@ class ConveyorTwin(Node):
         self._reset_model()
         self.steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
         tables, self.analysis_error = safe_analysis_tables(self.parameters)
-        self._report_analysis(self.analysis_error)
+        if self.analysis_error:
+            self._report_analysis(self.analysis_error)
         self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt, tables=tables)
         self.diagnostic_period = value("diagnostic_period")
         self.gravity = np.array(value("gravity"), dtype=float)
@@ -110,6 +111,7 @@ class ConveyorTwin(Node):
         self.commands = self.rejected_commands = 0
         self.inbox = deque()  # (function, command topic or None, arguments), applied by the stepping thread
         self.tables_wanted = self.parameters  # the newest parameter set whose analysis tables are wanted
+        self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
 
         self._create_interface()
         self.rerun = _open_rerun(self, rerun_sink(value("rerun")))
@@ -170,15 +172,15 @@ class ConveyorTwin(Node):
     # --- parameters (executor thread) -------------------------------------------------------
     def _check_parameters(self, changes) -> SetParametersResult:
         try:
-            settings = {setting.name: self.get_parameter(setting.name).value for setting in SETTINGS}
             for change in changes:
                 if not change.name or not self.has_parameter(change.name):
                     raise ParameterError(f"{change.name!r} is not a parameter of conveyor_twin")
-                if change.name in settings:
-                    settings[change.name] = change.value
-            check_settings(settings)
-            if any(change.name in MODEL_LOOKUP for change in changes):
-                apply_changes(self.parameters, changes)
+            settings = {change.name: change.value for change in changes if change.name not in MODEL_LOOKUP}
+            if settings:
+                check_settings({setting.name: settings.get(setting.name, self.get_parameter(setting.name).value)
+                                for setting in SETTINGS})
+            model = any(change.name in MODEL_LOOKUP for change in changes)
+            self.checked = (changes, apply_changes(self.parameters, changes) if model else None)
         except ParameterError as error:
             self.get_logger().warning(f"rejected {error}")
             return SetParametersResult(successful=False, reason=str(error))
@@ -186,10 +188,11 @@ class ConveyorTwin(Node):
 
     def _accept_parameters(self, changes) -> None:
         """Hand accepted changes to the stepping thread; new analysis tables are built on the side."""
+        checked, parameters = self.checked
         names = {change.name: change.value for change in changes}
         model = [name for name in names if name in MODEL_LOOKUP]
         if model:
-            self.parameters = apply_changes(self.parameters, changes)
+            self.parameters = parameters if checked is changes else apply_changes(self.parameters, changes)
             if not ANALYSIS_FREE.issuperset(model):
                 self.tables_wanted = self.parameters
                 self.tables_builder.request(self.parameters)
