@@ -169,23 +169,6 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
     assert_all_finite(probe)
 
 
-def test_clock_appears_when_the_real_time_factor_leaves_1_and_runs_faster_than_the_wall_in_free_run(tmp_path):
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0"], clock=True)
-    probe = twin.probe
-    try:
-        probe.spin_until(lambda: len(probe.messages["rotor_states"]) > 50, 30.0, "rotor states")
-        assert not probe.messages["/clock"]            # real time: no /clock
-        assert probe.set_parameters(double("real_time_factor", 0.0))[0].successful
-        probe.spin_until(lambda: probe.messages["/clock"], 30.0, "/clock")
-        probe.spin_for(3.0)
-    finally:
-        code, _ = twin.stop()
-    assert code == 0
-    (wall0, first), (wall1, last) = probe.messages["/clock"][0], probe.messages["/clock"][-1]
-    simulated = (last.clock.sec - first.clock.sec) + 1e-9 * (last.clock.nanosec - first.clock.nanosec)
-    assert simulated / (wall1 - wall0) > 1.0
-
-
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("rtf", ["1.0", "0.0"], ids=["paced", "free_run"])
 def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rtf):

@@ -189,11 +189,12 @@ def test_a_diverging_model_reports_error_until_a_parameter_change(tmp_path):
 def test_settings_are_checked_strictly(running_twin):
     """real_time_factor = 1000.0005 and an empty parameter name were accepted."""
     results = running_twin.probe.set_parameters(double("real_time_factor", 1000.0005), double("", 1.0),
-                                                double("margin_warn", -1e-9))
-    assert [r.successful for r in results] == [False, False, False]
+                                                double("margin_warn", -1e-9), double("conveyor.kx", 1.0))
+    assert [r.successful for r in results] == [False, False, False, False]
     assert "real_time_factor = 1000.0005 is out of range: allowed [0, 1000]" in results[0].reason
     assert "'' is not a parameter" in results[1].reason
     assert "margin_warn" in results[2].reason
+    assert "'conveyor.kx' is not a parameter" in results[3].reason     # rclpy said "undeclared parameter(s): []"
 
 
 # --- 3. responsiveness --------------------------------------------------------------------------
@@ -354,7 +355,7 @@ def test_the_log_says_what_was_loaded_and_each_state_change(tmp_path):
     params = tmp_path / "twin.yaml"
     params.write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: 0.0\n    preset: table1_7a_7e\n"
                       "    conveyor: {k_x: 50000.0}\n")
-    twin = Twin(tmp_path, ["--params-file", str(params)])
+    twin = Twin(tmp_path, ["--params-file", str(params), "-p", "conveyor.kx:=1.0"])
     try:
         twin.wait_for_state("desired")
         twin.probe.spin_for(0.5)
@@ -365,3 +366,4 @@ def test_the_log_says_what_was_loaded_and_each_state_change(tmp_path):
     assert "model parameters from preset 'table1_7a_7e'" in log
     assert "conveyor.k_x = 50000.0 (was 42000.0)" in log
     assert "synchronization: starting -> desired" in log
+    assert "ignored, not a parameter of conveyor_twin: conveyor.kx" in log

@@ -72,7 +72,9 @@ class ConveyorTwin(Node):
     """The conveyor twin node."""
 
     def __init__(self, **kwargs):
-        super().__init__("conveyor_twin", **kwargs)
+        # Undeclared names reach _check_parameters, which refuses them with a reason (rclpy's own refusal
+        # names none: "undeclared parameter(s): []", and lets the empty name through).
+        super().__init__("conveyor_twin", allow_undeclared_parameters=True, **kwargs)
         declare_settings(self)
         loaded, source = initial_parameters(self)
         self.parameters = declare_model_parameters(self, loaded)  # accepted by the executor thread
@@ -130,10 +132,14 @@ class ConveyorTwin(Node):
 
     # --- set-up ---------------------------------------------------------------------------
     def _log_configuration(self, source: str, changed: list[str]) -> None:
-        """INFO: which preset or file was loaded, and what -p / --params-file changed in it."""
+        """INFO: which preset or file was loaded, and what -p / --params-file changed in it; WARN: what they
+        gave that is no parameter of the twin (a typo is otherwise silently ignored)."""
         self.get_logger().info(f"model parameters from {source}")
         if changed:
             self.get_logger().info(f"overridden by -p / --params-file: {'; '.join(changed)}")
+        unknown = sorted(name for name in self._parameter_overrides if not self.has_parameter(name))
+        if unknown:
+            self.get_logger().warning(f"ignored, not a parameter of conveyor_twin: {', '.join(unknown)}")
 
     def _create_interface(self) -> None:
         # Outgoing messages, built once and refilled at every publication (rclpy copies on publish).
