@@ -1,12 +1,18 @@
-"""ament_python packaging of vibsync_ros: `pip install -e '.[ros,test]'` or `colcon build`.
+"""ament_python packaging of vibsync_ros: `pip install -e '.[ros,test]'`, `pip install .` or `colcon build`.
 
 package.xml carries the same name, version, maintainer and licence (test/test_packaging.py
 checks that they agree) and the ROS dependency keys; install_requires and the extras are
 the PyPI side of the same dependencies.
+
+Executables: on every route the console scripts go to <prefix>/bin/, and a launcher of the same
+name goes to <prefix>/lib/vibsync_ros/, where `ros2 run` looks for them (resource/ros2_run/ holds
+one link to resource/ros2_run_launcher per console script: test_packaging checks it); the ament
+index marker makes `ros2 run` find the prefix on AMENT_PREFIX_PATH.
 """
 from pathlib import Path
 
 from setuptools import find_packages, setup
+from setuptools.command.editable_wheel import editable_wheel
 
 PACKAGE = "vibsync_ros"
 HERE = Path(__file__).resolve().parent
@@ -20,6 +26,17 @@ def share_tree(folder: str) -> list[tuple[str, list[str]]]:
             relative = path.relative_to(HERE)
             groups.setdefault(f"share/{PACKAGE}/{relative.parent.as_posix()}", []).append(relative.as_posix())
     return sorted(groups.items())
+
+
+class EditableWheelWithData(editable_wheel):
+    """`pip install -e` with the data files (setuptools' editable wheels leave them out, pypa/setuptools#3399:
+    it asks the distribution for has_data, which does not exist), so that the ament index marker and the
+    ros2 run launchers are installed on that route too."""
+
+    def _run_install(self, category: str) -> None:
+        super()._run_install(category)
+        if category == "data" and self.distribution.has_data_files():
+            self.run_command("install_data")
 
 
 ROS = ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps-cpp"]
@@ -39,6 +56,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        (f"lib/{PACKAGE}", sorted(f"resource/ros2_run/{p.name}" for p in (HERE / "resource" / "ros2_run").iterdir())),
         *share_tree("config"),
         *share_tree("launch"),
     ],
@@ -58,4 +76,5 @@ setup(
             "vibsync-plot = vibsync_ros.plot_cli:main",
         ],
     },
+    cmdclass={"editable_wheel": EditableWheelWithData},
 )

@@ -194,9 +194,8 @@ def _own_install() -> list[str]:
         return []
 
 
-@pytest.fixture(scope="module")
-def prefix_install(tmp_path_factory) -> Path:
-    """`pip install --prefix` of a copy of the sources (the work tree stays untouched).
+def _pip_install_copy(work: Path, *options: str) -> Path:
+    """`pip install --prefix` of a copy of the sources (the work tree stays untouched); returns the prefix.
 
     --ignore-installed: without it pip first uninstalls this environment's own (editable)
     vibsync_ros, console scripts included, and the tests after this one would lose them.
@@ -205,23 +204,33 @@ def prefix_install(tmp_path_factory) -> Path:
         warnings.simplefilter("ignore")  # setuptools' distutils shim warns when pip is looked up
         if importlib.util.find_spec("pip") is None:
             pytest.skip("pip is not installed in this environment")
-    work = tmp_path_factory.mktemp("install")
     source = work / "src"
     source.mkdir()
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
-    for name in ("setup.py", "setup.cfg", "pyproject.toml", "package.xml"):
+    for name in ("setup.py", "pyproject.toml", "package.xml"):
         shutil.copy2(REPO / name, source / name)
     for folder in (PACKAGE, "config", "launch", "resource"):
-        shutil.copytree(REPO / folder, source / folder, ignore=ignore)
+        shutil.copytree(REPO / folder, source / folder, ignore=ignore, symlinks=True)
     prefix = work / "prefix"
     own_install_before = _own_install()
     result = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--ignore-installed",
-                             "--no-input", "--quiet",
-                             "--prefix", str(prefix), str(source)],
+                             "--no-input", "--quiet", "--prefix", str(prefix), *options, str(source)],
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
     assert _own_install() == own_install_before, "pip removed this environment's own vibsync_ros"
     return prefix
+
+
+@pytest.fixture(scope="module")
+def prefix_install(tmp_path_factory) -> Path:
+    """A regular install (`pip install .`) into a prefix of its own."""
+    return _pip_install_copy(tmp_path_factory.mktemp("install"))
+
+
+@pytest.fixture(scope="module")
+def editable_install(tmp_path_factory) -> Path:
+    """An editable install (`pip install -e .`, the README's route) into a prefix of its own."""
+    return _pip_install_copy(tmp_path_factory.mktemp("editable"), "--editable")
 
 
 def test_install_ships_config_launch_and_ament_marker(prefix_install):
@@ -234,6 +243,7 @@ def test_install_ships_config_launch_and_ament_marker(prefix_install):
     assert (prefix_install / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
     for script in _console_scripts():
         assert (prefix_install / "bin" / script).is_file(), f"console script {script} not installed"
+        assert os.access(prefix_install / "lib" / PACKAGE / script, os.X_OK), f"no ros2 run launcher {script}"
 
 
 def test_installed_package_finds_its_config(prefix_install, tmp_path):
@@ -250,6 +260,51 @@ def test_installed_package_finds_its_config(prefix_install, tmp_path):
     assert Path(module_file).is_relative_to(site)
     assert Path(config) == prefix_install / "share" / PACKAGE / "config"
     assert presets == sorted(p.stem for p in (REPO / "config" / "presets").glob("*.yaml") if not p.stem.startswith("_"))
+
+
+# --- `ros2 run` on the pip route --------------------------------------------------------------
+
+ROS2RUN_RESOLUTION = r"""
+import json, os, sys
+from ament_index_python.packages import get_package_prefix
+prefix = get_package_prefix(sys.argv[1])
+base = os.path.join(prefix, "lib", sys.argv[1])
+found = []
+for folder, subfolders, files in os.walk(base):   # as ros2run.api.get_executable_paths
+    subfolders[:] = sorted(d for d in subfolders if not d.startswith("."))
+    found += [os.path.join(folder, f) for f in sorted(files) if os.access(os.path.join(folder, f), os.X_OK)]
+print(json.dumps([prefix, found]))
+"""
+
+
+def test_every_console_script_has_a_ros2_run_launcher():
+    launchers = REPO / "resource" / "ros2_run"
+    assert sorted(p.name for p in launchers.iterdir()) == sorted(_console_scripts())
+    for path in launchers.iterdir():
+        assert path.resolve() == (REPO / "resource" / "ros2_run_launcher").resolve(), path
+    assert os.access(REPO / "resource" / "ros2_run_launcher", os.X_OK)
+
+
+@pytest.mark.parametrize("install", ["prefix_install", "editable_install"], ids=["regular", "editable"])
+def test_ros2_run_finds_and_runs_the_executables(install, request, tmp_path):
+    """ros2run resolves `ros2 run vibsync_ros NAME` to an executable <prefix>/lib/vibsync_ros/NAME, with the
+    prefix from the ament index (get_package_prefix); pip put the console scripts in bin/ only."""
+    pytest.importorskip("ament_index_python")
+    prefix = request.getfixturevalue(install)
+    env = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
+    env.update(AMENT_PREFIX_PATH=str(prefix),
+               PYTHONPATH=str(Path(sysconfig.get_path("purelib", vars={"base": str(prefix)}))))
+    result = subprocess.run([sys.executable, "-c", ROS2RUN_RESOLUTION, PACKAGE], cwd=tmp_path, env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    found_prefix, executables = json.loads(result.stdout.strip().splitlines()[-1])
+    assert Path(found_prefix) == prefix
+    assert [Path(e).name for e in executables] == sorted(_console_scripts())
+    twin = prefix / "lib" / PACKAGE / "conveyor_twin"
+    result = subprocess.run([str(twin), "--help"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "exit codes" in result.stdout
 
 
 # --- README and CI --------------------------------------------------------------------------
