@@ -1,19 +1,21 @@
-"""CPU load of the conveyor_twin node in real-time mode: 1 kHz model steps, 100 Hz publishing.
+"""CPU load of the conveyor_twin node in real-time mode (1 kHz model steps, 100 Hz publishing) against
+the floor: a bare rclpy node that publishes the same four messages at the same rate (issue 13).
 
-    PYTHONPATH=. python bench/bench_node_cpu.py [--seconds 10]
+    PYTHONPATH=. python bench/bench_node_cpu.py [--seconds 10] [--rounds 3]
 
-Starts the real entry point (python -m vibsync_ros.node, rerun off) as a subprocess on its own
-ROS domain (loopback only), waits for its first rotor_states message and 2 s more, then reads
-its CPU time (user + system, all threads, /proc/<pid>/stat) over ``--seconds`` of wall time.
-An in-process subscriber counts rotor_states messages and reads their stamps, so the run also
-shows that the node kept 100 Hz and real time. Baseline measured in the same run: the model's
-own work for one simulated second in this process (1000 x step(1) + 100 x sample()), on the
-fast and on the reference path. Target: <= 5 % of one core.
+Each round starts, one after the other on their own ROS domain (loopback only): the real entry point
+(python -m vibsync_ros.node, rerun off) and bench/bare_publisher.py with a timer and with a paced
+thread; each is measured alone, from 2 s after its first rotor_states message on, by its CPU time
+(user + system, all threads, /proc/<pid>/stat) over ``--seconds`` of wall time. An in-process
+subscriber counts the rotor_states messages (100 Hz wanted) and the twin's simulated time per wall
+second. Interleaving the rounds spreads the machine's load over all three. Goal: node <= 1.3 x the
+floor, the cheaper of the two bare publishers, medians over the rounds.
 """
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -23,26 +25,19 @@ from pathlib import Path
 import benchlib
 
 TICKS = os.sysconf("SC_CLK_TCK")
-NODE = [sys.executable, "-m", "vibsync_ros.node", "--ros-args", "-p", "real_time_factor:=1.0",
-        "-p", "dt:=0.001", "-p", "publish_rate:=100.0", "-p", "rerun:=off"]
+GOAL = 1.3
+PROGRAMS = {
+    "conveyor_twin node": [sys.executable, "-m", "vibsync_ros.node", "--ros-args", "-p", "real_time_factor:=1.0",
+                           "-p", "dt:=0.001", "-p", "publish_rate:=100.0", "-p", "rerun:=off"],
+    "bare rclpy publisher, timer": [sys.executable, "bench/bare_publisher.py", "--pacing", "timer"],
+    "bare rclpy publisher, paced thread": [sys.executable, "bench/bare_publisher.py", "--pacing", "thread"],
+}
 
 
 def process_cpu(pid: int) -> float:
     """User + system CPU time of a process, all its threads [s]."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / TICKS  # utime, stime: fields 14 and 15 of stat(5)
-
-
-def model_cpu_per_second(path: str) -> float:
-    """CPU time of the model's work for one simulated second at the node's rates, in this process [s]."""
-    sim = benchlib.fig4_simulation(path)
-    sim.step(1)
-    start = time.thread_time()
-    for _ in range(100):
-        for _ in range(10):
-            sim.step(1)
-        sim.sample()
-    return time.thread_time() - start
 
 
 class RotorStateCounter:
@@ -82,49 +77,56 @@ class RotorStateCounter:
         self.rclpy.try_shutdown(context=self.context)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="measurement window [s] (wall)")
-    args = parser.parse_args()
-    print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()}")
-    benchlib.require_fast_matches_reference()
-    if not (benchlib.ROOT / "vibsync_ros" / "node.py").is_file():
-        sys.exit("vibsync_ros/node.py does not exist yet: nothing to measure")
-    fast_model, reference_model = model_cpu_per_second("fast"), model_cpu_per_second("reference")
-
-    domain_id = 100 + os.getpid() % 100
+def measure(command: list[str], seconds: float, domain_id: int) -> tuple[float, float, float]:
+    """(CPU share [% of one core], rotor_states rate [Hz], stamp time per wall second) of one program."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONPATH=str(benchlib.ROOT), PYTHONUNBUFFERED="1")
     counter = RotorStateCounter(domain_id)
     with tempfile.TemporaryFile("w+") as log:
-        node = subprocess.Popen(NODE, env=env, cwd=benchlib.ROOT, stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(command, env=env, cwd=benchlib.ROOT, stdout=log, stderr=subprocess.STDOUT)
         try:
-            deadline = time.monotonic() + 30.0
-            while counter.count == 0 and time.monotonic() < deadline and node.poll() is None:
+            deadline = time.monotonic() + 60.0
+            while counter.count == 0 and time.monotonic() < deadline and process.poll() is None:
                 counter.spin_for(0.2)
             if counter.count == 0:
                 log.seek(0)
-                sys.exit(f"the node published nothing within 30 s; its output:\n{log.read()[-2000:]}")
+                sys.exit(f"{command} published nothing within 60 s; its output:\n{log.read()[-2000:]}")
             counter.spin_for(2.0)
             counter.reset()
-            cpu0, wall0 = process_cpu(node.pid), time.monotonic()
-            counter.spin_for(args.seconds)
-            cpu, wall = process_cpu(node.pid) - cpu0, time.monotonic() - wall0
+            cpu0, wall0 = process_cpu(process.pid), time.monotonic()
+            counter.spin_for(seconds)
+            cpu, wall = process_cpu(process.pid) - cpu0, time.monotonic() - wall0
         finally:
-            node.terminate()
-            node.wait(timeout=20)
+            process.terminate()
+            process.wait(timeout=20)
             counter.close()
-    rate = counter.count / wall
-    twin_rtf = (counter.last - counter.first) / wall if counter.count > 1 else float("nan")
-    share = 100.0 * cpu / wall
-    print(f"\nnode over {wall:.1f} s wall: {counter.count} rotor_states messages ({rate:.1f} Hz), "
-          f"twin time advanced {twin_rtf:.3f} s per wall second\n")
-    print("| what | CPU per wall second [% of one core] |")
-    print("|---|---|")
-    print(f"| conveyor_twin node, real time, dt = 1 ms, 100 Hz publishing | {share:.2f} |")
-    print(f"| model alone, fast path (1000 x step(1) + 100 x sample() per s) | {100 * fast_model:.2f} |")
-    print(f"| model alone, reference path (same) | {100 * reference_model:.2f} |")
-    print(f"\nnode CPU in real-time mode: {share:.2f} % of one core (target <= 5 %: {'met' if share <= 5 else 'NOT met'})")
+    pace = (counter.last - counter.first) / wall if counter.count > 1 else float("nan")
+    return 100.0 * cpu / wall, counter.count / wall, pace
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="measurement window per program [s] (wall)")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the three programs")
+    args = parser.parse_args()
+    print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()} at the start")
+    benchlib.require_fast_matches_reference()
+    results = {name: [] for name in PROGRAMS}
+    for round_ in range(args.rounds):
+        for index, (name, command) in enumerate(PROGRAMS.items()):
+            results[name].append(measure(command, args.seconds, 100 + (os.getpid() + 3 * round_ + index) % 100))
+    print(f"load average {benchlib.load_average()} at the end; {args.rounds} rounds of {args.seconds:g} s each\n")
+    print("| program | CPU [% of one core], median (min-max) | rotor_states [Hz] | stamp s per wall s |")
+    print("|---|---|---|---|")
+    medians = {}
+    for name, runs in results.items():
+        shares = [share for share, _, _ in runs]
+        medians[name] = statistics.median(shares)
+        print(f"| {name} | {medians[name]:.2f} ({min(shares):.2f}-{max(shares):.2f}) | "
+              f"{statistics.median(r for _, r, _ in runs):.1f} | {statistics.median(p for _, _, p in runs):.3f} |")
+    floor_name = min((n for n in PROGRAMS if n.startswith("bare")), key=medians.get)
+    ratio = medians["conveyor_twin node"] / medians[floor_name]
+    print(f"\nnode / floor ({floor_name}): {ratio:.2f} (goal <= {GOAL:g}: {'met' if ratio <= GOAL else 'NOT met'})")
 
 
 if __name__ == "__main__":

@@ -46,6 +46,7 @@ from .model.estimator import GRID_POINTS, AnalysisTables, SynchronizationEstimat
 from .model.parameters import ParameterError, Parameters
 from .model.simulation import LOAD_LIMIT, ConveyorSimulation, InputError
 from .pacing import StepPacer, TwinClock
+from .state_messages import StateMessages
 from .ros_parameters import (MODEL_LOOKUP, SETTINGS, apply_changes, check_settings, declare_model_parameters,
                              declare_settings, initial_parameters, overrides, rerun_sink, settings_help)
 from .scenario import InitialState
@@ -142,11 +143,9 @@ class ConveyorTwin(Node):
             self.get_logger().warning(f"ignored, not a parameter of conveyor_twin: {', '.join(unknown)}")
 
     def _create_interface(self) -> None:
-        # Outgoing messages, built once and refilled at every publication (rclpy copies on publish).
-        empty = self.sim.sample()
-        self.outgoing = (ri.rotor_states(empty, ri.stamp(0.0)), Float64(),
-                         ri.trough_accel(empty, ri.stamp(0.0), self.trough_frame_id),
-                         ri.trough_imu(empty, ri.stamp(0.0), self.imu_frame_id, self.gravity))
+        # The state messages, serialized once and refilled in place at every publication.
+        self.stamp = ri.stamp(0.0)
+        self.state_messages = StateMessages(self.sim.sample(), self.trough_frame_id, self.imu_frame_id, self.gravity)
         self.pub_rotors = self.create_publisher(JointState, "rotor_states", ri.STATE_QOS)
         self.pub_alpha = self.create_publisher(Float64, "phase_difference", ri.STATE_QOS)
         self.pub_accel = self.create_publisher(AccelStamped, "trough/accel", ri.STATE_QOS)
@@ -313,12 +312,14 @@ class ConveyorTwin(Node):
         return min(max(wall, 0.0), MAX_PACED_SLEEP)
 
     def _tick(self) -> None:
-        """The steps due now, in chunks that end at publish boundaries, for at most TICK_BUDGET of wall time."""
+        """The whole chunks due now (ending at publish boundaries), for at most TICK_BUDGET of wall time."""
         started = time.monotonic()
         self.wall_offset = time.time() - started  # steady clock -> ROS wall clock, for the stamps
         due = self.pacer.steps_due(self.step_count)
-        while due > 0 and not self.halted:
-            steps = min(due, self.pacer.chunk_steps, self.steps_per_publish - self.step_count % self.steps_per_publish)
+        while not self.halted:
+            steps = min(self.pacer.chunk_steps, self.steps_per_publish - self.step_count % self.steps_per_publish)
+            if due < steps:
+                break  # the rest of a chunk stays due: one model call per chunk
             self._advance(steps)
             due -= steps
             if self.pacer.real_time_factor == 0.0:
@@ -360,12 +361,8 @@ class ConveyorTwin(Node):
             return
         if self.rerun is not None:
             self.rerun.log(sample, self.status)
-        stamp = ri.stamp(self._stamp_time())
-        rotors, alpha, accel, imu = self.outgoing
-        ri.rotor_states(sample, stamp, rotors)
-        alpha.data = float(sample.alpha)
-        ri.trough_accel(sample, stamp, self.trough_frame_id, accel)
-        ri.trough_imu(sample, stamp, self.imu_frame_id, self.gravity, imu)
+        stamp = ri.stamp(self._stamp_time(), self.stamp)
+        rotors, alpha, accel, imu = self.state_messages.serialize(sample, stamp)
         if sample.finite:
             self.pub_rotors.publish(rotors)
             self.pub_alpha.publish(alpha)
@@ -378,8 +375,8 @@ class ConveyorTwin(Node):
         if self.clock_time >= self.next_diagnostic - 1e-9 or self.status.state != previous:
             self._publish_diagnostics(stamp)
 
-    def _publish_finite(self, sample, rotors, alpha, accel, imu) -> None:
-        """Publish only the messages whose inputs are finite; log the others."""
+    def _publish_finite(self, sample, rotors: bytes, alpha: bytes, accel: bytes, imu: bytes) -> None:
+        """Publish only the (serialized) messages whose inputs are finite; log the others."""
         for publisher, message, inputs in (
                 (self.pub_rotors, rotors, (sample.phi, sample.omega, sample.m_el)),
                 (self.pub_alpha, alpha, (sample.alpha,)),

@@ -64,10 +64,13 @@ SIM_STATUS_NAME = status_name("/conveyor_twin", SIMULATION_TASK)
 """The status names of a twin with the default node name and no namespace."""
 
 
-def stamp(seconds: float) -> Time:
-    """builtin_interfaces/Time of a non-negative time [s]."""
-    nanoseconds = int(round(seconds * 1e9))
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+def stamp(seconds: float, into: Time | None = None) -> Time:
+    """builtin_interfaces/Time of a non-negative time [s]; fills ``into`` (a Time of an earlier call) when given."""
+    seconds_part, nanoseconds = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    if into is None:
+        return Time(sec=seconds_part, nanosec=nanoseconds)
+    into.sec, into.nanosec = seconds_part, nanoseconds
+    return into
 
 
 def wrap_position(angle: float) -> float:
@@ -83,14 +86,17 @@ def finite(*values) -> bool:
 def rotor_states(sample: Sample, time: Time, message: JointState | None = None) -> JointState:
     """JointState of both rotors: position [rad] in [-pi, pi), velocity [rad/s], effort = M_el [N m].
 
-    Fills ``message`` (a JointState of an earlier call) when given: the node reuses its messages.
+    Fills ``message`` (a JointState of an earlier call) when given, its arrays in place: the node
+    reuses its messages.
     """
     if message is None:
-        message = JointState(name=list(ROTOR_NAMES))
+        message = JointState(name=list(ROTOR_NAMES), position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])
     message.header.stamp = time
-    message.position = [wrap_position(float(a)) for a in sample.phi]
-    message.velocity = [float(w) for w in sample.omega]
-    message.effort = [float(m) for m in sample.m_el]
+    (phi1, phi2), (omega1, omega2), (m_el1, m_el2) = sample.phi.tolist(), sample.omega.tolist(), sample.m_el.tolist()
+    position, velocity, effort = message.position, message.velocity, message.effort
+    position[0], position[1] = wrap_position(phi1), wrap_position(phi2)
+    velocity[0], velocity[1] = omega1, omega2
+    effort[0], effort[1] = m_el1, m_el2
     return message
 
 

@@ -1,0 +1,117 @@
+"""The twin's four state messages kept serialized (CDR) and refilled in place at every publication.
+
+Publishing a message object makes rclpy convert it field by field (4-6 us per message here), after
+the Python code that filled it; publishing bytes skips both (about 1.3 us). So each message is
+serialized once from the builders of ros_interface.py, the byte offsets of its changing numbers
+(stamp, values) are found by writing sentinels into it, and a publication writes the sample's numbers
+there with struct and publishes a copy of the bytes (issue 13, "publish from prebuilt
+messages"). test_state_messages.py holds the bytes equal to serialize_message of the builders' messages.
+"""
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64
+
+from . import ros_interface as ri
+from .model.equations import PHI, PSI, THETA
+from .model.simulation import Sample
+
+ANGULAR = [PHI, THETA, PSI]
+"""Indices of the body rotations about x, y, z in a body 6-vector (eq 2.8)."""
+
+
+def array(path: str, size: int) -> list[str]:
+    """The paths of the items of a float array field."""
+    return [f"{path}[{i}]" for i in range(size)]
+
+
+def vector(path: str, axes: str = "xyz") -> list[str]:
+    """The paths of the axes of a Vector3 or Quaternion field."""
+    return [f"{path}.{axis}" for axis in axes]
+
+
+def _set(message, path: str, value) -> None:
+    """Set the field at ``path`` (``a.b.c`` or ``a.b[i]``) of a message."""
+    *parents, last = path.split(".")
+    for name in parents:
+        message = getattr(message, name)
+    if last.endswith("]"):
+        name, index = last[:-1].split("[")
+        getattr(message, name)[int(index)] = value
+    else:
+        setattr(message, last, value)
+
+
+class SerializedMessage:
+    """One message as bytes, with the places of its stamp and of ``fields``: each a list of paths of floats that
+    lie side by side in the serialized message (an array, a vector), written with one ``struct`` call."""
+
+    STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+
+    def __init__(self, message, fields: list[list[str]], stamped: bool = True):
+        self.buffer = bytearray(serialize_message(message))
+        self.places = [self._locate(message, paths) for paths in fields]
+        self.stamp = self._locate_stamp(message) if stamped else None
+
+    @staticmethod
+    def _offset(message, path: str, sentinel: bytes, value) -> int:
+        _set(message, path, value)
+        offset = serialize_message(message).find(sentinel)
+        _set(message, path, 0 if isinstance(value, int) else 0.0)
+        if offset < 0:
+            raise RuntimeError(f"cannot locate {path} in the serialized {type(message).__name__}")
+        return offset
+
+    def _locate(self, message, paths: list[str]) -> tuple[int, struct.Struct]:
+        """(offset, struct) of the doubles at ``paths``, which must lie side by side."""
+        offsets = [self._offset(message, path, struct.pack("<d", value), value)
+                   for path, value in ((path, 1.2345678901234567e-300 * (n + 1)) for n, path in enumerate(paths))]
+        if offsets != list(range(offsets[0], offsets[0] + 8 * len(offsets), 8)):
+            raise RuntimeError(f"{paths}: not side by side in the serialized message")
+        return offsets[0], struct.Struct(f"<{len(offsets)}d")
+
+    def _locate_stamp(self, message) -> int:
+        sec = self._offset(message, "header.stamp.sec", struct.pack("<i", 0x5A5A5A5A), 0x5A5A5A5A)
+        if self._offset(message, "header.stamp.nanosec", struct.pack("<I", 0x5A5A5A5B), 0x5A5A5A5B) != sec + 4:
+            raise RuntimeError("header.stamp: sec and nanosec not side by side in the serialized message")
+        return sec
+
+    def fill(self, time, *values) -> bytes:
+        """The serialized message with stamp ``time`` (a Time) and the ``fields`` set to ``values`` (sequences)."""
+        buffer = self.buffer
+        if self.stamp is not None:
+            self.STAMP.pack_into(buffer, self.stamp, time.sec, time.nanosec)
+        for (offset, packer), numbers in zip(self.places, values):
+            packer.pack_into(buffer, offset, *numbers)
+        return bytes(buffer)
+
+
+class StateMessages:
+    """Serialized rotor_states, phase_difference, trough/accel and trough/imu of a twin (frames, gravity fixed)."""
+
+    def __init__(self, sample: Sample, trough_frame_id: str, imu_frame_id: str, gravity: np.ndarray):
+        zero = ri.stamp(0.0)
+        self.gravity = gravity
+        self.imu = ri.trough_imu(sample, zero, imu_frame_id, gravity)  # refilled by trough_imu: its numbers
+        self.rotors = SerializedMessage(ri.rotor_states(sample, zero), [array("position", 2), array("velocity", 2),
+                                                                         array("effort", 2)])
+        self.alpha = SerializedMessage(Float64(), [["data"]], stamped=False)
+        self.accel = SerializedMessage(ri.trough_accel(sample, zero, trough_frame_id),
+                                       [vector("accel.linear"), vector("accel.angular")])
+        self.imu_bytes = SerializedMessage(self.imu, [vector("orientation", "xyzw"), vector("angular_velocity"),
+                                                      vector("linear_acceleration")])
+
+    def serialize(self, sample: Sample, time) -> tuple[bytes, bytes, bytes, bytes]:
+        """(rotor_states, phase_difference, trough/accel, trough/imu) of ``sample`` stamped ``time`` (a Time)."""
+        phi1, phi2 = sample.phi.tolist()
+        acceleration = sample.body_acceleration.tolist()
+        imu = ri.trough_imu(sample, time, "", self.gravity, self.imu)
+        o, w, a = imu.orientation, imu.angular_velocity, imu.linear_acceleration
+        return (self.rotors.fill(time, (ri.wrap_position(phi1), ri.wrap_position(phi2)), sample.omega.tolist(),
+                                 sample.m_el.tolist()),
+                self.alpha.fill(time, (sample.alpha,)),
+                self.accel.fill(time, acceleration[:3], [acceleration[i] for i in ANGULAR]),
+                self.imu_bytes.fill(time, (o.x, o.y, o.z, o.w), (w.x, w.y, w.z), (a.x, a.y, a.z)))
