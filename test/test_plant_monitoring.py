@@ -20,7 +20,7 @@ from vibsync_ros.scenario import load_scenario
 
 SCENARIO = "fig7"
 FIG7_SPEED = "6.0"
-"""real_time_factor of the Fig. 7 twin. In free run (about 13x here) the twin publishes rotor_states
+"""real_time_factor of the Fig. 7 twin. In free run (30-70x here) the twin publishes rotor_states
 faster than a Python monitor on a loaded 2-core machine reads them, and seconds of samples were lost
 (the reader's history overflows); at 6x it sleeps between publications and the monitor keeps up."""
 SWITCH_SPEED_TOLERANCE = 5.0
