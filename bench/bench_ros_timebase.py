@@ -103,11 +103,11 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=15.0, help="length of the run (wall) [min]")
     parser.add_argument("--hog-period", type=float, default=30.0, help="seconds with, then without the hog [s]")
     args = parser.parse_args()
-    print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()} at the start")
     domain_id = 100 + os.getpid() % 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONPATH=str(benchlib.ROOT), PYTHONUNBUFFERED="1")
-    command = [sys.executable, "-m", "vibsync_ros.node", "--ros-args", "-p", "real_time_factor:=1.0", "-p", "rerun:=off"]
+    command = [sys.executable, "-m", "vibsync_ros.node", "--ros-args", "-p", "real_time_factor:=1.0",
+               "-p", "rerun:=off"]
     probe = Probe(domain_id)
     hogs: list[subprocess.Popen] = []
     sent, replies, load = 0, [], []
@@ -162,8 +162,8 @@ def main() -> None:
     on = [d for hog, d in probe.delays if hog]
     off = [d for hog, d in probe.delays if not hog]
     every = [d for _, d in probe.delays]
-    print(f"load average during the run: median {statistics.median(load):.2f}, max {max(load):.2f} "
-          f"(1-minute, every 10 s); {args.minutes:g} min at real_time_factor 1\n")
+    print(f"machine: {benchlib.machine()}\nload average during the run: median {statistics.median(load):.2f}, "
+          f"max {max(load):.2f} (1-minute, every 10 s); {args.minutes:g} min at real_time_factor 1\n")
     print("| wall - stamp at receipt [ms] | samples | median / p90 / p99 / max | most ahead of the wall |")
     print("|---|---|---|---|")
     for name, values in (("hog off", off), ("hog on (one busy process per core)", on), ("all", every)):

@@ -7,7 +7,6 @@ service replies (100 ms required: the median is held to it, the worst call to 1 
 """
 from __future__ import annotations
 
-import math
 import signal
 import statistics
 import subprocess
