@@ -16,6 +16,8 @@ import pytest
 
 from ros_probe import ERROR, OK, REPO, Probe, Twin, assert_all_finite, double, executable, ros_environment, \
     stamp_seconds, unique_domain_id
+import rclpy  # after ros_probe, which skips these tests where rclpy is missing
+from rclpy.parameter import Parameter as RclpyParameter
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -101,12 +103,17 @@ def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wal
     probe = Probe(domain, topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray}, clock=True,
                   qos=NEWEST)
     twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0"], domain=domain, probe=probe)
+    sim_time_client = rclpy.create_node("sim_time_client", context=probe.context,  # rclpy's TimeSource
+                                        parameter_overrides=[RclpyParameter("use_sim_time", value=True)])
+    probe.executor.add_node(sim_time_client)
     try:
         probe.spin_until(lambda: len(probe.messages["rotor_states"]) > 50, 30.0, "rotor states")
         assert not probe.messages["/clock"]             # real time: no /clock
         started_free = time.time()
         set_ok(twin, double("real_time_factor", 0.0))
         probe.spin_until(lambda: probe.messages["/clock"], 30.0, "/clock")
+        probe.spin_until(lambda: sim_time_client.get_clock().now().nanoseconds * 1e-9 > started_free, 30.0,
+                         "a use_sim_time node on the twin's /clock")
         probe.spin_for(1.0)
         set_ok(twin, double("real_time_factor", 1.0))
         back = time.monotonic()
@@ -118,6 +125,7 @@ def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wal
         quiet = time.monotonic()
         probe.spin_for(2.0)
     finally:
+        sim_time_client.destroy_node()
         code, _ = twin.stop()
     assert code == 0
     clock = [(received, clock_seconds(m)) for received, m in probe.messages["/clock"]]
@@ -203,9 +211,7 @@ def test_a_load_or_setpoint_change_builds_no_analysis_tables_and_others_build_th
     """Every accepted change rebuilt the tables under the stepping lock (0.13-1.28 s), loads included."""
     import threading
 
-    import rclpy
     from rclpy.context import Context
-    from rclpy.parameter import Parameter as RclpyParameter
 
     from vibsync_ros.model import analysis
     from vibsync_ros.node import ConveyorTwin
