@@ -250,7 +250,6 @@ class ConveyorTwin(Node):
                 self.sim.set_loads(loads.delta_m_load, loads.m_load_common)
             if "inverter.omega_setpoint" in names:
                 self.sim.set_speed_setpoint(parameters.inverter.omega_setpoint)
-            self._resume()
         self.initial_rotor_angles = tuple(names.get("initial_rotor_angles", self.initial_rotor_angles))
         self.margin_warn = names.get("margin_warn", self.margin_warn)
         self.transition_warn_distance = names.get("transition_warn_distance", self.transition_warn_distance)
@@ -259,6 +258,7 @@ class ConveyorTwin(Node):
             factor = names["real_time_factor"]
             self.clock.set_real_time_factor(factor, self.step_count, self._stamp_time())
             self.pacer.set_real_time_factor(factor, self.step_count)
+        self._resume()  # a halted model runs again after any accepted change
 
     def _deliver_tables(self, parameters: Parameters, tables: AnalysisTables, error: str) -> None:
         """From the tables builder: hand the tables to the stepping thread."""
