@@ -12,9 +12,10 @@ import statistics
 import subprocess
 import time
 
+import numpy as np
 import pytest
 
-from ros_probe import ERROR, OK, REPO, Probe, Twin, assert_all_finite, double, executable, ros_environment, \
+from ros_probe import ERROR, OK, REPO, WARN, Probe, Twin, assert_all_finite, double, executable, ros_environment, \
     stamp_seconds, unique_domain_id
 import rclpy  # after ros_probe, which skips these tests where rclpy is missing
 from rclpy.parameter import Parameter as RclpyParameter
@@ -372,3 +373,42 @@ def test_the_log_says_what_was_loaded_and_each_state_change(tmp_path):
     assert "conveyor.k_x = 50000.0 (was 42000.0)" in log
     assert "synchronization: starting -> desired" in log
     assert "ignored, not a parameter of conveyor_twin: conveyor.kx" in log
+
+
+def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
+    """Whatever the analysis does (here: it raises), the estimator runs on stand-in tables and the
+    synchronization status is WARN with the reason, its predictions 'none' (the node's side of issue 10 §2)."""
+    import threading
+
+    from vibsync_ros import node as twin_node
+    from vibsync_ros.model.estimator import SynchronizationEstimator
+    from vibsync_ros.model.simulation import ConveyorSimulation
+    from vibsync_ros.ros_interface import synchronization_status
+
+    def broken(parameters):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(twin_node, "analysis_tables", broken)
+    parameters = load_preset(CASE_A)
+    tables, error = twin_node.safe_analysis_tables(parameters)
+    assert error == "LinAlgError: Singular matrix"
+    sim = ConveyorSimulation(parameters)
+    estimator = SynchronizationEstimator(parameters, 0.01, tables=tables)
+    for _ in range(1500):
+        sim.step(10)
+        status = estimator.update(sim.sample())
+    assert status.t == pytest.approx(15.0) and status.state != "starting"   # it runs without the analysis
+    diagnostic = synchronization_status(status, sim.setpoint, "twin", 0.1, 5.0, analysis_error=error)
+    values = {kv.key: kv.value for kv in diagnostic.values}
+    assert diagnostic.level == WARN and "analysis not available: LinAlgError: Singular matrix" in diagnostic.message
+    assert values["predicted_state"] == values["m_sync_max_nm"] == values["margin_nm"] == "none"
+    delivered = []
+    builder = twin_node.TablesBuilder(lambda *result: delivered.append((threading.current_thread().name, result)))
+    try:
+        builder.request(parameters)
+        deadline = time.monotonic() + 30.0
+        while not delivered and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        builder.close()
+    assert delivered and delivered[0][0] == "conveyor_twin_analysis" and delivered[0][1][2] == error
