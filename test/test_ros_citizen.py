@@ -378,6 +378,7 @@ def test_the_log_says_what_was_loaded_and_each_state_change(tmp_path):
 def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     """Whatever the analysis does (here: it raises), the estimator runs on stand-in tables and the
     synchronization status is WARN with the reason, its predictions 'none' (the node's side of issue 10 §2)."""
+    import dataclasses
     import threading
 
     from vibsync_ros import node as twin_node
@@ -398,7 +399,8 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
         sim.step(10)
         status = estimator.update(sim.sample())
     assert status.t == pytest.approx(15.0) and status.state != "starting"   # it runs without the analysis
-    diagnostic = synchronization_status(status, sim.setpoint, "twin", 0.1, 5.0, analysis_error=error)
+    held = dataclasses.replace(status, state="desired")   # the WARN shows where no ERROR state overrides it
+    diagnostic = synchronization_status(held, sim.setpoint, "twin", 0.1, 5.0, analysis_error=error)
     values = {kv.key: kv.value for kv in diagnostic.values}
     assert diagnostic.level == WARN and "analysis not available: LinAlgError: Singular matrix" in diagnostic.message
     assert values["predicted_state"] == values["m_sync_max_nm"] == values["margin_nm"] == "none"
