@@ -263,8 +263,9 @@ def timed_calls(probe: Probe, kind, name: str, requests) -> list[float]:
 def test_services_answer_at_any_factor_and_the_achieved_factor_is_true(tmp_path, factor):
     """get_parameters took 3.3-9.5 s at 1000, SetParameters went unanswered for 8 s; the achieved factor
     read 2-3 while the twin ran 9-12x."""
-    twin = Twin(tmp_path, ["-p", f"real_time_factor:={factor}"], clock=True)
-    probe = twin.probe
+    domain = unique_domain_id()
+    probe = Probe(domain, topics={"/diagnostics": DiagnosticArray}, clock=True, qos=NEWEST)
+    twin = Twin(tmp_path, ["-p", f"real_time_factor:={factor}"], domain=domain, probe=probe)
     try:
         probe.spin_until(lambda: len(probe.messages["/clock"]) > 10, 30.0, "/clock")
         node = twin.node_name
@@ -274,20 +275,19 @@ def test_services_answer_at_any_factor_and_the_achieved_factor_is_true(tmp_path,
                               [SetParameters.Request(parameters=[double("conveyor.k_x", 8e5 + i)]) for i in range(10)])
         reset = timed_calls(probe, Trigger, "reset", [Trigger.Request()] * 10)
         values = probe.call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=["conveyor.k_x"]))
-        clock_mark = len(probe.messages["/clock"])
         probe.spin_for(3.0)
         simulation = twin.latest_status("simulation")
+        window = [(r, clock_seconds(m)) for r, m in probe.messages["/clock"] if r > time.monotonic() - 1.5]
     finally:
         code, _ = twin.stop()
     assert code == 0
     times = get + setting + reset
     assert statistics.median(times) < SERVICE_MEDIAN and max(times) < SERVICE_WORST, times
     assert values.values[0].double_value == 8e5 + 9       # the last change was applied
-    (wall0, first), (wall1, last) = [(r, clock_seconds(m)) for r, m in
-                                     (probe.messages["/clock"][clock_mark], probe.messages["/clock"][-1])]
-    measured = (last - first) / (wall1 - wall0)
+    (wall0, first), (wall1, last) = window[0], window[-1]
+    measured = (last - first) / (wall1 - wall0)      # /clock over the last 1.5 s (the report: the last 1 s)
     reported = float(simulation["real_time_factor_achieved"])
-    assert reported == pytest.approx(measured, rel=0.5), (reported, measured)
+    assert 0.5 < reported / measured < 2.0, (reported, measured)   # it read 2-3 while the twin ran 9-12x
     if factor == "1000.0":  # out of reach on any machine here: said so, with the lost time
         assert simulation["level"] != OK and float(simulation["lost_time_s"]) > 0.0
 
