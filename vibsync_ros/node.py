@@ -57,10 +57,6 @@ measured time, not the sleep); halted, it looks at its inbox this often."""
 TICK_BUDGET = 0.005
 """Wall time of stepping after which the stepping thread looks at its inbox again [s]: a run far ahead
 of the wall (factor 1000) works in slices and drops what it cannot do as overruns."""
-SWITCH_INTERVAL = 0.0005
-"""Python's thread switch interval in the twin's process [s] (default 5 ms): while the stepping thread
-runs flat out, the executor thread gets the interpreter within this time, so that services answer
-and 1000 commands/s are served (with 5 ms it managed about 200 callbacks/s)."""
 SIGNAL_POLL = 0.25
 """Longest wait of the executor [s]: Python runs signal handlers only between callbacks."""
 RTF_WINDOW = 1.0
@@ -575,7 +571,6 @@ def main(args=None) -> NoReturn:
     """
     argv = sys.argv if args is None else args
     _command_line().parse_args(remove_ros_args(argv)[1:])  # exits here on --help (0) or a bad argument (2)
-    sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=argv)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
