@@ -414,3 +414,40 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     finally:
         builder.close()
     assert delivered and delivered[0][0] == "conveyor_twin_analysis" and delivered[0][1][2] == error
+
+
+def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_thread(monkeypatch):
+    """Whatever the model raises, the stepping thread goes on: it halts and reports, and resumes on a change."""
+    from rclpy.context import Context
+
+    from vibsync_ros.model.parameters import ParameterError
+    from vibsync_ros.model.simulation import InputError
+    from vibsync_ros.node import ConveyorTwin
+
+    context = Context()
+    rclpy.init(context=context, domain_id=unique_domain_id())
+    node = ConveyorTwin(context=context, parameter_overrides=[RclpyParameter("rerun", value="off"),
+                                                              RclpyParameter("real_time_factor", value=0.0)])
+    try:
+        def refuse():
+            raise InputError("no such thing")
+
+        def fail():
+            raise ParameterError("broken request")
+
+        node.inbox.extend([(refuse, None, ()), (fail, None, ())])
+        monkeypatch.setattr(node.sim, "step", lambda steps: 1 / 0)
+        deadline = time.monotonic() + 10.0
+        while not node.halted and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert "ZeroDivisionError" in node.halted and node.stepper.is_alive()
+        monkeypatch.undo()
+        assert node.set_parameters([RclpyParameter("margin_warn", value=0.2)])[0].successful
+        steps = node.step_count
+        while node.step_count == steps and time.monotonic() < deadline + 10.0:
+            time.sleep(0.01)
+        assert node.step_count > steps and not node.halted and node.rejected_commands == 0
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

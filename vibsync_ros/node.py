@@ -109,6 +109,7 @@ class ConveyorTwin(Node):
         self.achieved_rtf = math.nan
         self.commands = self.rejected_commands = 0
         self.inbox = deque()  # (function, command topic or None, arguments), applied by the stepping thread
+        self.set_rotor_loads = _rotor_loads_command(self.sim)
         self.tables_wanted = self.parameters  # the newest parameter set whose analysis tables are wanted
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
 
@@ -161,7 +162,7 @@ class ConveyorTwin(Node):
         self.inbox.append((self.sim.set_loads, "load_torque", (message.data,)))
 
     def _on_load_torques(self, message: Float64MultiArray) -> None:
-        self.inbox.append((_rotor_loads_command(self.sim), "load_torques", tuple(message.data)))
+        self.inbox.append((self.set_rotor_loads, "load_torques", tuple(message.data)))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.inbox.append((self._reset, None, ()))
@@ -207,8 +208,9 @@ class ConveyorTwin(Node):
             try:
                 apply(*arguments)
             except InputError as error:
-                self.rejected_commands += 1
-                text = str(error) if str(error).startswith(topic) else f"{topic}: {error}"
+                label = topic or apply.__name__
+                self.rejected_commands += topic is not None
+                text = str(error) if str(error).startswith(label) else f"{label}: {error}"
                 self._reject(f"rejected {text}; keeping the last good value")
                 continue
             except Exception as error:  # noqa: BLE001 - the twin reports any failure and runs on
@@ -280,24 +282,29 @@ class ConveyorTwin(Node):
         """The stepping thread: ticks until ``close``; paced, it sleeps to the next publish boundary."""
         try:
             while not self.stopping.is_set():
-                self._serve_inbox()
-                if self.halted:
-                    self._diagnose_halted()
-                    self.stopping.wait(MAX_PACED_SLEEP)
-                    continue
                 try:
-                    self._tick()
+                    self._step_or_wait()
                 except RCLError:
                     raise
                 except Exception as error:  # noqa: BLE001 - never silent: halt, and say why in /diagnostics
                     self._halt(f"internal error {type(error).__name__}: {error}")
-                wait = self._wait_for_next_publish()
-                if wait > 0.0:
-                    self.stopping.wait(wait)
+                    self.stopping.wait(MAX_PACED_SLEEP)
         except RCLError:
             if self.context.ok():
                 raise
             # a signal shut ROS down between two publications: main() cleans up
+
+    def _step_or_wait(self) -> None:
+        """Apply the inbox, then take the steps due and sleep to the next publish boundary (halted: report)."""
+        self._serve_inbox()
+        if self.halted:
+            self._diagnose_halted()
+            self.stopping.wait(MAX_PACED_SLEEP)
+            return
+        self._tick()
+        wait = self._wait_for_next_publish()
+        if wait > 0.0:
+            self.stopping.wait(wait)
 
     def _wait_for_next_publish(self) -> float:
         """Wall time until the next publish boundary is due [s] (0 in free run), at most MAX_PACED_SLEEP."""
