@@ -329,7 +329,7 @@ class ConveyorTwin(Node):
                 due = self.pacer.steps_due(self.step_count)
             if time.monotonic() - started >= TICK_BUDGET or self.inbox:
                 break
-        self._measure_real_time_factor()
+        self._measure_real_time_factor(time.monotonic())
 
     def _advance(self, steps: int) -> None:
         """Take ``steps`` steps (not past a publish boundary); publish there and on /clock."""
@@ -341,7 +341,7 @@ class ConveyorTwin(Node):
         self.step_count += steps
         if self.step_count % self.steps_per_publish == 0:
             self._publish_state()
-        if self.publish_clock:
+        if self.publish_clock and self.clock.in_use:
             self._publish_clock()
 
     def _stamp_time(self) -> float:
@@ -443,10 +443,9 @@ class ConveyorTwin(Node):
             self.pacer.restart(self.step_count)
             self.rate_mark = (self.step_count, time.monotonic())
 
-    def _measure_real_time_factor(self) -> None:
+    def _measure_real_time_factor(self, now: float) -> None:
         """Achieved real-time factor over the last RTF_WINDOW of wall time, measured at the end of a tick."""
         step, wall = self.rate_mark
-        now = time.monotonic()
         if now - wall >= RTF_WINDOW:
             self.achieved_rtf = (self.step_count - step) * self.sim.dt / (now - wall)
             self.rate_mark = (self.step_count, now)

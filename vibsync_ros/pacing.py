@@ -83,10 +83,15 @@ class TwinClock:
         if not self.real_time:
             self.base = (max(now, self.latest_clock), step)
 
+    @property
+    def in_use(self) -> bool:
+        """Whether /clock is published: at factor != 1, and at 1 once it has been."""
+        return not self.real_time or self.latest_clock != -math.inf
+
     def clock_message_due(self, time_now: float) -> bool:
-        """Whether /clock should carry ``time_now``: at factor != 1, or at 1 once /clock was published;
-        never backwards (after a fast run it waits until the wall clock has caught up)."""
-        if (self.real_time and self.latest_clock == -math.inf) or time_now <= self.latest_clock:
+        """Whether /clock should carry ``time_now``: while in use, and never backwards (after a fast run it
+        waits until the wall clock has caught up)."""
+        if not self.in_use or time_now <= self.latest_clock:
             return False
         self.latest_clock = time_now
         return True
