@@ -142,10 +142,12 @@ def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
             assert speed == pytest.approx(sim_speed, abs=tolerance), (old, new, observed, expected)
 
 
-MAX_LAG = 4.0
+MAX_LAG = 8.0
 """[s] of simulated time that the player's inputs may reach a free-running twin late: that twin does not
-wait for the player (seen: 0.1-0.7 s on a loaded machine). Following the wall clock instead of /clock
-would make them late by (real-time factor - 1) x the scenario time, beyond this bound."""
+wait for the player, so the player's delay in wall time counts times the twin's speed (seen: 0.1-0.7 s
+at 13x; 1.9-2.8 s at 35-65x on a quiet machine, once more than 4 s in a full test run). Following the
+wall clock instead of /clock would make them late by (real-time factor - 1) x the scenario time, 20 s x
+35 here and more: far beyond this bound."""
 SHORT_SCENARIO = """\
 preset: table1_7a_7e
 duration: {duration}
