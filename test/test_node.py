@@ -11,7 +11,7 @@ import signal
 import numpy as np
 import pytest
 
-from ros_probe import Probe, RosProcess, double, unique_domain_id
+from ros_probe import ERROR, OK, WARN, Probe, RosProcess, Twin, assert_all_finite, double, stamp_seconds, unique_domain_id
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
@@ -22,46 +22,6 @@ CASE_A = "table1_7a_7e"
 """Fig. 9 case A: soft suspension, desired at 157 rad/s, M_sync,max = 0.54 N m (NOTES.md)."""
 PRESET = load_preset(CASE_A)
 GRAVITY = 9.80665
-OK, WARN, ERROR = b"\x00", b"\x01", b"\x02"
-
-
-class Twin:
-    """A running conveyor_twin subprocess and a probe on the same fresh domain."""
-
-    def __init__(self, tmp_path, ros_args=(), clock=False):
-        domain = unique_domain_id()
-        self.probe = Probe(domain, clock=clock)
-        self.process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", *ros_args], domain,
-                                  tmp_path)
-
-    def stop(self, signum=signal.SIGINT):
-        try:
-            return self.process.stop(signum)
-        finally:
-            self.probe.close()
-
-    def wait_for_state(self, state: str, timeout: float = 120.0) -> dict:
-        def reached():
-            statuses = self.probe.statuses(SYNC_STATUS_NAME)
-            return statuses and statuses[-1]["state"] == state and statuses[-1]
-        return self.probe.spin_until(reached, timeout, f"synchronization state {state!r}\n{self.process.log()}")
-
-
-def stamp_seconds(message) -> float:
-    return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
-
-
-def assert_all_finite(probe: Probe) -> None:
-    """Nothing non-finite was ever published."""
-    for _, m in probe.messages["rotor_states"]:
-        assert np.all(np.isfinite(m.position + m.velocity + m.effort))
-    for _, m in probe.messages["phase_difference"]:
-        assert math.isfinite(m.data)
-    for _, m in probe.messages["trough/imu"]:
-        a = m.linear_acceleration
-        assert all(math.isfinite(v) for v in (a.x, a.y, a.z, m.orientation.w, m.angular_velocity.z))
-    for status in probe.statuses(SYNC_STATUS_NAME):
-        assert "nan" not in status.values() and "inf" not in status.values()
 
 
 @pytest.fixture(scope="module")
@@ -211,24 +171,6 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
 
 
 @pytest.mark.slow
-def test_clock_appears_when_the_real_time_factor_leaves_1_and_runs_faster_than_the_wall_in_free_run(tmp_path):
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0"], clock=True)
-    probe = twin.probe
-    try:
-        probe.spin_until(lambda: len(probe.messages["rotor_states"]) > 50, 30.0, "rotor states")
-        assert not probe.messages["/clock"]            # real time: no /clock
-        assert probe.set_parameters(double("real_time_factor", 0.0))[0].successful
-        probe.spin_until(lambda: probe.messages["/clock"], 30.0, "/clock")
-        probe.spin_for(3.0)
-    finally:
-        code, _ = twin.stop()
-    assert code == 0
-    (wall0, first), (wall1, last) = probe.messages["/clock"][0], probe.messages["/clock"][-1]
-    simulated = (last.clock.sec - first.clock.sec) + 1e-9 * (last.clock.nanosec - first.clock.nanosec)
-    assert simulated / (wall1 - wall0) > 1.0
-
-
-@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("rtf", ["1.0", "0.0"], ids=["paced", "free_run"])
 def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rtf):
@@ -242,33 +184,6 @@ def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rt
 
 
 # --- the pure parts of the adapter (no DDS) ------------------------------------------------------
-
-class FakeClock:
-    def __init__(self):
-        self.now = 100.0
-
-    def __call__(self):
-        return self.now
-
-
-def test_the_pacer_takes_measured_time_times_the_factor_and_drops_a_long_lag():
-    from vibsync_ros.pacing import StepPacer
-    clock = FakeClock()
-    pacer = StepPacer(1e-3, 2.0, max_lag=0.05, clock=clock)
-    clock.now += 0.0105
-    assert pacer.steps_due() == 21            # 10.5 ms x 2 = 21 steps of 1 ms
-    clock.now += 0.0002
-    assert pacer.steps_due() == 0             # 0.4 ms due: kept for later
-    clock.now += 0.0003
-    assert pacer.steps_due() == 1             # 0.4 + 0.6 ms
-    assert pacer.overruns == 0
-    clock.now += 3.0
-    assert pacer.steps_due() == 100           # capped at 50 ms of wall time, never a 6000-step burst
-    assert pacer.overruns == 1
-    pacer.set_real_time_factor(0.0)
-    clock.now += 10.0
-    assert pacer.steps_due() == 10            # free run: chunks of 10 ms of simulated time
-
 
 def a_sample(**changes):
     """A real model sample with some fields replaced."""

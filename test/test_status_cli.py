@@ -35,8 +35,8 @@ def test_snapshot_of_a_twin_in_a_namespace(twin):
     assert result.returncode == 0, result.stderr
     out = result.stdout
     assert out.startswith(f"/line1/conveyor_twin (ROS_DOMAIN_ID {twin}, namespace /line1")
-    assert re.search(r"^conveyor_twin: synchronization \[(OK|WARN|ERROR)\] ", out, re.MULTILINE)
-    assert re.search(r"^conveyor_twin: simulation \[(OK|WARN)\] ", out, re.MULTILINE)
+    assert re.search(r"^/line1/conveyor_twin: synchronization \[(OK|WARN|ERROR)\] ", out, re.MULTILINE)
+    assert re.search(r"^/line1/conveyor_twin: simulation \[(OK|WARN)\] ", out, re.MULTILINE)
     for key in ("state", "alpha_rad", "omega_rad_s", "m_sync_max_nm", "margin_nm", "sim_time_s",
                 "real_time_factor_achieved"):
         assert re.search(rf"^  {key} +\S", out, re.MULTILINE), key
