@@ -41,10 +41,25 @@ def console_scripts() -> set[str]:
     return set(re.findall(r'"([\w-]+) = vibsync_ros\.[\w.]+:main"', setup))
 
 
+OUTSIDE = (r"\.\./shared", r"NOTES\.md", r"spec/paper\.md")
+"""What a clone does not have: the paper's scan and the early notes beside the repository."""
+SOURCES = [path for folder in TOP_FOLDERS for path in sorted((REPO / folder).rglob("*"))
+           if path.is_file() and path.suffix in (".py", ".md", ".yaml", ".cfg", ".toml", ".xml", "")
+           and "__pycache__" not in path.parts and path != Path(__file__)]
+
+
 @pytest.mark.parametrize("path", DOCS, ids=lambda p: p.relative_to(REPO).as_posix())
 def test_docs_do_not_point_outside_the_repository(path):
-    for pattern in (r"\.\./shared", r"NOTES\.md", r"spec/paper\.md"):
+    for pattern in OUTSIDE:
         assert not re.search(pattern, text_of(path)), f"{path.name} refers to {pattern}: point to docs/model.md"
+
+
+def test_no_source_file_points_outside_the_repository():
+    """Docstrings, comments, config and tests cite docs/model.md and the paper by equation number."""
+    offenders = [f"{path.relative_to(REPO)}:{number}" for path in SOURCES + [REPO / "setup.py", REPO / "package.xml"]
+                 for number, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1)
+                 if any(re.search(pattern, line) for pattern in OUTSIDE)]
+    assert not offenders, f"point to docs/model.md instead: {offenders}"
 
 
 @pytest.mark.parametrize("path", DOCS, ids=lambda p: p.relative_to(REPO).as_posix())

@@ -19,7 +19,7 @@ from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.ros_interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
 
 CASE_A = "table1_7a_7e"
-"""Fig. 9 case A: soft suspension, desired at 157 rad/s, M_sync,max = 0.54 N m (NOTES.md)."""
+"""Fig. 9 case A: soft suspension, desired at 157 rad/s, M_sync,max = 0.54 N m (eq 4.3, docs/model.md)."""
 PRESET = load_preset(CASE_A)
 GRAVITY = 9.80665
 
@@ -101,7 +101,7 @@ def test_reaches_the_desired_state_and_the_diagnostic_says_ok(running_twin):
     assert ok["state"] == ok["predicted_state"] == "desired"
     assert float(ok["setpoint_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint)
     assert float(ok["margin_nm"]) > 0.0
-    # alpha = pi: the desired, conveying state (NOTES.md); no load, so no phase lag.
+    # alpha = pi: the desired, conveying state (docs/model.md); no load, so no phase lag.
     alpha = probe.latest("phase_difference").data
     assert abs(math.remainder(alpha - math.pi, 2 * math.pi)) < 0.2
     assert status["state"] == "desired"

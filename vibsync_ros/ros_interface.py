@@ -1,6 +1,6 @@
 """Messages of the conveyor twin: QoS profiles and builders from model samples (no node state).
 
-Frames (parameters.py, NOTES.md): x transverse to the trough, y along it (conveying
+Frames (parameters.py, docs/model.md): x transverse to the trough, y along it (conveying
 direction), z up along the rotor axes. Small body rotations (phi, theta, Psi) about
 (x, y, z) as in eq 2.3.
 """
