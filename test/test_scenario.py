@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from vibsync_ros.model.equations import N_DOF, PHI1, PHI2
-from vibsync_ros.model.parameters import ParameterError, load_preset
+from vibsync_ros.model.parameters import FaultParameters, ParameterError, load_preset
 from vibsync_ros.scenario import (InitialState, ScenarioError, load_scenario, parse_scenario,
                                   scenario_names)
 
@@ -85,6 +85,37 @@ def test_staircase_with_count_holds_its_last_level_and_loads_ramp():
                         "m_load_common": [{"type": "step", "t": 0.0, "value": 0.05}]})
     assert [s.loads_at(t)[0] for t in (0.5, 1.0, 3.0, 5.0, 7.9)] == pytest.approx([0.0, 0.2, 0.3, 0.4, 0.4])
     assert s.loads_at(9.0) == pytest.approx((0.2, 0.05))
+
+
+def test_fault_program_steps_both_rotors_or_one_and_keeps_what_a_step_does_not_set():
+    """Issue 14: a faults program of steps at times (parameters.FaultParameters), from the parameter set's faults."""
+    s = scenario(overrides={"faults": {"unbalance_factor": [1.0, 1.1]}},
+                 faults=[{"t": 20.0, "motor_supply": [True, False]},
+                         {"t": 30.0, "rotor": 2, "bearing_loss": 0.01},
+                         {"t": 30.0, "rotor": 1, "rated_slip_factor": 1.05},
+                         {"t": 40.0, "motor_supply": [True, True], "bearing_loss": [0.0, 0.0]}])
+    assert s.faults.at(19.999).active() == ("unbalance_factor[2] = 1.1 1",)
+    assert s.parameters_at(10.0) is s.parameters
+    assert s.faults.at(20.0).motor_supply == (True, False) == s.parameters_at(25.0).faults.motor_supply
+    during = s.faults.at(35.0)
+    assert during.bearing_loss == (0.0, 0.01) and during.rated_slip_factor == (1.05, 1.0)
+    assert during.motor_supply == (True, False) and during.unbalance_factor == (1.0, 1.1)
+    after = s.parameters_at(50.0)
+    assert after.faults.active() == ("unbalance_factor[2] = 1.1 1", "rated_slip_factor[1] = 1.05 1")
+    assert after.conveyor == s.parameters.conveyor and after.motor == s.parameters.motor
+    assert scenario().faults.at(5.0) == FaultParameters()                     # healthy without a program
+
+
+def test_the_motor_trip_scenarios_trip_motor_2_from_20_to_40_s_at_50_hz():
+    for name in ("motor_trip", "motor_trip_overload"):
+        trip = load_scenario(name)
+        assert trip.parameters == load_preset("table1_5b_7c")
+        assert trip.setpoint_at(1.0) == pytest.approx(157.08, abs=0.01) and trip.duration >= 55.0
+        assert trip.faults.at(19.99).active() == ()
+        assert trip.faults.at(20.0).motor_supply == (True, False) == trip.faults.at(39.99).motor_supply
+        assert trip.faults.at(40.0).active() == ()
+    assert load_scenario("motor_trip").faults.at(30.0).active() == ("motor_supply[2] = false",)
+    assert load_scenario("motor_trip_overload").faults.at(30.0).bearing_loss[1] > 0.01
 
 
 def test_defaults_dt_decimation_and_rest():
@@ -172,6 +203,27 @@ def test_replace_validates():
      r"conveyor.damping_ratio_x = 3.0 is out of range: allowed \[0, 2\] 1"),
     ({"overrides": {"conveyor": {"damping": 0.1}}}, r"unknown parameter\(s\) conveyor.damping"),
     ({"overrides": {"drive": {"x": 1}}}, r"overrides.drive: expected one of the sections"),
+    ({"faults": {"t": 1.0}}, r"faults: expected a list of steps \{t, \[rotor\], motor_supply, bearing_loss"),
+    ({"faults": [{"t": 1.0}]}, r"faults\[0\]: give at least one of motor_supply, bearing_loss, unbalance_factor"),
+    ({"faults": [{"t": 1.0, "friction": [0.0, 0.1]}]},
+     r"unknown key\(s\) faults\[0\].friction; allowed: t, rotor, motor_supply, bearing_loss"),
+    ({"faults": [{"t": 0.0, "motor_supply": [True, False]}]},
+     r"faults\[0\].t = 0: a fault step comes after the start, allowed \(0, 1e\+06\] s; give faults present from "
+     r"the start as overrides.faults"),
+    ({"faults": [{"t": 5.0, "motor_supply": [True, False]}, {"t": 4.0, "motor_supply": [True, True]}]},
+     r"faults\[1\].t = 4 s is out of range: steps must be in time order, allowed \[5, 1e\+06\] s"),
+    ({"faults": [{"t": 1.0, "bearing_loss": [0.0, 20.0]}]},
+     r"faults\[0\]: faults.bearing_loss\[2\] = 20.0 is out of range: allowed \[0, 10\] N m s/rad"),
+    ({"faults": [{"t": 1.0, "rotor": 1, "unbalance_factor": 0.0}]},
+     r"faults\[0\]: faults.unbalance_factor\[1\] = 0.0 is out of range: allowed \(0, 5\] 1"),
+    ({"faults": [{"t": 1.0, "rotor": 2, "rated_torque_factor": math.nan}]},
+     r"faults\[0\]: faults.rated_torque_factor\[2\] = nan is out of range: allowed \[0.1, 10\] 1"),
+    ({"faults": [{"t": 1.0, "motor_supply": [1, 0]}]}, r"faults\[0\]: faults.motor_supply\[1\] = 1: expected true or false"),
+    ({"faults": [{"t": 1.0, "motor_supply": [True]}]},
+     r"faults\[0\]: faults.motor_supply = \[True\]: expected 2 values \(rotor 1, rotor 2\), each true or false"),
+    ({"faults": [{"t": 1.0, "rotor": 3, "bearing_loss": 0.1}]}, r"faults\[0\].rotor = 3: expected 1 or 2"),
+    ({"faults": [{"t": -1.0, "rotor": 1, "bearing_loss": 0.1}]},
+     r"faults\[0\].t = -1.0 is out of range: allowed \(0, 1e\+06\] s"),
     ({"preset": "no_such_preset"}, r"parameters: unknown preset 'no_such_preset'; available: .*table1_4"),
     ({"preset": "table1_4", "parameter_file": "x.yaml"}, r"give one of them, not both"),
 ])

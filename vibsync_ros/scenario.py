@@ -27,6 +27,10 @@ A scenario (config/scenarios/NAME.yaml, or any path) says what to simulate and f
         - {type: staircase, t: 30.0, value: 0.1, increment: 0.1, period: 10.0}
       m_load_common:
         - {type: step, t: 0.0, value: 0.05}
+    faults:                                     # fault program (parameters.FaultParameters), steps
+      - {t: 20.0, motor_supply: [true, false]}  #   motor 2 loses its supply: [rotor 1, rotor 2]
+      - {t: 30.0, rotor: 2, bearing_loss: 0.01} #   one rotor's value [N m s/rad]; the other keeps its own
+      - {t: 40.0, motor_supply: [true, true], bearing_loss: [0.0, 0.0]}   # healthy again
 
 A program starts from the parameter set's value (inverter.omega_setpoint, loads.delta_m_load,
 loads.m_load_common) and applies its segments in time order: ``step`` jumps to the value at t;
@@ -34,11 +38,22 @@ loads.m_load_common) and applies its segments in time order: ``step`` jumps to t
 the Fig. 9 program) jumps to ``value`` at t and adds ``increment`` every ``period`` seconds,
 for ``count`` levels if given (then holds), else to the end. A segment may not start before the
 previous one ends. The inverter's own ramp limits (inverter.ramp_up/ramp_down) still apply to
-the setpoint. Errors raise ScenarioError (a ParameterError) naming the key path, e.g.
+the setpoint.
+
+The fault program starts from the parameter set's ``faults`` (healthy unless the preset, the
+parameter file or ``overrides: {faults: {...}}`` say otherwise: that is how a fault present from
+the start is given) and is a list of steps in time order, each at a time t > 0. A step sets any of
+the FaultParameters fields motor_supply (true/false), bearing_loss [N m s/rad], unbalance_factor,
+rated_torque_factor and rated_slip_factor [1]: as a pair [rotor 1, rotor 2], or with ``rotor: 1``
+or ``rotor: 2`` as that rotor's value alone; what a step does not set stays as it was. Like the
+setpoint and the loads, a step takes effect with the inputs of the first output sample at or after
+its time (every ``decimation`` steps), from the next model step on, the state kept
+(ConveyorSimulation.set_parameters). Errors raise ScenarioError (a ParameterError) naming the key path, e.g.
 ``setpoint[2].t``, and the allowed range.
 """
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -49,8 +64,8 @@ import numpy as np
 
 from .model.drive import frequency_to_omega_s
 from .model.equations import N_DOF, PHI1, PHI2
-from .model.parameters import (DEFAULT_PRESET, ParameterError, Parameters, _read_yaml, config_dir, from_dict,
-                               load_file, load_preset, to_dict)
+from .model.parameters import (DEFAULT_PRESET, ROTORS, FaultParameters, ParameterError, Parameters, _read_yaml,
+                               check_value, config_dir, from_dict, load_file, load_preset, to_dict)
 from .model.simulation import DEFAULT_DT, LOAD_LIMIT, ConveyorSimulation
 
 DEFAULT_DECIMATION = 10
@@ -63,8 +78,10 @@ ROTOR_SPEED_RANGE = (0.0, 1e4)  # [rad/s]
 POINT_RANGE = (-100.0, 100.0)   # [m]
 
 _TOP_KEYS = ("description", "preset", "parameter_file", "overrides", "duration", "dt", "decimation",
-             "point_p", "initial", "setpoint", "loads")
+             "point_p", "initial", "setpoint", "loads", "faults")
 _LOAD_CHANNELS = ("delta_m_load", "m_load_common")
+FAULT_FIELDS = tuple(f.name for f in dataclasses.fields(FaultParameters))
+"""What a fault step may set (parameters.FaultParameters), per rotor."""
 
 
 class ScenarioError(ParameterError):
@@ -126,6 +143,27 @@ class Program:
         return float(value) if value.ndim == 0 else value
 
 
+@dataclass(frozen=True)
+class FaultStep:
+    """One step of a fault program: from time t on, the faults are ``faults`` (every field, both rotors)."""
+
+    t: float                        # [s]
+    faults: FaultParameters
+
+
+@dataclass(frozen=True)
+class FaultProgram:
+    """The faults over time: the parameter set's faults, then steps in time order."""
+
+    initial: FaultParameters = FaultParameters()
+    steps: tuple[FaultStep, ...] = ()
+
+    def at(self, t: float) -> FaultParameters:
+        """The faults in effect at time t [s] (those of the last step at or before t)."""
+        index = bisect.bisect_right([step.t for step in self.steps], t)
+        return self.steps[index - 1].faults if index else self.initial
+
+
 # --- the scenario ------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -159,6 +197,7 @@ class Scenario:
     setpoint: Program = Program(0.0)              # [rad/s] synchronous speed
     delta_m_load: Program = Program(0.0)          # [N m] eq 4.5
     m_load_common: Program = Program(0.0)         # [N m]
+    faults: FaultProgram = FaultProgram()         # from parameters.faults
     point_p: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
     description: str = ""
     source: Path | None = field(default=None, compare=False)
@@ -170,6 +209,12 @@ class Scenario:
     def loads_at(self, t: float) -> tuple[float, float]:
         """(delta_m_load, m_load_common) at time t [N m] (eq 4.5)."""
         return self.delta_m_load.at(t), self.m_load_common.at(t)
+
+    def parameters_at(self, t: float) -> Parameters:
+        """The parameter set with the faults in effect at time t [s]."""
+        faults = self.faults.at(t)
+        return self.parameters if faults == self.parameters.faults else dataclasses.replace(self.parameters,
+                                                                                          faults=faults)
 
     @property
     def n_steps(self) -> int:
@@ -267,6 +312,7 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
         initial=_initial(data.get("initial", {}), omega_max),
         setpoint=_setpoint_program(data.get("setpoint", []), parameters),
         **_load_programs(data.get("loads", {}), parameters, duration),
+        faults=_fault_program(data.get("faults", []), parameters),
         point_p=_point(data.get("point_p", [0.0, 0.0, 0.0])),
         description=_text(data.get("description", ""), "description"),
         source=source)
@@ -357,6 +403,48 @@ def _load_value(entry: Mapping, where: str, limits) -> float:
     if "value" not in entry:
         raise ScenarioError(f"missing key {where}.value [N m]")
     return _number(entry["value"], f"{where}.value", *limits)
+
+
+def _fault_program(data: Any, parameters: Parameters) -> FaultProgram:
+    """The fault steps in time order, from the parameter set's faults."""
+    if not isinstance(data, list):
+        raise ScenarioError(f"faults: expected a list of steps {{t, [rotor], {', '.join(FAULT_FIELDS)}}}")
+    steps, faults, previous = [], parameters.faults, 0.0
+    for index, entry in enumerate(data):
+        step = _fault_step(entry, f"faults[{index}]", faults, previous)
+        steps.append(step)
+        faults, previous = step.faults, step.t
+    return FaultProgram(parameters.faults, tuple(steps))
+
+
+def _fault_step(entry: Any, where: str, faults: FaultParameters, previous: float) -> FaultStep:
+    """One step after ``faults`` (at ``previous`` [s]); each field checked as parameters.check_value does."""
+    if not isinstance(entry, Mapping):
+        raise ScenarioError(f"{where}: expected a mapping with t and any of {', '.join(FAULT_FIELDS)}")
+    _check_keys(entry, where, ("t", "rotor") + FAULT_FIELDS, required=("t",))
+    fields = [name for name in FAULT_FIELDS if name in entry]
+    if not fields:
+        raise ScenarioError(f"{where}: give at least one of {', '.join(FAULT_FIELDS)}")
+    if previous == 0.0 and entry["t"] == 0:
+        raise ScenarioError(f"{where}.t = 0: a fault step comes after the start, allowed (0, {TIME_RANGE[1]:g}] s; "
+                            "give faults present from the start as overrides.faults")
+    t = _number(entry["t"], f"{where}.t", TIME_RANGE, "s", low_open=True)
+    if t < previous:
+        raise ScenarioError(f"{where}.t = {t:g} s is out of range: steps must be in time order, allowed "
+                            f"[{previous:g}, {TIME_RANGE[1]:g}] s (the previous step is at {previous:g} s)")
+    rotor = entry.get("rotor")
+    if rotor is not None and (isinstance(rotor, bool) or rotor not in range(1, ROTORS + 1)):
+        raise ScenarioError(f"{where}.rotor = {rotor!r}: expected 1 or 2 (then each field is that rotor's value)")
+    changes = {}
+    for name in fields:
+        value = entry[name]
+        if rotor is not None:   # that rotor's value, the other rotor's as it was
+            value = tuple(value if i == rotor else v for i, v in enumerate(getattr(faults, name), start=1))
+        try:
+            changes[name] = check_value("faults", name, value)
+        except ParameterError as error:
+            raise ScenarioError(f"{where}: {error}") from None
+    return FaultStep(t, dataclasses.replace(faults, **changes))
 
 
 _SEGMENT_KEYS = {"step": ("t",), "ramp": ("t0", "t1"), "staircase": ("t", "increment", "period", "count")}
