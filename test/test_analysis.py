@@ -605,3 +605,56 @@ def test_maintenance_margin_is_half_the_sync_moment_less_the_tripped_rotors_need
                                                                                                  0.1, damping=False))
     with pytest.raises(ValueError, match="rotor"):
         an.maintenance_margin(parameters, NOMINAL, 0.1, rotor=3)
+
+
+def _held_lag(parameters, rotor_loads, seconds=20.0, dt=5e-4):
+    """The pair of ``parameters`` held at 50 Hz near the desired state with ``rotor_loads``: (mean speed, lag delta)."""
+    sim = ConveyorSimulation(parameters, dt=dt)
+    sim.set_speed_setpoint(NOMINAL)
+    omega = 156.5
+    a = an.general_steady_state(parameters, omega, math.pi, damping=True)
+    sim.y[:6], sim.y[8:14] = a.real, (1j * omega * a).real
+    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = math.pi, omega, omega, NOMINAL
+    sim.set_rotor_loads(*rotor_loads)
+    sim.step(round(seconds / dt))
+    rows = []
+    for _ in range(round(2.0 / dt)):
+        sim.step(1)
+        rows.append((sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.y[eq.PHI2] - sim.y[eq.PHI1] - math.pi))
+    speed1, speed2, lag = np.array(rows).T
+    return 0.5 * (speed1.mean() + speed2.mean()), math.remainder(lag.mean(), 2 * math.pi)
+
+
+@pytest.mark.parametrize("preset, faults, rotor_loads", [
+    ("fig9_a", {"bearing_loss": (0.0, 0.001)}, (0.0, 0.0)),
+    ("fig9_a", {"rated_torque_factor": (1.0, 0.8), "rated_slip_factor": (1.0, 1.2)}, (0.1, 0.1)),
+    ("table1_5b_7c", {"rated_torque_factor": (1.0, 0.8), "rated_slip_factor": (1.0, 1.2)}, (0.3, 0.3)),
+], ids=["bearing loss", "weaker motor, soft drive", "weaker motor, stiff drive"])
+def test_synchronization_need_is_what_the_held_lag_carries(preset, faults, rotor_loads):
+    """Issue 14: eq 4.2 with unequal rotors, M_sync = (R1 - R2) - (M_el1 - M_el2): the full model's locked lag
+    carries it (a bearing loss acts as a differential load b omega; a motor with less torque and more slip takes
+    less of the common load: 0.07 and 0.15 N m here)."""
+    parameters = load_preset(preset).replace("faults", **faults)
+    speed, lag = _held_lag(parameters, rotor_loads)
+    carried = float(an._sync_moment(an._orbit(parameters, np.array(speed), True, False),
+                                    np.array([np.exp(1j * (math.pi + lag))]))[0])
+    need = an.synchronization_need(parameters, speed, rotor_loads)
+    assert abs(need) > 0.05
+    assert carried == pytest.approx(need, rel=0.03)   # the Kloss curve is linear to ~2 % at these slips
+    kind, margin = an.fault_margin(parameters, speed, rotor_loads)
+    m_sync_max = float(an.general_sync_moment_branches(parameters, speed, damping=True).desired_max)
+    assert (kind, margin) == ("synchronization", pytest.approx(m_sync_max - abs(need)))
+
+
+def test_fault_margin_of_a_tripped_motor_is_the_maintenance_margin_with_its_resistance():
+    """With motor 2 off the need is -2 R_2 (motor 1 supplies both) and fault_margin is maintenance_margin."""
+    parameters = load_preset("table1_5b_7c").replace("faults", motor_supply=(True, False), bearing_loss=(0.0, 0.002))
+    resistance = (parameters.motor.friction + 0.002) * NOMINAL + 0.3
+    np.testing.assert_allclose(an.rotor_resistance(parameters, NOMINAL, (0.1, 0.3)),
+                               (parameters.motor.friction * NOMINAL + 0.1, resistance))
+    assert an.synchronization_need(parameters, NOMINAL, (0.1, 0.3)) == pytest.approx(-2 * resistance)
+    assert an.fault_margin(parameters, NOMINAL, (0.1, 0.3)) == (
+        "maintenance", pytest.approx(float(an.maintenance_margin(parameters, NOMINAL, resistance))))
+    off = parameters.replace("faults", motor_supply=(False, False))
+    kind, margin = an.fault_margin(off, NOMINAL, (0.0, 0.0))
+    assert kind == "none" and math.isnan(margin)

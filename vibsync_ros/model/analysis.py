@@ -726,6 +726,45 @@ def maintenance_margin(parameters: Parameters, omega, resistance, rotor: int = 2
     return np.where(w > 0.0, 0.5 * best, np.nan) - np.asarray(resistance, float)
 
 
+def rotor_resistance(parameters: Parameters, omega: float, rotor_loads) -> np.ndarray:
+    """(R_1, R_2) [N m]: what each rotor needs at omega, its bearing loss (motor.friction + faults.bearing_loss_i)
+    omega plus its load M_load_i (positive: resisting, eq 4.5)."""
+    return np.add(parameters.motor.friction, parameters.faults.bearing_loss) * omega + np.asarray(rotor_loads, float)
+
+
+def synchronization_need(parameters: Parameters, omega: float, rotor_loads) -> float:
+    """The synchronizing moment [N m] that holds two supplied rotors in step at omega: eq 4.2 with unequal
+    rotors, M_sync = (R_1 - R_2) - (M_el1 - M_el2) (docs/analysis.md, "Vibrational maintenance").
+
+    At one common speed the motors share R_1 + R_2 in proportion to their slip stiffness 2 M_k,i / (s_k,i
+    omega_base) (the linear part of the Kloss curve; faults.rated_torque_factor, rated_slip_factor); equal
+    motors give eq 4.5's dM plus the bearing losses' difference.
+    """
+    packed = eq.pack(parameters)
+    resistance = rotor_resistance(parameters, omega, rotor_loads)
+    stiffness = packed[eq.P_BREAKDOWN_TORQUE] / packed[eq.P_BREAKDOWN_SLIP_SPEED]
+    torques = stiffness / stiffness.sum() * resistance.sum()
+    return float((resistance[0] - resistance[1]) - (torques[0] - torques[1]))
+
+
+def fault_margin(parameters: Parameters, omega: float, rotor_loads, state: str = "desired") -> tuple[str, float]:
+    """What the analysis predicts for a pair held in ``state`` ("desired" or "undesired") at omega [rad/s] with
+    the faults of ``parameters`` and the loads (M_load1, M_load2) [N m]: (kind, margin [N m]), > 0: it stays in step.
+
+    Both motors supplied: ("synchronization", M_sync,max of the state - |synchronization_need|), eq 4.2. One without
+    supply: ("maintenance", maintenance_margin of that rotor with its rotor_resistance). Both without: ("none", nan).
+    """
+    tripped = [rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied]
+    if len(tripped) == 2:
+        return "none", math.nan
+    if tripped:
+        resistance = rotor_resistance(parameters, omega, rotor_loads)[tripped[0] - 1]
+        return "maintenance", float(maintenance_margin(parameters, omega, resistance, rotor=tripped[0]))
+    branches = general_sync_moment_branches(parameters, omega, damping=True)
+    capacity = branches.desired_max if state == "desired" else branches.undesired_max
+    return "synchronization", float(capacity) - abs(synchronization_need(parameters, omega, rotor_loads))
+
+
 # --- eq 4.4, Table 2: technical stability --------------------------------------------------
 
 def c_factor(m_sync_max, rated_torque: float):
