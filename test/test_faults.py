@@ -5,12 +5,13 @@ through the trough alone (vibrational maintenance of rotation), as long as the s
 moment covers its resistance: here up to an added bearing loss of 0.007 N m s/rad (1.1 N m at
 157 rad/s; 0.008 is too much) or a load of 1 N m (1.5 N m is too much).
 """
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from vibsync_ros.model import drive
+from vibsync_ros.model import drive, estimator
 from vibsync_ros.model import equations as eq
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation
@@ -115,3 +116,19 @@ def test_a_weaker_motor_takes_the_lag():
                                   p[eq.P_OMEGA_BASE])
     assert m_el[-1, 1] == pytest.approx(expected, rel=1e-12)
     assert np.ptp(alpha[-200:]) < 0.01 and alpha[-1] != pytest.approx(alpha[0], abs=1e-3)  # a new, locked lag
+
+
+def test_the_analysis_tables_read_only_the_unbalance_of_the_faults():
+    """estimator.analysis_parameters leaves out the motors' supply, bearing loss and motor factors: the tables the
+    estimator would build with them are the healthy ones (so a trip needs no rebuild), and an unbalance changes them."""
+    def tables(**faults):
+        return dataclasses.replace(estimator.analysis_tables(_faulty(**faults)), parameters=None)
+
+    healthy = tables()
+    others = {"motor_supply": (True, False), "bearing_loss": (0.0, 0.01), "rated_torque_factor": (1.0, 0.97),
+              "rated_slip_factor": (1.05, 1.0)}
+    assert tables(**others) == healthy
+    assert estimator.analysis_parameters(_faulty(**others)) == HEALTHY
+    unbalanced = _faulty(unbalance_factor=(1.0, 1.2), **others)
+    assert estimator.analysis_parameters(unbalanced).faults.active() == ("unbalance_factor[2] = 1.2 1",)
+    assert tables(unbalance_factor=(1.0, 1.2)).m_sync_max != healthy.m_sync_max

@@ -151,10 +151,21 @@ EVERY_INPUT = {"preset": "fig9_a", "duration": 16.0, "decimation": 7,   # 16000 
 """Steps, ramps and a staircase on both load channels and the setpoint; 1.2 N m (M_sync,max 0.59) slips a turn."""
 
 
-def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(tmp_path):
+WITH_FAULTS = {**EVERY_INPUT, "faults": [
+    {"t": 2.0, "motor_supply": [True, False]},                               # on the 7 ms output grid: 2.002 s
+    {"t": 3.0035, "rotor": 1, "unbalance_factor": 1.1},                      # new analysis tables
+    {"t": 3.004, "rotor": 2, "bearing_loss": 0.003},                         # the same sample as the one before
+    {"t": 6.0, "motor_supply": [True, True], "rated_torque_factor": [1.0, 0.97], "rated_slip_factor": [1.05, 1.0]},
+    {"t": 12.0, "unbalance_factor": [1.0, 1.0], "bearing_loss": [0.0, 0.0]}]}
+"""EVERY_INPUT with a fault program: a supply loss (during which the slip of 1.2 N m falls), a new unbalance,
+a bearing loss, motor asymmetry, steps off the output grid and two between the same samples."""
+
+
+@pytest.mark.parametrize("scenario", [EVERY_INPUT, WITH_FAULTS], ids=["every input", "with faults"])
+def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(tmp_path, scenario):
     """vibsync-sim's compiled blocks (runner.run_scenario) against the readable per-sample loop: identical files."""
     scenario_file = tmp_path / "every_input.yaml"
-    scenario_file.write_text(yaml.safe_dump(EVERY_INPUT))
+    scenario_file.write_text(yaml.safe_dump(scenario))
     out_csv, out_json = tmp_path / "compiled.csv", tmp_path / "compiled.json"
     assert main([str(scenario_file), "--csv", str(out_csv), "--json", str(out_json), "--quiet"]) == 0
 
@@ -170,8 +181,17 @@ def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(
     for timing in ("wall_time_s", "real_time_factor"):
         del compiled[timing], reference[timing]
     assert compiled == reference
-    assert compiled["synchronism_lost"]["delta_m_load"] == pytest.approx(1.2) and compiled["final"]["slip_count"] >= 1
-    assert [c["to"] for c in compiled["state_changes"]] == ["desired", "unsynchronized", "desired"]
+    if scenario is EVERY_INPUT:
+        assert compiled["synchronism_lost"]["delta_m_load"] == pytest.approx(1.2) and compiled["final"]["slip_count"] >= 1
+        assert [c["to"] for c in compiled["state_changes"]] == ["desired", "unsynchronized", "desired"]
+        return
+    with open(out_csv, newline="") as handle:    # the faults took effect where the program says, on both paths
+        m_el2 = {round(float(r["t"]), 3): float(r["m_el2"]) for r in csv.DictReader(handle)}
+    assert m_el2[2.002] != 0.0 and all(m_el2[t] == 0.0 for t in m_el2 if 2.002 < t <= 6.006) and m_el2[6.013] != 0.0
+    assert [(f["t"], f["kind"], f["rotor"]) for f in compiled["faults"]] == [
+        (2.002, "motor_supply", 2), (3.01, "bearing_loss", 2), (3.01, "unbalance_factor", 1),
+        (6.006, "motor_supply", 2), (6.006, "rated_torque_factor", 2), (6.006, "rated_slip_factor", 1),
+        (12.005, "bearing_loss", 2), (12.005, "unbalance_factor", 1)]
 
 
 def test_compiled_csv_text_is_what_python_formats():
@@ -274,6 +294,32 @@ def test_json_gives_loads_as_the_scenario_does(tmp_path):
     assert main([str(short_scenario(tmp_path, duration=1.0, loads=staircase)), "--json", str(out_json), "--quiet"]) == 0
     summary = json.loads(out_json.read_text())
     assert summary["final"]["delta_m_load"] == 0.7 and summary["state_changes"][-1]["delta_m_load"] == 0.7
+
+
+def test_json_records_each_fault_the_prediction_and_what_followed(tmp_path):
+    """Issue 14: every value a fault step changes (time, kind, rotor, value), the analysis' margin at it, and after it
+    the state, slips and speeds to the next step. 1.2 s at speed, desired from 0.5 s: motor 2 trips at 0.7 s (kept:
+    maintenance margin +1.57 N m), then also loses 0.012 N m s/rad to its bearing at 1.0 s (-0.31 N m: it falls behind)."""
+    out_json = tmp_path / "run.json"
+    faults = [{"t": 0.7, "motor_supply": [True, False]}, {"t": 1.0, "rotor": 2, "bearing_loss": 0.012}]
+    run = short_scenario(tmp_path, duration=1.2, loads={}, faults=faults)
+    assert main([str(run), "--json", str(out_json), "--quiet"]) == 0
+    trip, loss = json.loads(out_json.read_text())["faults"]
+    assert {k: trip[k] for k in ("t", "kind", "rotor", "value", "from", "active")} == {
+        "t": 0.7, "kind": "motor_supply", "rotor": 2, "value": False, "from": True, "active": ["motor_supply[2] = false"]}
+    assert trip["at"]["state"] == "desired" and trip["at"]["omega2"] == pytest.approx(157.0, abs=0.5)
+    prediction = trip["prediction"]
+    assert prediction["kind"] == "maintenance" and prediction["expected"] == "in step"
+    assert prediction["margin"] == pytest.approx(float(analysis.maintenance_margin(
+        load_scenario(run).parameters.replace("faults", motor_supply=(True, False)),
+        prediction["omega"], 5e-4 * prediction["omega"])))
+    followed = trip["followed"]
+    assert followed["until"] == 1.0 and followed["state"] == "desired" and followed["slips"] == 0 and followed["out_of_step_t"] is None
+    assert followed["ran_down_t"] == [None, None] and min(followed["lowest_omega"]) > 150.0
+    assert loss["kind"] == "bearing_loss" and loss["value"] == 0.012 and loss["from"] == 0.0
+    assert loss["active"] == ["motor_supply[2] = false", "bearing_loss[2] = 0.012 N m s/rad"]
+    assert loss["prediction"]["margin"] < 0.0 and loss["prediction"]["expected"] == "out of step"
+    assert loss["followed"]["until"] == 1.2 and loss["followed"]["end"]["omega2"] < loss["at"]["omega2"] - 1.0
 
 
 STARTS_WITHOUT_SCIPY = """

@@ -5,9 +5,11 @@ programs for a block of output samples at once and hands the block to batch.adva
 steps the model, samples it and updates the synchronization estimator in compiled code;
 each block of rows (batch.ROW_FIELDS) goes to the summary and the observers.
 ``run_scenario_per_sample`` is the readable path: before each output sample it applies the
-scenario's setpoint and loads, steps ConveyorSimulation by ``decimation`` steps, takes a
+scenario's faults, setpoint and loads, steps ConveyorSimulation by ``decimation`` steps, takes a
 Sample and updates SynchronizationEstimator with it, and hands both to the observers (the
 Rerun logger needs them). The two give the same CSV and JSON bit for bit (test_sim_cli.py).
+A fault step changes the simulation's parameters (``apply_faults``) between two output samples:
+on the compiled path it ends a block.
 """
 from __future__ import annotations
 
@@ -19,9 +21,10 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from .fault_log import FaultLog
 from .model import batch
 from .model.batch import ROW
-from .model.estimator import STATES, AnalysisTables, SynchronizationEstimator, analysis_tables
+from .model.estimator import STATES, AnalysisTables, SynchronizationEstimator, analysis_parameters, analysis_tables
 from .model.parameters import Parameters
 from .model.simulation import Sample
 from .scenario import Scenario
@@ -49,6 +52,7 @@ class RunSummary:
     (A switch between the desired and the undesired state, Fig. 7, may pass through
     unsynchronized without a slip.) Loads are reported as the scenario gives them (``as_given``);
     the vibration amplitudes are those of the run's last AMPLITUDE_WINDOW (``steady_amplitudes``).
+    Fault steps (``add_fault``, before the steps they act on) go to a fault_log.FaultLog.
     """
 
     def __init__(self, scenario: Scenario):
@@ -62,13 +66,16 @@ class RunSummary:
         self.wall_time = math.nan
         self.interrupted = False            # the run was stopped before its end
         self._window = collections.deque(maxlen=math.ceil(AMPLITUDE_WINDOW / scenario.output_interval) + 1)
+        self.faults = FaultLog()
 
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
         self.final = {"t": sample.t, "omega1": sample.omega[0], "omega2": sample.omega[1], "alpha": sample.alpha,
                       "state": status.state, "predicted_state": status.predicted_state,
                       "phase_lag": status.phase_lag, "slip_count": status.slip_count,
-                      "delta_m_load": sample.delta_m_load, "m_sync_max": status.m_sync_max, "margin": status.margin}
+                      "delta_m_load": sample.delta_m_load, "m_sync_max": status.m_sync_max, "margin": status.margin,
+                      "omega": status.omega}
+        self.faults.observe(np.array([sample.t]), sample.omega[:1], sample.omega[1:], np.array([status.slip_count]))
         q, rate = sample.body, sample.body_velocity
         self._window.append((sample.t, sample.phi[0], sample.omega[0], q[0], q[1], q[3], rate[0], rate[1], rate[3]))
 
@@ -92,8 +99,14 @@ class RunSummary:
                       "predicted_state": last_status.predicted_state if last_status else None,
                       "phase_lag": last[ROW.phase_lag], "slip_count": last[ROW.slip_count],
                       "delta_m_load": last[ROW.delta_m_load], "m_sync_max": last[ROW.m_sync_max],
-                      "margin": last[ROW.margin]}
+                      "margin": last[ROW.margin], "omega": last[ROW.omega]}
+        self.faults.observe(rows[:, ROW.t], rows[:, ROW.omega1], rows[:, ROW.omega2], rows[:, ROW.slip_count])
         self._window.extend(rows[-self._window.maxlen:, _AMPLITUDE_COLUMNS].tolist())
+
+    def add_fault(self, t: float, before: Parameters, after: Parameters) -> None:
+        """A fault step takes effect at t [s] (the time of the last sample seen), before the steps that follow it."""
+        delta_m_load, common = self.scenario.loads_at(t)
+        self.faults.add(t, before, after, self.final, (common + 0.5 * delta_m_load, common - 0.5 * delta_m_load))
 
     def _observe(self, t: float, state: str, omega: float, delta_m_load: float, slip_count: int) -> None:
         previous = self._state
@@ -124,6 +137,7 @@ class RunSummary:
             "amplitudes": steady_amplitudes(np.array(self._window)),
             "state_changes": self.state_changes,
             "synchronism_lost": self.synchronism_lost,
+            "faults": self.faults.as_list(final, self.state_changes),
             "interrupted": self.interrupted,
             "wall_time_s": self.wall_time,
             "real_time_factor": final["t"] / self.wall_time if self.wall_time > 0 else math.inf,
@@ -184,7 +198,7 @@ def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = (),
     The run ends early, its summary marked ``interrupted``, when ``stop()`` is true after a block.
     """
     summary = RunSummary(scenario)
-    blocks = _blocks(scenario)
+    blocks = _blocks(scenario, summary)
     started = time.perf_counter()
     for rows, last_status in blocks:
         summary.add_rows(rows, last_status)
@@ -197,35 +211,61 @@ def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = (),
     return summary
 
 
-def _blocks(scenario: Scenario) -> Iterator[tuple[np.ndarray, object]]:
-    """The output rows of ``scenario``, BLOCK_SAMPLES at a time (the first row: the state at t = 0),
+def _blocks(scenario: Scenario, summary: "RunSummary") -> Iterator[tuple[np.ndarray, object]]:
+    """The output rows of ``scenario``, at most BLOCK_SAMPLES at a time (the first row: the state at t = 0),
     each block with the estimator's SyncStatus after its last row.
 
     The simulation and the estimator are made before the first block is asked for (they are
     not part of the run's wall time). Each sample's inputs are the programs' values at the
     time before its steps (rounded to 1e-9 s against the float error accumulated in t), as
-    ``Scenario.apply_inputs`` sets them.
+    ``Scenario.apply_inputs`` sets them. A fault step ends a block: the next one starts with its
+    faults (``apply_faults``), as the per-sample path applies them before the sample's steps.
     """
     simulation = scenario.create_simulation()
     synchronization = SynchronizationEstimator(scenario.parameters, scenario.output_interval,
-                                               _analysis_tables(scenario.parameters))
+                                               _analysis_tables(analysis_parameters(scenario.parameters)))
     steps = _steps_before_each_output(scenario)
+    fault_times = np.array([step.t for step in scenario.faults.steps])
 
     def generate():
-        t = 0.0
-        for first in range(0, len(steps), BLOCK_SAMPLES):
+        t, first = 0.0, 0
+        while first < len(steps):
             block = steps[first:first + BLOCK_SAMPLES]
             times = np.add.accumulate(np.concatenate([[t], block * scenario.dt]))   # t += n dt, in order
             inputs_at = rounded_to_nanoseconds(times[:-1])
+            apply_faults(scenario, float(inputs_at[0]), simulation, synchronization, summary)
+            upcoming = fault_times[fault_times > inputs_at[0]]
+            if upcoming.size:
+                count = int(np.searchsorted(inputs_at, upcoming[0]))   # the samples before the next fault step
+                block, times, inputs_at = block[:count], times[:count + 1], inputs_at[:count]
             rows = batch.advance(simulation, synchronization, times[1:], block, scenario.setpoint.at(inputs_at),
                                  scenario.delta_m_load.at(inputs_at), scenario.m_load_common.at(inputs_at))
             yield rows, synchronization.last_status
             if len(rows) < len(block):
                 raise FloatingPointError(f"the model diverged at t = {simulation.t:.6g} s; "
                                          "state kept at the last finite step")
-            t = times[-1]
+            t, first = times[-1], first + len(block)
 
     return generate()
+
+
+def apply_faults(scenario: Scenario, t: float, simulation, estimator: SynchronizationEstimator,
+                 summary: "RunSummary") -> None:
+    """Give ``simulation`` the faults of ``scenario`` in effect at t [s] (from its next step, the state kept) and
+    the estimator the analysis tables they make, if they changed; the summary records the change first.
+
+    A change the analysis does not read (a motor's supply, a bearing loss, the motor factors:
+    estimator.analysis_parameters) keeps the tables.
+    """
+    faults = scenario.faults.at(t)
+    if faults == simulation.parameters.faults:
+        return
+    parameters = scenario.parameters_at(t)
+    summary.add_fault(t, simulation.parameters, parameters)
+    simulation.set_parameters(parameters)
+    analysed = analysis_parameters(parameters)
+    if analysed != analysis_parameters(estimator.parameters):
+        estimator.set_tables(_analysis_tables(analysed))
 
 
 @functools.lru_cache(maxsize=8)
@@ -273,6 +313,7 @@ def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserv
     steps_left = scenario.n_steps
     while steps_left > 0:
         chunk = min(scenario.decimation, steps_left)
+        apply_faults(scenario, round(simulation.t, 9), simulation, estimator, summary)
         scenario.apply_inputs(simulation)
         simulation.step(chunk)
         steps_left -= chunk

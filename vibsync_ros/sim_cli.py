@@ -1,7 +1,7 @@
 """``vibsync-sim``: run a scenario (scenario.py) faster than real time, write CSV, JSON, Rerun.
 
 The run (runner.py) goes in compiled blocks of output samples: the model stepped by
-``decimation`` steps with the scenario's setpoint and loads, sampled, the synchronization
+``decimation`` steps with the scenario's setpoint, loads and faults, sampled, the synchronization
 estimator updated; the CSV is written a block at a time. With ``--rerun`` it goes one sample
 at a time (the Rerun logger takes a Sample and a SyncStatus each). The options are parsed
 before the model is imported, so that ``--help`` and option errors come at once. On a
@@ -81,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="time series, one row per output sample; columns: " + ", ".join(CSV_COLUMNS))
     parser.add_argument("--json", metavar="OUT.json", type=Path,
                         help="summary: final speeds and alpha, every state change (t, omega, from, to), when and "
-                             "at which delta_m_load synchronism was lost, wall time, real-time factor")
+                             "at which delta_m_load synchronism was lost, every fault (t, kind, rotor, value, the "
+                             "analysis' margin at it, what followed), wall time, real-time factor")
     parser.add_argument("--rerun", metavar="OUT.rrd", type=Path,
                         help="Rerun recording of the run (needs rerun-sdk)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress line either)")
@@ -234,6 +235,14 @@ def _print_summary(summary: dict) -> None:
           f"alpha = {final['alpha']:.4f} rad, state {final['state']}")
     for change in summary["state_changes"]:
         print(f"  t = {change['t']:9.3f} s  omega = {change['omega']:8.3f} rad/s  {change['from']} -> {change['to']}")
+    for fault in summary["faults"]:
+        prediction, followed = fault["prediction"], fault["followed"]
+        margin = f"{prediction['kind']} margin {prediction['margin']:+.3f} N m, {prediction['expected']} expected" \
+            if prediction["kind"] != "none" else "no prediction"
+        outcome = [f"{followed['state']}, " + ("in step" if followed["in_step"] else f"{followed['slips']} slips")]
+        outcome += [f"rotor {i} ran down at {t:g} s" for i, t in enumerate(followed["ran_down_t"], 1) if t is not None]
+        print(f"  t = {fault['t']:9.3f} s  fault {fault['kind']}[{fault['rotor']}] = {str(fault['value']).lower()} "
+              f"({margin}); until {followed['until']:g} s: {', '.join(outcome)}")
     lost = summary["synchronism_lost"]
     if lost:
         print(f"synchronism lost at t = {lost['t']:.3f} s with delta_m_load = {lost['delta_m_load']:.4g} N m")

@@ -52,6 +52,7 @@ the two together).
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -59,7 +60,7 @@ import numpy as np
 
 from . import analysis, stability
 from .jit import numba
-from .parameters import Parameters
+from .parameters import FaultParameters, Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
 
@@ -182,6 +183,19 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         stability_step=float(coarse[1]),
         desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
         rated_torque=parameters.motor.rated_torque)
+
+
+def analysis_parameters(parameters: Parameters) -> Parameters:
+    """The part of ``parameters`` that ``analysis_tables`` reads: all but the faults it leaves out.
+
+    Of the faults the analysis reads only the unbalance (the vibrators' masses in the mass matrix); it
+    takes both motors as ``parameters.motor`` describes them, supplied, with motor.friction (test_faults.py
+    holds it to that). So a supply loss, a bearing loss or a motor factor needs no new tables: parameter
+    sets equal here share them.
+    """
+    healthy = FaultParameters()
+    return dataclasses.replace(parameters, faults=dataclasses.replace(
+        healthy, unbalance_factor=parameters.faults.unbalance_factor))
 
 
 def _crossing(grid: np.ndarray, criteria: np.ndarray, i: int) -> float:
