@@ -3,7 +3,8 @@
 Default preset (row 5b) at 50 Hz. With its supply lost, vibrator 2 keeps turning in step, driven
 through the trough alone (vibrational maintenance of rotation), as long as the synchronizing
 moment covers its resistance: here up to an added bearing loss of 0.007 N m s/rad (1.1 N m at
-157 rad/s; 0.008 is too much) or a load of 1 N m (1.5 N m is too much).
+157 rad/s; 0.008 is too much) or a load of 1 N m (1.5 N m is too much) when the trip and the
+resistance come at once. At the end: the shipped motor_trip scenarios on vibsync-sim's path.
 """
 import dataclasses
 import math
@@ -15,6 +16,9 @@ from vibsync_ros.model import drive, estimator
 from vibsync_ros.model import equations as eq
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation
+from vibsync_ros import runner, sim_cli
+from vibsync_ros.model.batch import ROW
+from vibsync_ros.scenario import load_scenario
 
 HEALTHY = load_preset("table1_5b_7c")
 
@@ -132,3 +136,63 @@ def test_the_analysis_tables_read_only_the_unbalance_of_the_faults():
     unbalanced = _faulty(unbalance_factor=(1.0, 1.2), **others)
     assert estimator.analysis_parameters(unbalanced).faults.active() == ("unbalance_factor[2] = 1.2 1",)
     assert tables(unbalance_factor=(1.0, 1.2)).m_sync_max != healthy.m_sync_max
+
+
+def _shipped_trip(name):
+    """The shipped scenario run on vibsync-sim's compiled path: (JSON summary, rows of batch.ROW_FIELDS)."""
+    blocks = []
+    summary = runner.run_scenario(load_scenario(name), [blocks.append]).as_dict()
+    return summary, np.concatenate(blocks)
+
+
+def _between(rows, start, end):
+    return rows[(rows[:, ROW.t] > start + 1e-9) & (rows[:, ROW.t] <= end + 1e-9)]
+
+
+def test_motor_trip_keeps_vibrator_2_in_step_and_desired_as_the_maintenance_margin_says():
+    """config/scenarios/motor_trip.yaml: motor 2 without supply from 20 to 40 s at 50 Hz (margin +1.57 N m)."""
+    summary, rows = _shipped_trip("motor_trip")
+    assert [(c["from"], c["to"]) for c in summary["state_changes"]] == [("starting", "desired")]   # desired throughout
+    trip, back = summary["faults"]
+    assert (trip["t"], trip["kind"], trip["rotor"], trip["value"]) == (20.0, "motor_supply", 2, False)
+    assert trip["prediction"]["kind"] == "maintenance" and trip["prediction"]["margin"] > 1.0
+    assert trip["followed"]["in_step"] and trip["followed"]["state"] == "desired" and trip["followed"]["slips"] == 0
+    tripped = _between(rows, 20.0, 40.0)
+    assert np.all(tripped[:, ROW.m_el2] == 0.0) and tripped[:, ROW.m_el1].mean() > 0.1   # motor 1 drives both
+    assert np.all(np.abs(np.abs(tripped[:, ROW.alpha]) - math.pi) < 0.2)              # locked near pi
+    steady = _between(rows, 30.0, 40.0)
+    assert steady[:, ROW.omega2].mean() == pytest.approx(steady[:, ROW.omega1].mean(), rel=1e-5)
+    assert (back["t"], back["value"], back["prediction"]["kind"]) == (40.0, True, "synchronization")
+    supplied = _between(rows, 40.0, 60.0)[:, ROW.m_el2]          # rippling with the trough's vibration
+    assert back["followed"]["in_step"] and np.all(supplied != 0.0) and supplied.mean() > 0.05
+    assert summary["final"]["state"] == "desired" and summary["synchronism_lost"] is None
+
+
+def test_motor_trip_overload_falls_out_of_step_runs_down_and_hangs_at_the_y_resonance_after_the_supply_returns():
+    """motor_trip_overload.yaml: with 0.012 N m s/rad more bearing loss (margin -0.31 N m) vibrator 2 falls out of step
+    and runs down; with supply and bearing back at 40 s it runs up only to the y resonance, sqrt(k_y / m_k*) = 27 rad/s,
+    and hangs there (Sommerfeld effect) while vibrator 1 runs on at 50 Hz: unsynchronized to the end."""
+    summary, rows = _shipped_trip("motor_trip_overload")
+    trip, loss, back, freed = summary["faults"]
+    assert [(f["t"], f["kind"], f["value"]) for f in (trip, loss, back, freed)] == [
+        (20.0, "motor_supply", False), (20.0, "bearing_loss", 0.012), (40.0, "motor_supply", True),
+        (40.0, "bearing_loss", 0.0)]
+    assert trip["prediction"]["kind"] == "maintenance" and trip["prediction"]["margin"] < -0.2
+    followed = trip["followed"]
+    assert not followed["in_step"] and 20.0 < followed["out_of_step_t"] < 21.0
+    assert followed["ran_down_t"][0] is None and 20.0 < followed["ran_down_t"][1] < 22.0
+    assert followed["lowest_omega"][1] < 5.0 and followed["lowest_omega"][0] > 140.0
+    assert np.all(_between(rows, 20.0, 40.0)[:, ROW.m_el2] == 0.0)
+    assert back["prediction"]["kind"] == "none"          # the pair is not in step when the supply returns
+    assert not back["followed"]["in_step"] and back["followed"]["state"] == "unsynchronized"
+    hung = _between(rows, 50.0, 60.0)
+    conveyor = HEALTHY.conveyor
+    assert hung[:, ROW.omega2].mean() == pytest.approx(math.sqrt(conveyor.k_y / conveyor.m_k_star), rel=0.1)
+    assert hung[:, ROW.omega1].mean() == pytest.approx(157.0, rel=0.01)
+    assert summary["final"]["state"] == "unsynchronized" and summary["synchronism_lost"]["t"] > 20.0
+
+
+def test_vibsync_sim_prints_each_fault_with_its_margin_and_outcome(capsys):
+    assert sim_cli.main(["motor_trip", "--duration", "30"]) == 0
+    assert ("t =    20.000 s  fault motor_supply[2] = false (maintenance margin +1.5"
+            in capsys.readouterr().out)
