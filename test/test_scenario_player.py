@@ -1,13 +1,16 @@
-"""scenario_player's command line, run as its real executable: --help, waiting for a twin, progress, exit codes."""
+"""scenario_player's command line, run as its real executable: --help, waiting for a twin, progress, exit codes,
+and a fault program played as the twin's fault parameters."""
 from __future__ import annotations
 
 import re
 import subprocess
 import time
 
+import numpy as np
 import pytest
+from sensor_msgs.msg import JointState
 
-from ros_probe import REPO, RosProcess, executable, ros_environment, unique_domain_id
+from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
 
 SCENARIO = """\
 preset: table1_7a_7e
@@ -78,3 +81,48 @@ def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
     for t, _, _, dm in progress:                                           # the load steps to 0.1 N m at 2 s
         assert dm in (("+0.100",) if float(t) > 2.05 else ("+0.000",) if float(t) < 1.95 else ("+0.000", "+0.100"))
     assert "scenario 'short' done at t = 5 s" in log
+
+
+FAULTS = """\
+preset: table1_5b_7c
+duration: 4.0
+setpoint:
+  - {type: step, t: 0.0, frequency_hz: 50.0}
+faults:
+  - {t: 1.5, motor_supply: [true, false]}
+  - {t: 2.5, rotor: 2, motor_supply: true}
+"""
+
+
+def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times(tmp_path):
+    """Issue 14: faults.motor_supply goes to the twin at 1.5 s and back at 2.5 s of its /clock after the reset (the twin
+    at 4x real time): rotor_states' effort (M_el) of motor 2 is 0 for that second and only then, motor 1's is not."""
+    scenario = tmp_path / "trip.yaml"
+    scenario.write_text(FAULTS)
+    domain = unique_domain_id()
+    probe = Probe(domain, "fault_probe", topics={"rotor_states": JointState})
+    twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"],
+                      domain, tmp_path)
+    player = None
+    try:
+        probe.spin_until(lambda: probe.messages["rotor_states"], 60.0, "the twin's rotor_states")
+        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path,
+                            args=[str(scenario)])
+        probe.spin_until(lambda: player.process.poll() is not None, 90.0, "the end of the scenario")
+        probe.spin_for(0.3)
+    finally:
+        code = player.stop()[0] if player is not None else None
+        twin.stop()
+        probe.close()
+    log = player.log()
+    assert code == 0, log
+    assert re.search(r"t = 1\.5\d s: faults motor_supply\[2\] = false \(faults.motor_supply sent\)", log), log
+    assert re.search(r"t = 2\.5\d s: faults none \(healthy\) \(faults.motor_supply sent\)", log), log
+    states = [(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, *m.velocity, *m.effort)
+              for _, m in probe.messages["rotor_states"]]
+    stamp, speed1, _, effort1, effort2 = np.array(states).T
+    reset = stamp[np.flatnonzero((speed1[1:] < 1.0) & (speed1[:-1] > 20.0))[0] + 1]   # the player's reset
+    off = stamp[(stamp > reset + 0.05) & (effort2 == 0.0)]
+    assert 1.45 <= off[0] - reset <= 1.9 and 0.7 <= off[-1] - off[0] <= 1.3, (reset, off[0], off[-1])
+    window = (stamp >= off[0]) & (stamp <= off[-1])
+    assert np.all(effort2[window] == 0.0) and np.all(effort1[window] != 0.0)

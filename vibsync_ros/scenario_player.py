@@ -1,4 +1,4 @@
-"""``scenario_player``: play a scenario's setpoint and load programs over topics to a running twin.
+"""``scenario_player``: play a scenario's setpoint, load and fault programs to a running twin.
 
     scenario_player fig7                      # or: scenario_player --ros-args -p scenario:=fig7
     scenario_player --help                    # parameters, time, exit codes (USAGE below)
@@ -13,10 +13,13 @@ Time: when the twin publishes /clock (its ``real_time_factor`` != 1, or ``use_si
 on the player) the scenario time is the /clock time since the reset and the inputs are sent on
 /clock messages, at most ``rate`` times per simulated second; otherwise the player follows its
 steady wall clock at ``rate`` [Hz]. Each update publishes ``speed_setpoint`` (omega_s [rad/s])
-and ``load_torques`` (M_load1, M_load2) = (common + dM/2, common - dM/2) [N m] (eq 4.5).
+and ``load_torques`` (M_load1, M_load2) = (common + dM/2, common - dM/2) [N m] (eq 4.5). A fault
+step (scenario ``faults:``) goes out at the first update at or after its time as a change of the
+twin's run-time parameters ``faults.<field>`` (the fields it changes, both rotors' values; one
+SetParametersAtomically call, not waited for); a refusal ends the player with exit code 1.
 
 It says what it waits for (and every WAIT_REPORT seconds that it still waits), and logs the
-scenario time, setpoint and load every tenth of the scenario while playing.
+scenario time, setpoint and load every tenth of the scenario while playing, and each fault step.
 
 Exit codes: 0 at the scenario's end, 1 twin not found or not matching, 2 bad scenario or
 option, 130 interrupted (SIGINT, SIGTERM).
@@ -42,7 +45,7 @@ from .model.parameters import ParameterError, describe, to_dict
 from .ros_cli import parse_own_arguments, run_in_ros
 from .ros_interface import CLOCK_QOS, COMMAND_QOS
 from .ros_parameters import MODEL_NAMES, ros_name
-from .scenario import Scenario, load_scenario, scenario_names
+from .scenario import FAULT_FIELDS, Scenario, load_scenario, scenario_names
 
 
 # name -> (default, description): the player's ROS parameters, declared and listed by --help from here.
@@ -61,7 +64,8 @@ USAGE = """\
 Plays a scenario's inverter setpoint and load programs (a shipped name from config/scenarios/ or a
 file in the format vibsync-sim reads) over the topics to a running conveyor_twin in the same
 ROS_DOMAIN_ID and namespace: speed_setpoint (std_msgs/Float64, omega_s [rad/s]) and load_torques
-(std_msgs/Float64MultiArray, (M_load1, M_load2) [N m], eq 4.5).
+(std_msgs/Float64MultiArray, (M_load1, M_load2) [N m], eq 4.5); its fault program as changes of
+the twin's run-time parameters faults.motor_supply, faults.bearing_loss, ... at their times.
 
 Before playing it waits for the twin, reads its parameters and (configure_twin) sets the run-time
 ones to the scenario's values, sets initial_rotor_angles and calls its reset service; it refuses
@@ -74,7 +78,8 @@ parameters (--ros-args -p NAME:=VALUE; doubles need a decimal point, rate:=100.0
 
 exit codes:
   0    the scenario played to its end
-  1    no twin within wait_timeout, or the twin does not match the scenario (named)
+  1    no twin within wait_timeout, the twin does not match the scenario (named), or it refused a
+       fault step
   2    bad scenario or option (the key and the allowed range named)
   130  interrupted (SIGINT, SIGTERM)
 
@@ -126,6 +131,9 @@ class ScenarioPlayer(Node):
         self.finished = False
         self.scenario_time = 0.0
         self.next_progress = 0.0
+        self.faults_sent = self.scenario.parameters.faults   # what the twin has after the configuration
+        self.fault_client = None
+        self.refused: str | None = None
 
     # --- preparation ------------------------------------------------------------------------
     def prepare(self) -> None:
@@ -142,6 +150,9 @@ class ScenarioPlayer(Node):
             self._wait(lambda: self.clock_seen, "/clock from the twin")
         if self.get_parameter("configure_twin").value:
             self._configure_twin(twin_values)
+        if self.scenario.faults.steps:
+            self.fault_client = self.create_client(SetParametersAtomically, f"{self.twin}/set_parameters_atomically")
+            self._wait(self.fault_client.service_is_ready, f"service {self.twin}/set_parameters_atomically")
         self.playing = True
         if not self.sim_time:
             self.create_timer(1.0 / self.rate, lambda: self._advance(time.monotonic()))
@@ -154,7 +165,7 @@ class ScenarioPlayer(Node):
         changes, conflicts = [], []
         for section, name in MODEL_NAMES:
             key, value = ros_name(section, name), wanted[section][name]
-            if twin_values[key] == value:
+            if _same(twin_values[key], value):
                 continue
             if describe(section, name)["runtime"]:
                 changes.append(Parameter(key, value=value))
@@ -230,6 +241,7 @@ class ScenarioPlayer(Node):
             return
         self.scenario_time = min(t, self.scenario.duration)
         self._send(self.scenario_time)
+        self._send_faults(self.scenario_time)
         self.next_update = max(self.next_update + 1.0 / self.rate, t)
         if self.scenario_time >= self.next_progress and t < self.scenario.duration:
             self._report_progress(self.scenario_time)
@@ -250,6 +262,31 @@ class ScenarioPlayer(Node):
         delta_m, common = self.scenario.loads_at(t)
         self.pub_setpoint.publish(Float64(data=float(self.scenario.setpoint_at(t))))
         self.pub_loads.publish(Float64MultiArray(data=[common + 0.5 * delta_m, common - 0.5 * delta_m]))
+
+
+    def _send_faults(self, t: float) -> None:
+        """The faults.<field> parameters that the fault program changes by time t, to the twin (not waited for)."""
+        faults = self.scenario.faults.at(t)
+        if faults == self.faults_sent:
+            return
+        changed = [name for name in FAULT_FIELDS if getattr(faults, name) != getattr(self.faults_sent, name)]
+        parameters = [Parameter(ros_name("faults", name), value=list(getattr(faults, name))) for name in changed]
+        request = SetParametersAtomically.Request(parameters=[p.to_parameter_msg() for p in parameters])
+        self.fault_client.call_async(request).add_done_callback(lambda future: self._fault_reply(future, t))
+        self.faults_sent = faults
+        self.get_logger().info(f"t = {t:.2f} s: faults {', '.join(faults.active()) or 'none (healthy)'} "
+                               f"({', '.join(p.name for p in parameters)} sent)")
+
+    def _fault_reply(self, future, t: float) -> None:
+        result = future.result().result
+        if not result.successful:
+            self.refused = f"the twin refused the fault step at t = {t:.2f} s: {result.reason}"
+            self.get_logger().error(self.refused)
+
+
+def _same(twin_value, value) -> bool:
+    """A twin's parameter value equals the scenario's (ROS gives a double array as an array.array)."""
+    return list(twin_value) == value if isinstance(value, list) else twin_value == value
 
 
 def _describe(text: str) -> ParameterDescriptor:
@@ -274,6 +311,8 @@ def main(args=None) -> int:
         linger = time.monotonic() + 0.2  # let the last commands leave before the node goes
         while time.monotonic() < linger:
             rclpy.spin_once(player, timeout_sec=0.05)
+        if player.refused:
+            raise TwinMismatch(player.refused)
 
     return run_in_ros("scenario_player", argv, play, {ParameterError: 2, TwinMismatch: 1})
 
