@@ -82,3 +82,21 @@ def test_bad_studies_name_the_key_and_the_run(change, message):
 def test_unknown_study_lists_the_shipped_ones(capsys):
     assert main(["no_such_study"]) == 2
     assert "fig5b_speeds" in capsys.readouterr().err
+
+
+def test_fault_fields_and_fault_step_times_are_sweep_keys(tmp_path):
+    """Issue 14: motor_trip_overload with the seizing bearing's loss swept (pairs, as the scenario's step gives them)
+    and the trip's time; and a fault parameter (an override) as a key. Below the maintenance margin vibrator 2 stays
+    in step through the trip, beyond it the pair ends unsynchronized."""
+    study = parse_study({"scenario": "motor_trip_overload", "axes": [
+        {"name": "trip_t", "key": ["faults[0].t"], "values": [12.0]},
+        {"name": "loss", "key": "faults[0].bearing_loss", "values": [[0.0, 0.004], [0.0, 0.012]]},
+        {"key": "duration", "values": [20.0]}]})
+    assert study.runs[1].scenario["faults"][0] == {"t": 12.0, "motor_supply": [True, False], "bearing_loss": [0.0, 0.012]}
+    rows = run_study(study, workers=1)
+    assert [row["state"] for row in rows] == ["desired", "unsynchronized"]
+    assert csv_text(study, rows).splitlines()[2].startswith('1,12,"[0, 0.012]",20,unsynchronized,')
+    overridden = parse_study({"scenario": "fig4", "samples": [{"faults.unbalance_factor": [1.0, 1.2], "duration": 0.1}]})
+    assert overridden.runs[0].scenario["overrides"]["faults"] == {"unbalance_factor": [1.0, 1.2]}
+    with pytest.raises(StudyError, match=r"run 0 \(faults.bearing_loss = 0.1\): .*faults.bearing_loss = 0.1: expected 2"):
+        parse_study({"scenario": "fig4", "samples": [{"faults.bearing_loss": 0.1}]})

@@ -12,9 +12,11 @@ A study file (config/sweeps/NAME.yaml, or any path) names a base scenario and wh
         key: [initial.omega1, initial.omega2, setpoint[0].omega_s]   # one value sets all of them
         linspace: [85.0, 157.08, 40]           # start, stop, number of values
 
-A key is a parameter ``section.name`` (conveyor.k_x, motor.rated_slip, loads.delta_m_load:
-an override of the scenario's parameter set) or a path into the scenario's mapping:
-``initial.omega1``, ``duration``, ``setpoint[0].omega_s``, ``loads.delta_m_load[1].value``.
+A key is a parameter ``section.name`` (conveyor.k_x, motor.rated_slip, loads.delta_m_load,
+faults.bearing_loss: an override of the scenario's parameter set) or a path into the scenario's
+mapping: ``initial.omega1``, ``duration``, ``setpoint[0].omega_s``, ``loads.delta_m_load[1].value``,
+``faults[0].t`` (a fault step's time), ``faults[0].bearing_loss``. A value is a number, a name, or
+for the per-rotor fault fields a pair [rotor 1, rotor 2] (a fault step with ``rotor:`` takes one number).
 Every run's scenario is validated like a scenario file before the first run starts; an
 error names the study key and the run.
 
@@ -41,7 +43,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 from .model import stability
-from .model.parameters import ParameterError, _read_yaml, config_dir
+from .model.parameters import SECTIONS, ParameterError, _read_yaml, config_dir
 
 RESULT_COLUMNS = ("state", "predicted_state", "alpha", "omega", "phase_lag", "m_sync_max", "margin", "slip_count",
                   "lost_t", "lost_delta_m_load", "dynamic_stability")
@@ -49,7 +51,7 @@ RESULT_COLUMNS = ("state", "predicted_state", "alpha", "omega", "phase_lag", "m_
 
 _STUDY_KEYS = ("description", "scenario", "axes", "samples")
 _AXIS_KEYS = ("name", "key", "values", "linspace")
-_PARAMETER_SECTIONS = ("conveyor", "motor", "inverter", "loads")   # as parameters.SECTIONS
+_PARAMETER_SECTIONS = tuple(SECTIONS)
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
 
 
@@ -193,8 +195,9 @@ def _values(values: Any, where: str) -> list:
     if not isinstance(values, list) or not values:
         raise StudyError(f"{where}: expected a non-empty list of values")
     for value in values:
-        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-            raise StudyError(f"{where}: {value!r} is not a number or a name")
+        pair = isinstance(value, list) and value and all(isinstance(v, (int, float)) for v in value)  # bools too
+        if not pair and (isinstance(value, bool) or not isinstance(value, (int, float, str))):
+            raise StudyError(f"{where}: {value!r} is not a number, a name or a per-rotor pair of numbers")
     return list(values)
 
 
@@ -342,6 +345,8 @@ def _cell(value: Any) -> str:
         return ""
     if isinstance(value, float):
         return f"{value:.10g}"
+    if isinstance(value, list):   # a per-rotor pair, as YAML writes it
+        return "[" + ", ".join(str(v).lower() if isinstance(v, bool) else _cell(v) for v in value) + "]"
     return str(value)
 
 
