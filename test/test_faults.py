@@ -12,12 +12,13 @@ import math
 import numpy as np
 import pytest
 
+from vibsync_ros import runner, sim_cli
 from vibsync_ros.model import drive, estimator
 from vibsync_ros.model import equations as eq
+from vibsync_ros.model.batch import ROW
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation
-from vibsync_ros import runner, sim_cli
-from vibsync_ros.model.batch import ROW
+from vibsync_ros.model.vibration_monitor import MonitorSettings, VibrationMonitor
 from vibsync_ros.scenario import load_scenario
 
 HEALTHY = load_preset("table1_5b_7c")
@@ -196,3 +197,25 @@ def test_vibsync_sim_prints_each_fault_with_its_margin_and_outcome(capsys):
     assert sim_cli.main(["motor_trip", "--duration", "30"]) == 0
     assert ("t =    20.000 s  fault motor_supply[2] = false (maintenance margin +1.5"
             in capsys.readouterr().out)
+
+
+def _monitor_states(name):
+    """(t, state) of the accelerometer monitor (model/vibration_monitor.py) on the shipped scenario's trough IMU."""
+    monitor, states = VibrationMonitor(MonitorSettings()), []
+
+    def observe(sample, status):
+        if monitor.add(sample.t, sample.imu_specific_force, sample.imu_angular_velocity):
+            states.append((sample.t, monitor.status.state))
+
+    runner.run_scenario_per_sample(load_scenario(name), [observe])
+    return np.array([t for t, _ in states]), np.array([state for _, state in states])
+
+
+def test_the_accelerometer_monitor_stays_desired_through_a_maintained_trip_and_sees_the_one_that_is_not():
+    """Issue 14 §3 offline: the IMU alone says desired through motor_trip's trip (20-40 s) and after it; in
+    motor_trip_overload it leaves desired within 1 s of the trip and never returns to it."""
+    t, states = _monitor_states("motor_trip")
+    assert np.all(states[t >= 10.0] == "desired")
+    t, states = _monitor_states("motor_trip_overload")
+    assert np.all(states[(t >= 10.0) & (t < 20.0)] == "desired")
+    assert np.all(states[t >= 21.0] != "desired") and np.any(states[t >= 21.0] == "unsynchronized")
