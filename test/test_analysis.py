@@ -547,16 +547,22 @@ def test_the_analysis_runs_on_random_documented_parameters():
 
 # --- issue 14: vibrational maintenance of a vibrator whose motor lost its supply -------------------
 
-def _motor_2_tripped(parameters, extra_load, seconds, ramp=0.0, dt=5e-4):
-    """Fig. 9 A's conveyor at 50 Hz in the desired state; then motor 2 loses its supply (faults.motor_supply)
-    and rotor 2 carries ``extra_load`` [N m] more, reached over ``ramp`` seconds. Returns (rotor speeds and lag
-    delta over the last 2 s, whether rotor 2 stayed in step: no slip of alpha and equal speeds)."""
+def _in_the_desired_state_at_50_hz(parameters, dt):
+    """A simulation on 50 Hz started on the desired state's steady vibration (eq 2.15, general form) at 156.5 rad/s."""
     sim = ConveyorSimulation(parameters, dt=dt)
     sim.set_speed_setpoint(NOMINAL)
     omega = 156.5
     a = an.general_steady_state(parameters, omega, math.pi, damping=True)
     sim.y[:6], sim.y[8:14] = a.real, (1j * omega * a).real
     sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = math.pi, omega, omega, NOMINAL
+    return sim
+
+
+def _motor_2_tripped(parameters, extra_load, seconds, ramp=0.0, dt=5e-4):
+    """Fig. 9 A's conveyor at 50 Hz in the desired state; then motor 2 loses its supply (faults.motor_supply)
+    and rotor 2 carries ``extra_load`` [N m] more, reached over ``ramp`` seconds. Returns (rotor speeds and lag
+    delta over the last 2 s, whether rotor 2 stayed in step: no slip of alpha and equal speeds)."""
+    sim = _in_the_desired_state_at_50_hz(parameters, dt)
     sim.step(round(3.0 / dt))
     sim.set_parameters(parameters.replace("faults", motor_supply=(True, False)))
     steps, rows = round(seconds / dt), []
@@ -609,12 +615,7 @@ def test_maintenance_margin_is_half_the_sync_moment_less_the_tripped_rotors_need
 
 def _held_lag(parameters, rotor_loads, seconds=20.0, dt=5e-4):
     """The pair of ``parameters`` held at 50 Hz near the desired state with ``rotor_loads``: (mean speed, lag delta)."""
-    sim = ConveyorSimulation(parameters, dt=dt)
-    sim.set_speed_setpoint(NOMINAL)
-    omega = 156.5
-    a = an.general_steady_state(parameters, omega, math.pi, damping=True)
-    sim.y[:6], sim.y[8:14] = a.real, (1j * omega * a).real
-    sim.y[eq.PHI2], sim.y[8 + eq.PHI1], sim.y[8 + eq.PHI2], sim.omega_s = math.pi, omega, omega, NOMINAL
+    sim = _in_the_desired_state_at_50_hz(parameters, dt)
     sim.set_rotor_loads(*rotor_loads)
     sim.step(round(seconds / dt))
     rows = []

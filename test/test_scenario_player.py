@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 from sensor_msgs.msg import JointState
 
 from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
@@ -83,22 +84,15 @@ def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
     assert "scenario 'short' done at t = 5 s" in log
 
 
-FAULTS = """\
-preset: table1_5b_7c
-duration: 4.0
-setpoint:
-  - {type: step, t: 0.0, frequency_hz: 50.0}
-faults:
-  - {t: 1.5, motor_supply: [true, false]}
-  - {t: 2.5, rotor: 2, motor_supply: true}
-"""
+TRIP = {"preset": "table1_5b_7c", "duration": 4.0, "setpoint": [{"type": "step", "t": 0.0, "frequency_hz": 50.0}],
+        "faults": [{"t": 1.5, "motor_supply": [True, False]}, {"t": 2.5, "rotor": 2, "motor_supply": True}]}
 
 
 def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times(tmp_path):
     """Issue 14: faults.motor_supply goes to the twin at 1.5 s and back at 2.5 s of its /clock after the reset (the twin
     at 4x real time): rotor_states' effort (M_el) of motor 2 is 0 for that second and only then, motor 1's is not."""
     scenario = tmp_path / "trip.yaml"
-    scenario.write_text(FAULTS)
+    scenario.write_text(yaml.safe_dump(TRIP))
     domain = unique_domain_id()
     probe = Probe(domain, "fault_probe", topics={"rotor_states": JointState})
     twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"],
