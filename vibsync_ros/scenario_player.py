@@ -43,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from .model.parameters import ParameterError, describe, to_dict
 from .ros_cli import parse_own_arguments, run_in_ros
-from .ros_interface import CLOCK_QOS, COMMAND_QOS
+from .ros_interface import CLOCK_QOS, COMMANDER_QOS
 from .ros_parameters import MODEL_NAMES, ros_name
 from .scenario import FAULT_FIELDS, Scenario, load_scenario, scenario_names
 
@@ -121,8 +121,8 @@ class ScenarioPlayer(Node):
         self.timeout = self.get_parameter("wait_timeout").value
         if not (math.isfinite(self.timeout) and 0.0 < self.timeout <= 3600.0):
             raise ParameterError(f"wait_timeout = {self.timeout!r} s is out of range: allowed (0, 3600] s")
-        self.pub_setpoint = self.create_publisher(Float64, "speed_setpoint", COMMAND_QOS)
-        self.pub_loads = self.create_publisher(Float64MultiArray, "load_torques", COMMAND_QOS)
+        self.pub_setpoint = self.create_publisher(Float64, "speed_setpoint", COMMANDER_QOS)
+        self.pub_loads = self.create_publisher(Float64MultiArray, "load_torques", COMMANDER_QOS)
         self.start: float | None = None
         self.sim_time = False
         self.clock_seen = False

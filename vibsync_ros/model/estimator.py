@@ -198,6 +198,18 @@ def analysis_parameters(parameters: Parameters) -> Parameters:
         healthy, unbalance_factor=parameters.faults.unbalance_factor))
 
 
+def unknown_tables(parameters: Parameters) -> AnalysisTables:
+    """Stand-in tables for a parameter set the analysis could not handle: M_sync,max and the margins unknown
+    (nan), no transitions, the desired state taken as the predicted one (the estimator then classifies by
+    the phase alone)."""
+    omega_top = 1.05 * parameters.omega_max
+    return AnalysisTables(parameters=parameters, grid_step=omega_top / (GRID_POINTS - 1),
+                          m_sync_max=[math.nan] * GRID_POINTS, transitions=[], predicted_states=("desired",),
+                          stability_step=omega_top / (STABILITY_POINTS - 1),
+                          desired_margin=[math.nan] * STABILITY_POINTS, undesired_margin=[math.nan] * STABILITY_POINTS,
+                          rated_torque=parameters.motor.rated_torque)
+
+
 def _crossing(grid: np.ndarray, criteria: np.ndarray, i: int) -> float:
     """Where between grid[i] and grid[i + 1] the criterion that changes sign there passes zero (linear) [rad/s];
     the midpoint where none does so finitely (a criterion that cannot be computed there)."""
@@ -245,7 +257,8 @@ class SynchronizationEstimator:
     """Step-by-step estimate of the vibrators' synchronization state (see the module docstring)."""
 
     def __init__(self, parameters: Parameters, dt: float, tables: AnalysisTables | None = None):
-        """``tables``: ``analysis_tables(parameters)`` built before (a study reuses them), else built here."""
+        """``tables``: ``analysis_tables(parameters)`` built beforehand (a study reuses them, the node builds them
+        off its stepping thread, or a stand-in); built here when None."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} s is out of range: allowed (0, inf) s")
         self.dt = float(dt)
