@@ -9,9 +9,12 @@ import time
 import numpy as np
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
+
+from vibsync_ros.ros_interface import SYNC_STATUS_NAME
 
 SCENARIO = """\
 preset: table1_7a_7e
@@ -84,6 +87,13 @@ def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
     assert "scenario 'short' done at t = 5 s" in log
 
 
+def _reset_time(statuses: list[dict]) -> float:
+    """The twin's time [s] of the player's reset: where its diagnostics' model time sim_time_s starts again."""
+    times = [float(status["sim_time_s"]) for status in statuses]
+    after = next(i for i in range(1, len(times)) if times[i] < times[i - 1])
+    return statuses[after]["stamp"] - times[after]
+
+
 TRIP = {"preset": "table1_5b_7c", "duration": 4.0, "setpoint": [{"type": "step", "t": 0.0, "frequency_hz": 50.0}],
         "faults": [{"t": 1.5, "motor_supply": [True, False]}, {"t": 2.5, "rotor": 2, "motor_supply": True}]}
 
@@ -94,7 +104,7 @@ def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times
     scenario = tmp_path / "trip.yaml"
     scenario.write_text(yaml.safe_dump(TRIP))
     domain = unique_domain_id()
-    probe = Probe(domain, "fault_probe", topics={"rotor_states": JointState})
+    probe = Probe(domain, "fault_probe", topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray})
     twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"],
                       domain, tmp_path)
     player = None
@@ -114,8 +124,8 @@ def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times
     assert re.search(r"t = 2\.5\d s: faults none \(healthy\) \(faults.motor_supply sent\)", log), log
     states = [(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, *m.velocity, *m.effort)
               for _, m in probe.messages["rotor_states"]]
-    stamp, speed1, _, effort1, effort2 = np.array(states).T
-    reset = stamp[np.flatnonzero((speed1[1:] < 1.0) & (speed1[:-1] > 20.0))[0] + 1]   # the player's reset
+    stamp, _, _, effort1, effort2 = np.array(states).T
+    reset = _reset_time(probe.statuses(SYNC_STATUS_NAME))
     off = stamp[(stamp > reset + 0.05) & (effort2 == 0.0)]
     assert 1.45 <= off[0] - reset <= 1.9 and 0.7 <= off[-1] - off[0] <= 1.3, (reset, off[0], off[-1])
     window = (stamp >= off[0]) & (stamp <= off[-1])
