@@ -1,18 +1,29 @@
-"""Motor trips as a plant would test its monitoring (issue 14 §3, second bullet), over real DDS.
+"""Faults over ROS (issue 14 §1 node, §3 second bullet), with the real executables over real DDS.
 
-The real twin (REAL_TIME_FACTOR), the real scenario_player playing the shipped motor_trip and then
-motor_trip_overload into it, and the real sync_monitor on the twin's trough/imu; a probe records
-/diagnostics. While motor 2 has no supply (20-40 s of each scenario) the twin's synchronization status
-names the fault and, for the supply loss, the maintenance margin at its speed. The monitor stays
-desired through the maintained trip and reports the change (not desired) in the one that is not.
+The twin's faults are run-time parameters faults.<field> with descriptors, checked like the rest; a
+change builds analysis tables only where the analysis reads it (an unbalance). The synchronization
+status names an active fault and, for a supply loss, the maintenance margin at the current speed.
+As a plant would test its monitoring: the real twin (REAL_TIME_FACTOR), the real scenario_player
+playing the shipped motor_trip and then motor_trip_overload into it, the real sync_monitor on the
+twin's trough/imu, and a probe recording /diagnostics. While motor 2 has no supply (20-40 s of each
+scenario) the twin's status names the fault; the monitor stays desired through the maintained trip
+and reports the change (not desired) in the one that is not.
 """
 from __future__ import annotations
 
-import numpy as np
+import math
+import re
+import threading
+import time
+
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 
-from ros_probe import Probe, RosProcess, unique_domain_id
+from ros_probe import WARN, Probe, RosProcess, Twin, unique_domain_id
+import rclpy  # after ros_probe, which skips these tests where rclpy is missing
+from rclpy.parameter import Parameter as RclpyParameter
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters
 
 from vibsync_ros.ros_interface import SYNC_STATUS_NAME
 
@@ -24,6 +35,105 @@ TRIP, BACK = 20.0, 40.0
 SETTLE = 1.5
 """[s] of twin time after a fault step before its effects are judged (the player's input arrives ~0.1-0.7 s late,
 the monitor reports a new state after its window and state_hold)."""
+FAULTS = {"faults.motor_supply": (ParameterType.PARAMETER_BOOL_ARRAY, "true or false"),
+          "faults.bearing_loss": (ParameterType.PARAMETER_DOUBLE_ARRAY, "[0, 10]"),
+          "faults.unbalance_factor": (ParameterType.PARAMETER_DOUBLE_ARRAY, "(0, 5]"),
+          "faults.rated_torque_factor": (ParameterType.PARAMETER_DOUBLE_ARRAY, "[0.1, 10]"),
+          "faults.rated_slip_factor": (ParameterType.PARAMETER_DOUBLE_ARRAY, "[0.1, 10]")}
+"""The fault parameters, their type and the allowed range of each rotor's value."""
+
+
+def bools(name: str, values) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_BOOL_ARRAY,
+                                                     bool_array_value=list(values)))
+
+
+def doubles(name: str, values) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                                     double_array_value=list(values)))
+
+
+def _first_status(twin: Twin, condition, timeout: float = 30.0) -> dict:
+    """The first synchronization status received from now on that meets ``condition``."""
+    seen = len(twin.statuses("synchronization"))
+    return twin.probe.spin_until(lambda: next((status for status in twin.statuses("synchronization")[seen:]
+                                               if condition(status)), None), timeout, "the status")
+
+
+def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(tmp_path):
+    """As ros2 param describe / set would: each fault parameter is a run-time array with its unit and range; bad
+    values are refused with the parameter and the range; motor 2 off at 50 Hz makes the status WARN, naming the
+    fault and the maintenance margin (+1.57 N m, analysis.maintenance_margin); healthy again, the status says none."""
+    twin = Twin(tmp_path, ["-p", "real_time_factor:=5.0"])
+    try:
+        twin.wait_for_state("desired", 60.0)
+        reply = twin.probe.call(DescribeParameters, "/conveyor_twin/describe_parameters",
+                                DescribeParameters.Request(names=list(FAULTS)))
+        for descriptor in reply.descriptors:
+            kind, allowed = FAULTS[descriptor.name]
+            assert descriptor.type == kind and not descriptor.read_only, descriptor
+            assert "per rotor (1, 2), each allowed " + allowed in descriptor.description, descriptor.description
+        refused = twin.probe.set_parameters(bools("faults.motor_supply", [True, False, True]),
+                                            doubles("faults.bearing_loss", [0.0, 20.0]),
+                                            doubles("faults.unbalance_factor", [1.0, math.nan]),
+                                            doubles("faults.rated_torque_factor", [0.05, 1.0]),
+                                            doubles("faults.motor_supply", [1.0, 0.0]))
+        assert [r.successful for r in refused] == [False] * 5
+        assert "faults.motor_supply = [True, False, True]: expected 2 values (rotor 1, rotor 2)" in refused[0].reason
+        assert "faults.bearing_loss[2] = 20.0 is out of range: allowed [0, 10] N m s/rad" in refused[1].reason
+        assert "faults.unbalance_factor[2] = nan is out of range: allowed (0, 5] 1" in refused[2].reason
+        assert "faults.rated_torque_factor[1] = 0.05 is out of range: allowed [0.1, 10] 1" in refused[3].reason
+        assert "BOOL_ARRAY" in refused[4].reason            # rclpy's own type check (it names no parameter)
+        assert twin.probe.set_parameters(bools("faults.motor_supply", [True, False]))[0].successful
+        tripped = _first_status(twin, lambda status: status["active_faults"] != "none")
+        assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == WARN
+        assert tripped["state"] == "desired"
+        assert float(tripped["maintenance_margin_nm"]) == pytest.approx(1.57, abs=0.05)
+        expected = (r"; fault: motor_supply\[2\] = false "
+                    r"\(maintenance margin \+1\.5\d N m: the trough can keep it in step\)$")
+        assert re.search(expected, tripped["message"]), tripped["message"]
+        assert twin.probe.set_parameters(bools("faults.motor_supply", [True, True]))[0].successful
+        healthy = _first_status(twin, lambda status: status["active_faults"] == "none")
+        assert healthy["maintenance_margin_nm"] == "none" and "fault" not in healthy["message"]
+    finally:
+        twin.stop()
+
+
+def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch):
+    """A trip, a bearing loss and motor factors are outside the analysis (estimator.analysis_parameters): no tables
+    at all; an unbalance changes the vibrators' masses: tables built off the stepping thread."""
+    from vibsync_ros.model import analysis
+    from vibsync_ros.node import ConveyorTwin
+
+    builds = []
+    branches = analysis.general_sync_moment_branches      # the first step of estimator.analysis_tables
+
+    def counted(*args, **kwargs):
+        builds.append(threading.current_thread().name)
+        return branches(*args, **kwargs)
+
+    monkeypatch.setattr(analysis, "general_sync_moment_branches", counted)
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=unique_domain_id())
+    node = ConveyorTwin(context=context, parameter_overrides=[RclpyParameter("rerun", value="off")])
+    try:
+        at_start = len(builds)
+        for name, value in (("faults.motor_supply", [True, False]), ("faults.bearing_loss", [0.0, 0.01]),
+                            ("faults.rated_torque_factor", [1.0, 0.97]), ("faults.rated_slip_factor", [1.05, 1.0])):
+            assert node.set_parameters([RclpyParameter(name, value=value)])[0].successful
+        time.sleep(0.5)
+        assert len(builds) == at_start, builds
+        assert node.parameters.faults.active() == ("motor_supply[2] = false", "bearing_loss[2] = 0.01 N m s/rad",
+                                                   "rated_torque_factor[2] = 0.97 1", "rated_slip_factor[1] = 1.05 1")
+        assert node.set_parameters([RclpyParameter("faults.unbalance_factor", value=[1.0, 1.2])])[0].successful
+        deadline = time.monotonic() + 30.0
+        while len(builds) == at_start and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert builds[at_start:] == ["conveyor_twin_analysis"]
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
 
 
 def _play(probe: Probe, domain: int, tmp_path, scenario: str) -> tuple[float, int, str]:
@@ -63,7 +173,8 @@ def trips(tmp_path_factory):
         end = runs["motor_trip_overload"][0] + 60.0
         probe.spin_until(lambda: probe.statuses(MONITOR)[-1]["stamp"] >= end, 60.0, "the monitor's status at the end")
     finally:
-        codes = {"monitor": monitor.stop()[0], "twin": twin.stop()[0]}
+        codes = {"twin": twin.stop()[0]}      # first: a monitor stopped while samples arrive may die in a take
+        codes["monitor"] = monitor.stop()[0]
         probe.close()
     return dict(runs=runs, twin=probe.statuses(SYNC_STATUS_NAME), monitor=probe.statuses(MONITOR), codes=codes,
                 logs={"twin": twin.log(), "monitor": monitor.log()})
@@ -77,6 +188,11 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
     assert len(judged) > 40 and {s["state"] for s in judged} == {"desired"}, [s["state"] for s in judged]
     twin = _between(trips["twin"], reset + 10.0, reset + 60.0)
     assert {s["state"] for s in twin} == {"desired"}
+    during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
+    assert {s["active_faults"] for s in during} == {"motor_supply[2] = false"}
+    assert all(float(s["maintenance_margin_nm"]) > 1.0 for s in during)
+    assert all(s["message"].endswith("the trough can keep it in step)") for s in during)
+    assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
 
 
 @pytest.mark.slow
@@ -90,4 +206,9 @@ def test_the_monitor_reports_the_change_when_the_tripped_vibrator_falls_out_of_s
     assert "unsynchronized" in {s["state"] for s in after}
     twin = _between(trips["twin"], reset + TRIP + SETTLE, reset + 60.0)
     assert {s["state"] for s in twin} == {"unsynchronized"}
+    during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
+    assert {s["active_faults"] for s in during} == {"motor_supply[2] = false, bearing_loss[2] = 0.012 N m s/rad"}
+    assert all(float(s["maintenance_margin_nm"]) < 0.0 for s in during)
+    assert all(s["message"].endswith("the trough cannot keep it in step)") for s in during)
+    assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
     assert trips["codes"] == {"monitor": 0, "twin": 0}, trips["logs"]

@@ -299,14 +299,16 @@ def test_json_gives_loads_as_the_scenario_does(tmp_path):
 def test_json_records_each_fault_the_prediction_and_what_followed(tmp_path):
     """Issue 14: every value a fault step changes (time, kind, rotor, value), the analysis' margin at it, and after it
     the state, slips and speeds to the next step. 1.2 s at speed, desired from 0.5 s: motor 2 trips at 0.7 s (kept:
-    maintenance margin +1.57 N m), then also loses 0.012 N m s/rad to its bearing at 1.0 s (-0.31 N m: it falls behind)."""
+    maintenance margin +1.57 N m), then also loses 0.012 N m s/rad to its bearing at 1.0 s (-0.31 N m: it falls
+    behind)."""
     out_json = tmp_path / "run.json"
     faults = [{"t": 0.7, "motor_supply": [True, False]}, {"t": 1.0, "rotor": 2, "bearing_loss": 0.012}]
     run = short_scenario(tmp_path, duration=1.2, loads={}, faults=faults)
     assert main([str(run), "--json", str(out_json), "--quiet"]) == 0
     trip, loss = json.loads(out_json.read_text())["faults"]
     assert {k: trip[k] for k in ("t", "kind", "rotor", "value", "from", "active")} == {
-        "t": 0.7, "kind": "motor_supply", "rotor": 2, "value": False, "from": True, "active": ["motor_supply[2] = false"]}
+        "t": 0.7, "kind": "motor_supply", "rotor": 2, "value": False, "from": True,
+        "active": ["motor_supply[2] = false"]}
     assert trip["at"]["state"] == "desired" and trip["at"]["omega2"] == pytest.approx(157.0, abs=0.5)
     prediction = trip["prediction"]
     assert prediction["kind"] == "maintenance" and prediction["expected"] == "in step"
@@ -314,7 +316,8 @@ def test_json_records_each_fault_the_prediction_and_what_followed(tmp_path):
         load_scenario(run).parameters.replace("faults", motor_supply=(True, False)),
         prediction["omega"], 5e-4 * prediction["omega"])))
     followed = trip["followed"]
-    assert followed["until"] == 1.0 and followed["state"] == "desired" and followed["slips"] == 0 and followed["out_of_step_t"] is None
+    assert followed["until"] == 1.0 and followed["state"] == "desired"
+    assert followed["slips"] == 0 and followed["out_of_step_t"] is None
     assert followed["ran_down_t"] == [None, None] and min(followed["lowest_omega"]) > 150.0
     assert loss["kind"] == "bearing_loss" and loss["value"] == 0.012 and loss["from"] == 0.0
     assert loss["active"] == ["motor_supply[2] = false", "bearing_loss[2] = 0.012 N m s/rad"]

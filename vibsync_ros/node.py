@@ -26,6 +26,7 @@ import time
 from collections import deque
 from typing import NoReturn
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
@@ -41,13 +42,16 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from . import ros_interface as ri
-from .model.estimator import AnalysisTables, SynchronizationEstimator, analysis_tables, unknown_tables
+from .model import analysis
+from .model.equations import N_DOF, ROTOR_INDEX
+from .model.estimator import (FAULTS_OUTSIDE_THE_ANALYSIS, AnalysisTables, SynchronizationEstimator, analysis_tables,
+                              unknown_tables)
 from .model.parameters import ParameterError, Parameters
 from .model.simulation import LOAD_LIMIT, ConveyorSimulation, InputError
 from .pacing import StepPacer, TwinClock
 from .state_messages import StateMessages
 from .ros_parameters import (MODEL_LOOKUP, SETTINGS, apply_changes, check_settings, declare_model_parameters,
-                             declare_settings, initial_parameters, overrides, rerun_sink, settings_help)
+                             declare_settings, initial_parameters, overrides, rerun_sink, ros_name, settings_help)
 from .scenario import InitialState
 
 MAX_PACED_SLEEP = 0.02
@@ -60,8 +64,12 @@ SIGNAL_POLL = 0.25
 """Longest wait of the executor [s]: Python runs signal handlers only between callbacks."""
 RTF_WINDOW = 1.0
 """Wall time over which the achieved real-time factor is measured [s]."""
-ANALYSIS_FREE = frozenset({"loads.delta_m_load", "loads.m_load_common", "inverter.omega_setpoint"})
-"""Model parameters the estimator's analysis tables do not depend on: changing them builds no tables."""
+ANALYSIS_FREE = frozenset({"loads.delta_m_load", "loads.m_load_common", "inverter.omega_setpoint"}
+                          | {ros_name("faults", name) for name in FAULTS_OUTSIDE_THE_ANALYSIS})
+"""Model parameters the estimator's analysis tables do not depend on: changing them builds no tables (a motor
+trip, a bearing loss, a motor factor: estimator.analysis_parameters)."""
+MAINTENANCE_SPEEDS = 513
+"""Speeds in [0, 1.05 omega_max] of the maintenance-margin table built once per parameter set with a motor off."""
 
 
 class ConveyorTwin(Node):
@@ -109,6 +117,7 @@ class ConveyorTwin(Node):
         self.inbox = deque()  # (function, command topic or None, arguments), applied by the stepping thread
         self.set_rotor_loads = _rotor_loads_command(self.sim)
         self.tables_wanted = self.parameters  # the newest parameter set whose analysis tables are wanted
+        self.maintenance = None  # (parameters, speeds, margins) of the motor-off rotor at no resistance
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
 
         self._create_interface()
@@ -415,10 +424,30 @@ class ConveyorTwin(Node):
         if self.status is not None:
             statuses.insert(0, ri.synchronization_status(
                 self.status, self.sim.setpoint, self.hardware_id, self.margin_warn, self.transition_warn_distance,
-                self.status_names[0], self.analysis_error))
+                self.status_names[0], self.analysis_error, self._faults()))
         array = DiagnosticArray(status=statuses)
         array.header.stamp = stamp
         self.pub_diagnostics.publish(array)
+
+    def _faults(self) -> ri.ActiveFaults:
+        """The active faults and, with one motor without supply, its rotor's maintenance margin (analysis.
+        maintenance_margin less analysis.rotor_resistance, eq 4.2) at the speed of the rotor whose motor runs:
+        the pair's speed while it is in step, the speed the tripped rotor would have to keep once it is not.
+        From a table over the speed built once per parameter set (~4 ms, at the first diagnostic after the
+        change), then an interpolation."""
+        parameters = self.sim.parameters
+        tripped = [rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied]
+        margin = math.nan
+        if len(tripped) == 1:
+            if self.maintenance is None or self.maintenance[0] is not parameters:
+                speeds = np.linspace(0.0, 1.05 * parameters.omega_max, MAINTENANCE_SPEEDS)
+                self.maintenance = (parameters, speeds,
+                                    analysis.maintenance_margin(parameters, speeds, 0.0, rotor=tripped[0]))
+            _, speeds, margins = self.maintenance
+            omega = float(self.sim.y[N_DOF + ROTOR_INDEX[2 - tripped[0]]])     # the running rotor's speed
+            resistance = analysis.rotor_resistance(parameters, omega, self.sim.rotor_loads)[tripped[0] - 1]
+            margin = float(np.interp(omega, speeds, margins, left=math.nan)) - float(resistance)
+        return ri.ActiveFaults(parameters.faults.active(), margin)
 
     def _halt(self, reason: str) -> None:
         self.halted = f"{reason}; halted until reset or a parameter change"

@@ -174,12 +174,34 @@ def synchronization_level(status, margin_warn: float, transition_warn_distance: 
     return DiagnosticStatus.OK, "desired"
 
 
+@dataclass(frozen=True)
+class ActiveFaults:
+    """What the synchronization status says of the faults (issue 14): FaultParameters.active() and, with one
+    motor without supply, the maintenance margin of its rotor at the current speed [N m] (nan otherwise)."""
+
+    active: tuple[str, ...] = ()
+    maintenance_margin: float = math.nan
+
+
+def with_faults(level: bytes, message: str, faults: ActiveFaults) -> tuple[bytes, str]:
+    """An active fault makes the status at least WARN, and the message names it (and the maintenance margin)."""
+    if not faults.active:
+        return level, message
+    text = f"{message}; fault: {', '.join(faults.active)}"
+    margin = faults.maintenance_margin
+    if math.isfinite(margin):
+        verdict = "can" if margin > 0.0 else "cannot"
+        text += f" (maintenance margin {margin:+.3g} N m: the trough {verdict} keep it in step)"
+    return max(level, DiagnosticStatus.WARN), text
+
+
 def synchronization_status(status, setpoint: float, hardware_id: str, margin_warn: float,
                            transition_warn_distance: float, name: str = SYNC_STATUS_NAME,
-                           analysis_error: str = "") -> DiagnosticStatus:
+                           analysis_error: str = "", faults: ActiveFaults = ActiveFaults()) -> DiagnosticStatus:
     """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus; without the analysis
-    (``analysis_error``) its predictions read 'none'."""
-    level, message = synchronization_level(status, margin_warn, transition_warn_distance, analysis_error)
+    (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``)."""
+    level, message = with_faults(*synchronization_level(status, margin_warn, transition_warn_distance,
+                                                        analysis_error), faults)
     values = {
         "state": status.state,
         "predicted_state": status.predicted_state,
@@ -198,6 +220,8 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
         if status.state in ("desired", "undesired") else "none",
         "dynamic_margin_1_s": _number(status.dynamic_margin),
         "slip_count": str(int(status.slip_count)),
+        "active_faults": ", ".join(faults.active) or "none",
+        "maintenance_margin_nm": _number(faults.maintenance_margin),
         "sim_time_s": _number(status.t),
     }
     if analysis_error:

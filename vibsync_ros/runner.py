@@ -296,7 +296,8 @@ def rounded_to_nanoseconds(times: np.ndarray) -> np.ndarray:
 
 def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserver] = (),
                             stop: Callable[[], bool] = lambda: False) -> RunSummary:
-    """Run ``scenario`` one output sample at a time; each Sample and SyncStatus goes to the observers (``stop``: as above)."""
+    """Run ``scenario`` one output sample at a time; each Sample and SyncStatus goes to the observers (``stop``: as
+    above)."""
     simulation = scenario.create_simulation()
     estimator = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
     summary = RunSummary(scenario)

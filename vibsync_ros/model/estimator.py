@@ -185,17 +185,20 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         rated_torque=parameters.motor.rated_torque)
 
 
-def analysis_parameters(parameters: Parameters) -> Parameters:
-    """The part of ``parameters`` that ``analysis_tables`` reads: all but the faults it leaves out.
+FAULTS_OUTSIDE_THE_ANALYSIS = ("motor_supply", "bearing_loss", "rated_torque_factor", "rated_slip_factor")
+"""The FaultParameters fields that ``analysis_tables`` does not read: of the faults it reads only the unbalance
+(the vibrators' masses in the mass matrix) and takes both motors as ``parameters.motor`` describes them,
+supplied, with motor.friction (test_faults.py holds it to that)."""
 
-    Of the faults the analysis reads only the unbalance (the vibrators' masses in the mass matrix); it
-    takes both motors as ``parameters.motor`` describes them, supplied, with motor.friction (test_faults.py
-    holds it to that). So a supply loss, a bearing loss or a motor factor needs no new tables: parameter
-    sets equal here share them.
+
+def analysis_parameters(parameters: Parameters) -> Parameters:
+    """The part of ``parameters`` that ``analysis_tables`` reads: FAULTS_OUTSIDE_THE_ANALYSIS made healthy.
+
+    So a supply loss, a bearing loss or a motor factor needs no new tables: parameter sets equal here share them.
     """
     healthy = FaultParameters()
     return dataclasses.replace(parameters, faults=dataclasses.replace(
-        healthy, unbalance_factor=parameters.faults.unbalance_factor))
+        parameters.faults, **{name: getattr(healthy, name) for name in FAULTS_OUTSIDE_THE_ANALYSIS}))
 
 
 def unknown_tables(parameters: Parameters) -> AnalysisTables:
