@@ -201,6 +201,11 @@ def test_the_monitor_reports_the_change_when_the_tripped_vibrator_falls_out_of_s
     assert code == 0, log
     before = _between(trips["monitor"], reset + 10.0, reset + TRIP)
     assert {s["state"] for s in before} == {"desired"}
+    changed, twin_changed = (next(s["stamp"] for s in _between(trips[source], reset + TRIP, reset + 60.0)
+                                  if s["state"] != "desired") for source in ("monitor", "twin"))
+    print(f"\nmotor_trip_overload: the monitor leaves desired {changed - reset - TRIP:.2f} s after the trip "
+          f"(the twin's state: {twin_changed - reset - TRIP:.2f} s); states after it: "
+          f"{sorted({s['state'] for s in _between(trips['monitor'], changed, reset + 60.0)})}")
     after = _between(trips["monitor"], reset + TRIP + SETTLE + 1.0, reset + 60.0)
     assert len(after) > 30 and "desired" not in {s["state"] for s in after}, [s["state"] for s in after]
     assert "unsynchronized" in {s["state"] for s in after}
