@@ -98,6 +98,7 @@ TRIP = {"preset": "table1_5b_7c", "duration": 4.0, "setpoint": [{"type": "step",
         "faults": [{"t": 1.5, "motor_supply": [True, False]}, {"t": 2.5, "rotor": 2, "motor_supply": True}]}
 
 
+@pytest.mark.slow
 def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times(tmp_path):
     """Issue 14: faults.motor_supply goes to the twin at 1.5 s and back at 2.5 s of its /clock after the reset (the twin
     at 4x real time): rotor_states' effort (M_el) of motor 2 is 0 for that second and only then, motor 1's is not."""
