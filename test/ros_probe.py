@@ -5,6 +5,7 @@ and ROS_PYTHON_CHECK_FIELDS=1; the probe is an in-process node on its own Contex
 """
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
@@ -12,6 +13,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -273,3 +275,40 @@ def assert_all_finite(probe: Probe) -> int:
             else:
                 assert _finite_fields(message), (topic, message)
     return checked
+
+
+@contextlib.contextmanager
+def twin_in_process(monkeypatch):
+    """A ConveyorTwin in this process (own Context and domain, rerun off) and the names of the threads that build
+    its analysis tables, one entry per build (each call of analysis.general_sync_moment_branches, the first step
+    of estimator.analysis_tables)."""
+    from rclpy.parameter import Parameter as RclpyParameter
+
+    from vibsync_ros.model import analysis
+    from vibsync_ros.node import ConveyorTwin
+
+    builds = []
+    branches = analysis.general_sync_moment_branches
+
+    def counted(*args, **kwargs):
+        builds.append(threading.current_thread().name)
+        return branches(*args, **kwargs)
+
+    monkeypatch.setattr(analysis, "general_sync_moment_branches", counted)
+    context = Context()
+    rclpy.init(context=context, domain_id=unique_domain_id())
+    node = ConveyorTwin(context=context, parameter_overrides=[RclpyParameter("rerun", value="off")])
+    try:
+        yield node, builds
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def wait_for_a_build(builds: list, count: int, timeout: float = 30.0) -> list:
+    """The builds after the first ``count``, once there is one (or after ``timeout`` wall seconds)."""
+    deadline = time.monotonic() + timeout
+    while len(builds) == count and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return builds[count:]

@@ -13,15 +13,13 @@ from __future__ import annotations
 
 import math
 import re
-import threading
 import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 
-from ros_probe import WARN, Probe, RosProcess, Twin, unique_domain_id
-import rclpy  # after ros_probe, which skips these tests where rclpy is missing
-from rclpy.parameter import Parameter as RclpyParameter
+from ros_probe import WARN, Probe, RosProcess, Twin, twin_in_process, unique_domain_id, wait_for_a_build
+from rclpy.parameter import Parameter as RclpyParameter  # after ros_probe, which skips where rclpy is missing
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters
 
@@ -102,21 +100,7 @@ def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(tmp_
 def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch):
     """A trip, a bearing loss and motor factors are outside the analysis (estimator.analysis_parameters): no tables
     at all; an unbalance changes the vibrators' masses: tables built off the stepping thread."""
-    from vibsync_ros.model import analysis
-    from vibsync_ros.node import ConveyorTwin
-
-    builds = []
-    branches = analysis.general_sync_moment_branches      # the first step of estimator.analysis_tables
-
-    def counted(*args, **kwargs):
-        builds.append(threading.current_thread().name)
-        return branches(*args, **kwargs)
-
-    monkeypatch.setattr(analysis, "general_sync_moment_branches", counted)
-    context = rclpy.context.Context()
-    rclpy.init(context=context, domain_id=unique_domain_id())
-    node = ConveyorTwin(context=context, parameter_overrides=[RclpyParameter("rerun", value="off")])
-    try:
+    with twin_in_process(monkeypatch) as (node, builds):
         at_start = len(builds)
         for name, value in (("faults.motor_supply", [True, False]), ("faults.bearing_loss", [0.0, 0.01]),
                             ("faults.rated_torque_factor", [1.0, 0.97]), ("faults.rated_slip_factor", [1.05, 1.0])):
@@ -126,14 +110,7 @@ def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch
         assert node.parameters.faults.active() == ("motor_supply[2] = false", "bearing_loss[2] = 0.01 N m s/rad",
                                                    "rated_torque_factor[2] = 0.97 1", "rated_slip_factor[1] = 1.05 1")
         assert node.set_parameters([RclpyParameter("faults.unbalance_factor", value=[1.0, 1.2])])[0].successful
-        deadline = time.monotonic() + 30.0
-        while len(builds) == at_start and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert builds[at_start:] == ["conveyor_twin_analysis"]
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        assert wait_for_a_build(builds, at_start) == ["conveyor_twin_analysis"]
 
 
 def _play(probe: Probe, domain: int, tmp_path, scenario: str) -> tuple[float, int, str]:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from ros_probe import ERROR, OK, REPO, WARN, Probe, Twin, assert_all_finite, double, executable, ros_environment, \
-    stamp_seconds, unique_domain_id
+    stamp_seconds, twin_in_process, unique_domain_id, wait_for_a_build
 import rclpy  # after ros_probe, which skips these tests where rclpy is missing
 from rclpy.parameter import Parameter as RclpyParameter
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -210,25 +210,7 @@ def test_settings_are_checked_strictly(running_twin):
 def test_a_load_or_setpoint_change_builds_no_analysis_tables_and_others_build_them_off_the_stepping_thread(
         monkeypatch):
     """Every accepted change rebuilt the tables under the stepping lock (0.13-1.28 s), loads included."""
-    import threading
-
-    from rclpy.context import Context
-
-    from vibsync_ros.model import analysis
-    from vibsync_ros.node import ConveyorTwin
-
-    builds = []
-    branches = analysis.general_sync_moment_branches      # the first step of estimator.analysis_tables
-
-    def counted(*args, **kwargs):
-        builds.append(threading.current_thread().name)
-        return branches(*args, **kwargs)
-
-    monkeypatch.setattr(analysis, "general_sync_moment_branches", counted)
-    context = Context()
-    rclpy.init(context=context, domain_id=unique_domain_id())
-    node = ConveyorTwin(context=context, parameter_overrides=[RclpyParameter("rerun", value="off")])
-    try:
+    with twin_in_process(monkeypatch) as (node, builds):
         at_start = len(builds)
         for name, value in (("loads.delta_m_load", 0.3), ("loads.m_load_common", 0.1),
                             ("inverter.omega_setpoint", 120.0)):
@@ -236,14 +218,7 @@ def test_a_load_or_setpoint_change_builds_no_analysis_tables_and_others_build_th
         time.sleep(0.5)
         assert len(builds) == at_start, builds          # loads and the setpoint: no tables at all
         assert node.set_parameters([RclpyParameter("conveyor.k_x", value=5e5)])[0].successful
-        deadline = time.monotonic() + 30.0
-        while len(builds) == at_start and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert builds[at_start:] == ["conveyor_twin_analysis"]
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        assert wait_for_a_build(builds, at_start) == ["conveyor_twin_analysis"]
 
 
 def timed_calls(probe: Probe, kind, name: str, requests) -> list[float]:
