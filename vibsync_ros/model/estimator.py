@@ -52,6 +52,7 @@ the two together).
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -59,7 +60,7 @@ import numpy as np
 
 from . import analysis, stability
 from .jit import numba
-from .parameters import Parameters
+from .parameters import FaultParameters, Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
 
@@ -182,6 +183,22 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         stability_step=float(coarse[1]),
         desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
         rated_torque=parameters.motor.rated_torque)
+
+
+FAULTS_OUTSIDE_THE_ANALYSIS = ("motor_supply", "bearing_loss", "rated_torque_factor", "rated_slip_factor")
+"""The FaultParameters fields that ``analysis_tables`` does not read: of the faults it reads only the unbalance
+(the vibrators' masses in the mass matrix) and takes both motors as ``parameters.motor`` describes them,
+supplied, with motor.friction (test_faults.py holds it to that)."""
+
+
+def analysis_parameters(parameters: Parameters) -> Parameters:
+    """The part of ``parameters`` that ``analysis_tables`` reads: FAULTS_OUTSIDE_THE_ANALYSIS made healthy.
+
+    So a supply loss, a bearing loss or a motor factor needs no new tables: parameter sets equal here share them.
+    """
+    healthy = FaultParameters()
+    return dataclasses.replace(parameters, faults=dataclasses.replace(
+        parameters.faults, **{name: getattr(healthy, name) for name in FAULTS_OUTSIDE_THE_ANALYSIS}))
 
 
 def unknown_tables(parameters: Parameters) -> AnalysisTables:
