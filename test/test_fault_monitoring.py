@@ -150,8 +150,8 @@ def trips(tmp_path_factory):
         end = runs["motor_trip_overload"][0] + 60.0
         probe.spin_until(lambda: probe.statuses(MONITOR)[-1]["stamp"] >= end, 60.0, "the monitor's status at the end")
     finally:
-        codes = {"twin": twin.stop()[0]}      # first: a monitor stopped while samples arrive may die in a take
-        codes["monitor"] = monitor.stop()[0]
+        codes = {"monitor": monitor.stop()[0]}   # while the twin's samples still arrive, as a plant stops it
+        codes["twin"] = twin.stop()[0]
         probe.close()
     return dict(runs=runs, twin=probe.statuses(SYNC_STATUS_NAME), monitor=probe.statuses(MONITOR), codes=codes,
                 logs={"twin": twin.log(), "monitor": monitor.log()})

@@ -211,6 +211,7 @@ def _monitor_states(name):
     return np.array([t for t, _ in states]), np.array([state for _, state in states])
 
 
+@pytest.mark.slow
 def test_the_accelerometer_monitor_stays_desired_through_a_maintained_trip_and_sees_the_one_that_is_not():
     """Issue 14 §3 offline: the IMU alone says desired through motor_trip's trip (20-40 s) and after it; in
     motor_trip_overload it leaves desired within 1 s of the trip and never returns to it."""

@@ -220,6 +220,7 @@ def _dc_and_second_harmonic(times, values, omega):
     return values.mean(axis=-1), 2 * np.abs(np.mean(values * np.exp(-2j * omega * times), axis=-1))
 
 
+@pytest.mark.slow
 def test_a_3d_steady_state_matches_newton_euler():
     """Fig. 9 D at dM = 1.2 N m: static tilt and 2-omega content of z, Psi, theta, phi as a Newton-Euler model's.
 

@@ -288,6 +288,7 @@ def test_every_console_script_has_a_ros2_run_launcher():
     assert os.access(REPO / "resource" / "ros2_run_launcher", os.X_OK)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("install", ["prefix_install", "editable_install"], ids=["regular", "editable"])
 def test_ros2_run_finds_and_runs_the_executables(install, request, tmp_path):
     """ros2run resolves `ros2 run vibsync_ros NAME` to an executable <prefix>/lib/vibsync_ros/NAME, with the

@@ -443,6 +443,7 @@ class StuckRecording:
         pass
 
 
+@pytest.mark.slow
 def test_a_hanging_sink_never_blocks_log_or_close(parameters, caplog, monkeypatch):
     monkeypatch.setattr(rl, "MAX_PENDING", 5)
     stuck = StuckRecording()

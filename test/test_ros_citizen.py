@@ -73,6 +73,7 @@ def set_ok(twin: Twin, *parameters) -> None:
 
 # --- 1. time base -------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_at_factor_1_stamps_follow_the_wall_clock_through_an_overrun(tmp_path):
     """A stall of 2 s (SIGSTOP) drops simulated time: it shows as an overrun, not in the stamps."""
     domain = unique_domain_id()
@@ -97,6 +98,7 @@ def test_at_factor_1_stamps_follow_the_wall_clock_through_an_overrun(tmp_path):
     assert int(simulation["overruns"]) >= 1 and float(simulation["lost_time_s"]) > 1.5, simulation
 
 
+@pytest.mark.slow
 def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wall(tmp_path):
     """1 -> 0 -> 1: /clock runs from the wall time on and never goes back; back at 1 the stamps follow the
     wall clock (they were 74-258 s in the future); publish_clock:=false stops /clock."""
@@ -143,6 +145,7 @@ def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wal
 
 # --- 2. inputs that crashed or silenced it ------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_free_body_along_an_axis_runs(tmp_path):
     """Zero stiffness is in the documented range [0, 1e10]: the twin starts and runs (it exited with a
     LinAlgError traceback), at start-up and at run time; diagnostics are finite or 'none'."""
@@ -163,6 +166,7 @@ def test_a_free_body_along_an_axis_runs(tmp_path):
     assert assert_all_finite(probe) > 200
 
 
+@pytest.mark.slow
 def test_a_diverging_model_reports_error_until_a_parameter_change(tmp_path):
     """k_x = 1e10 N/m at dt = 0.01 s makes RK4 unstable: the twin halts, and /diagnostics keep coming with
     ERROR and the reason (it went silent with 'running'); restoring k_x and a reset resume it."""
@@ -234,6 +238,7 @@ def timed_calls(probe: Probe, kind, name: str, requests) -> list[float]:
     return times
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("factor", ["1000.0", "0.0"])
 def test_services_answer_at_any_factor_and_the_achieved_factor_is_true(tmp_path, factor):
     """get_parameters took 3.3-9.5 s at 1000, SetParameters went unanswered for 8 s; the achieved factor
@@ -273,6 +278,7 @@ def command_count(twin: Twin, after: float) -> int:
     return int(status["commands"]) + int(status["rejected_commands"])
 
 
+@pytest.mark.slow
 def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishers(running_twin):
     """At 200 setpoints/s 49-195 of 200 arrived; a burst of 200 delivered 10-14; a best-effort publisher was
     refused (incompatible QoS)."""
@@ -303,6 +309,7 @@ def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishe
 
 # --- 4. conventions, command line, logs ---------------------------------------------------------
 
+@pytest.mark.slow
 def test_two_namespaced_twins_publish_distinct_diagnostics(tmp_path):
     """Both published 'conveyor_twin: synchronization' on /diagnostics: an aggregator merged them."""
     domain = unique_domain_id()

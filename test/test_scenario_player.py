@@ -42,6 +42,7 @@ def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing():
     assert time.monotonic() - start < 30.0
 
 
+@pytest.mark.slow
 def test_without_a_twin_it_says_what_it_waits_for_and_gives_up_with_exit_1(tmp_path):
     domain = unique_domain_id()
     player = RosProcess("scenario_player", "vibsync_ros.scenario_player", ["-p", "wait_timeout:=2.0"], domain,

@@ -293,6 +293,7 @@ def model_imu(sample, gravity=(0.0, 0.0, -GRAVITY)):
             to_body.apply([rates[PHI], rates[THETA], rates[PSI]]))
 
 
+@pytest.mark.slow
 def test_over_the_fig7_ramp_with_10_percent_noise_the_monitor_agrees_with_the_twins_estimator():
     """Issue 14 §3 offline: >= 95 % agreement outside 2 s around each switch of the estimator's state."""
     from vibsync_ros.scenario import load_scenario

@@ -230,6 +230,9 @@ def main(args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - a take cut off by the shutdown a signal started ("Unable to convert call
+        if rclpy.ok():  # argument", seen once under load while samples arrived): that is the end, not an error
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
