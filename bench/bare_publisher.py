@@ -12,7 +12,6 @@ import argparse
 import threading
 import time
 
-import numpy as np
 import rclpy
 from geometry_msgs.msg import AccelStamped
 from rclpy.executors import ExternalShutdownException
@@ -35,7 +34,7 @@ def main() -> None:
     sample = ConveyorSimulation(load_preset(DEFAULT_PRESET)).sample()
     stamp = ri.stamp(0.0)
     messages = (ri.rotor_states(sample, stamp), Float64(), ri.trough_accel(sample, stamp, "trough"),
-                ri.trough_imu(sample, stamp, "trough_imu", np.array([0.0, 0.0, -9.80665])))
+                ri.trough_imu(sample, stamp, "trough_imu"))
     publishers = [node.create_publisher(kind, topic, ri.STATE_QOS) for kind, topic in
                   ((JointState, "rotor_states"), (Float64, "phase_difference"), (AccelStamped, "trough/accel"),
                    (Imu, "trough/imu"))]
