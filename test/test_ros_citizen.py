@@ -99,6 +99,22 @@ def test_at_factor_1_stamps_follow_the_wall_clock_through_an_overrun(tmp_path):
 
 
 @pytest.mark.slow
+def test_the_first_start_after_an_install_compiles_before_the_clock_runs(tmp_path, monkeypatch):
+    """On an empty numba cache the estimator's state machine compiled in the first chunk of steps, after
+    "running": a first start at factor 1 began with an overrun of ~2 s of lost simulated time."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba_cache"))   # as after a fresh install
+    twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "diagnostic_period:=0.2"])
+    try:
+        simulation = twin.probe.spin_until(
+            lambda: [s for s in twin.statuses("simulation") if float(s["sim_time_s"]) >= 1.0], 120.0,
+            f"a simulation status after 1 s\n{twin.process.log()}")[0]
+    finally:
+        code, _ = twin.stop()
+    assert code == 0
+    assert float(simulation["lost_time_s"]) < 0.5, simulation
+
+
+@pytest.mark.slow
 def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wall(tmp_path):
     """1 -> 0 -> 1: /clock runs from the wall time on and never goes back; back at 1 the stamps follow the
     wall clock (they were 74-258 s in the future); publish_clock:=false stops /clock."""

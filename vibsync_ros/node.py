@@ -93,6 +93,8 @@ class ConveyorTwin(Node):
         if self.analysis_error:
             self._report_analysis(self.analysis_error)
         self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt, tables=tables)
+        self.estimator.update(self.sim.sample())  # compiles its state machine now (~2 s on a cold numba cache),
+        self.estimator.reset()                    # not in the first chunk, where it was an overrun of ~2 s
         self.diagnostic_period = value("diagnostic_period")
         self.trough_frame_id, self.imu_frame_id = value("trough_frame_id"), value("imu_frame_id")
         self.margin_warn = value("margin_warn")
