@@ -208,7 +208,8 @@ class ConveyorTwin(Node):
                 self.tables_wanted = self.parameters
                 self.tables_builder.request(self.parameters)
         self.inbox.append((self._use_parameters, None, (self.parameters if model else None, names)))
-        self.get_logger().info("parameters set: " + ", ".join(f"{name} = {value!r}" for name, value in names.items()))
+        shown = ", ".join(f"{name} = {_shown(value)!r}" for name, value in names.items())
+        self.get_logger().info(f"parameters set: {shown}")
 
     # --- the stepping thread's inbox ---------------------------------------------------------
     def _serve_inbox(self) -> None:
@@ -487,6 +488,11 @@ class ConveyorTwin(Node):
         if self.rerun is not None:
             self.rerun.close()
             self.rerun = None
+
+
+def _shown(value):
+    """A parameter value as the user wrote it: rclpy hands double and integer arrays over as array.array."""
+    return value.tolist() if hasattr(value, "tolist") else value
 
 
 def _rotor_loads_command(sim: ConveyorSimulation):
