@@ -312,3 +312,24 @@ def wait_for_a_build(builds: list, count: int, timeout: float = 30.0) -> list:
     while len(builds) == count and time.monotonic() < deadline:
         time.sleep(0.05)
     return builds[count:]
+
+
+def without_relocks(changes: list, new_state) -> list:
+    """``changes`` (``new_state(change)`` is the state each enters) without excursions that come back: a locked
+    state left for unsynchronized, taken up again and left again (desired -> unsynchronized -> desired ->
+    unsynchronized) is one departure, at the first. Below row 5b's x resonance the desired state is
+    dynamically unstable (99.7-114 rad/s, stability.py): its growing oscillation may swing back into the
+    band for a moment or not, depending on when the inputs reach the twin."""
+    kept, locked, returned = [], None, False
+    for change in changes:
+        state = new_state(change)
+        if returned and state == "unsynchronized":      # the departure after a return: dropped with it
+            returned = False
+            continue
+        returned = bool(kept) and state == locked and new_state(kept[-1]) == "unsynchronized"
+        if returned:
+            continue
+        if state != "unsynchronized":
+            locked = state
+        kept.append(change)
+    return kept

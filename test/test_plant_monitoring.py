@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
+from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id, without_relocks
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
@@ -41,30 +41,9 @@ MAX_SAMPLE_GAP = 2.0
 Fig. 7 ramp slows the rotors by 1 rad/s in that time)."""
 
 
-def without_relocks(changes: list) -> list:
-    """``changes`` (tuples whose element ``new`` is the new state) without excursions that come back: a locked
-    state left for unsynchronized, taken up again and left again (desired -> unsynchronized -> desired ->
-    unsynchronized) is one departure, at the first. Below row 5b's x resonance the desired state is
-    dynamically unstable (99.7-114 rad/s, stability.py): its growing oscillation may swing back into the
-    band for a moment or not, depending on when the inputs reach the twin."""
-    kept, locked, returned = [], None, False
-    for change in changes:
-        state = change[new_index(change)]
-        if returned and state == "unsynchronized":      # the departure after a return: dropped with it
-            returned = False
-            continue
-        returned = bool(kept) and state == locked and kept[-1][new_index(kept[-1])] == "unsynchronized"
-        if returned:
-            continue
-        if state != "unsynchronized":
-            locked = state
-        kept.append(change)
-    return kept
-
-
-def new_index(change: tuple) -> int:
-    """Position of the new state: (new, speed) from vibsync-sim, (old, new, speed, speed) from the monitor."""
-    return 0 if len(change) == 2 else 1
+def new_state(change: tuple) -> str:
+    """The new state of a change: (new, speed) from vibsync-sim, (old, new, speed, speed) from the monitor."""
+    return change[0 if len(change) == 2 else 1]
 
 
 def vibsync_sim_changes(tmp_path) -> list[tuple[str, float]]:
@@ -161,7 +140,7 @@ def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
         player_args=[SCENARIO], timeout=900.0)
     assert player_code == 0, player.log()
     assert twin_code == 0, twin.log()
-    observed, expected = without_relocks(monitor.state_changes()), without_relocks(expected)
+    observed, expected = without_relocks(monitor.state_changes(), new_state), without_relocks(expected, new_state)
     assert [new for _, new, *_ in observed] == [state for state, _ in expected], (observed, expected)
     for (old, new, rotor_speed, diagnostic_speed), (_, sim_speed) in zip(observed, expected):
         tolerance = RELOCK_TOLERANCE if old == "unsynchronized" else SWITCH_SPEED_TOLERANCE

@@ -295,10 +295,23 @@ def command_count(twin: Twin, after: float) -> int:
 
 
 @pytest.mark.slow
-def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishers(running_twin):
+def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishers(tmp_path):
     """At 200 setpoints/s 49-195 of 200 arrived; a burst of 200 delivered 10-14; a best-effort publisher was
-    refused (incompatible QoS)."""
-    twin, probe = running_twin, running_twin.probe
+    refused (incompatible QoS). A twin of its own, whose probe reads only /diagnostics: a probe that also
+    keeps every state message of a free-running twin (~20,000 a second) stalls the publishing loop below
+    in its garbage collections, which then sends its backlog as one burst."""
+    domain = unique_domain_id()
+    probe = Probe(domain, topics={"/diagnostics": DiagnosticArray})
+    twin = Twin(tmp_path, ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"], domain=domain, probe=probe)
+    try:
+        served_without_loss(twin, probe)
+    finally:
+        code, _ = twin.stop()
+    assert code == 0
+
+
+def served_without_loss(twin: Twin, probe: Probe) -> None:
+    twin.latest_status("synchronization")
     reliable = probe.node.create_publisher(Float64, "speed_setpoint",
                                            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     best_effort = probe.node.create_publisher(Float64, "speed_setpoint", qos_profile_sensor_data)
@@ -320,7 +333,6 @@ def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishe
     assert received == sent, (received, sent)
     last = twin.latest_status("synchronization", newer_than=time.monotonic())
     assert float(last["setpoint_rad_s"]) == 140.0
-    probe.publish("speed_setpoint", load_preset(CASE_A).inverter.omega_setpoint)
 
 
 # --- 4. conventions, command line, logs ---------------------------------------------------------

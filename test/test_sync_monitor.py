@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from ros_probe import Probe, RosProcess, double, executable, ros_environment, unique_domain_id
+from ros_probe import Probe, RosProcess, double, executable, ros_environment, unique_domain_id, without_relocks
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
@@ -170,7 +170,8 @@ def test_the_monitor_agrees_with_the_twins_state_over_the_fig7_ramp(fig7_run, mo
     print(f"\n{monitor}: agrees with the twin {100 * result['fraction']:.1f} % of {result['seconds']:.0f} s of twin "
           f"time outside {SWITCH_MARGIN:g} s around its {len(changes)} state changes (held for want of samples: "
           f"{100 * result['held']:.1f} %)")
-    assert [state for _, state in changes] == FIG7_STATES[-len(changes):], changes
+    entered = [state for _, state in without_relocks(changes, lambda change: change[1])]
+    assert entered == FIG7_STATES[-len(entered):], changes
     assert result["held"] <= MAX_HELD, result
     assert result["fraction"] >= AGREEMENT, (result, timeline(run["statuses"][monitor]))
 
