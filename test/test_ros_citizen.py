@@ -297,9 +297,9 @@ def command_count(twin: Twin, after: float) -> int:
 @pytest.mark.slow
 def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishers(tmp_path):
     """At 200 setpoints/s 49-195 of 200 arrived; a burst of 200 delivered 10-14; a best-effort publisher was
-    refused (incompatible QoS). A twin of its own, whose probe reads only /diagnostics: a probe that also
-    keeps every state message of a free-running twin (~20,000 a second) stalls the publishing loop below
-    in its garbage collections, which then sends its backlog as one burst."""
+    refused (incompatible QoS). A twin of its own, whose probe reads only /diagnostics: the shared probe also
+    reads the state topics, which a free-running twin publishes at ~22,000 messages a second (55x; the
+    probe takes ~5,300 a second), and that load on two cores cost 75 of 2,499 commands in one CI run."""
     domain = unique_domain_id()
     probe = Probe(domain, topics={"/diagnostics": DiagnosticArray})
     twin = Twin(tmp_path, ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"], domain=domain, probe=probe)
