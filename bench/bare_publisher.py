@@ -18,9 +18,9 @@ from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
-from vibsync_ros import ros_interface as ri
 from vibsync_ros.model.parameters import DEFAULT_PRESET, load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation
+from vibsync_ros.ros import interface as ri
 
 PERIOD = 0.01  # [s]
 

@@ -20,10 +20,10 @@ from __future__ import annotations
 import math
 import time
 
+import benchlib
 import numpy as np
 from scipy.integrate import solve_ivp
 
-import benchlib
 from vibsync_ros.model.parameters import DEFAULT_PRESET, Parameters, load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, wrap_angle
 

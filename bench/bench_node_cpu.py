@@ -4,7 +4,7 @@ the floor: a bare rclpy node that publishes the same four messages at the same r
     PYTHONPATH=. python bench/bench_node_cpu.py [--seconds 10] [--rounds 3]
 
 Each round starts, one after the other on their own ROS domain (loopback only): the real entry point
-(python -m vibsync_ros.node, rerun off) and bench/bare_publisher.py with a timer and with a paced
+(python -m vibsync_ros.ros.twin_node, rerun off) and bench/bare_publisher.py with a timer and with a paced
 thread; each is measured alone, from 2 s after its first rotor_states message on, by its CPU time
 (user + system, all threads, /proc/<pid>/stat) over ``--seconds`` of wall time. An in-process
 subscriber counts the rotor_states messages (100 Hz wanted) and the twin's simulated time per wall
@@ -27,7 +27,7 @@ import benchlib
 TICKS = os.sysconf("SC_CLK_TCK")
 GOAL = 1.3
 PROGRAMS = {
-    "conveyor_twin node": [sys.executable, "-m", "vibsync_ros.node", "--ros-args", "-p", "real_time_factor:=1.0",
+    "conveyor_twin node": [sys.executable, "-m", "vibsync_ros.ros.twin_node", "--ros-args", "-p", "real_time_factor:=1.0",
                            "-p", "dt:=0.001", "-p", "publish_rate:=100.0", "-p", "rerun:=off"],
     "bare rclpy publisher, timer": [sys.executable, "bench/bare_publisher.py", "--pacing", "timer"],
     "bare rclpy publisher, paced thread": [sys.executable, "bench/bare_publisher.py", "--pacing", "thread"],

@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import time
 
+import benchlib
 import numpy as np
 from scipy.integrate import solve_ivp
 
-import benchlib
 from vibsync_ros.model import fast
 from vibsync_ros.model.simulation import DEFAULT_DT, wrap_angle
 

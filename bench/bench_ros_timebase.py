@@ -3,7 +3,7 @@ clock, its command loss, its service replies and its achieved factor (issue 10, 
 
     PYTHONPATH=. python bench/bench_ros_timebase.py [--minutes 15] [--hog-period 30]
 
-Starts the real entry point (python -m vibsync_ros.node, factor 1, rerun off) on its own ROS domain
+Starts the real entry point (python -m vibsync_ros.ros.twin_node, factor 1, rerun off) on its own ROS domain
 (loopback only) and a probe in this process that
 - reads rotor_states (best effort, depth 1: the newest sample, so that the probe's own backlog does not
   count) and takes wall clock - stamp at receipt for each (the sample's age: how far the stamps lag);
@@ -106,7 +106,7 @@ def main() -> None:
     domain_id = 100 + os.getpid() % 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONPATH=str(benchlib.ROOT), PYTHONUNBUFFERED="1")
-    command = [sys.executable, "-m", "vibsync_ros.node", "--ros-args", "-p", "real_time_factor:=1.0",
+    command = [sys.executable, "-m", "vibsync_ros.ros.twin_node", "--ros-args", "-p", "real_time_factor:=1.0",
                "-p", "rerun:=off"]
     probe = Probe(domain_id)
     hogs: list[subprocess.Popen] = []

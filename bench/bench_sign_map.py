@@ -16,9 +16,9 @@ from __future__ import annotations
 import argparse
 import time
 
+import benchlib
 import numpy as np
 
-import benchlib
 from vibsync_ros.model import analysis
 from vibsync_ros.model.parameters import load_preset
 

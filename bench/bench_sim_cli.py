@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import benchlib
+
 from vibsync_ros.runner import run_scenario_per_sample
 from vibsync_ros.scenario import load_scenario
 

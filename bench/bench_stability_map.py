@@ -14,9 +14,9 @@ from __future__ import annotations
 import argparse
 import time
 
+import benchlib
 import numpy as np
 
-import benchlib
 from vibsync_ros.model import estimator, stability
 from vibsync_ros.model.parameters import load_preset
 

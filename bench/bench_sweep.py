@@ -17,6 +17,7 @@ import resource
 import time
 
 import benchlib
+
 from vibsync_ros.sweep import load_study, run_study
 
 

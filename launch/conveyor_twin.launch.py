@@ -4,11 +4,11 @@ Arguments: preset (a name from config/presets/), namespace (moves every topic, e
 real_time_factor (1.0 = wall clock, 0.0 = as fast as possible; a double: write 2.0, not 2).
 For a parameter file use `ros2 run vibsync_ros conveyor_twin --ros-args --params-file FILE`.
 """
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from launch import LaunchDescription
 from vibsync_ros.model.parameters import DEFAULT_PRESET
 
 

@@ -208,7 +208,7 @@ class Twin:
         self.probe = probe or Probe(self.domain, clock=clock, topics={
             (topic if topic.startswith("/") else prefix + topic): kind for topic, kind in Probe.TOPICS.items()})
         remap = ["-r", f"__ns:={namespace}"] if namespace else []
-        self.process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", *remap, *ros_args],
+        self.process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", *remap, *ros_args],
                                   self.domain, tmp_path, name_suffix=namespace.replace("/", "_"))
         self.topic = lambda name: prefix + name  # noqa: E731
 
@@ -285,7 +285,7 @@ def twin_in_process(monkeypatch):
     from rclpy.parameter import Parameter as RclpyParameter
 
     from vibsync_ros.model import analysis
-    from vibsync_ros.node import ConveyorTwin
+    from vibsync_ros.ros.twin_node import ConveyorTwin
 
     builds = []
     branches = analysis.general_sync_moment_branches

@@ -512,6 +512,7 @@ def test_the_analysis_runs_on_random_documented_parameters():
     """Fuzz: 15 parameter sets with values drawn over the documented ranges (parameters.py metadata: bounds,
     log-uniform in between), sections conveyor, motor and loads: no exception, no inf."""
     import dataclasses
+
     from vibsync_ros.model.parameters import SECTIONS, ParameterError, from_dict, to_dict
     rng = np.random.default_rng(11)
     base = to_dict(load_preset("table1_5b_7c"))

@@ -7,7 +7,6 @@ import subprocess
 import sys
 
 import pytest
-
 from ros_probe import REPO, Probe, ros_environment, stamp_seconds, unique_domain_id
 
 STATE_TOPICS = ("rotor_states", "phase_difference", "trough/accel", "trough/imu")

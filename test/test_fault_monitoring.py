@@ -17,13 +17,12 @@ import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-
-from ros_probe import WARN, Probe, RosProcess, Twin, twin_in_process, unique_domain_id, wait_for_a_build
-from rclpy.parameter import Parameter as RclpyParameter  # after ros_probe, which skips where rclpy is missing
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters
+from rclpy.parameter import Parameter as RclpyParameter  # after ros_probe, which skips where rclpy is missing
+from ros_probe import WARN, Probe, RosProcess, Twin, twin_in_process, unique_domain_id, wait_for_a_build
 
-from vibsync_ros.ros_interface import SYNC_STATUS_NAME
+from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 
 REAL_TIME_FACTOR = "6.0"
 """As in test_sync_monitor.py: faster, a Python reader on a loaded 2-core machine falls behind."""
@@ -116,7 +115,7 @@ def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch
 def _play(probe: Probe, domain: int, tmp_path, scenario: str) -> tuple[float, int, str]:
     """Play ``scenario`` into the running twin: (the twin's time at its reset [s], the player's exit code, its log)."""
     before = len(probe.statuses(SYNC_STATUS_NAME))
-    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=[scenario])
+    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=[scenario])
     try:
         probe.spin_until(lambda: player.process.poll() is not None, 300.0, f"the end of {scenario}")
     finally:
@@ -137,9 +136,9 @@ def trips(tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp("fault_monitoring")
     domain = unique_domain_id()
     probe = Probe(domain, "plant_monitor", topics={"/diagnostics": DiagnosticArray})
-    twin = RosProcess("conveyor_twin", "vibsync_ros.node",
+    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node",
                       ["-p", "rerun:=off", "-p", f"real_time_factor:={REAL_TIME_FACTOR}"], domain, tmp_path)
-    monitor = RosProcess("sync_monitor", "vibsync_ros.sync_monitor",
+    monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
                          ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable"], domain, tmp_path)
     runs = {}
     try:

@@ -44,7 +44,7 @@ def test_sync_map_lines_are_sgn_g(tmp_path):
         (line,) = ax.lines[:1]
         omega, sign = line.get_xdata(), line.get_ydata()
         np.testing.assert_array_equal(sign, np.sign(analysis.synchronization_function(parameters, omega)))
-        dotted = [l.get_xdata()[0] for l in ax.lines[1:]]
+        dotted = [line.get_xdata()[0] for line in ax.lines[1:]]
         np.testing.assert_allclose(dotted, analysis.transition_speeds(parameters, omega[-1]))
     row_5b = figure.axes[1].lines[0]
     # Fig. 5b (README table): undesired at 27-99 and 128-138 rad/s, desired elsewhere (157 rad/s: desired)

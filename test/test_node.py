@@ -10,13 +10,23 @@ import signal
 
 import numpy as np
 import pytest
-
-from ros_probe import ERROR, OK, WARN, Probe, RosProcess, Twin, assert_all_finite, double, stamp_seconds, unique_domain_id
+from ros_probe import (
+    ERROR,
+    OK,
+    WARN,
+    Probe,
+    RosProcess,
+    Twin,
+    assert_all_finite,
+    double,
+    stamp_seconds,
+    unique_domain_id,
+)
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from vibsync_ros.model.parameters import load_preset
-from vibsync_ros.ros_interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
+from vibsync_ros.ros.interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
 
 CASE_A = "table1_7a_7e"
 """Fig. 9 case A: soft suspension, desired at 157 rad/s, M_sync,max = 0.54 N m (eq 4.3, docs/model.md)."""
@@ -188,13 +198,14 @@ def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rt
 def a_sample(**changes):
     """A real model sample with some fields replaced."""
     import dataclasses
+
     from vibsync_ros.model.simulation import ConveyorSimulation
     return dataclasses.replace(ConveyorSimulation(PRESET).sample(), **changes)
 
 
 def test_the_imu_reports_specific_force_and_rates_in_the_rotated_body_axes():
     from vibsync_ros.model.simulation import ConveyorSimulation
-    from vibsync_ros.ros_interface import stamp, trough_imu
+    from vibsync_ros.ros.interface import stamp, trough_imu
     sim = ConveyorSimulation(PRESET)
     sim.y[3], sim.y[8 + 3] = math.pi / 2, 0.5                         # Psi = 90 deg about z, turning at 0.5 rad/s
     sample = sim.sample()                                             # the model computes the IMU (Sample.imu_*)
@@ -209,7 +220,7 @@ def test_the_imu_reports_specific_force_and_rates_in_the_rotated_body_axes():
 
 
 def test_rotor_positions_are_wrapped_to_minus_pi_inclusive_pi_exclusive():
-    from vibsync_ros.ros_interface import rotor_states, stamp
+    from vibsync_ros.ros.interface import rotor_states, stamp
     message = rotor_states(a_sample(phi=np.array([math.pi, 7.0])), stamp(0.0))
     assert message.position[0] == pytest.approx(-math.pi)
     assert message.position[1] == pytest.approx(7.0 - 2 * math.pi)
@@ -234,7 +245,7 @@ def status_like(**values):
     ({"state": "unsynchronized", "margin": -0.2}, ERROR),
 ])
 def test_synchronization_diagnostic_levels(values, level):
-    from vibsync_ros.ros_interface import synchronization_status
+    from vibsync_ros.ros.interface import synchronization_status
     status = synchronization_status(status_like(**values), 157.08, "twin", margin_warn=0.1,
                                     transition_warn_distance=5.0)
     assert status.level == level
@@ -250,7 +261,7 @@ def test_synchronization_diagnostic_levels(values, level):
 def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
     domain = unique_domain_id()
     probe = Probe(domain, topics={"/line1/rotor_states": JointState, "/line1/trough/imu": Imu})
-    process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-r", "__ns:=/line1"], domain,
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"], domain,
                          tmp_path)
     try:
         probe.spin_until(lambda: probe.messages["/line1/rotor_states"] and probe.messages["/line1/trough/imu"],
@@ -269,7 +280,7 @@ def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
 ])
 @pytest.mark.slow
 def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_path, override, reason):
-    process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", override],
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", override],
                          unique_domain_id(), tmp_path)
     assert process.process.wait(60.0) == 1
     assert reason in process.log()

@@ -1,4 +1,4 @@
-"""Pacing and the twin's clock (vibsync_ros/pacing.py, no ROS): issue 10 §1 "Time base".
+"""Pacing and the twin's clock (vibsync_ros/ros/pacing.py, no ROS): issue 10 §1 "Time base".
 
 At real_time_factor 1 the stamps follow the wall clock whatever overruns drop; at other factors
 /clock is simulated time and never goes backwards; a change of the factor never puts a factor-1
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from vibsync_ros.pacing import StepPacer, TwinClock
+from vibsync_ros.ros.pacing import StepPacer, TwinClock
 
 DT = 1e-3
 

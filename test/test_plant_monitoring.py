@@ -9,13 +9,12 @@ import subprocess
 import numpy as np
 import pytest
 import yaml
-
-from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id, without_relocks
 from diagnostic_msgs.msg import DiagnosticArray
+from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id, without_relocks
 from sensor_msgs.msg import JointState
 
 from vibsync_ros.model.parameters import to_dict
-from vibsync_ros.ros_interface import SYNC_STATUS_NAME
+from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 from vibsync_ros.scenario import load_scenario
 
 SCENARIO = "fig7"
@@ -87,11 +86,11 @@ class PlantMonitor:
         Returns the player's and the twin's RosProcess and their exit codes (player, twin).
         """
         domain = self.domain_id
-        twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", *twin_arguments], domain, tmp_path)
+        twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", *twin_arguments], domain, tmp_path)
         player = None
         try:
             self.probe.spin_until(lambda: self.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
-            player = RosProcess("scenario_player", "vibsync_ros.scenario_player", player_arguments, domain, tmp_path,
+            player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", player_arguments, domain, tmp_path,
                                 args=list(player_args))
             self.probe.spin_until(lambda: player.process.poll() is not None, timeout, "the end of the scenario")
             self.probe.spin_for(0.5)
@@ -202,10 +201,10 @@ def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(tmp_p
 @pytest.mark.slow
 def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(tmp_path):
     domain = unique_domain_id()
-    twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"], domain,
+    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"], domain,
                       tmp_path)
     try:
-        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=["fig7"])
+        player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=["fig7"])
         code = player.process.wait(60.0)
     finally:
         twin.stop()
@@ -214,7 +213,7 @@ def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(tmp_path):
 
 
 def test_the_player_names_the_shipped_scenarios_for_an_unknown_one(tmp_path):
-    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], unique_domain_id(), tmp_path,
+    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], unique_domain_id(), tmp_path,
                         args=["no_such_scenario"])
     assert player.process.wait(60.0) == 2
     assert "unknown scenario 'no_such_scenario'" in player.log() and "fig7" in player.log()

@@ -17,13 +17,12 @@ import sys
 import time
 
 import pytest
-
-from ros_probe import ERROR, OK, Probe, Twin, assert_all_finite, unique_domain_id
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_probe import ERROR, OK, Probe, Twin, assert_all_finite, unique_domain_id
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -31,7 +30,7 @@ from std_srvs.srv import Trigger
 from vibsync_ros.model.estimator import STATES
 from vibsync_ros.model.parameters import describe, load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, InputError
-from vibsync_ros.ros_parameters import MODEL_NAMES, SETTINGS, ros_name
+from vibsync_ros.ros.parameters import MODEL_NAMES, SETTINGS, ros_name
 
 pytestmark = pytest.mark.slow
 

@@ -14,15 +14,28 @@ import time
 
 import numpy as np
 import pytest
-
-from ros_probe import ERROR, OK, REPO, WARN, Probe, Twin, assert_all_finite, double, executable, ros_environment, \
-    stamp_seconds, twin_in_process, unique_domain_id, wait_for_a_build
 import rclpy  # after ros_probe, which skips these tests where rclpy is missing
-from rclpy.parameter import Parameter as RclpyParameter
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from diagnostic_msgs.msg import DiagnosticArray
+from ros_probe import (
+    ERROR,
+    OK,
+    REPO,
+    WARN,
+    Probe,
+    Twin,
+    assert_all_finite,
+    double,
+    executable,
+    ros_environment,
+    stamp_seconds,
+    twin_in_process,
+    unique_domain_id,
+    wait_for_a_build,
+)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -357,7 +370,7 @@ def test_two_namespaced_twins_publish_distinct_diagnostics(tmp_path):
 
 def test_help_prints_the_usage_and_starts_no_twin():
     """`conveyor_twin --help` started a twin (one ran for 10 minutes on domain 0)."""
-    result = subprocess.run(executable("conveyor_twin", "vibsync_ros.node") + ["--help"], cwd=REPO,
+    result = subprocess.run(executable("conveyor_twin", "vibsync_ros.ros.twin_node") + ["--help"], cwd=REPO,
                             env=ros_environment(unique_domain_id()), capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     for text in ("speed_setpoint", "load_torques", "rotor_states", "trough/imu", "/diagnostics", "/clock", "reset",
@@ -391,10 +404,10 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     import dataclasses
     import threading
 
-    from vibsync_ros import node as twin_node
     from vibsync_ros.model.estimator import SynchronizationEstimator
     from vibsync_ros.model.simulation import ConveyorSimulation
-    from vibsync_ros.ros_interface import synchronization_status
+    from vibsync_ros.ros import twin_node as twin_node
+    from vibsync_ros.ros.interface import synchronization_status
 
     def broken(parameters):
         raise np.linalg.LinAlgError("Singular matrix")
@@ -432,7 +445,7 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
 
     from vibsync_ros.model.parameters import ParameterError
     from vibsync_ros.model.simulation import InputError
-    from vibsync_ros.node import ConveyorTwin
+    from vibsync_ros.ros.twin_node import ConveyorTwin
 
     context = Context()
     rclpy.init(context=context, domain_id=unique_domain_id())

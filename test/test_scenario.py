@@ -7,8 +7,7 @@ import yaml
 
 from vibsync_ros.model.equations import N_DOF, PHI1, PHI2
 from vibsync_ros.model.parameters import FaultParameters, ParameterError, load_preset
-from vibsync_ros.scenario import (InitialState, ScenarioError, load_scenario, parse_scenario,
-                                  scenario_names)
+from vibsync_ros.scenario import InitialState, ScenarioError, load_scenario, parse_scenario, scenario_names
 
 MINIMAL = {"preset": "table1_5b_7c", "duration": 10.0}
 

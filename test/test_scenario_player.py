@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
+from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
 from sensor_msgs.msg import JointState
 
-from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
-
-from vibsync_ros.ros_interface import SYNC_STATUS_NAME
+from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 
 SCENARIO = """\
 preset: table1_7a_7e
@@ -29,7 +28,7 @@ loads:
 
 def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing():
     start = time.monotonic()
-    result = subprocess.run(executable("scenario_player", "vibsync_ros.scenario_player") + ["--help"], cwd=REPO,
+    result = subprocess.run(executable("scenario_player", "vibsync_ros.ros.scenario_player") + ["--help"], cwd=REPO,
                             env=ros_environment(unique_domain_id()), capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     text = result.stdout
@@ -45,7 +44,7 @@ def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing():
 @pytest.mark.slow
 def test_without_a_twin_it_says_what_it_waits_for_and_gives_up_with_exit_1(tmp_path):
     domain = unique_domain_id()
-    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", ["-p", "wait_timeout:=2.0"], domain,
+    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", ["-p", "wait_timeout:=2.0"], domain,
                         tmp_path, args=["fig7"])
     assert player.process.wait(60.0) == 1
     log = player.log()
@@ -62,11 +61,11 @@ def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
     scenario = tmp_path / "short.yaml"
     scenario.write_text(SCENARIO)
     domain = unique_domain_id()
-    player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=[str(scenario)])
+    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=[str(scenario)])
     twin = None
     try:
         time.sleep(2.0)
-        twin = RosProcess("conveyor_twin", "vibsync_ros.node",
+        twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node",
                           ["-p", "rerun:=off", "-p", "preset:=table1_7a_7e", "-p", "real_time_factor:=2.0"], domain,
                           tmp_path)
         code = player.process.wait(90.0)
@@ -107,12 +106,12 @@ def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times
     scenario.write_text(yaml.safe_dump(TRIP))
     domain = unique_domain_id()
     probe = Probe(domain, "fault_probe", topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray})
-    twin = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"],
+    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"],
                       domain, tmp_path)
     player = None
     try:
         probe.spin_until(lambda: probe.messages["rotor_states"], 60.0, "the twin's rotor_states")
-        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path,
+        player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path,
                             args=[str(scenario)])
         probe.spin_until(lambda: player.process.poll() is not None, 90.0, "the end of the scenario")
         probe.spin_for(0.3)

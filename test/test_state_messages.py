@@ -1,4 +1,4 @@
-"""The serialized state messages (vibsync_ros/state_messages.py) read back as the messages of the builders
+"""The serialized state messages (vibsync_ros/ros/state_messages.py) read back as the messages of the builders
 of ros_interface.py, field for field, for samples of a running conveyor with its body rotated. (Bytes are
 not compared: CDR's padding bytes are whatever the serializer's buffer held.)"""
 from __future__ import annotations
@@ -13,10 +13,11 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-from vibsync_ros import ros_interface as ri  # noqa: E402
 from vibsync_ros.model.parameters import load_preset  # noqa: E402
 from vibsync_ros.model.simulation import ConveyorSimulation  # noqa: E402
-from vibsync_ros.state_messages import StateMessages  # noqa: E402
+from vibsync_ros.ros import interface as ri  # noqa: E402
+from vibsync_ros.ros.state_messages import StateMessages  # noqa: E402
+
 
 def samples():
     """Samples from rest through the start-up, and one with large body rotations and angles to wrap."""

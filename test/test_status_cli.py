@@ -6,16 +6,15 @@ import subprocess
 import time
 
 import pytest
-
-from ros_probe import REPO, RosProcess, executable, rclpy, ros_environment, unique_domain_id
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402  (after ros_probe's skip)
+from ros_probe import REPO, RosProcess, executable, rclpy, ros_environment, unique_domain_id
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from vibsync_ros import status_cli  # noqa: E402
+from vibsync_ros.ros import status_cli  # noqa: E402
 
 
 def run_status(domain: int, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run(executable("vibsync-status", "vibsync_ros.status_cli") + list(args), cwd=REPO,
+    return subprocess.run(executable("vibsync-status", "vibsync_ros.ros.status_cli") + list(args), cwd=REPO,
                           env=ros_environment(domain), capture_output=True, text=True, timeout=timeout)
 
 
@@ -23,7 +22,7 @@ def run_status(domain: int, *args: str, timeout: float = 60.0) -> subprocess.Com
 def twin(tmp_path_factory):
     """A twin in real time under /line1; yields its domain once its diagnostics are out."""
     domain = unique_domain_id()
-    process = RosProcess("conveyor_twin", "vibsync_ros.node", ["-p", "rerun:=off", "-r", "__ns:=/line1"], domain,
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"], domain,
                          tmp_path_factory.mktemp("twin"))
     yield domain
     process.stop()

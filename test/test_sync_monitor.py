@@ -12,14 +12,13 @@ import subprocess
 import numpy as np
 import pytest
 import yaml
-
-from ros_probe import Probe, RosProcess, double, executable, ros_environment, unique_domain_id, without_relocks
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_probe import Probe, RosProcess, double, executable, ros_environment, unique_domain_id, without_relocks
 from sensor_msgs.msg import Imu
 
 from vibsync_ros.model.parameters import to_dict
-from vibsync_ros.ros_interface import SYNC_STATUS_NAME
+from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 from vibsync_ros.scenario import load_scenario
 
 SCENARIO = "fig7"
@@ -126,11 +125,11 @@ def fig7_run(tmp_path_factory):
     relay = NoiseRelay(probe.node)
     twin_arguments = ["-p", "rerun:=off", "-p", f"real_time_factor:={REAL_TIME_FACTOR}",
                       "-p", f"parameter_file:={parameter_file}"]
-    twin = RosProcess("conveyor_twin", "vibsync_ros.node", twin_arguments, domain, tmp_path)
+    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", twin_arguments, domain, tmp_path)
     reliable = "qos_overrides./{}.subscription.reliability:=reliable"
-    monitors = {CLEAN: RosProcess("sync_monitor", "vibsync_ros.sync_monitor", ["-p", reliable.format("trough/imu")],
+    monitors = {CLEAN: RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor", ["-p", reliable.format("trough/imu")],
                                   domain, tmp_path),
-                NOISY: RosProcess("sync_monitor", "vibsync_ros.sync_monitor",
+                NOISY: RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
                                   ["-r", f"__node:={NOISY}", "-r", "trough/imu:=trough/imu_noisy",
                                    "-p", reliable.format("trough/imu_noisy")], domain, tmp_path)}
     names = {name: f"{name}: synchronization" for name in monitors}
@@ -138,7 +137,7 @@ def fig7_run(tmp_path_factory):
     try:
         probe.spin_until(lambda: probe.statuses(SYNC_STATUS_NAME) and all(probe.statuses(n) for n in names.values()),
                          60.0, "the twin's and both monitors' diagnostics")
-        player = RosProcess("scenario_player", "vibsync_ros.scenario_player", [], domain, tmp_path, args=[SCENARIO])
+        player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=[SCENARIO])
         probe.spin_until(lambda: player.process.poll() is not None, 600.0, "the end of the scenario")
         twin_statuses = probe.statuses(SYNC_STATUS_NAME)
         times = [float(s["sim_time_s"]) for s in twin_statuses]
@@ -191,7 +190,7 @@ def test_the_statuses_name_each_monitor_and_its_topic_and_say_what_they_measure(
 
 
 def test_help_prints_the_usage_and_the_parameters_and_exits_0_without_starting():
-    result = subprocess.run(executable("sync_monitor", "vibsync_ros.sync_monitor") + ["--help"], capture_output=True,
+    result = subprocess.run(executable("sync_monitor", "vibsync_ros.ros.sync_monitor") + ["--help"], capture_output=True,
                             text=True, env=ros_environment(unique_domain_id()), timeout=60)
     assert result.returncode == 0, result.stderr
     for text in ("usage: sync_monitor", "trough/imu", "sensor_position", "window", "drift_enter", "[m/s^2]"):
@@ -205,7 +204,7 @@ def test_help_prints_the_usage_and_the_parameters_and_exits_0_without_starting()
     ("sensor_position:=[0.0,1.0]", "sensor_position = (0.0, 1.0): expected 3 numbers [m]"),
 ])
 def test_bad_parameters_end_it_with_exit_code_1_and_the_reason(tmp_path, override, reason):
-    monitor = RosProcess("sync_monitor", "vibsync_ros.sync_monitor", ["-p", override], unique_domain_id(), tmp_path)
+    monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor", ["-p", override], unique_domain_id(), tmp_path)
     assert monitor.process.wait(60.0) == 1
     assert reason in monitor.log()
 
@@ -213,7 +212,7 @@ def test_bad_parameters_end_it_with_exit_code_1_and_the_reason(tmp_path, overrid
 def test_a_silent_topic_warns_and_run_time_changes_are_checked(tmp_path):
     domain = unique_domain_id()
     probe = Probe(domain, topics={"/diagnostics": DiagnosticArray})
-    monitor = RosProcess("sync_monitor", "vibsync_ros.sync_monitor",
+    monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
                          ["-r", "__ns:=/line1", "-p", "stale_timeout:=0.5"], domain, tmp_path)
     try:
         status = probe.spin_until(lambda: probe.statuses("line1/sync_monitor: synchronization"), 30.0,

@@ -16,9 +16,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from vibsync_ros.model.equations import PHI, PSI, THETA
+from vibsync_ros.model.estimator import STATES
 from vibsync_ros.model.estimator import STATES as TWIN_STATES
 from vibsync_ros.model.parameters import ParameterError
-from vibsync_ros.model.vibration_monitor import STATES, MonitorSettings, VibrationMonitor, horizontal_ellipse
+from vibsync_ros.model.vibration_monitor import MonitorSettings, VibrationMonitor, horizontal_ellipse
 
 RATE = 100.0             # [Hz] samples per second (the twin's publish_rate)
 OMEGA = 150.0            # [rad/s] rotor speed
@@ -296,8 +297,8 @@ def model_imu(sample, gravity=(0.0, 0.0, -GRAVITY)):
 @pytest.mark.slow
 def test_over_the_fig7_ramp_with_10_percent_noise_the_monitor_agrees_with_the_twins_estimator():
     """Issue 14 §3 offline: >= 95 % agreement outside 2 s around each switch of the estimator's state."""
-    from vibsync_ros.scenario import load_scenario
     from vibsync_ros.runner import run_scenario_per_sample
+    from vibsync_ros.scenario import load_scenario
 
     times, twin, force, gyro = [], [], [], []
 

@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vibsync_ros.model import analysis  # noqa: E402
-from vibsync_ros.scenario import parse_scenario, scenarios_dir  # noqa: E402
 from vibsync_ros.runner import locked_switches, run_scenario  # noqa: E402
+from vibsync_ros.scenario import parse_scenario, scenarios_dir  # noqa: E402
 
 CASE_A_LOAD = 0.6            # [N m] the step during which the paper's case A is lost
 

@@ -64,8 +64,20 @@ import numpy as np
 
 from .model.drive import frequency_to_omega_s
 from .model.equations import N_DOF, PHI1, PHI2
-from .model.parameters import (DEFAULT_PRESET, ROTORS, FaultParameters, ParameterError, Parameters, _read_yaml,
-                               check_value, config_dir, from_dict, load_file, load_preset, to_dict)
+from .model.parameters import (
+    DEFAULT_PRESET,
+    ROTORS,
+    FaultParameters,
+    ParameterError,
+    Parameters,
+    _read_yaml,
+    check_value,
+    config_dir,
+    from_dict,
+    load_file,
+    load_preset,
+    to_dict,
+)
 from .model.simulation import DEFAULT_DT, LOAD_LIMIT, ConveyorSimulation
 
 DEFAULT_DECIMATION = 10

@@ -17,8 +17,16 @@ import numpy as np
 
 from . import estimator, fast
 from .equations import N_DOF, PHI, PHI1, PHI2, PSI, THETA, X, Y, Z
-from .estimator import (M_REJECTED, S_M_SYNC_MAX, S_MARGIN, S_OMEGA, S_PHASE_LAG, S_SLIP_COUNT, S_STATE,
-                        SynchronizationEstimator)
+from .estimator import (
+    M_REJECTED,
+    S_M_SYNC_MAX,
+    S_MARGIN,
+    S_OMEGA,
+    S_PHASE_LAG,
+    S_SLIP_COUNT,
+    S_STATE,
+    SynchronizationEstimator,
+)
 from .jit import numba
 from .simulation import ConveyorSimulation
 

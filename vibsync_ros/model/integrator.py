@@ -16,8 +16,18 @@ from __future__ import annotations
 import numpy as np
 
 from . import drive
-from .equations import (N_DOF, P_BREAKDOWN_SLIP_SPEED, P_BREAKDOWN_TORQUE, P_OMEGA_BASE, P_RAMP_DOWN,
-                        P_RAMP_UP, PHI1, PHI2, ROTOR_INDEX, accelerations)
+from .equations import (
+    N_DOF,
+    P_BREAKDOWN_SLIP_SPEED,
+    P_BREAKDOWN_TORQUE,
+    P_OMEGA_BASE,
+    P_RAMP_DOWN,
+    P_RAMP_UP,
+    PHI1,
+    PHI2,
+    ROTOR_INDEX,
+    accelerations,
+)
 
 N_STATE = 2 * N_DOF
 

@@ -16,7 +16,7 @@ import numpy as np
 from . import equations as eq
 from . import fast, kinematics
 from .integrator import N_STATE, derivative, motor_torques, rk4_step
-from .parameters import Parameters, ParameterError
+from .parameters import ParameterError, Parameters
 
 DEFAULT_DT = 1e-3
 """Default model step [s]; chosen from the convergence study (bench/bench_convergence.py, bench/README.md):

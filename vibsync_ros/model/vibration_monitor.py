@@ -58,7 +58,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .estimator import STATES
 from .parameters import ParameterError
 
 MIN_SAMPLES_PER_PERIOD = 3.0

@@ -14,9 +14,9 @@ import struct
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64
 
-from . import ros_interface as ri
-from .model.equations import PHI, PSI, THETA
-from .model.simulation import Sample
+from ..model.equations import PHI, PSI, THETA
+from ..model.simulation import Sample
+from . import interface as ri
 
 ANGULAR = [PHI, THETA, PSI]
 """Indices of the body rotations about x, y, z in a body 6-vector (eq 2.8)."""

@@ -16,8 +16,8 @@ from geometry_msgs.msg import AccelStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from .model.equations import PHI, PSI, THETA
-from .model.simulation import Sample
+from ..model.equations import PHI, PSI, THETA
+from ..model.simulation import Sample
 
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)

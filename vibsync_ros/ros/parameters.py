@@ -22,9 +22,19 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .model.parameters import (DEFAULT_PRESET, SECTIONS, ParameterError, Parameters, check_value, describe,
-                               from_dict, load_file, load_preset, to_dict)
-from .model.simulation import DEFAULT_DT
+from ..model.parameters import (
+    DEFAULT_PRESET,
+    SECTIONS,
+    ParameterError,
+    Parameters,
+    check_value,
+    describe,
+    from_dict,
+    load_file,
+    load_preset,
+    to_dict,
+)
+from ..model.simulation import DEFAULT_DT
 
 MODEL_NAMES: tuple[tuple[str, str], ...] = tuple(
     (section, f.name) for section, cls in SECTIONS.items() for f in dataclasses.fields(cls))

@@ -33,7 +33,8 @@ import textwrap
 import time
 
 import rclpy
-from rcl_interfaces.msg import Parameter as ParameterMessage, ParameterDescriptor
+from rcl_interfaces.msg import Parameter as ParameterMessage
+from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -41,12 +42,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .model.parameters import ParameterError, describe, to_dict
-from .ros_cli import parse_own_arguments, run_in_ros
-from .ros_interface import CLOCK_QOS, COMMANDER_QOS
-from .ros_parameters import MODEL_NAMES, ros_name
-from .scenario import FAULT_FIELDS, Scenario, load_scenario, scenario_names
-
+from ..model.parameters import ParameterError, describe, to_dict
+from ..scenario import FAULT_FIELDS, Scenario, load_scenario, scenario_names
+from .cli import parse_own_arguments, run_in_ros
+from .interface import CLOCK_QOS, COMMANDER_QOS
+from .parameters import MODEL_NAMES, ros_name
 
 # name -> (default, description): the player's ROS parameters, declared and listed by --help from here.
 PARAMETERS = {

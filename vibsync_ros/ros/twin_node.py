@@ -41,18 +41,34 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from . import ros_interface as ri
-from .model import analysis
-from .model.equations import N_DOF, ROTOR_INDEX
-from .model.estimator import (FAULTS_OUTSIDE_THE_ANALYSIS, AnalysisTables, SynchronizationEstimator, analysis_tables,
-                              unknown_tables)
-from .model.parameters import ParameterError, Parameters
-from .model.simulation import LOAD_LIMIT, ConveyorSimulation, InputError
+from ..model import analysis
+from ..model.equations import N_DOF, ROTOR_INDEX
+from ..model.estimator import (
+    FAULTS_OUTSIDE_THE_ANALYSIS,
+    AnalysisTables,
+    SynchronizationEstimator,
+    analysis_tables,
+    unknown_tables,
+)
+from ..model.parameters import ParameterError, Parameters
+from ..model.simulation import LOAD_LIMIT, ConveyorSimulation, InputError
+from ..scenario import InitialState
+from . import interface as ri
 from .pacing import StepPacer, TwinClock
+from .parameters import (
+    MODEL_LOOKUP,
+    SETTINGS,
+    apply_changes,
+    check_settings,
+    declare_model_parameters,
+    declare_settings,
+    initial_parameters,
+    overrides,
+    rerun_sink,
+    ros_name,
+    settings_help,
+)
 from .state_messages import StateMessages
-from .ros_parameters import (MODEL_LOOKUP, SETTINGS, apply_changes, check_settings, declare_model_parameters,
-                             declare_settings, initial_parameters, overrides, rerun_sink, ros_name, settings_help)
-from .scenario import InitialState
 
 MAX_PACED_SLEEP = 0.02
 """Longest sleep of the stepping thread [s]: paced, it wakes at each publish boundary (steps follow
@@ -551,7 +567,7 @@ def _open_rerun(node: Node, sink: str):
     if sink == "off":
         return None
     try:
-        from .rerun_logger import RerunLogger
+        from ..rerun_logger import RerunLogger
     except ImportError as error:
         node.get_logger().info(f"rerun = {sink!r}: live view not available ({error})")
         return None

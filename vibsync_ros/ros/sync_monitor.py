@@ -31,9 +31,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import Imu
 
-from .model.parameters import ParameterError
-from .model.vibration_monitor import MonitorSettings, VibrationMonitor, VibrationStatus
-from .ros_parameters import Setting, setting_descriptor
+from ..model.parameters import ParameterError
+from ..model.vibration_monitor import MonitorSettings, VibrationMonitor, VibrationStatus
+from .parameters import Setting, setting_descriptor
 
 IMU_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                      durability=DurabilityPolicy.VOLATILE)

@@ -30,7 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from .ros_cli import parse_own_arguments, run_in_ros
+from .cli import parse_own_arguments, run_in_ros
 
 TOPICS = {
     "/diagnostics": DiagnosticArray, "rotor_states": JointState, "phase_difference": Float64,
