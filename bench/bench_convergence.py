@@ -95,7 +95,8 @@ def main() -> None:
     fig4 = benchlib.fig4_parameters()
     study("Fig. 4 preset, start-up from rest (inverter ramp)", fig4, np.zeros(16), 0.0,
           benchlib.inverter_schedule(fig4))
-    for name, parameters in (("Fig. 4 preset", fig4), (f"default preset {DEFAULT_PRESET}", load_preset(DEFAULT_PRESET))):
+    presets = (("Fig. 4 preset", fig4), (f"default preset {DEFAULT_PRESET}", load_preset(DEFAULT_PRESET)))
+    for name, parameters in presets:
         y0, omega_s0 = settled_start(parameters)
         study(f"{name}, working speed (omega_s = {omega_s0:.2f} rad/s, from the state after 10 s)", parameters, y0,
               omega_s0, lambda t, w=omega_s0: w)

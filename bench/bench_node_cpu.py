@@ -27,7 +27,8 @@ import benchlib
 TICKS = os.sysconf("SC_CLK_TCK")
 GOAL = 1.3
 PROGRAMS = {
-    "conveyor_twin node": [sys.executable, "-m", "vibsync_ros.ros.twin_node", "--ros-args", "-p", "real_time_factor:=1.0",
+    "conveyor_twin node": [sys.executable, "-m", "vibsync_ros.ros.twin_node", "--ros-args",
+                           "-p", "real_time_factor:=1.0",
                            "-p", "dt:=0.001", "-p", "publish_rate:=100.0", "-p", "rerun:=off"],
     "bare rclpy publisher, timer": [sys.executable, "bench/bare_publisher.py", "--pacing", "timer"],
     "bare rclpy publisher, paced thread": [sys.executable, "bench/bare_publisher.py", "--pacing", "thread"],

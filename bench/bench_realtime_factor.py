@@ -109,8 +109,10 @@ def main() -> None:
     print(f"\nreal-time factor of one conveyor at dt = 1 ms: {DURATION / best:,.0f}x wall (best), "
           f"{DURATION / cpu:,.0f}x CPU (target >= 1000x: {'met' if DURATION / min(best, cpu) >= 1000 else 'NOT met'}; "
           f"load average {benchlib.load_average()})")
-    print(f"alpha at t = 10 s: fast {alpha_fast:+.6f} rad, reference {wrap_angle(reference_sim.y[7] - reference_sim.y[6]):+.6f}"
-          f" rad, DOP853 {alpha_scipy:+.6f} rad (|fast - DOP853| = {abs(wrap_angle(alpha_fast - alpha_scipy)):.1e} rad)")
+    alpha_reference = wrap_angle(reference_sim.y[7] - reference_sim.y[6])
+    print(f"alpha at t = 10 s: fast {alpha_fast:+.6f} rad, reference {alpha_reference:+.6f}"
+          f" rad, DOP853 {alpha_scipy:+.6f} rad"
+          f" (|fast - DOP853| = {abs(wrap_angle(alpha_fast - alpha_scipy)):.1e} rad)")
 
 
 if __name__ == "__main__":

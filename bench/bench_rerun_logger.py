@@ -70,7 +70,8 @@ def main() -> None:
             for kind in args.sinks:
                 sink = f"save:{Path(folder) / 'bench.rrd'}" if kind == "save" else kind
                 caller, cpu = logging_cost(sink, simulation, records, args.seconds)
-                print(f"  {kind:5s}: caller {caller / rate * 1e6:5.1f} us per log() ({caller * 1e3:5.2f} ms per sim s); "
+                print(f"  {kind:5s}: caller {caller / rate * 1e6:5.1f} us per log() "
+                      f"({caller * 1e3:5.2f} ms per sim s); "
                       f"process CPU {cpu * 1e3:5.1f} ms per sim s = {100 * cpu:4.2f} % of the real-time budget, "
                       f"{100 * cpu / model:5.1f} % of the model work")
 

@@ -39,12 +39,12 @@ def main() -> None:
     signs = g_map()
     best, median, cpu = benchlib.best_and_median(g_map, args.repeats)
     stable = analysis.desired_is_stable(parameters, grid)
-    cached_best, cached_median, cached_cpu = benchlib.best_and_median(lambda: analysis.desired_is_stable(parameters, grid),
-                                                          args.repeats)
+    cached_best, cached_median, cached_cpu = benchlib.best_and_median(
+        lambda: analysis.desired_is_stable(parameters, grid), args.repeats)
     variants = iter([parameters.replace("conveyor", k_y=parameters.conveyor.k_y * (1.0 + 1e-12 * (i + 1)))
                      for i in range(args.repeats)])
-    fresh_best, fresh_median, fresh_cpu = benchlib.best_and_median(lambda: analysis.desired_is_stable(next(variants), grid),
-                                                        args.repeats)
+    fresh_best, fresh_median, fresh_cpu = benchlib.best_and_median(
+        lambda: analysis.desired_is_stable(next(variants), grid), args.repeats)
     mismatched = grid[stable != (signs > 0)]
 
     few = grid[:: SPEEDS // LOOP_SPEEDS]
@@ -66,7 +66,8 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for name, b, m, c in (("desired_is_stable, new parameter set per call (roots computed)", fresh_best, fresh_median,
                            fresh_cpu),
-                          ("desired_is_stable, same parameter set (roots cached)", cached_best, cached_median, cached_cpu),
+                          ("desired_is_stable, same parameter set (roots cached)", cached_best, cached_median,
+                           cached_cpu),
                           ("np.sign(synchronization_function), vectorized", best, median, cpu)):
         print(f"| {name} | {b * 1e3:.1f} | {m * 1e3:.1f} | {c * 1e3:.1f} | {loop / b:,.0f}x |")
     print(f"| Python loop, synchronization_function per speed (10^4 timed, scaled) | {loop * 1e3:,.0f} | | | 1x |")

@@ -103,7 +103,8 @@ def main() -> None:
         print(f"| {name} | {wall:.3f} | {min(r[0] for r in runs[key]):.3f} | {median(runs[key], 1):.3f} | "
               f"{wall / bare:.1f} | {wall / numpy_only:.1f} |")
     ratio, start_wall = core_wall / end_to_end, median(runs["startup"], 0)
-    print(f"\nend to end: {ratio:.2f} of the core's real-time factor (goal >= 0.5: {'met' if ratio >= 0.5 else 'NOT met'}"
+    print(f"\nend to end: {ratio:.2f} of the core's real-time factor "
+          f"(goal >= 0.5: {'met' if ratio >= 0.5 else 'NOT met'}"
           f"; on CPU time {core_cpu / end_to_end_cpu:.2f}); start-up {start_wall:.2f} s wall, "
           f"{median(runs['startup'], 1):.2f} s CPU (goal <= 1.0 s: {'met' if start_wall <= 1.0 else 'NOT met'}); "
           f"load average {benchlib.load_average()}")

@@ -31,7 +31,8 @@ def main() -> None:
     args = parser.parse_args()
     print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()}")
     benchlib.require_fast_matches_reference()
-    print("\n| preset | method | wall best [ms] | wall median [ms] | CPU best [ms] | the Python loop is slower by (CPU) |")
+    print("\n| preset | method | wall best [ms] | wall median [ms] | CPU best [ms] "
+          "| the Python loop is slower by (CPU) |")
     print("|---|---|---|---|---|---|")
     summary = []
     for name in PRESETS:

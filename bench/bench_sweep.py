@@ -50,7 +50,8 @@ def main() -> None:
         from distributed import LocalCluster
 
         with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
-            results.append(("Dask LocalCluster, 2 worker processes", *timed(study, scheduler=cluster.scheduler_address)))
+            results.append(("Dask LocalCluster, 2 worker processes",
+                            *timed(study, scheduler=cluster.scheduler_address)))
     reference = results[0][3]
     print(f"\n{study.name}: {len(study.runs)} runs, {simulated:g} s simulated in all, {os.cpu_count()} cores\n")
     print("| executor | wall [s] | runs per minute | speed-up | CPU [s] | CPU per run [s] | same rows |")

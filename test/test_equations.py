@@ -90,7 +90,8 @@ def _body_rhs_rotors_held(omega, phase, p):
 
 
 def _eq_2_14_residual(times, full, omega, phase, parameters):
-    """Eq 2.14 (m_k*, J_eta* of docs/model.md plus the rotors' spin inertia 2 J_w, undamped): LHS - RHS along a trajectory."""
+    """Eq 2.14 (m_k*, J_eta* of docs/model.md plus the rotors' spin inertia 2 J_w, undamped): LHS - RHS along a
+    trajectory."""
     c = parameters.conveyor
     x, y, psi = full[eq.X], full[eq.Y], full[eq.PSI]
     ax, ay, apsi = full[6 + eq.X], full[6 + eq.Y], full[6 + eq.PSI]  # accelerations of x, y, Psi

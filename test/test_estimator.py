@@ -72,7 +72,8 @@ def test_constant_alpha_near_pi_is_desired(case_a):
     assert last.omega == pytest.approx(NOMINAL, abs=0.2)
     m = abs(float(an.general_sync_moment_amplitude(case_a, last.omega, damping=True)))   # desired_max here
     plane = float(an.sync_moment_max(case_a, last.omega, damping=True))
-    assert last.m_sync_max == pytest.approx(m, rel=1e-4) and m == pytest.approx(plane, rel=0.02)  # 0.595 N m; J_w shifts it a little
+    assert last.m_sync_max == pytest.approx(m, rel=1e-4)
+    assert m == pytest.approx(plane, rel=0.02)  # 0.595 N m; J_w shifts it a little
     assert last.margin == pytest.approx(m - 0.3, rel=1e-4)
     assert last.c_factor == pytest.approx(m / 1.0, rel=1e-4) and last.machine_class == "conveyor"
     assert last.predicted_state == "desired"
@@ -229,7 +230,8 @@ def test_on_the_full_model_fig4():
         status = estimator.update(sim.sample())
     assert status.state == "desired" and status.slip_count == 0
     assert status.phase_lag == pytest.approx(an.phase_lag(status.m_sync_max, 0.5), abs=0.03)
-    assert status.margin == pytest.approx(status.m_sync_max - 0.5) and status.m_sync_max == pytest.approx(0.78, abs=0.01)
+    assert status.margin == pytest.approx(status.m_sync_max - 0.5)
+    assert status.m_sync_max == pytest.approx(0.78, abs=0.01)
 
 
 def test_synchronization_plane_below_c_cases_d_e():

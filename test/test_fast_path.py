@@ -88,7 +88,8 @@ def test_fig4_run_gives_the_reference_alpha():
 def test_inputs_and_parameters_changed_between_steps_reach_the_fast_path():
     sims = [ConveyorSimulation(load_preset("table1_5b_7c"), path=path) for path in ("fast", "reference")]
     stiffer = load_preset("table1_5b_7c").replace("conveyor", k_y=9.0e4, damping_ratio_y=0.04)
-    faulty = stiffer.replace("faults", motor_supply=(False, True), unbalance_factor=(0.9, 1.1), bearing_loss=(0.0, 0.003))
+    faulty = stiffer.replace("faults", motor_supply=(False, True), unbalance_factor=(0.9, 1.1),
+                             bearing_loss=(0.0, 0.003))
     commands = [lambda s: s.set_speed_setpoint(120.0), lambda s: s.set_loads(0.4, 0.1),
                 lambda s: s.set_rotor_loads(0.3, -0.05), lambda s: s.set_parameters(stiffer),
                 lambda s: s.set_parameters(faulty)]
@@ -101,7 +102,8 @@ def test_inputs_and_parameters_changed_between_steps_reach_the_fast_path():
     np.testing.assert_allclose(fast_sim.y, reference_sim.y, rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning")
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning",
+                            "ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.parametrize("path", ["fast", "reference"])
 def test_divergence_raises_and_keeps_the_state(path):
     """dt far beyond RK4's stability limit for a 1e10 N/m suspension: both paths refuse the steps."""
@@ -153,7 +155,8 @@ def test_generated_closed_form_is_up_to_date():
 
 def test_sample_is_the_same_on_both_paths():
     """sample() takes its accelerations from the simulation's own path: the outputs agree to rounding."""
-    sims = [ConveyorSimulation(load_preset("fig9_d"), point_p=(0.1, 0.4, -0.05), path=path) for path in ("fast", "reference")]
+    sims = [ConveyorSimulation(load_preset("fig9_d"), point_p=(0.1, 0.4, -0.05), path=path)
+            for path in ("fast", "reference")]
     for sim in sims:
         sim.set_loads(0.3)
         sim.step(2500)

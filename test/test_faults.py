@@ -1,4 +1,5 @@
-"""Faults in the model (parameters.FaultParameters): a motor's supply, a rotor's bearing loss and unbalance, motor asymmetry.
+"""Faults in the model (parameters.FaultParameters): a motor's supply, a rotor's bearing loss and unbalance,
+motor asymmetry.
 
 Default preset (row 5b) at 50 Hz. With its supply lost, vibrator 2 keeps turning in step, driven
 through the trough alone (vibrational maintenance of rotation), as long as the synchronizing
@@ -106,7 +107,8 @@ def test_faults_reach_the_packed_parameters():
     np.testing.assert_allclose(p[eq.P_M_W], (1.2 * c.m_w, 0.9 * c.m_w))
     np.testing.assert_allclose(p[eq.P_FRICTION], (m.friction + 0.002, m.friction))
     np.testing.assert_allclose(p[eq.P_BREAKDOWN_TORQUE], (0.0, 0.97 * m.breakdown_torque))
-    np.testing.assert_allclose(p[eq.P_BREAKDOWN_SLIP_SPEED], np.array([1.05, 1.0]) * m.breakdown_slip * HEALTHY.omega_base)
+    np.testing.assert_allclose(p[eq.P_BREAKDOWN_SLIP_SPEED],
+                               np.array([1.05, 1.0]) * m.breakdown_slip * HEALTHY.omega_base)
     assert np.array_equal(eq.pack(HEALTHY), eq.pack(_faulty()))
 
 

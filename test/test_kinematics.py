@@ -48,7 +48,8 @@ def _point_masses(parameters):
     """
     c = parameters.conveyor
     body, body_masses = _axis_points((c.J_zeta, c.J_xi, c.J_eta), c.m_k, 1.0)
-    rotors = [_axis_points((c.J_xy, c.J_xy, c.J_w), c.m_w * factor, 0.1) for factor in parameters.faults.unbalance_factor]
+    rotors = [_axis_points((c.J_xy, c.J_xy, c.J_w), c.m_w * factor, 0.1)
+              for factor in parameters.faults.unbalance_factor]
     rotor_offsets = rotors[0][0]  # the same for both: only the masses differ
 
     def positions(q):
@@ -72,7 +73,8 @@ def _derivatives(f, h):
 
 def _offset_plane_parameters():
     """Fig. 9 D with distinct rotor inertias and unequal vibrators (faults.unbalance_factor)."""
-    return load_preset("fig9_d").replace("conveyor", J_w=0.013, J_xy=0.007).replace("faults", unbalance_factor=(1.2, 0.8))
+    return (load_preset("fig9_d").replace("conveyor", J_w=0.013, J_xy=0.007)
+            .replace("faults", unbalance_factor=(1.2, 0.8)))
 
 
 def _large_angle_state(rng):
@@ -113,7 +115,8 @@ def test_point_p_and_its_imu_follow_the_exact_rotation(path):
         R = _rotation(q[ANGLES])
         np.testing.assert_allclose(sample.point_position, point(0.0), rtol=0, atol=1e-14)
         np.testing.assert_allclose(sample.point_velocity, velocity, rtol=0, atol=1e-9 * np.abs(velocity).max())
-        np.testing.assert_allclose(sample.point_acceleration, acceleration, rtol=0, atol=1e-6 * np.abs(acceleration).max())
+        np.testing.assert_allclose(sample.point_acceleration, acceleration, rtol=0,
+                                   atol=1e-6 * np.abs(acceleration).max())
         np.testing.assert_allclose(sample.imu_specific_force, R.T @ (acceleration - gravity), rtol=0, atol=1e-5)
         rate, _ = _derivatives(lambda t: _rotation(curve(t)[3:6]), 1e-4)
         spin = R.T @ rate  # [omega]x in body axes
@@ -141,7 +144,8 @@ class NewtonEuler:
 
     def __init__(self, parameters, omega_s, rotor_loads):
         self.c, self.motor = parameters.conveyor, parameters.motor
-        self.slip_speed, self.omega_base = parameters.motor.breakdown_slip * parameters.omega_base, parameters.omega_base
+        self.slip_speed = parameters.motor.breakdown_slip * parameters.omega_base
+        self.omega_base = parameters.omega_base
         self.omega_s, self.rotor_loads = omega_s, rotor_loads
         self.k, self.b = np.array(self.c.stiffness()), np.array(self.c.damping())
 
@@ -159,7 +163,8 @@ class NewtonEuler:
 
     def rhs(self, t, state):
         c = self.c
-        r_c, v_c, R, omega_b, phi, rate = state[:3], state[3:6], state[6:15].reshape(3, 3), state[15:18], state[18:20], state[20:22]
+        r_c, v_c, R, omega_b = state[:3], state[3:6], state[6:15].reshape(3, 3), state[15:18]
+        phi, rate = state[18:20], state[20:22]
         angles = self.angles_of(state)
         axes = _euler_axes(angles)
         angle_rates = np.linalg.solve(axes, omega_b)

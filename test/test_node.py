@@ -261,7 +261,8 @@ def test_synchronization_diagnostic_levels(values, level):
 def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
     domain = unique_domain_id()
     probe = Probe(domain, topics={"/line1/rotor_states": JointState, "/line1/trough/imu": Imu})
-    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"], domain,
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"],
+                         domain,
                          tmp_path)
     try:
         probe.spin_until(lambda: probe.messages["/line1/rotor_states"] and probe.messages["/line1/trough/imu"],

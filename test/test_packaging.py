@@ -240,7 +240,8 @@ def test_install_ships_config_launch_and_ament_marker(prefix_install):
     for folder in ("config", "launch"):
         expected = _files_under(REPO / folder)
         assert expected, f"{folder}/ is empty in the source tree"
-        assert expected <= _files_under(share / folder), f"not installed: {sorted(expected - _files_under(share / folder))}"
+        missing = expected - _files_under(share / folder)
+        assert not missing, f"not installed: {sorted(missing)}"
     assert (share / "package.xml").read_text() == (REPO / "package.xml").read_text()
     assert (prefix_install / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
     for script in _console_scripts():

@@ -22,7 +22,8 @@ def test_table_1_rows(name):
 
 def test_fig9_cases_are_the_named_rows():
     """docs/model.md: A = row 7a,7e; B = 5a,7b,7d; C = 5b,7c; D, E = B, A with the plane below C."""
-    rows = {"a": "table1_7a_7e", "b": "table1_5a_7b_7d", "c": "table1_5b_7c", "d": "table1_5a_7b_7d", "e": "table1_7a_7e"}
+    rows = {"a": "table1_7a_7e", "b": "table1_5a_7b_7d", "c": "table1_5b_7c", "d": "table1_5a_7b_7d",
+            "e": "table1_7a_7e"}
     for case, row in rows.items():
         case_params, row_params = P.load_preset("fig9_" + case), P.load_preset(row)
         assert case_params.conveyor.stiffness() == row_params.conveyor.stiffness()

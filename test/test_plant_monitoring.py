@@ -23,7 +23,8 @@ FIG7_SPEED = "6.0"
 faster than a Python monitor on a loaded 2-core machine reads them, and seconds of samples were lost
 (the reader's history overflows); at 6x it sleeps between publications and the monitor keeps up."""
 SWITCH_SPEED_TOLERANCE = 5.0
-"""[rad/s] The player's inputs reach the twin (which does not wait for them) ~0.1-0.5 s of simulated time late and at chunk
+"""[rad/s] The player's inputs reach the twin (which does not wait for them) ~0.1-0.5 s of simulated time late
+and at chunk
 boundaries (not every 10 ms as in vibsync-sim). Away from resonances the switches agree within 1.5 rad/s;
 the loss of lock near the x resonance (~99 rad/s) is sensitive to such differences (seen: 99.6-104.2
 against 100.7)."""
@@ -86,12 +87,13 @@ class PlantMonitor:
         Returns the player's and the twin's RosProcess and their exit codes (player, twin).
         """
         domain = self.domain_id
-        twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", *twin_arguments], domain, tmp_path)
+        twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", *twin_arguments],
+                          domain, tmp_path)
         player = None
         try:
             self.probe.spin_until(lambda: self.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
-            player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", player_arguments, domain, tmp_path,
-                                args=list(player_args))
+            player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", player_arguments, domain,
+                                tmp_path, args=list(player_args))
             self.probe.spin_until(lambda: player.process.poll() is not None, timeout, "the end of the scenario")
             self.probe.spin_for(0.5)
         finally:
@@ -170,7 +172,8 @@ def play_short_scenario(tmp_path, real_time_factor: str, duration: float):
     path = tmp_path / "short.yaml"
     path.write_text(SHORT_SCENARIO.format(duration=duration, ramp_end=0.8 * duration))
     monitor = PlantMonitor(unique_domain_id())
-    player, _, codes = monitor.watch(tmp_path, ["-p", f"real_time_factor:={real_time_factor}", "-p", "preset:=table1_7a_7e",
+    player, _, codes = monitor.watch(tmp_path, ["-p", f"real_time_factor:={real_time_factor}",
+                                                "-p", "preset:=table1_7a_7e",
                                              "-p", "diagnostic_period:=0.1"], ["-p", f"scenario:={path}"])
     return player, codes, monitor.statuses(), load_scenario(path)
 
@@ -201,7 +204,8 @@ def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(tmp_p
 @pytest.mark.slow
 def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(tmp_path):
     domain = unique_domain_id()
-    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"], domain,
+    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"],
+                      domain,
                       tmp_path)
     try:
         player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=["fig7"])

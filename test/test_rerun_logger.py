@@ -54,7 +54,8 @@ def fake_status(k: int, sample) -> FakeStatus:
     m_sync_max = 0.5 + 1e-3 * k
     return FakeStatus(state="starting" if k < 150 else "desired", alpha=sample.alpha,
                       slip_count=0 if k < 300 else 1, m_sync_max=m_sync_max, margin=m_sync_max - abs(delta_m),
-                      omega=float(np.mean(sample.omega)), delta_m_load=delta_m, phase_lag=wrap_angle(sample.alpha - math.pi))
+                      omega=float(np.mean(sample.omega)), delta_m_load=delta_m,
+                      phase_lag=wrap_angle(sample.alpha - math.pi))
 
 
 @pytest.fixture(scope="module")
@@ -308,7 +309,8 @@ def test_plot_ranges_hold_the_steady_amplitudes_of_eq_2_15():
     assert ranges["plots/sync"][1] == 5.0                                              # M_sync,max 3.48 N m (eq 4.2)
 
 
-@pytest.mark.parametrize("value, ceiling", [(0.7, 0.8), (1.0, 1.0), (1.01, 1.5), (2.84, 3.0), (9.3, 10.0), (42.5, 50.0)])
+@pytest.mark.parametrize("value, ceiling",
+                         [(0.7, 0.8), (1.0, 1.0), (1.01, 1.5), (2.84, 3.0), (9.3, 10.0), (42.5, 50.0)])
 def test_nice_ceiling(value, ceiling):
     assert rl.nice_ceiling(value) == pytest.approx(ceiling)
 

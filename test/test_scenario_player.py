@@ -61,7 +61,8 @@ def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
     scenario = tmp_path / "short.yaml"
     scenario.write_text(SCENARIO)
     domain = unique_domain_id()
-    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=[str(scenario)])
+    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path,
+                        args=[str(scenario)])
     twin = None
     try:
         time.sleep(2.0)

@@ -118,7 +118,8 @@ def test_summary_records_state_changes_and_the_loss_of_synchronism():
              (88.0, "unsynchronized", 0.6, 1), (90.0, "desired", 0.7, 1), (95.0, "unsynchronized", 0.7, 2)]
     for t, state, load, slips in trace:
         sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load,
-                                 phi=np.array([150.0 * t, 150.0 * t + 3.0]), body=np.zeros(6), body_velocity=np.zeros(6))
+                                 phi=np.array([150.0 * t, 150.0 * t + 3.0]), body=np.zeros(6),
+                                 body_velocity=np.zeros(6))
         summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=slips, omega=151.0,
                                         predicted_state="desired", m_sync_max=0.59, margin=0.59 - load))
     summary.wall_time = 2.0
@@ -182,7 +183,8 @@ def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(
         del compiled[timing], reference[timing]
     assert compiled == reference
     if scenario is EVERY_INPUT:
-        assert compiled["synchronism_lost"]["delta_m_load"] == pytest.approx(1.2) and compiled["final"]["slip_count"] >= 1
+        assert compiled["synchronism_lost"]["delta_m_load"] == pytest.approx(1.2)
+        assert compiled["final"]["slip_count"] >= 1
         assert [c["to"] for c in compiled["state_changes"]] == ["desired", "unsynchronized", "desired"]
         return
     with open(out_csv, newline="") as handle:    # the faults took effect where the program says, on both paths
@@ -195,7 +197,8 @@ def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(
 
 
 def test_compiled_csv_text_is_what_python_formats():
-    """csv_block.format_rows writes "%.10g" character for character: all magnitudes, ties at the 10th digit, specials."""
+    """csv_block.format_rows writes "%.10g" character for character: all magnitudes, ties at the 10th digit,
+    specials."""
     rng = np.random.default_rng(7)
     numbers = np.concatenate([
         rng.uniform(-1.0, 1.0, 200_000) * 10.0 ** rng.integers(-20, 12, 200_000),    # the CSV's range, widened

@@ -22,7 +22,8 @@ def run_status(domain: int, *args: str, timeout: float = 60.0) -> subprocess.Com
 def twin(tmp_path_factory):
     """A twin in real time under /line1; yields its domain once its diagnostics are out."""
     domain = unique_domain_id()
-    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"], domain,
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"],
+                         domain,
                          tmp_path_factory.mktemp("twin"))
     yield domain
     process.stop()

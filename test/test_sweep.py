@@ -33,7 +33,8 @@ def test_dask_local_cluster_and_local_processes_give_identical_rows():
     distributed = pytest.importorskip("distributed")
     study = shortened_fig5b()
     on_processes = run_study(study, workers=2)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
         on_dask = run_study(study, scheduler=cluster.scheduler_address)
     assert on_dask == on_processes
     assert csv_text(study, on_dask) == csv_text(study, on_processes)
@@ -92,11 +93,14 @@ def test_fault_fields_and_fault_step_times_are_sweep_keys(tmp_path):
         {"name": "trip_t", "key": ["faults[0].t"], "values": [12.0]},
         {"name": "loss", "key": "faults[0].bearing_loss", "values": [[0.0, 0.004], [0.0, 0.012]]},
         {"key": "duration", "values": [20.0]}]})
-    assert study.runs[1].scenario["faults"][0] == {"t": 12.0, "motor_supply": [True, False], "bearing_loss": [0.0, 0.012]}
+    assert study.runs[1].scenario["faults"][0] == {"t": 12.0, "motor_supply": [True, False],
+                                                   "bearing_loss": [0.0, 0.012]}
     rows = run_study(study, workers=1)
     assert [row["state"] for row in rows] == ["desired", "unsynchronized"]
     assert csv_text(study, rows).splitlines()[2].startswith('1,12,"[0, 0.012]",20,unsynchronized,')
-    overridden = parse_study({"scenario": "fig4", "samples": [{"faults.unbalance_factor": [1.0, 1.2], "duration": 0.1}]})
+    overridden = parse_study({"scenario": "fig4",
+                              "samples": [{"faults.unbalance_factor": [1.0, 1.2], "duration": 0.1}]})
     assert overridden.runs[0].scenario["overrides"]["faults"] == {"unbalance_factor": [1.0, 1.2]}
-    with pytest.raises(StudyError, match=r"run 0 \(faults.bearing_loss = 0.1\): .*faults.bearing_loss = 0.1: expected 2"):
+    with pytest.raises(StudyError,
+                       match=r"run 0 \(faults.bearing_loss = 0.1\): .*faults.bearing_loss = 0.1: expected 2"):
         parse_study({"scenario": "fig4", "samples": [{"faults.bearing_loss": 0.1}]})

@@ -190,7 +190,8 @@ def test_the_statuses_name_each_monitor_and_its_topic_and_say_what_they_measure(
 
 
 def test_help_prints_the_usage_and_the_parameters_and_exits_0_without_starting():
-    result = subprocess.run(executable("sync_monitor", "vibsync_ros.ros.sync_monitor") + ["--help"], capture_output=True,
+    result = subprocess.run(executable("sync_monitor", "vibsync_ros.ros.sync_monitor") + ["--help"],
+                            capture_output=True,
                             text=True, env=ros_environment(unique_domain_id()), timeout=60)
     assert result.returncode == 0, result.stderr
     for text in ("usage: sync_monitor", "trough/imu", "sensor_position", "window", "drift_enter", "[m/s^2]"):

@@ -130,7 +130,8 @@ def packed_equations():
     if par["J_xy"] in N.free_symbols | b.free_symbols:
         raise AssertionError("J_xy did not drop out: the packed inertias do not match the Lagrangian")
     for r in ROTORS:
-        if N[r, ROTORS[0] + ROTORS[1] - r] != 0 or N[r, r].free_symbols - {sp.Symbol(n) for n in ("J_w", "e", "m_w1", "m_w2")}:
+        constants = {sp.Symbol(n) for n in ("J_w", "e", "m_w1", "m_w2")}
+        if N[r, ROTORS[0] + ROTORS[1] - r] != 0 or N[r, r].free_symbols - constants:
             raise AssertionError("the rotor block of N is not diagonal and constant")
     return N, b
 

@@ -87,7 +87,8 @@ def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = No
                      f"k_Ψ = {parameters.conveyor.k_psi:.3g} N m/rad", fontsize=10)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("rotor speed ω [rad/s]")
-    figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed; dotted: transition speeds [rad/s];\n"
+    figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed; "
+                    "dotted: transition speeds [rad/s];\n"
                     "shaded: G > 0, yet the desired state is dynamically unstable with the preset's drive", fontsize=11)
     figure.tight_layout()
     return figure

@@ -383,7 +383,8 @@ class RerunLogger:
             self._last_state = state
         if self._last_slips is not None and slips > self._last_slips:
             self._send_event(t, f"slip {slips} at {status.omega:.1f} rad/s: ΔM {status.delta_m_load:+.2f} N m against "
-                                f"M_sync,max {_number(status.m_sync_max):.2f} N m (margin {_number(status.margin):+.2f})",
+                                f"M_sync,max {_number(status.m_sync_max):.2f} N m "
+                                f"(margin {_number(status.margin):+.2f})",
                              "WARN")
         self._last_slips = slips
 
@@ -433,7 +434,8 @@ def status_table(sample, status) -> str:
             "| ω | setpoint ω_s | δ = α − π | ΔM | M_sync,max | margin | c, Table 2 | slips | next change |\n"
             "|---|---|---|---|---|---|---|---|---|\n"
             f"| {status.omega:.1f} rad/s | {sample.setpoint:.1f} rad/s | {math.degrees(status.phase_lag):+.1f}° "
-            f"| {status.delta_m_load:+.2f} N m | {_number(status.m_sync_max):.2f} N m | {_number(status.margin):+.2f} N m "
+            f"| {status.delta_m_load:+.2f} N m | {_number(status.m_sync_max):.2f} N m "
+            f"| {_number(status.margin):+.2f} N m "
             f"| {_number(status.c_factor):.2f} {status.machine_class} | {status.slip_count} | {nearest} |\n")
 
 
@@ -475,7 +477,8 @@ class RevolutionAmplitudes:
         boundaries = list(np.flatnonzero(np.diff(np.floor(phi1 / TWO_PI))) + 1) + [len(t)]
         ends, start = [], 0
         for boundary in boundaries:
-            while (cut := max(int(np.searchsorted(t, t[start] + self.max_window)), start + self.min_samples)) < boundary:
+            while (cut := max(int(np.searchsorted(t, t[start] + self.max_window)),
+                              start + self.min_samples)) < boundary:
                 ends.append(cut)                 # no revolution within max_window
                 start = cut
             if boundary < len(t) and boundary - start >= self.min_samples:
@@ -677,7 +680,8 @@ def build_blueprint(options: SceneOptions, parameters: Parameters):
             rrb.Vertical(scene, rrb.TextDocumentView(origin=STATUS, name="Status"), events, row_shares=[4.5, 1.5, 2]),
             rrb.Vertical(
                 plot("plots/speed", "Rotor speeds [rad/s]: ω1 blue, ω2 orange, setpoint grey, inverter ω_s green"),
-                plot("plots/phase", "Phase difference α = φ2 − φ1 in [0, 2π) [rad]: desired π (grey), undesired 0 = 2π"),
+                plot("plots/phase",
+                     "Phase difference α = φ2 − φ1 in [0, 2π) [rad]: desired π (grey), undesired 0 = 2π"),
                 rrb.Tabs(vibration("amplitude", options.plot_window, " amplitude"),
                          vibration("raw", options.raw_window, "")),
                 rrb.Tabs(plot("plots/sync", "Load |ΔM| (red) against M_sync,max (blue) [N m]: the gap is the margin"),

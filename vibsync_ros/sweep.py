@@ -255,7 +255,8 @@ def dynamic_stability(scenario, summary: dict) -> str:
     if final["state"] not in stability.STATES:
         return ""
     omega = 0.5 * (final["omega1"] + final["omega2"])
-    return "stable" if bool(stability.state_stability(scenario.parameters, omega, final["state"]).stable) else "unstable"
+    stable = stability.state_stability(scenario.parameters, omega, final["state"]).stable
+    return "stable" if bool(stable) else "unstable"
 
 
 def run_point(run: Run) -> dict:

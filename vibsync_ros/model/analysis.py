@@ -574,7 +574,8 @@ class SyncMomentBranches(NamedTuple):
 
     @property
     def amplitude(self) -> np.ndarray:
-        """Signed M_sync,max [N m]: the desired state's where it is statically stable, minus the undesired's elsewhere."""
+        """Signed M_sync,max [N m]: the desired state's where it is statically stable, minus the undesired's
+        elsewhere."""
         return np.where(self.stiffness > 0.0, self.desired_max,
                         np.where(self.stiffness < 0.0, -self.undesired_max, np.where(np.isnan(self.stiffness),
                                                                                      np.nan, 0.0)))
@@ -586,7 +587,8 @@ def general_sync_moment_branches(parameters: Parameters, omega, damping: bool = 
 
     For a pure sine M_s sin delta (the plane model at constant speed) they are M_s, max(M_s, 0) and
     max(-M_s, 0); with the drive's second-order terms M_sync is no pure sine and the maxima come from
-    the best of PHASE_POINTS phases, refined by Newton steps on the series. The undesired state alpha = 0 is statically stable where
+    the best of PHASE_POINTS phases, refined by Newton steps on the series. The undesired state alpha = 0 is
+    statically stable where
     the stiffness is < 0 (M_sync is odd about both states). 0 at omega = 0, nan where not computable.
     """
     w = np.asarray(omega, float)

@@ -103,6 +103,7 @@ def _write_row(row, t, y, outputs, delta_m, omega_s, setpoint, status):
     row[ROW.psi], row[ROW.theta], row[ROW.phi] = y[PSI], y[THETA], y[PHI]
     row[ROW.m_el1], row[ROW.m_el2], row[ROW.delta_m_load] = outputs[M_EL1], outputs[M_EL2], delta_m
     row[ROW.state], row[ROW.omega_s], row[ROW.setpoint] = status[S_STATE], omega_s, setpoint
-    row[ROW.m_sync_max], row[ROW.margin], row[ROW.phase_lag] = status[S_M_SYNC_MAX], status[S_MARGIN], status[S_PHASE_LAG]
+    row[ROW.m_sync_max], row[ROW.margin] = status[S_M_SYNC_MAX], status[S_MARGIN]
+    row[ROW.phase_lag] = status[S_PHASE_LAG]
     row[ROW.slip_count], row[ROW.omega] = status[S_SLIP_COUNT], status[S_OMEGA]
     row[ROW.x_c_rate], row[ROW.y_c_rate], row[ROW.psi_rate] = y[N_DOF + X], y[N_DOF + Y], y[N_DOF + PSI]

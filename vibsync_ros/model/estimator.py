@@ -98,10 +98,14 @@ class SyncStatus:
     margin: float              # m_sync_max - |delta_m_load| [N m]
     c_factor: float            # m_sync_max / M_n (eq 4.4)
     machine_class: str         # highest Table 2 class whose lower c bound is met: "sifter"|"feeder"|"conveyor"|"none"
-    predicted_state: str       # "desired"|"undesired"|"unsynchronized" predicted at the current speed (static and dynamic)
-    nearest_transition: float  # speed [rad/s] nearest to omega where the prediction changes; math.nan if none in [0, omega_max]
-    held_stable: bool = False  # the held (locked) state is the predicted one: statically and dynamically stable; False if none held
-    dynamic_margin: float = math.nan  # decay rate of the slowest perturbation of the held state [1/s] (< 0: it grows); nan if none held
+    predicted_state: str       # "desired"|"undesired"|"unsynchronized" predicted at the current speed
+    #                            (static and dynamic)
+    nearest_transition: float  # speed [rad/s] nearest to omega where the prediction changes; math.nan if none
+    #                            in [0, omega_max]
+    held_stable: bool = False  # the held (locked) state is the predicted one: statically and dynamically stable;
+    #                            False if none held
+    dynamic_margin: float = math.nan  # decay rate of the slowest perturbation of the held state [1/s]
+    #                                   (< 0: it grows); nan if none held
 
 
 @_compile

@@ -248,7 +248,8 @@ def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
 
 
 def check_against_reference(p: np.ndarray, rtol: float = 1e-9) -> None:
-    """Raise RuntimeError if the compiled derivative, RK4 step or outputs differ from the reference path at a test state.
+    """Raise RuntimeError if the compiled derivative, RK4 step or outputs differ from the reference path at a
+    test state.
 
     Guards against a stale numba cache (see the module docstring); costs about 0.5 ms.
     """

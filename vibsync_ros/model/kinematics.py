@@ -32,8 +32,12 @@ def rotation_matrix(psi: float, theta: float, phi: float) -> np.ndarray:
     s_theta, c_theta = math.sin(theta), math.cos(theta)
     s_phi, c_phi = math.sin(phi), math.cos(phi)
     R = np.empty((3, 3))
-    R[0, 0], R[0, 1], R[0, 2] = c_psi * c_theta, c_psi * s_theta * s_phi - s_psi * c_phi, c_psi * s_theta * c_phi + s_psi * s_phi
-    R[1, 0], R[1, 1], R[1, 2] = s_psi * c_theta, s_psi * s_theta * s_phi + c_psi * c_phi, s_psi * s_theta * c_phi - c_psi * s_phi
+    R[0, 0] = c_psi * c_theta
+    R[0, 1] = c_psi * s_theta * s_phi - s_psi * c_phi
+    R[0, 2] = c_psi * s_theta * c_phi + s_psi * s_phi
+    R[1, 0] = s_psi * c_theta
+    R[1, 1] = s_psi * s_theta * s_phi + c_psi * c_phi
+    R[1, 2] = s_psi * s_theta * c_phi - c_psi * s_phi
     R[2, 0], R[2, 1], R[2, 2] = -s_theta, c_theta * s_phi, c_theta * c_phi
     return R
 
@@ -41,7 +45,8 @@ def rotation_matrix(psi: float, theta: float, phi: float) -> np.ndarray:
 def rotation_matrix_partials(psi: float, theta: float, phi: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """dR/dPsi, dR/dtheta, dR/dphi of R = Rz(Psi) Ry(theta) Rx(phi) (reference path only)."""
     z, y, x = _axis_rotation(psi, 2), _axis_rotation(theta, 1), _axis_rotation(phi, 0)
-    dz, dy, dx = _axis_rotation_derivative(psi, 2), _axis_rotation_derivative(theta, 1), _axis_rotation_derivative(phi, 0)
+    dz, dy = _axis_rotation_derivative(psi, 2), _axis_rotation_derivative(theta, 1)
+    dx = _axis_rotation_derivative(phi, 0)
     return dz @ y @ x, z @ dy @ x, z @ y @ dx
 
 

@@ -67,7 +67,8 @@ class ConveyorParameters:
     J_xy: float = _param("kg m^2", 0.0, 1e3, "vibrator moment of inertia about a transverse axis")
     e: float = _param("m", 0.0, 1.0, "eccentricity of the vibrator mass", low_open=True)
     L: float = _param("m", 0.0, 10.0, "distance of the rotor axes from C in the synchronization plane")
-    beta: float = _param("rad", 0.0, math.pi / 2, "angle of the mounting point: xi10 = L cos(beta), zeta10 = L sin(beta)")
+    beta: float = _param("rad", 0.0, math.pi / 2,
+                         "angle of the mounting point: xi10 = L cos(beta), zeta10 = L sin(beta)")
     eta10: float = _param("m", -10.0, 10.0, "offset of the synchronization plane along z (negative: below C)")
     k_x: float = _param("N/m", 0.0, 1e10, "suspension stiffness along x", runtime=True)
     k_y: float = _param("N/m", 0.0, 1e10, "suspension stiffness along y", runtime=True)
@@ -78,9 +79,12 @@ class ConveyorParameters:
     damping_ratio_x: float = _param("1", 0.0, 2.0, "relative damping of x: b_x = 2 ratio sqrt(k_x m_k*)", runtime=True)
     damping_ratio_y: float = _param("1", 0.0, 2.0, "relative damping of y: b_y = 2 ratio sqrt(k_y m_k*)", runtime=True)
     damping_ratio_z: float = _param("1", 0.0, 2.0, "relative damping of z: b_z = 2 ratio sqrt(k_z m_k*)", runtime=True)
-    damping_ratio_psi: float = _param("1", 0.0, 2.0, "relative damping of Psi: b = 2 ratio sqrt(k_psi J_eta*)", runtime=True)
-    damping_ratio_theta: float = _param("1", 0.0, 2.0, "relative damping of theta: b = 2 ratio sqrt(k_theta J_theta*)", runtime=True)
-    damping_ratio_phi: float = _param("1", 0.0, 2.0, "relative damping of phi: b = 2 ratio sqrt(k_phi J_phi*)", runtime=True)
+    damping_ratio_psi: float = _param("1", 0.0, 2.0, "relative damping of Psi: b = 2 ratio sqrt(k_psi J_eta*)",
+                                      runtime=True)
+    damping_ratio_theta: float = _param("1", 0.0, 2.0, "relative damping of theta: b = 2 ratio sqrt(k_theta J_theta*)",
+                                        runtime=True)
+    damping_ratio_phi: float = _param("1", 0.0, 2.0, "relative damping of phi: b = 2 ratio sqrt(k_phi J_phi*)",
+                                      runtime=True)
 
     @property
     def xi10(self) -> float:
@@ -133,7 +137,8 @@ class MotorParameters:
     rated_torque: float = _param("N m", 0.0, 1e4, "rated torque M_n (eq 4.4)", low_open=True, runtime=True)
     rated_slip: float = _param("1", 0.0, 0.5, "rated slip s_n at base frequency", low_open=True, runtime=True)
     breakdown_torque_ratio: float = _param("1", 1.0, 10.0, "breakdown torque M_k / M_n", low_open=True, runtime=True)
-    friction: float = _param("N m s/rad", 0.0, 10.0, "viscous bearing loss of one rotor relative to the trough", runtime=True)
+    friction: float = _param("N m s/rad", 0.0, 10.0, "viscous bearing loss of one rotor relative to the trough",
+                             runtime=True)
 
     @property
     def breakdown_torque(self) -> float:
@@ -153,9 +158,12 @@ class InverterParameters:
 
     base_frequency: float = _param("Hz", 0.0, 400.0, "base (rated) frequency f_n", low_open=True)
     max_frequency: float = _param("Hz", 0.0, 800.0, "highest frequency the inverter accepts", low_open=True)
-    ramp_up: float = _param("rad/s^2", 0.0, 1e5, "limit on the rise of the synchronous speed omega_s", low_open=True, runtime=True)
-    ramp_down: float = _param("rad/s^2", 0.0, 1e5, "limit on the fall of the synchronous speed omega_s", low_open=True, runtime=True)
-    omega_setpoint: float = _param("rad/s", 0.0, 1e4, "initial setpoint as synchronous speed omega_s = 2 pi f / p", runtime=True)
+    ramp_up: float = _param("rad/s^2", 0.0, 1e5, "limit on the rise of the synchronous speed omega_s", low_open=True,
+                            runtime=True)
+    ramp_down: float = _param("rad/s^2", 0.0, 1e5, "limit on the fall of the synchronous speed omega_s",
+                              low_open=True, runtime=True)
+    omega_setpoint: float = _param("rad/s", 0.0, 1e4, "initial setpoint as synchronous speed omega_s = 2 pi f / p",
+                                   runtime=True)
 
 
 @dataclass(frozen=True)
@@ -184,11 +192,19 @@ class FaultParameters:
     the factors of motor i scale its rated torque M_n (hence M_k) and its rated slip s_n (hence s_k).
     """
 
-    motor_supply: tuple[bool, bool] = _rotor_param(bool, (True, True), "1", "motor i has its supply (false: no torque, the rotor coasts)")
-    bearing_loss: tuple[float, float] = _rotor_param(float, (0.0, 0.0), "N m s/rad", "additional viscous bearing loss of rotor i, on top of motor.friction", 0.0, 10.0)
-    unbalance_factor: tuple[float, float] = _rotor_param(float, (1.0, 1.0), "1", "scales vibrator i's mass m_w at radius e, so its unbalance m_w e (material build-up > 1, a lost weight < 1)", 0.0, 5.0, low_open=True)
-    rated_torque_factor: tuple[float, float] = _rotor_param(float, (1.0, 1.0), "1", "scales motor i's rated torque M_n and with it its breakdown torque M_k", 0.1, 10.0)
-    rated_slip_factor: tuple[float, float] = _rotor_param(float, (1.0, 1.0), "1", "scales motor i's rated slip s_n and with it its breakdown slip s_k", 0.1, 10.0)
+    motor_supply: tuple[bool, bool] = _rotor_param(
+        bool, (True, True), "1", "motor i has its supply (false: no torque, the rotor coasts)")
+    bearing_loss: tuple[float, float] = _rotor_param(
+        float, (0.0, 0.0), "N m s/rad", "additional viscous bearing loss of rotor i, on top of motor.friction",
+        0.0, 10.0)
+    unbalance_factor: tuple[float, float] = _rotor_param(
+        float, (1.0, 1.0), "1",
+        "scales vibrator i's mass m_w at radius e, so its unbalance m_w e (material build-up > 1, a lost weight < 1)",
+        0.0, 5.0, low_open=True)
+    rated_torque_factor: tuple[float, float] = _rotor_param(
+        float, (1.0, 1.0), "1", "scales motor i's rated torque M_n and with it its breakdown torque M_k", 0.1, 10.0)
+    rated_slip_factor: tuple[float, float] = _rotor_param(
+        float, (1.0, 1.0), "1", "scales motor i's rated slip s_n and with it its breakdown slip s_k", 0.1, 10.0)
 
     def active(self) -> tuple[str, ...]:
         """The faults that differ from healthy, e.g. ('motor_supply[2] = false', 'bearing_loss[1] = 0.01 N m s/rad')."""
@@ -436,7 +452,8 @@ def load_file(path: str | Path) -> Parameters:
 
 
 def load_preset(name: str) -> Parameters:
-    """Parameters of a shipped preset, e.g. ``load_preset("table1_5b_7c")`` (``_common`` is no preset: they inherit it)."""
+    """Parameters of a shipped preset, e.g. ``load_preset("table1_5b_7c")`` (``_common`` is no preset: they
+    inherit it)."""
     if name not in preset_names():
         raise ParameterError(f"unknown preset '{name}'; available: {', '.join(preset_names())}")
     path = _preset_path(name, config_dir() / "presets")

@@ -23,7 +23,8 @@ DEFAULT_DT = 1e-3
 RK4 error 1e-6 rad in alpha and 0.02 % in the default preset's x_C amplitude at 1 ms (0.3 % at 2 ms)."""
 
 GRAVITY = (0.0, 0.0, -9.80665)
-"""Default gravity in the world frame for the IMU's specific force [m/s^2] (the equations of motion have none, eq 2.5)."""
+"""Default gravity in the world frame for the IMU's specific force [m/s^2] (the equations of motion have none,
+eq 2.5)."""
 
 PATHS = ("fast", "reference")
 """Integration paths of ConveyorSimulation: compiled (fast.py) or readable (integrator.py)."""

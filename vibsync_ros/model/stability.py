@@ -26,7 +26,8 @@ which the rotors' phase difference takes (nearly) the largest share of the energ
 
 The roots are the eigenvalues of the model written as a first-order system (``envelope_matrix``),
 vectorized over the speed: ``synchronous_roots`` with the eigenvectors (to find the phase mode),
-``growth_rates`` without (the estimator's tables). No ROS, no Rerun. Parameters at zero differential load (alpha = pi or 0).
+``growth_rates`` without (the estimator's tables). No ROS, no Rerun. Parameters at zero differential load
+(alpha = pi or 0).
 """
 from __future__ import annotations
 

@@ -254,7 +254,8 @@ class ScenarioPlayer(Node):
         step = self.scenario.duration / PROGRESS_STEPS
         self.next_progress = (math.floor(t / step) + 1) * step
         delta_m, common = self.scenario.loads_at(t)
-        self.get_logger().info(f"t = {t:.1f} of {self.scenario.duration:g} s ({100 * t / self.scenario.duration:.0f} %): "
+        self.get_logger().info(f"t = {t:.1f} of {self.scenario.duration:g} s "
+                               f"({100 * t / self.scenario.duration:.0f} %): "
                                f"setpoint {self.scenario.setpoint_at(t):.2f} rad/s, dM {delta_m:+.3f} N m, "
                                f"common {common:+.3f} N m")
 
