@@ -366,7 +366,7 @@ def test_sync_moment_is_a_short_fourier_series_in_alpha():
     omega = np.array([[40.0], [99.0], [157.08]])
     alpha = np.array([0.3, 1.9, 2.8, 4.4, 6.0])
     direct = an.general_sync_moment(parameters, omega, alpha, damping=True)
-    series = an._series_at(an._sync_moment_series(an._orbit(parameters, omega[:, 0], True, False)), alpha)
+    series = an._series_at(an._sync_moment_series(an.synchronous_orbit(parameters, omega[:, 0], True, False)), alpha)
     np.testing.assert_allclose(series, direct, atol=1e-12 * np.abs(direct).max())
     np.testing.assert_allclose(an.general_sync_moment(parameters, omega, -alpha, damping=True), -direct,
                                atol=1e-12 * np.abs(direct).max())
@@ -594,7 +594,7 @@ def test_maintenance_margin_against_a_tripped_motor(extra_load, ramp):
           f"maintenance margin {margin:+.4f} N m")
     assert in_step == (margin > 0.0)
     if in_step:   # the held lag carries the tripped rotor's need: eq 4.2 with unequal motor torques
-        orbit = an._orbit(parameters, np.array(speed), True, False)
+        orbit = an.synchronous_orbit(parameters, np.array(speed), True, False)
         z = np.exp(1j * (math.pi + lag))
         amplitudes = orbit.amplitudes[0] + z * orbit.amplitudes[1]
         losses = 0.5 * speed ** 2 * np.sum(np.diag(orbit.model.damping) * np.abs(amplitudes) ** 2)
@@ -638,7 +638,7 @@ def test_synchronization_need_is_what_the_held_lag_carries(preset, faults, rotor
     less of the common load: 0.07 and 0.15 N m here)."""
     parameters = load_preset(preset).replace("faults", **faults)
     speed, lag = _held_lag(parameters, rotor_loads)
-    carried = float(an._sync_moment(an._orbit(parameters, np.array(speed), True, False),
+    carried = float(an._sync_moment(an.synchronous_orbit(parameters, np.array(speed), True, False),
                                     np.array([np.exp(1j * (math.pi + lag))]))[0])
     need = an.synchronization_need(parameters, speed, rotor_loads)
     assert abs(need) > 0.05
@@ -660,3 +660,20 @@ def test_fault_margin_of_a_tripped_motor_is_the_maintenance_margin_with_its_resi
     off = parameters.replace("faults", motor_supply=(False, False))
     kind, margin = an.fault_margin(off, NOMINAL, (0.0, 0.0))
     assert kind == "none" and math.isnan(margin)
+
+
+@pytest.mark.parametrize("tripped", [1, 2])
+def test_the_twins_maintenance_table_is_fault_margin_at_the_running_rotors_speed(tripped):
+    """MaintenanceTable (the twin's diagnostics) interpolates maintenance_margin: within 1e-4 N m of fault_margin
+    at the speed of the rotor whose motor runs; nan with both motors supplied or both off."""
+    supply = (tripped != 1, tripped != 2)
+    parameters = load_preset("table1_5b_7c").replace("faults", motor_supply=supply, bearing_loss=(0.001, 0.002))
+    table, loads = an.MaintenanceTable(), (0.1, 0.3)
+    for running in (150.0, NOMINAL, 160.3):
+        speeds = (running, 120.0) if tripped == 2 else (120.0, running)
+        kind, exact = an.fault_margin(parameters, running, loads)
+        assert kind == "maintenance"
+        assert table.margin(parameters, speeds, loads) == pytest.approx(exact, abs=1e-4)
+    for healthy_or_off in ((True, True), (False, False)):
+        assert math.isnan(table.margin(parameters.replace("faults", motor_supply=healthy_or_off), (NOMINAL,) * 2,
+                                       loads))

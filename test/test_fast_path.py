@@ -14,7 +14,7 @@ from vibsync_ros.model import closed_form, fast
 from vibsync_ros.model import equations as eq
 from vibsync_ros.model.integrator import derivative, rk4_step
 from vibsync_ros.model.parameters import load_preset
-from vibsync_ros.model.simulation import ConveyorSimulation, InputError, wrap_angle
+from vibsync_ros.model.simulation import ConveyorSimulation, InputError, SimulationState, wrap_angle
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,6 +114,57 @@ def test_divergence_raises_and_keeps_the_state(path):
         sim.step(400)
     np.testing.assert_array_equal(sim.y, before)
     assert sim.t == t_before
+
+
+def _run_on(sim):
+    """Steps after a snapshot: a setpoint and a load that stops rotor 2 (the held-rotor step), then samples."""
+    sim.set_speed_setpoint(40.0)
+    sim.set_rotor_loads(0.05, 3.0)
+    sim.step(700)
+    sample = sim.sample()
+    return sim.t, sim.omega_s, sim.y.copy(), sample.point_acceleration, sample.m_el
+
+
+@pytest.mark.parametrize("path", ["fast", "reference"])
+def test_a_restored_state_repeats_the_run_after_it_bit_for_bit(path):
+    """run, snapshot, run on, restore, run on again: the same numbers, to the last bit (the reset a twin does)."""
+    sim = ConveyorSimulation(load_preset("table1_5b_7c"), path=path)
+    sim.set_speed_setpoint(120.0)
+    sim.set_loads(0.3, 0.1)
+    sim.step(400)
+    snapshot = sim.state()
+    first = _run_on(sim)
+    assert np.all(first[2][eq.N_DOF + 6:] != snapshot.y[eq.N_DOF + 6:])  # the snapshot is a copy, not a view
+    sim.set_state(snapshot)
+    assert (sim.t, sim.omega_s, sim.setpoint) == (snapshot.t, snapshot.omega_s, snapshot.setpoint)
+    np.testing.assert_array_equal(sim.rotor_loads, snapshot.rotor_loads)
+    again = _run_on(sim)
+    assert first[:2] == again[:2]
+    for before, after in zip(first[2:], again[2:]):
+        np.testing.assert_array_equal(before, after)
+    assert first[2][eq.N_DOF + 7] == 0.0  # rotor 2 held by its load: the general step ran
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (dict(y=np.zeros(15)), r"state y: expected 16 finite numbers .*, got shape \(15,\)"),
+    (dict(y=np.full(16, np.nan)), r"state y: expected 16 finite numbers .*, got y\[0\] = nan"),
+    (dict(t=float("inf")), r"state t = inf s is out of range"),
+    (dict(omega_s=-1.0), r"state omega_s = -1.0 rad/s is out of range: allowed \[0, 188.496\] rad/s"),
+    (dict(setpoint=1e3), r"speed_setpoint = 1000.0 rad/s is out of range"),
+    (dict(rotor_loads=(0.0, 2e3)), r"m_load2 = 2000.0 N m is out of range"),
+    (dict(rotor_loads=(0.0,)), r"state rotor_loads = .*expected 2 values"),
+])
+def test_a_bad_state_is_refused_naming_the_field_and_the_state_is_kept(change, message):
+    sim = ConveyorSimulation(load_preset("table1_5b_7c"))
+    sim.set_speed_setpoint(100.0)
+    sim.step(50)
+    kept = sim.state()
+    fields = dict(t=kept.t, y=kept.y, omega_s=kept.omega_s, setpoint=kept.setpoint, rotor_loads=kept.rotor_loads)
+    with pytest.raises(InputError, match=message):
+        sim.set_state(SimulationState(**(fields | change)))
+    assert (sim.t, sim.omega_s, sim.setpoint) == (kept.t, kept.omega_s, kept.setpoint)
+    np.testing.assert_array_equal(sim.y, kept.y)
+    np.testing.assert_array_equal(sim.rotor_loads, kept.rotor_loads)
 
 
 def test_unknown_path_names_the_choices():

@@ -1,30 +1,16 @@
-"""Live view of the running twin in Rerun (rerun-sdk 0.41): 3D scene, time series, event log.
+"""Live view of the running twin in Rerun (rerun-sdk 0.41): 3D scene, time series, event log (docs/live_view.md).
 
-One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the global ``rr.log``);
-rerun is imported only inside ``RerunLogger.open``, so the package runs without rerun-sdk.
+Contract: ``RerunLogger.open(sink, parameters, point_p)`` gives a logger, or None for the sink ``off``
+(``parse_sink``: off, auto, spawn, connect[:URL], save:PATH.rrd, serve[:PORT]); then
+``log(sample, status)`` per output sample, ``event(text, level)`` for rejected inputs and resets,
+``close()`` at the end. ``log`` only appends to a list and never blocks the caller; a sender thread
+sends every ``batch_period`` of simulated time as one ``send_columns`` call per entity, the 3D scene
+decimated to ``scene_rate`` frames per simulated second. A missing or silent viewer never blocks:
+``connect`` probes the TCP port first, a full queue drops batches (warned once), ``close()`` bounds
+the final flush. One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the global
+``rr.log``); rerun is imported only inside ``open``, so the package runs without rerun-sdk.
 
-Cost: ``log()`` only appends (sample, status) to a list. Every ``batch_period`` of simulated
-time a sender thread turns them into one ``send_columns`` call per entity; the 3D scene is
-decimated to ``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py measures it).
-
-Use (node, ``vibsync-sim --rerun``): ``logger = RerunLogger.open(sink, parameters, point_p)``
-(None: off), then ``logger.log(sample, status)`` per output sample, ``logger.event(text, level)``
-for rejected inputs, ``logger.close()`` at the end.
-
-Sinks (``parse_sink``): ``off``, ``auto`` (spawn a viewer when a display and the ``rerun``
-executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PATH.rrd``,
-``serve`` / ``serve:PORT``. A viewer that is not there never blocks: ``connect`` probes the
-viewer's TCP port first (rerun's ``connect_grpc`` waits 5 s for a missing viewer), and
-``close()`` bounds the final flush.
-
-What an engineer watching the conveyor sees (``build_blueprint``): the trough from above with
-both vibrators and the exciting force, a status table (state, speed, phase lag, load against
-the synchronizing moment) and the event log on the left; on the right the rotor speeds, the
-phase difference alpha in [0, 2 pi) (the desired alpha = pi in the middle, so it never wraps
-there), the vibration as first-harmonic amplitudes per revolution of x_C, y_C, Psi (the raw
-traces one tab away), the load against M_sync,max and the motor torques. Every plot has a
-fixed range from the parameters (``plot_ranges``), so nothing auto-scales to numerical noise.
-
+``build_blueprint`` lays out the view, ``plot_ranges`` fixes every plot's range from the parameters.
 Frame (parameters.py, docs/model.md): x transverse, y along the trough, z up along the rotor
 axes; rotor 1 at (+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10); the eccentric
 masses at (e cos phi1, +e sin phi1) and (e cos phi2, -e sin phi2) about their axes.

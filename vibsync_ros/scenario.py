@@ -1,55 +1,14 @@
-"""Scenario files: a parameter set, an initial state and input programs over time.
+"""Scenario files: a parameter set, an initial state and input programs over time (format: docs/scenarios.md).
 
-A scenario (config/scenarios/NAME.yaml, or any path) says what to simulate and for how long;
-``vibsync-sim`` (sim_cli.py) and the node's scenario player both read it through
-``load_scenario``. Format (every key is checked; units SI)::
+``load_scenario`` (a shipped name or a path) and ``parse_scenario`` (a mapping) give a validated,
+immutable ``Scenario``: every key checked, every number in its allowed range, or a ScenarioError (a
+ParameterError) naming the key path (``setpoint[2].t``) and the range. ``vibsync-sim`` and the
+twin's scenario player read scenarios through them.
 
-    description: free text                      # optional
-    preset: table1_5b_7c                        # a shipped preset, or instead:
-    parameter_file: my_conveyor.yaml            #   a parameter file (relative to this file)
-    overrides:                                  # optional, validated like a parameter file
-      conveyor: {damping_ratio_x: 0.06}
-    duration: 150.0                             # [s], required
-    dt: 0.001                                   # [s] model step, default simulation.DEFAULT_DT
-    decimation: 10                              # output every n-th step, default 10
-    point_p: [0.0, 0.4, 0.1]                    # [m] body point P relative to C, default C
-    initial:                                    # optional; default: all at rest, inverter at 0 Hz
-      phi1: 0.0                                 # [rad] rotor angles (relative to the trough)
-      phi2: 3.14                                # [rad]
-      omega1: 157.0                             # [rad/s] rotor speeds, default 0 (rest)
-      omega2: 157.0
-      omega_s: 157.08                           # [rad/s] inverter output at t = 0, default 0
-    setpoint:                                   # inverter setpoint program (synchronous speed)
-      - {type: step, t: 0.0, frequency_hz: 50}  # Hz -> omega_s = 2 pi f / p (preset's p)
-      - {type: ramp, t0: 20.0, t1: 80.0, omega_s: 80.0}   # [rad/s], linear from t0 to t1
-    loads:                                      # load programs [N m] (eq 4.5)
-      delta_m_load:
-        - {type: staircase, t: 30.0, value: 0.1, increment: 0.1, period: 10.0}
-      m_load_common:
-        - {type: step, t: 0.0, value: 0.05}
-    faults:                                     # fault program (parameters.FaultParameters), steps
-      - {t: 20.0, motor_supply: [true, false]}  #   motor 2 loses its supply: [rotor 1, rotor 2]
-      - {t: 30.0, rotor: 2, bearing_loss: 0.01} #   one rotor's value [N m s/rad]; the other keeps its own
-      - {t: 40.0, motor_supply: [true, true], bearing_loss: [0.0, 0.0]}   # healthy again
-
-A program starts from the parameter set's value (inverter.omega_setpoint, loads.delta_m_load,
-loads.m_load_common) and applies its segments in time order: ``step`` jumps to the value at t;
-``ramp`` goes linearly from the value held at t0 to the value at t1; ``staircase`` (loads only,
-the Fig. 9 program) jumps to ``value`` at t and adds ``increment`` every ``period`` seconds,
-for ``count`` levels if given (then holds), else to the end. A segment may not start before the
-previous one ends. The inverter's own ramp limits (inverter.ramp_up/ramp_down) still apply to
-the setpoint.
-
-The fault program starts from the parameter set's ``faults`` (healthy unless the preset, the
-parameter file or ``overrides: {faults: {...}}`` say otherwise: that is how a fault present from
-the start is given) and is a list of steps in time order, each at a time t > 0. A step sets any of
-the FaultParameters fields motor_supply (true/false), bearing_loss [N m s/rad], unbalance_factor,
-rated_torque_factor and rated_slip_factor [1]: as a pair [rotor 1, rotor 2], or with ``rotor: 1``
-or ``rotor: 2`` as that rotor's value alone; what a step does not set stays as it was. Like the
-setpoint and the loads, a step takes effect with the inputs of the first output sample at or after
-its time (every ``decimation`` steps), from the next model step on, the state kept
-(ConveyorSimulation.set_parameters). Errors raise ScenarioError (a ParameterError) naming the key path, e.g.
-``setpoint[2].t``, and the allowed range.
+Contracts of a Scenario: ``setpoint_at``, ``loads_at`` and ``parameters_at`` give the inputs at a
+time (programs start from the parameter set's values and apply their segments in time order);
+``apply_inputs`` sets them on a simulation at its time, ``create_simulation`` gives one in the
+initial state (``InitialState.apply``, through ConveyorSimulation.set_state) with the inputs of t = 0.
 """
 from __future__ import annotations
 
@@ -70,15 +29,16 @@ from .model.parameters import (
     FaultParameters,
     ParameterError,
     Parameters,
-    _read_yaml,
+    check_keys,
     check_value,
     config_dir,
     from_dict,
     load_file,
     load_preset,
+    read_yaml,
     to_dict,
 )
-from .model.simulation import DEFAULT_DT, LOAD_LIMIT, ConveyorSimulation
+from .model.simulation import DEFAULT_DT, LOAD_LIMIT, N_STATE, ConveyorSimulation
 
 DEFAULT_DECIMATION = 10
 DURATION_RANGE = (0.0, 1e6)     # [s], lower bound open
@@ -191,9 +151,10 @@ class InitialState:
     def apply(self, simulation: ConveyorSimulation) -> None:
         """Reset ``simulation`` and put it in this state (t = 0)."""
         simulation.reset()
-        simulation.y[PHI1], simulation.y[PHI2] = self.phi1, self.phi2
-        simulation.y[N_DOF + PHI1], simulation.y[N_DOF + PHI2] = self.omega1, self.omega2
-        simulation.omega_s = self.omega_s
+        y = np.zeros(N_STATE)
+        y[PHI1], y[PHI2] = self.phi1, self.phi2
+        y[N_DOF + PHI1], y[N_DOF + PHI2] = self.omega1, self.omega2
+        simulation.set_state(dataclasses.replace(simulation.state(), y=y, omega_s=self.omega_s))
 
 
 @dataclass(frozen=True)
@@ -285,15 +246,16 @@ def load_scenario(name_or_path: str | Path, *, preset: str | None = None,
         raise ScenarioError("give a preset or a parameter file, not both")
     given = load_preset(preset) if preset is not None else \
         load_file(parameter_file) if parameter_file is not None else None
-    path = _scenario_path(name_or_path)
-    data = _read_yaml(path)
+    path = scenario_path(name_or_path)
+    data = read_yaml(path)
     try:
         return parse_scenario(data, name=path.stem, base_dir=path.parent, parameters=given, source=path)
     except ScenarioError as error:
         raise ScenarioError(f"{path}: {error}") from None
 
 
-def _scenario_path(name_or_path: str | Path) -> Path:
+def scenario_path(name_or_path: str | Path) -> Path:
+    """The file of a shipped scenario name or of a path (.yaml, or with a folder); ScenarioError if none."""
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml") or len(path.parts) > 1:
         if not path.is_file():
@@ -529,14 +491,7 @@ def _check_staircase_levels(program: Program, path: str, duration: float, limits
 # --- value checks ------------------------------------------------------------------------
 
 def _check_keys(data: Mapping, path: str, allowed, required=()) -> None:
-    prefix = f"{path}." if path else ""
-    unknown = sorted(str(k) for k in data if k not in allowed)
-    if unknown:
-        raise ScenarioError(f"unknown key(s) {', '.join(prefix + k for k in unknown)}; "
-                            f"allowed: {', '.join(allowed)}")
-    missing = [k for k in required if k not in data]
-    if missing:
-        raise ScenarioError(f"missing key(s) {', '.join(prefix + k for k in missing)}")
+    check_keys(data, path, allowed, required, ScenarioError)
 
 
 def _number(value: Any, key: str, bounds: tuple[float, float], unit: str, *, low_open: bool = False,

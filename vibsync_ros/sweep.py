@@ -1,33 +1,11 @@
-"""``vibsync-sweep``: a study of many runs of one scenario, one CSV row per run, in parallel.
+"""``vibsync-sweep``: a study of many runs of one scenario, one CSV row per run, in parallel (docs/sweeps.md).
 
-A study file (config/sweeps/NAME.yaml, or any path) names a base scenario and what varies::
-
-    description: free text                     # optional
-    scenario: fig4                             # a shipped scenario, a path (relative to this
-                                               #   file) or a scenario mapping (scenario.py)
-    axes:                                      # every combination of the axes' values, or instead
-      - key: initial.phi2                      # samples: a list of runs, each {key: value, ...}
-        values: [0.7, 2.5]
-      - name: speed                            # the CSV column (default: the key)
-        key: [initial.omega1, initial.omega2, setpoint[0].omega_s]   # one value sets all of them
-        linspace: [85.0, 157.08, 40]           # start, stop, number of values
-
-A key is a parameter ``section.name`` (conveyor.k_x, motor.rated_slip, loads.delta_m_load,
-faults.bearing_loss: an override of the scenario's parameter set) or a path into the scenario's
-mapping: ``initial.omega1``, ``duration``, ``setpoint[0].omega_s``, ``loads.delta_m_load[1].value``,
-``faults[0].t`` (a fault step's time), ``faults[0].bearing_loss``. A value is a number, a name, or
-for the per-rotor fault fields a pair [rotor 1, rotor 2] (a fault step with ``rotor:`` takes one number).
-Every run's scenario is validated like a scenario file before the first run starts; an
-error names the study key and the run.
-
-Each run goes through runner.run_scenario (the compiled path of vibsync-sim) and gives one
-row: its varied values, then the final state and the state the analysis predicts at the
-final speed, alpha [rad], mean rotor speed [rad/s], phase lag delta [rad], M_sync,max and
-the margin M_sync,max - |dM| [N m], the slip count, the time [s] and load [N m] at which
-synchronism was lost (empty if it was not), and the dynamic-stability verdict of the final
-state (``dynamic_stability``: stable/unstable, empty if no state is held). A run whose model diverges
-gives the state "diverged". Runs execute on local processes (all cores by default) or on a
-Dask cluster (``--scheduler ADDRESS``, extra ``cluster``); the rows do not depend on which.
+``load_study`` / ``parse_study`` give a validated Study: every run's scenario mapping is built
+(``axes``: every combination; ``samples``: a list) and parsed before the first run, or a StudyError
+(a ParameterError) names the study key and the run. ``run_study`` runs them through
+runner.run_scenario (the compiled path of vibsync-sim) on local processes or a Dask cluster and
+returns one row per run (its varied values, then RESULT_COLUMNS) in the study's order; the rows do
+not depend on the executor. ``csv_text`` writes them.
 """
 from __future__ import annotations
 
@@ -43,7 +21,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 from .model import stability
-from .model.parameters import SECTIONS, ParameterError, _read_yaml, config_dir
+from .model.parameters import SECTIONS, ParameterError, check_keys, config_dir, read_yaml
 
 RESULT_COLUMNS = ("state", "predicted_state", "alpha", "omega", "phase_lag", "m_sync_max", "margin", "slip_count",
                   "lost_t", "lost_delta_m_load", "dynamic_stability")
@@ -93,7 +71,7 @@ def load_study(name_or_path: str | Path) -> Study:
         shipped = ", ".join(sorted(p.stem for p in sweeps_dir().glob("*.yaml")))
         raise StudyError(f"no study file '{name_or_path}' (shipped studies: {shipped})")
     try:
-        return parse_study(_read_yaml(path), name=path.stem, base_dir=path.parent)
+        return parse_study(read_yaml(path), name=path.stem, base_dir=path.parent)
     except StudyError as error:
         raise StudyError(f"{path}: {error}") from None
 
@@ -103,9 +81,7 @@ def parse_study(data: Mapping[str, Any], name: str = "study", base_dir: Path | N
     from .scenario import parse_scenario
 
     base_dir = base_dir or Path.cwd()
-    unknown = sorted(str(k) for k in data if k not in _STUDY_KEYS)
-    if unknown:
-        raise StudyError(f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(_STUDY_KEYS)}")
+    check_keys(data, "", _STUDY_KEYS, error=StudyError)
     if "scenario" not in data:
         raise StudyError("missing key 'scenario' (a shipped scenario, a path or a scenario mapping)")
     if ("axes" in data) == ("samples" in data):
@@ -129,14 +105,14 @@ def parse_study(data: Mapping[str, Any], name: str = "study", base_dir: Path | N
 
 def _base_scenario(given: Any, base_dir: Path) -> tuple[dict, Path]:
     """The base scenario's mapping and the folder its relative paths start from."""
-    from .scenario import _scenario_path
+    from .scenario import scenario_path
 
     if isinstance(given, Mapping):
         return dict(given), base_dir
     if not isinstance(given, str):
         raise StudyError(f"scenario = {given!r}: expected a shipped scenario name, a path or a scenario mapping")
-    path = base_dir / given if (base_dir / given).is_file() else _scenario_path(given)
-    return _read_yaml(path), path.parent
+    path = base_dir / given if (base_dir / given).is_file() else scenario_path(given)
+    return read_yaml(path), path.parent
 
 
 Point = list[tuple[str, Any, tuple[str, ...]]]
@@ -152,10 +128,7 @@ def _grid(axes: Any) -> tuple[tuple[str, ...], list[Point]]:
         where = f"axes[{i}]"
         if not isinstance(axis, Mapping):
             raise StudyError(f"{where}: expected a mapping with key and values (or linspace)")
-        unknown = sorted(str(k) for k in axis if k not in _AXIS_KEYS)
-        if unknown:
-            raise StudyError(f"unknown key(s) {', '.join(where + '.' + k for k in unknown)}; "
-                             f"allowed: {', '.join(_AXIS_KEYS)}")
+        check_keys(axis, where, _AXIS_KEYS, error=StudyError)
         keys = _keys(axis.get("key"), f"{where}.key")
         if ("values" in axis) == ("linspace" in axis):
             raise StudyError(f"{where}: give 'values' (a list) or 'linspace' ([start, stop, number]), one of them")
@@ -358,7 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="vibsync-sweep",
         description="Run a study: one scenario over parameter axes or a list of samples, one CSV row per run, "
                     "in parallel on the local cores or on a Dask cluster.",
-        epilog="Study format: see vibsync_ros/sweep.py and README 'Sweeps'. Shipped studies: "
+        epilog="A study file names a base scenario and 'axes' (every combination of their values) or "
+               "'samples' (a list of runs); a key is a parameter section.name or a path into the scenario "
+               "(initial.phi2, setpoint[0].omega_s). Format: docs/sweeps.md. Shipped studies: "
                + ", ".join(sorted(p.stem for p in sweeps_dir().glob("*.yaml")))
                + ". Exit codes: 0 done, 2 bad study or option, 130 interrupted.")
     parser.add_argument("study", metavar="STUDY", help="shipped study name (e.g. fig5b_speeds) or a study YAML file")

@@ -442,8 +442,8 @@ def solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         return out
 
 
-class _Orbit(NamedTuple):
-    """Per speed, what the synchronous motion's first and second harmonics need (``_orbit``)."""
+class Orbit(NamedTuple):
+    """Per speed, what the synchronous motion's first and second harmonics need (``synchronous_orbit``)."""
 
     omega: np.ndarray        # [rad/s], shape S
     amplitudes: np.ndarray   # (A_1, A_2): body amplitudes of each rotor's unit-phase forcing, S + (2, 6)
@@ -452,7 +452,9 @@ class _Orbit(NamedTuple):
     model: GeneralModel
 
 
-def _orbit(parameters: Parameters, omega, damping: bool, constant_speed: bool) -> _Orbit:
+def synchronous_orbit(parameters: Parameters, omega, damping: bool, constant_speed: bool) -> Orbit:
+    """The body's response to each rotor's unit-phase forcing at omega [rad/s] on the linearized full model
+    (eq 2.14 generalized, impedance with the drive's slopes unless ``constant_speed``), any shape of omega."""
     model = general_model(parameters)
     w = np.asarray(omega, float)
     if constant_speed:
@@ -463,7 +465,7 @@ def _orbit(parameters: Parameters, omega, damping: bool, constant_speed: bool) -
     forces = -1j * w[..., None, None] ** 2 * model.coupling            # rotor j at unit phase, eq 2.11
     rhs = np.concatenate([forces, np.broadcast_to(np.conj(model.coupling), forces.shape)], axis=-2)
     solved = np.swapaxes(solve(z, np.swapaxes(rhs, -1, -2)), -1, -2)
-    return _Orbit(w, solved[..., :2, :], solved[..., 2:, :], slope, model)
+    return Orbit(w, solved[..., :2, :], solved[..., 2:, :], slope, model)
 
 
 def general_steady_state(parameters: Parameters, omega, alpha=math.pi, damping: bool = False,
@@ -477,14 +479,14 @@ def general_steady_state(parameters: Parameters, omega, alpha=math.pi, damping: 
     with J_eta* + 2 J_w. nan where the suspension cannot hold the body (zero stiffness at omega = 0).
     """
     w, a = np.broadcast_arrays(np.asarray(omega, float), np.asarray(alpha, float))
-    orbit = _orbit(parameters, w, damping, constant_speed)
+    orbit = synchronous_orbit(parameters, w, damping, constant_speed)
     amplitudes = np.zeros(w.shape + (eq.PHI1,), complex)
     amplitudes[..., list(orbit.model.coupled)] = (orbit.amplitudes[..., 0, :]
                                                    + np.exp(1j * a)[..., None] * orbit.amplitudes[..., 1, :])
     return amplitudes
 
 
-def _sync_moment(orbit: _Orbit, z: np.ndarray) -> np.ndarray:
+def _sync_moment(orbit: Orbit, z: np.ndarray) -> np.ndarray:
     """M_sync of eq 4.2 [N m] at the orbit's speeds (shape S) and phases z = exp(i alpha) (shape S + (K,)).
 
     Rotor i at phase p_i (p_1 = 1, p_2 = z) feels the vibration moment Re[C_i e^{i phi_i}].q'' (eq 4.1
@@ -539,7 +541,7 @@ def general_sync_moment(parameters: Parameters, omega, alpha, damping: bool = Fa
     as ``sync_moment``. 0 at omega = 0; nan where not computable (see ``general_steady_state``).
     """
     w, a = np.broadcast_arrays(np.asarray(omega, float), np.asarray(alpha, float))
-    moment = _sync_moment(_orbit(parameters, w, damping, constant_speed), np.exp(1j * a)[..., None])[..., 0]
+    moment = _sync_moment(synchronous_orbit(parameters, w, damping, constant_speed), np.exp(1j * a)[..., None])[..., 0]
     return np.where(w == 0.0, 0.0, moment)
 
 
@@ -550,7 +552,7 @@ PHASE_POINTS = 32
 """Phase lags delta in [0, pi] on which the extrema of M_sync(delta) are searched (then refined)."""
 
 
-def _sync_moment_series(orbit: _Orbit) -> np.ndarray:
+def _sync_moment_series(orbit: Orbit) -> np.ndarray:
     """c_n of M_sync(alpha) = Re sum_n c_n exp(i n alpha), n = 0 .. PHASE_SAMPLES/2, shape S + (5,) [N m]."""
     alpha = 2.0 * math.pi * np.arange(PHASE_SAMPLES) / PHASE_SAMPLES
     coefficients = np.fft.rfft(_sync_moment(orbit, np.exp(1j * alpha)), axis=-1) / PHASE_SAMPLES
@@ -592,7 +594,7 @@ def general_sync_moment_branches(parameters: Parameters, omega, damping: bool = 
     the stiffness is < 0 (M_sync is odd about both states). 0 at omega = 0, nan where not computable.
     """
     w = np.asarray(omega, float)
-    coefficients = _sync_moment_series(_orbit(parameters, w, damping, constant_speed))
+    coefficients = _sync_moment_series(synchronous_orbit(parameters, w, damping, constant_speed))
     stiffness = np.where(w == 0.0, 0.0, _series_at(coefficients, np.array([math.pi]), derivative=1)[..., 0])
     extrema = [np.where(w == 0.0, 0.0, _series_max(coefficients, start)) for start in (math.pi, 0.0)]
     return SyncMomentBranches(stiffness, extrema[0], extrema[1])
@@ -711,7 +713,7 @@ def maintenance_margin(parameters: Parameters, omega, resistance, rotor: int = 2
     if rotor not in (1, 2):
         raise ValueError(f"rotor = {rotor!r}: expected 1 or 2")
     w = np.asarray(omega, float)
-    orbit = _orbit(parameters, w, damping, False)
+    orbit = synchronous_orbit(parameters, w, damping, False)
     direction = 1.0 if rotor == 1 else -1.0                    # rotor 1 lags: delta > 0 (eq 4.5)
     moment = _sync_moment_series(orbit)
     # P_s(alpha) = omega^2/2 sum_k b_k |A1_k + e^{i alpha} A2_k|^2, a first-degree series in alpha
@@ -732,6 +734,44 @@ def rotor_resistance(parameters: Parameters, omega: float, rotor_loads) -> np.nd
     """(R_1, R_2) [N m]: what each rotor needs at omega, its bearing loss (motor.friction + faults.bearing_loss_i)
     omega plus its load M_load_i (positive: resisting, eq 4.5)."""
     return np.add(parameters.motor.friction, parameters.faults.bearing_loss) * omega + np.asarray(rotor_loads, float)
+
+
+def tripped_rotors(parameters: Parameters) -> tuple[int, ...]:
+    """The rotors (1, 2) whose motor has no supply (faults.motor_supply false)."""
+    return tuple(rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied)
+
+
+MAINTENANCE_SPEEDS = 513
+"""Speeds in [0, 1.05 omega_max] of a MaintenanceTable."""
+
+
+class MaintenanceTable:
+    """The maintenance margin [N m] of the rotor whose motor has no supply, for a twin asked at every diagnostic.
+
+    ``margin`` is ``fault_margin``'s maintenance margin at the speed of the rotor whose motor runs
+    (the pair's speed while it is in step, the speed the tripped rotor would have to keep once it
+    is not), less the tripped rotor's rotor_resistance. maintenance_margin is linear in the
+    resistance, so a table at no resistance over MAINTENANCE_SPEEDS speeds, built once per
+    parameter set (~4 ms), is interpolated and the resistance subtracted; nan outside the table.
+    """
+
+    def __init__(self):
+        self._table: tuple[Parameters, int, np.ndarray, np.ndarray] | None = None
+
+    def margin(self, parameters: Parameters, rotor_speeds, rotor_loads) -> float:
+        """The margin [N m] with rotor speeds (omega_1, omega_2) [rad/s] and loads (M_load1, M_load2) [N m];
+        nan unless exactly one motor is without supply."""
+        tripped = tripped_rotors(parameters)
+        if len(tripped) != 1:
+            return math.nan
+        rotor = tripped[0]
+        if self._table is None or self._table[0] is not parameters or self._table[1] != rotor:
+            speeds = np.linspace(0.0, 1.05 * parameters.omega_max, MAINTENANCE_SPEEDS)
+            self._table = (parameters, rotor, speeds, maintenance_margin(parameters, speeds, 0.0, rotor=rotor))
+        _, _, speeds, margins = self._table
+        omega = float(rotor_speeds[2 - rotor])                    # the running rotor's speed
+        resistance = rotor_resistance(parameters, omega, rotor_loads)[rotor - 1]
+        return float(np.interp(omega, speeds, margins, left=math.nan)) - float(resistance)
 
 
 def synchronization_need(parameters: Parameters, omega: float, rotor_loads) -> float:
@@ -756,7 +796,7 @@ def fault_margin(parameters: Parameters, omega: float, rotor_loads, state: str =
     Both motors supplied: ("synchronization", M_sync,max of the state - |synchronization_need|), eq 4.2. One without
     supply: ("maintenance", maintenance_margin of that rotor with its rotor_resistance). Both without: ("none", nan).
     """
-    tripped = [rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied]
+    tripped = tripped_rotors(parameters)
     if len(tripped) == 2:
         return "none", math.nan
     if tripped:

@@ -4,7 +4,7 @@
 sample k of a block the caller gives its time, the number of model steps before it and the
 inputs held over those steps (inverter setpoint [rad/s], differential and common load [N m],
 eq 4.5); ``advance`` steps the model (fast.rk4_steps), derives its outputs
-(fast.outputs_into), updates the synchronization estimator (estimator._update) and writes
+(fast.outputs_into), updates the synchronization estimator (estimator.digest) and writes
 one row of ROW_FIELDS. That is what ConveyorSimulation.step and .sample and
 SynchronizationEstimator.update do per sample, with the same arithmetic, without a Python
 object per sample: test/test_sim_cli.py holds the CSV and JSON of both paths equal bit for bit.
@@ -88,7 +88,7 @@ def _advance(y, omega_s, work, p, dt, point_p, gravity, times, steps, setpoints,
         t, phi_difference = times[k], y[PHI2] - y[PHI1]
         omega, delta_m = 0.5 * (y[N_DOF + PHI1] + y[N_DOF + PHI2]), loads[0] - loads[1]
         if np.isfinite(t) and np.isfinite(phi_difference) and np.isfinite(omega) and np.isfinite(delta_m):
-            estimator._update(memory, tables, t, phi_difference, omega, delta_m, status)
+            estimator.digest(memory, tables, t, phi_difference, omega, delta_m, status)
         else:
             memory[M_REJECTED] += 1.0
         _write_row(rows[k], t, y, outputs, delta_m, omega_s, setpoints[k], status)
@@ -98,7 +98,7 @@ def _advance(y, omega_s, work, p, dt, point_p, gravity, times, steps, setpoints,
 @_compile
 def _write_row(row, t, y, outputs, delta_m, omega_s, setpoint, status):
     row[ROW.t], row[ROW.omega1], row[ROW.omega2] = t, y[N_DOF + PHI1], y[N_DOF + PHI2]
-    row[ROW.phi1], row[ROW.phi2], row[ROW.alpha] = y[PHI1], y[PHI2], estimator._wrap(y[PHI2] - y[PHI1])
+    row[ROW.phi1], row[ROW.phi2], row[ROW.alpha] = y[PHI1], y[PHI2], estimator.wrap_to_pi(y[PHI2] - y[PHI1])
     row[ROW.x_c], row[ROW.y_c], row[ROW.z_c] = y[X], y[Y], y[Z]
     row[ROW.psi], row[ROW.theta], row[ROW.phi] = y[PSI], y[THETA], y[PHI]
     row[ROW.m_el1], row[ROW.m_el2], row[ROW.delta_m_load] = outputs[M_EL1], outputs[M_EL2], delta_m

@@ -43,7 +43,7 @@ Bad samples (non-finite angles, speeds, time or load) are ignored: the last stat
 returned and ``rejected_samples`` counts them. A sample whose time is not after the
 previous one restarts the estimator (the simulation was reset).
 
-Compiled: the state machine (``_update`` and the functions it calls) is numba code on two
+Compiled: the state machine (``digest`` and the functions it calls) is numba code on two
 float arrays, the estimator's memory (indices M_*) and the tables it reads (``pack_tables``),
 so that batch.py runs it inside its compiled loop and ``update`` costs one compiled call;
 the same source runs as plain Python with NUMBA_DISABLE_JIT=1 (test/test_estimator.py holds
@@ -109,7 +109,7 @@ class SyncStatus:
 
 
 @_compile
-def _wrap(angle: float) -> float:
+def wrap_to_pi(angle: float) -> float:
     """Angle wrapped to (-pi, pi]: math.remainder(angle, 2 pi) as CPython computes it (exact; numba lacks it)."""
     magnitude = abs(angle)
     rest = np.fmod(magnitude, TWO_PI)
@@ -248,7 +248,7 @@ the codes (STATES) of the predicted states below, between and above them."""
 
 STATUS_FIELDS = ("t", "state", "alpha", "alpha_rate", "phase_lag", "slip_count", "omega", "delta_m_load",
                  "m_sync_max", "margin", "c_factor")
-"""The SyncStatus fields that ``_update`` writes into its ``status`` array, in this order (state as its code)."""
+"""The SyncStatus fields that ``digest`` writes into its ``status`` array, in this order (state as its code)."""
 (S_T, S_STATE, S_ALPHA, S_ALPHA_RATE, S_PHASE_LAG, S_SLIP_COUNT, S_OMEGA, S_DELTA_M_LOAD, S_M_SYNC_MAX, S_MARGIN,
  S_C_FACTOR) = range(len(STATUS_FIELDS))
 
@@ -309,7 +309,7 @@ class SynchronizationEstimator:
         if values is None:
             self.memory[M_REJECTED] += 1.0
             return self._last if self._last is not None else self._empty_status(sample)
-        _update(self.memory, self.packed_tables, *values, self.status_values)
+        digest(self.memory, self.packed_tables, *values, self.status_values)
         self._last = self._status()
         return self._last
 
@@ -397,7 +397,7 @@ def _forget(m) -> None:
 
 
 @_compile
-def _update(m, tables, t: float, phi_difference: float, omega: float, delta_m: float, status) -> None:
+def digest(m, tables, t: float, phi_difference: float, omega: float, delta_m: float, status) -> None:
     """Digest one sample's (t, phi2 - phi1, mean rotor speed, dM), all finite; status[:] = its STATUS_FIELDS."""
     if not (m[M_T] < t):                     # first sample, or time went back: restart
         _forget(m)
@@ -420,7 +420,7 @@ def _start(m, t: float, phi_difference: float, omega: float) -> None:
 def _advance(m, t: float, phi_difference: float, omega: float) -> None:
     step = t - m[M_T]
     m[M_T] = t
-    m[M_ALPHA] += _wrap(phi_difference - m[M_PHI_DIFFERENCE])
+    m[M_ALPHA] += wrap_to_pi(phi_difference - m[M_PHI_DIFFERENCE])
     m[M_PHI_DIFFERENCE] = phi_difference
     k_signal, k_rate = _blend(SIGNAL_TAU, step), _blend(RATE_TAU, step)
     alpha_filtered = m[M_ALPHA_FILTERED] + k_signal * (m[M_ALPHA] - m[M_ALPHA_FILTERED])
@@ -465,7 +465,7 @@ def _indicated(m, tables, t: float, omega: float, delta_m: float) -> int:
 @_compile
 def _locked_band(m) -> int:
     """DESIRED or UNDESIRED, by the band alpha is in (with hysteresis)."""
-    distance = abs(_wrap(m[M_ALPHA] - math.pi))
+    distance = abs(wrap_to_pi(m[M_ALPHA] - math.pi))
     if distance < 0.5 * math.pi - BAND_HYSTERESIS:
         return DESIRED
     if distance > 0.5 * math.pi + BAND_HYSTERESIS:
@@ -517,8 +517,8 @@ def _status_into(m, tables, status) -> None:
     """status[:] = the STATUS_FIELDS after the last sample."""
     omega, delta_m = m[M_OMEGA_FILTERED], m[M_DELTA_M]
     m_sync_max = m_sync_max_at(tables, omega)
-    alpha = _wrap(m[M_ALPHA])
+    alpha = wrap_to_pi(m[M_ALPHA])
     status[S_T], status[S_STATE], status[S_ALPHA], status[S_ALPHA_RATE] = m[M_T], m[M_STATE], alpha, m[M_ALPHA_RATE]
-    status[S_PHASE_LAG], status[S_SLIP_COUNT] = _wrap(alpha - math.pi), m[M_SLIPS]
+    status[S_PHASE_LAG], status[S_SLIP_COUNT] = wrap_to_pi(alpha - math.pi), m[M_SLIPS]
     status[S_OMEGA], status[S_DELTA_M_LOAD], status[S_M_SYNC_MAX] = omega, delta_m, m_sync_max
     status[S_MARGIN], status[S_C_FACTOR] = m_sync_max - abs(delta_m), m_sync_max / tables[T_RATED_TORQUE]

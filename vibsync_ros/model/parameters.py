@@ -402,7 +402,9 @@ _Loader.add_implicit_resolver(
     list("-+0123456789"))
 
 
-def _read_yaml(path: Path) -> dict:
+def read_yaml(path: Path) -> dict:
+    """The mapping in a YAML file (1e5 read as a float); ParameterError naming the file if it is malformed,
+    unreadable or not a mapping."""
     try:
         data = yaml.load(path.read_text(), Loader=_Loader)
     except yaml.YAMLError as error:
@@ -412,6 +414,18 @@ def _read_yaml(path: Path) -> dict:
     if not isinstance(data, dict):
         raise ParameterError(f"{path}: expected a mapping at the top level")
     return data
+
+
+def check_keys(data: Mapping, path: str, allowed, required=(), error: type[ParameterError] = ParameterError) -> None:
+    """Raise ``error`` naming the unknown keys of the mapping at ``path`` (with the allowed ones) or the missing
+    required ones, e.g. "unknown key(s) initial.omega3; allowed: phi1, phi2, ...". path "" is the top level."""
+    prefix = f"{path}." if path else ""
+    unknown = sorted(str(k) for k in data if k not in allowed)
+    if unknown:
+        raise error(f"unknown key(s) {', '.join(prefix + k for k in unknown)}; allowed: {', '.join(allowed)}")
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise error(f"missing key(s) {', '.join(prefix + k for k in missing)}")
 
 
 def _merge(base: dict, override: Mapping) -> dict:
@@ -428,7 +442,7 @@ def _resolve(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     """A parameter file with its ``inherits:`` chain merged in (parents are shipped presets, by name)."""
     if path in chain:
         raise ParameterError(f"{path}: 'inherits' forms a cycle")
-    data = _read_yaml(path)
+    data = read_yaml(path)
     parent = data.pop("inherits", None)
     if parent is None:
         return data

@@ -73,6 +73,21 @@ class Sample:
         return float(self.rotor_loads[0] - self.rotor_loads[1])
 
 
+@dataclass(frozen=True, eq=False)
+class SimulationState:
+    """Everything the integrator carries from one step to the next (``ConveyorSimulation.state``).
+
+    The arrays are the state's own copies; ``set_state`` copies them again, so a state taken once
+    can be restored any number of times, and a run from it repeats the run after it bit for bit.
+    """
+
+    t: float                    # simulated time [s]
+    y: np.ndarray               # (q, u) of equations.py, N_STATE values [m, rad, m/s, rad/s]
+    omega_s: float              # inverter output as synchronous speed [rad/s]
+    setpoint: float             # inverter setpoint as synchronous speed [rad/s]
+    rotor_loads: np.ndarray     # (M_load1, M_load2) opposing rotation [N m]
+
+
 class ConveyorSimulation:
     """The full 8-DOF conveyor with its drive, stepped at a fixed dt."""
 
@@ -107,6 +122,40 @@ class ConveyorSimulation:
         loads = self.parameters.loads
         self.rotor_loads = _split_loads(loads.delta_m_load, loads.m_load_common)
 
+    def state(self) -> SimulationState:
+        """A copy of the state: restored by ``set_state``, the next steps repeat these steps bit for bit."""
+        return SimulationState(self.t, self.y.copy(), self.omega_s, self.setpoint, self.rotor_loads.copy())
+
+    def set_state(self, state: SimulationState) -> None:
+        """Continue from ``state`` (from ``state()``, or made: e.g. scenario.InitialState); the parameters are kept.
+
+        Raises InputError naming the field and its allowed range (the state is left as it was): t and
+        y finite, y of N_STATE values, omega_s and the setpoint in [0, omega_max], the loads as set_rotor_loads.
+        """
+        y = np.array(state.y, dtype=float)
+        if y.shape != (N_STATE,) or not np.all(np.isfinite(y)):
+            bad = np.flatnonzero(~np.isfinite(y))[:1].tolist() if y.shape == (N_STATE,) else []
+            found = f"y[{bad[0]}] = {y[bad[0]]}" if bad else f"shape {y.shape}"
+            raise InputError(f"state y: expected {N_STATE} finite numbers (q, u of equations.py), got {found}")
+        if not (isinstance(state.t, (int, float)) and math.isfinite(state.t)):
+            raise InputError(f"state t = {state.t!r} s is out of range: expected a finite time")
+        omega_max = self.parameters.omega_max
+        if not (isinstance(state.omega_s, (int, float)) and math.isfinite(state.omega_s)
+                and 0.0 <= state.omega_s <= omega_max):
+            raise InputError(f"state omega_s = {state.omega_s!r} rad/s is out of range: "
+                             f"allowed [0, {omega_max:.6g}] rad/s")
+        loads = np.array(state.rotor_loads, dtype=float).reshape(-1)
+        if loads.shape != (2,):
+            raise InputError(f"state rotor_loads = {state.rotor_loads!r}: expected 2 values (M_load1, M_load2) [N m]")
+        previous = self.setpoint, self.rotor_loads
+        try:
+            self.set_speed_setpoint(state.setpoint)
+            self.set_rotor_loads(*loads.tolist())
+        except InputError:
+            self.setpoint, self.rotor_loads = previous
+            raise
+        self.t, self.y, self.omega_s = float(state.t), y, float(state.omega_s)
+
     # --- inputs -------------------------------------------------------------------------
     def set_speed_setpoint(self, omega_s: float) -> None:
         """Inverter setpoint as synchronous speed omega_s = 2 pi f / p [rad/s]."""
@@ -127,6 +176,11 @@ class ConveyorSimulation:
         _check_load("m_load1", m_load1)
         _check_load("m_load2", m_load2)
         self.rotor_loads = np.array([float(m_load1), float(m_load2)])
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        """(omega_1, omega_2): the rotor speeds relative to the trough [rad/s] (a copy)."""
+        return self.y[eq.N_DOF + eq.PHI1:eq.N_DOF + eq.PHI2 + 1].copy()
 
     @property
     def common_load(self) -> float:

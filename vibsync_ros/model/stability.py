@@ -54,7 +54,7 @@ def _orbit_parts(parameters: Parameters, omega: np.ndarray, alpha: float):
     """(model, D, Gamma+ (S, 2, n), beta (S, 2)): what the averaged model needs at each speed."""
     model = analysis.general_model(parameters)
     slope = analysis.drive_slopes(parameters, omega)[0]
-    orbit = analysis._orbit(parameters, omega, True, False)
+    orbit = analysis.synchronous_orbit(parameters, omega, True, False)
     phases = np.array([1.0, np.exp(1j * alpha)])
     gamma = phases[:, None] * model.coupling                                   # p_i C_i
     amplitudes = orbit.amplitudes[..., 0, :] + phases[1] * orbit.amplitudes[..., 1, :]

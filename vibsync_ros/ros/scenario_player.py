@@ -1,28 +1,11 @@
 """``scenario_player``: play a scenario's setpoint, load and fault programs to a running twin.
 
-    scenario_player fig7                      # or: scenario_player --ros-args -p scenario:=fig7
-    scenario_player --help                    # parameters, time, exit codes (USAGE below)
-
-Before playing it configures the twin (``configure_twin``, default true): it reads the twin's
-model parameters, sets those that may change at run time to the scenario's values, refuses to
-play (exit code 1) when a read-only one differs (start the twin with the scenario's preset),
-sets ``initial_rotor_angles`` to the scenario's initial (phi1, phi2) and calls ``reset``.
-The twin starts with its rotors at rest; initial rotor speeds of a scenario are not replayed.
-
-Time: when the twin publishes /clock (its ``real_time_factor`` != 1, or ``use_sim_time`` is set
-on the player) the scenario time is the /clock time since the reset and the inputs are sent on
-/clock messages, at most ``rate`` times per simulated second; otherwise the player follows its
-steady wall clock at ``rate`` [Hz]. Each update publishes ``speed_setpoint`` (omega_s [rad/s])
-and ``load_torques`` (M_load1, M_load2) = (common + dM/2, common - dM/2) [N m] (eq 4.5). A fault
-step (scenario ``faults:``) goes out at the first update at or after its time as a change of the
-twin's run-time parameters ``faults.<field>`` (the fields it changes, both rotors' values; one
-SetParametersAtomically call, not waited for); a refusal ends the player with exit code 1.
-
-It says what it waits for (and every WAIT_REPORT seconds that it still waits), and logs the
-scenario time, setpoint and load every tenth of the scenario while playing, and each fault step.
-
-Exit codes: 0 at the scenario's end, 1 twin not found or not matching, 2 bad scenario or
-option, 130 interrupted (SIGINT, SIGTERM).
+Its usage, parameters, time base and exit codes are USAGE (``scenario_player --help``), its
+parameters PARAMETERS; the scenario format is docs/scenarios.md. Contract: ScenarioPlayer
+configures the twin once (its run-time parameters to the scenario's, initial_rotor_angles, reset;
+TwinMismatch when a read-only one differs) and then, on each update of its clock (the twin's /clock
+if it publishes one, else its steady wall clock), publishes the program values at the scenario
+time since the reset; a fault step goes out once, at the first update at or after its time.
 """
 from __future__ import annotations
 
@@ -69,9 +52,13 @@ the twin's run-time parameters faults.motor_supply, faults.bearing_loss, ... at 
 
 Before playing it waits for the twin, reads its parameters and (configure_twin) sets the run-time
 ones to the scenario's values, sets initial_rotor_angles and calls its reset service; it refuses
-to play when a read-only parameter differs (start the twin with the scenario's preset).
+to play when a read-only parameter differs (start the twin with the scenario's preset). The twin
+starts with its rotors at rest: a scenario's initial rotor speeds are not replayed.
 Time: the twin's /clock when it publishes one (real_time_factor != 1, or use_sim_time:=true on the
-player), else the player's steady wall clock.
+player; then at most `rate` updates per simulated second), else the player's steady wall clock.
+A fault step goes out at the first update at or after its time, as one change of the twin's
+parameters. It says what it waits for, and logs the scenario time, setpoint and load every tenth
+of the scenario and each fault step.
 
 parameters (--ros-args -p NAME:=VALUE; doubles need a decimal point, rate:=100.0):
 {parameters}

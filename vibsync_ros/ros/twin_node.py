@@ -26,7 +26,6 @@ import time
 from collections import deque
 from typing import NoReturn
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
@@ -42,7 +41,6 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..model import analysis
-from ..model.equations import N_DOF, ROTOR_INDEX
 from ..model.estimator import (
     FAULTS_OUTSIDE_THE_ANALYSIS,
     AnalysisTables,
@@ -84,8 +82,6 @@ ANALYSIS_FREE = frozenset({"loads.delta_m_load", "loads.m_load_common", "inverte
                           | {ros_name("faults", name) for name in FAULTS_OUTSIDE_THE_ANALYSIS})
 """Model parameters the estimator's analysis tables do not depend on: changing them builds no tables (a motor
 trip, a bearing loss, a motor factor: estimator.analysis_parameters)."""
-MAINTENANCE_SPEEDS = 513
-"""Speeds in [0, 1.05 omega_max] of the maintenance-margin table built once per parameter set with a motor off."""
 
 
 class ConveyorTwin(Node):
@@ -135,7 +131,7 @@ class ConveyorTwin(Node):
         self.inbox = deque()  # (function, command topic or None, arguments), applied by the stepping thread
         self.set_rotor_loads = _rotor_loads_command(self.sim)
         self.tables_wanted = self.parameters  # the newest parameter set whose analysis tables are wanted
-        self.maintenance = None  # (parameters, speeds, margins) of the motor-off rotor at no resistance
+        self.maintenance = analysis.MaintenanceTable()  # built at the first diagnostic with a motor off
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
 
         self._create_interface()
@@ -450,22 +446,9 @@ class ConveyorTwin(Node):
 
     def _faults(self) -> ri.ActiveFaults:
         """The active faults and, with one motor without supply, its rotor's maintenance margin (analysis.
-        maintenance_margin less analysis.rotor_resistance, eq 4.2) at the speed of the rotor whose motor runs:
-        the pair's speed while it is in step, the speed the tripped rotor would have to keep once it is not.
-        From a table over the speed built once per parameter set (~4 ms, at the first diagnostic after the
-        change), then an interpolation."""
+        MaintenanceTable: at the speed of the rotor whose motor runs)."""
         parameters = self.sim.parameters
-        tripped = [rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied]
-        margin = math.nan
-        if len(tripped) == 1:
-            if self.maintenance is None or self.maintenance[0] is not parameters:
-                speeds = np.linspace(0.0, 1.05 * parameters.omega_max, MAINTENANCE_SPEEDS)
-                self.maintenance = (parameters, speeds,
-                                    analysis.maintenance_margin(parameters, speeds, 0.0, rotor=tripped[0]))
-            _, speeds, margins = self.maintenance
-            omega = float(self.sim.y[N_DOF + ROTOR_INDEX[2 - tripped[0]]])     # the running rotor's speed
-            resistance = analysis.rotor_resistance(parameters, omega, self.sim.rotor_loads)[tripped[0] - 1]
-            margin = float(np.interp(omega, speeds, margins, left=math.nan)) - float(resistance)
+        margin = self.maintenance.margin(parameters, self.sim.rotor_speeds, self.sim.rotor_loads)
         return ri.ActiveFaults(parameters.faults.active(), margin)
 
     def _halt(self, reason: str) -> None:
