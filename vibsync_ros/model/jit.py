@@ -1,4 +1,5 @@
-"""numba for the model's compiled code, without the BLAS probe that costs a third of a start-up.
+"""numba for the model's compiled code, without the BLAS probe that costs a third of a start-up, and its
+source run by the interpreter while it compiles in the background (``Background``).
 
 numba's CPU target imports numba.np.arraymath when the first compiled function is called or
 loaded from the cache, and that module imports scipy.linalg (0.15-0.25 s of CPU, more than
@@ -12,8 +13,12 @@ without scipy.
 from __future__ import annotations
 
 import sys
+import threading
+import types
+from typing import Callable
 
 import numba
+from numba.core.dispatcher import Dispatcher
 
 _BLAS = "scipy.linalg.cython_blas"
 
@@ -24,4 +29,69 @@ if "numba.np.arraymath" not in sys.modules and _BLAS not in sys.modules:
     finally:
         del sys.modules[_BLAS]
 
-__all__ = ["numba"]
+
+
+def interpreted(function, compiled=()):
+    """``function``'s Python source run by the interpreter, and so every compiled function it calls through its
+    module's globals, recursively; the dispatchers in ``compiled`` are called compiled.
+
+    The same statements on the same floats (IEEE double either way) as the compiled code, for the time it
+    compiles. A function that is not compiled (NUMBA_DISABLE_JIT=1) is returned as it is.
+    """
+    made: dict[int, Callable] = {}
+
+    def convert(dispatcher):
+        if not isinstance(dispatcher, Dispatcher) or any(dispatcher is keep for keep in compiled):
+            return dispatcher
+        if id(dispatcher) not in made:
+            source = dispatcher.py_func
+            names = dict(source.__globals__)
+            made[id(dispatcher)] = types.FunctionType(source.__code__, names, source.__name__, source.__defaults__,
+                                                      source.__closure__)
+            for name in source.__code__.co_names:
+                if isinstance(names.get(name), Dispatcher):
+                    names[name] = convert(names[name])
+        return made[id(dispatcher)]
+
+    return convert(function)
+
+
+class Background:
+    """``warm_up()`` in a daemon thread: it calls the compiled functions, which compiles them (or loads them from
+    numba's cache); meanwhile ``pick`` gives their interpreted source.
+
+    numba compiles one function at a time (its compiler lock): a call that needs a function compiled while the
+    thread compiles another one waits for it. So the interpreted sources call no compiled function but those in
+    ``compiled``, which ``warm_up`` compiles first (a call waits for them).
+    """
+
+    def __init__(self, warm_up: Callable[[], None], name: str, compiled=()):
+        self.done = threading.Event()
+        self.error: BaseException | None = None
+        self._compiled = compiled
+        self._interpreted: dict[int, Callable] = {}
+        threading.Thread(target=self._run, args=(warm_up,), name=name, daemon=True).start()
+
+    def _run(self, warm_up: Callable[[], None]) -> None:
+        try:
+            warm_up()
+        except BaseException as error:  # noqa: B036 - handed to the caller at its next pick
+            self.error = error
+        finally:
+            self.done.set()
+
+    def pick(self, dispatcher) -> Callable:
+        """``dispatcher`` once ``warm_up`` is done, else its interpreted source; an error of ``warm_up`` is raised
+        here (at every pick after it)."""
+        if not self.done.is_set():
+            key = id(dispatcher)
+            if key not in self._interpreted:
+                self._interpreted[key] = interpreted(dispatcher, self._compiled)
+            return self._interpreted[key]
+        if self.error is not None:
+            raise RuntimeError(f"compiling the model failed: {type(self.error).__name__}: {self.error}") \
+                from self.error
+        return dispatcher
+
+
+__all__ = ["Background", "interpreted", "numba"]

@@ -92,7 +92,9 @@ class ConveyorSimulation:
     """The full 8-DOF conveyor with its drive, stepped at a fixed dt."""
 
     def __init__(self, parameters: Parameters, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0),
-                 path: str = "fast", gravity=GRAVITY):
+                 path: str = "fast", gravity=GRAVITY, compile_in_background: bool = False):
+        """``compile_in_background`` (fast path): do not wait for numba (~10 s on an empty cache): the fast
+        path's source runs interpreted around the compiled closed form until fast.background() is done."""
         if not (math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
             raise InputError(f"dt = {dt!r} s is out of range: allowed [1e-06, 0.01] s")
         if path not in PATHS:
@@ -103,9 +105,11 @@ class ConveyorSimulation:
         self.gravity = _finite_vector("gravity", gravity, 3, "m/s^2")
         self.set_parameters(parameters)
         self.reset()
+        self._compiler = fast.background(self.packed) if path == "fast" and compile_in_background else None
         if path == "fast":
             self._work = fast.new_work()
-            fast.check_against_reference(self.packed)
+            if self._compiler is None:
+                fast.check_against_reference(self.packed)
 
     # --- configuration --------------------------------------------------------------
     def set_parameters(self, parameters: Parameters) -> None:
@@ -192,7 +196,8 @@ class ConveyorSimulation:
         y, omega_s, p, dt = self.y, self.omega_s, self.packed, self.dt
         if self.path == "fast":
             y = y.copy()
-            omega_s, finite = fast.rk4_steps(y, omega_s, self.setpoint, self.rotor_loads, p, dt, int(n), self._work)
+            omega_s, finite = self._fast(fast.rk4_steps)(y, omega_s, self.setpoint, self.rotor_loads, p, dt, int(n),
+                                                          self._work)
         else:
             for _ in range(n):
                 y, omega_s = rk4_step(y, omega_s, self.setpoint, self.rotor_loads, p, dt)
@@ -202,6 +207,10 @@ class ConveyorSimulation:
         self.y, self.omega_s = y, omega_s
         self.t += n * dt
 
+    def _fast(self, function):
+        """A compiled function of the fast path, or its interpreted source while it compiles in the background."""
+        return function if self._compiler is None else self._compiler.pick(function)
+
     # --- outputs ------------------------------------------------------------------------
     def sample(self) -> Sample:
         """Outputs at the current instant (accelerations from the equations of motion, on this path)."""
@@ -209,8 +218,8 @@ class ConveyorSimulation:
         q, u = state[:eq.N_DOF], state[eq.N_DOF:]
         if self.path == "fast":  # one compiled call (the node samples 100 times a second)
             out = np.empty(fast.OUTPUT_SIZE)
-            finite = fast.outputs_into(state, self.omega_s, self.rotor_loads, self.packed, self.point_p,
-                                       self.gravity, out)
+            finite = self._fast(fast.outputs_into)(state, self.omega_s, self.rotor_loads, self.packed, self.point_p,
+                                                   self.gravity, out)
             u_dot, point, m_el = out[eq.N_DOF:N_STATE], out[N_STATE:fast.OUTPUT_M_EL], out[fast.OUTPUT_M_EL:]
         else:
             y_dot = derivative(state, self.omega_s, self.rotor_loads, self.packed)

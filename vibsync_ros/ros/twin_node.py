@@ -97,16 +97,18 @@ class ConveyorTwin(Node):
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         self._log_configuration(source, overrides(loaded, self.parameters))
         dt = value("dt")
-        self.sim = ConveyorSimulation(self.parameters, dt, value("point_p"), gravity=value("gravity"))
+        self.sim = ConveyorSimulation(self.parameters, dt, value("point_p"), gravity=value("gravity"),
+                                      compile_in_background=True)
         self.initial_rotor_angles = tuple(value("initial_rotor_angles"))
         self._reset_model()
         self.steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
         tables, self.analysis_error = safe_analysis_tables(self.parameters)
         if self.analysis_error:
             self._report_analysis(self.analysis_error)
-        self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt, tables=tables)
-        self.estimator.update(self.sim.sample())  # compiles its state machine now (~2 s on a cold numba cache),
-        self.estimator.reset()                    # not in the first chunk, where it was an overrun of ~2 s
+        self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt, tables=tables,
+                                                  compile_in_background=True)
+        self.estimator.update(self.sim.sample())  # waits for the closed form (compiled first, ~1 s on an empty
+        self.estimator.reset()                    # numba cache) here, not in the first chunk of steps
         self.diagnostic_period = value("diagnostic_period")
         self.trough_frame_id, self.imu_frame_id = value("trough_frame_id"), value("imu_frame_id")
         self.margin_warn = value("margin_warn")
