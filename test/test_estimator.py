@@ -5,13 +5,15 @@ import math
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from vibsync_ros.model import analysis as an
-from vibsync_ros.model import stability
+from vibsync_ros.model import estimator as estimator_module
+from vibsync_ros.model import jit, stability
 from vibsync_ros.model.estimator import STATES, SynchronizationEstimator, SyncStatus
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, Sample
@@ -242,11 +244,11 @@ def test_synchronization_plane_below_c_cases_d_e():
         assert low.m_sync_max > 1.5 * flat.m_sync_max
 
 
-def _slips_and_relocks():
+def _slips_and_relocks(**options):
     """Locked, a slow slip through the other band, locked again, then a run of fast slips: every state but one."""
     def alpha(t):
         return math.pi + 2 * math.pi * min(1.0, max(t - 1.5, 0.0) / 2.0) + (math.pi * (t - 5.0) if t > 5.0 else 0.0)
-    estimator = SynchronizationEstimator(load_preset("fig9_a"), 2e-3)
+    estimator = SynchronizationEstimator(load_preset("fig9_a"), 2e-3, **options)
     return [dataclasses.astuple(s) for s in _run(estimator, 8.0, alpha, dt=2e-3, noise=0.02, delta_m=0.3)[::7]]
 
 
@@ -260,6 +262,25 @@ def test_the_compiled_state_machine_computes_what_its_python_source_says():
     compiled = json.loads(json.dumps(_slips_and_relocks()))
     assert {s[1] for s in compiled} == {"starting", "desired", "unsynchronized"} and compiled[-1][5] >= 2
     assert json.loads(done.stdout) == compiled
+
+
+def test_while_the_state_machine_compiles_in_the_background_its_interpreted_source_gives_the_same_statuses():
+    """A compiler (the twin's precompile.background()): until its thread is done, update runs the interpreted
+    source (jit.interpreted), with the compiled statuses bit for bit; then the compiled state machine."""
+    release = threading.Event()
+    compiler = jit.Background(release.wait, "held compiler")
+    interpreted = _slips_and_relocks(compiler=compiler)
+    assert not compiler.done.is_set()          # it ran interpreted throughout
+    release.set()
+    assert compiler.done.wait(10.0) and compiler.pick(estimator_module.digest) is estimator_module.digest
+    assert interpreted == _slips_and_relocks()
+
+
+def test_a_failed_background_compile_is_raised_at_the_next_call():
+    compiler = jit.Background(lambda: 1 / 0, "failing compiler")
+    assert compiler.done.wait(10.0)
+    with pytest.raises(RuntimeError, match="compiling the model failed: ZeroDivisionError"):
+        compiler.pick(estimator_module.digest)
 
 
 def test_the_compiled_lookups_read_the_tables_as_the_status_does():

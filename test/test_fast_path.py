@@ -5,12 +5,13 @@ and a Fig. 4 run (Table 1 row "4", dM = 0.5 N m) gives the same phase difference
 closed_form.py must be what tools/derive_eom.py generates from tools/lagrangian.py.
 """
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vibsync_ros.model import closed_form, fast
+from vibsync_ros.model import closed_form, fast, jit
 from vibsync_ros.model import equations as eq
 from vibsync_ros.model.integrator import derivative, rk4_step
 from vibsync_ros.model.parameters import load_preset
@@ -165,6 +166,48 @@ def test_a_bad_state_is_refused_naming_the_field_and_the_state_is_kept(change, m
     assert (sim.t, sim.omega_s, sim.setpoint) == (kept.t, kept.omega_s, kept.setpoint)
     np.testing.assert_array_equal(sim.y, kept.y)
     np.testing.assert_array_equal(sim.rotor_loads, kept.rotor_loads)
+
+
+@pytest.mark.parametrize("loads", [(0.05, 3.0), (0.3, -0.2)], ids=["rotor 2 held", "sliding"])
+def test_the_interpreted_fast_path_is_the_compiled_one_to_rounding(loads):
+    """jit.interpreted (what the twin steps while numba compiles) runs fast.py's statements around the compiled
+    closed form: the same state and outputs to rounding (the closed form's fastmath code, linked into the compiled
+    step, may round differently there: 1e-16 m was seen), a held rotor included."""
+    p, loads = eq.pack(load_preset("table1_5b_7c")), np.array(loads)
+    interpreted = [jit.interpreted(f, compiled=(fast._state_derivative,)) for f in (fast.rk4_steps, fast.outputs_into)]
+    assert interpreted[0] is not fast.rk4_steps
+    runs = []
+    for steps, outputs in ((fast.rk4_steps, fast.outputs_into), interpreted):
+        y, out = np.zeros(16), np.empty(fast.OUTPUT_SIZE)
+        y[14:] = 30.0
+        omega_s, finite = steps(y, 30.0, 40.0, loads, p, 1e-3, 700, fast.new_work())
+        finite_out = outputs(y, omega_s, loads, p, np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.0, -9.8]), out)
+        runs.append((y, out, omega_s, finite, finite_out))
+    (y, out, *flags), (y_interpreted, out_interpreted, *flags_interpreted) = runs
+    assert flags == flags_interpreted and all(flags[1:])
+    np.testing.assert_allclose(y_interpreted, y, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(out_interpreted, out, rtol=1e-12, atol=1e-12)
+    assert (y[15] == 0.0) == (loads[1] == 3.0)                            # held, or running on
+
+
+def test_a_simulation_given_a_compiler_steps_interpreted_until_it_is_done_then_compiled():
+    """compiler (the twin's precompile.background()): the same run to rounding while the compiler thread works,
+    and the compiled functions once it is done."""
+    release = threading.Event()
+    compiler = jit.Background(release.wait, "held compiler", compiled=(fast._state_derivative,))
+    sims = [ConveyorSimulation(load_preset("table1_5b_7c"), compiler=given) for given in (compiler, None)]
+    for sim in sims:
+        sim.set_speed_setpoint(120.0)
+        sim.set_loads(0.3, 0.1)
+        sim.step(300)
+    assert sims[0]._fast(fast.rk4_steps) is not fast.rk4_steps
+    release.set()
+    assert compiler.done.wait(10.0) and sims[0]._fast(fast.rk4_steps) is fast.rk4_steps
+    for sim in sims:
+        sim.step(300)
+    samples = [sim.sample() for sim in sims]
+    np.testing.assert_allclose(sims[0].y, sims[1].y, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(samples[0].point_acceleration, samples[1].point_acceleration, rtol=1e-9, atol=1e-12)
 
 
 def test_unknown_path_names_the_choices():

@@ -47,7 +47,7 @@ Compiled: the state machine (``digest`` and the functions it calls) is numba cod
 float arrays, the estimator's memory (indices M_*) and the tables it reads (``pack_tables``),
 so that batch.py runs it inside its compiled loop and ``update`` costs one compiled call;
 the same source runs as plain Python with NUMBA_DISABLE_JIT=1 (test/test_estimator.py holds
-the two together), and interpreted while it compiles in the background (``compile_in_background``).
+the two together), and interpreted while it compiles in the background (precompile.py).
 """
 from __future__ import annotations
 
@@ -264,17 +264,17 @@ class SynchronizationEstimator:
     """Step-by-step estimate of the vibrators' synchronization state (see the module docstring)."""
 
     def __init__(self, parameters: Parameters, dt: float, tables: AnalysisTables | None = None,
-                 compile_in_background: bool = False):
+                 compiler: jit.Background | None = None):
         """``tables``: ``analysis_tables(parameters)`` built beforehand (a study reuses them, the node builds them
-        off its stepping thread, or a stand-in); built here when None. ``compile_in_background``: do not wait
-        for numba (~2 s on an empty cache): the state machine runs interpreted until ``background()`` is done."""
+        off its stepping thread, or a stand-in); built here when None. ``compiler`` (precompile.background()):
+        do not wait for numba (~2 s on an empty cache): the state machine runs interpreted until it is done."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} s is out of range: allowed (0, inf) s")
         self.dt = float(dt)
         self.memory = np.empty(MEMORY_SIZE)
         self.status_values = np.empty(len(STATUS_FIELDS))
         self.set_tables(tables if tables is not None else analysis_tables(parameters))
-        self._compiler = background(self.packed_tables) if compile_in_background else None
+        self._compiler = compiler
         self.reset()
 
     # --- configuration --------------------------------------------------------------
@@ -365,25 +365,6 @@ class SynchronizationEstimator:
                           omega=nan, delta_m_load=nan, m_sync_max=nan, margin=nan, c_factor=nan,
                           machine_class="none", predicted_state=self._predicted(0.0),
                           nearest_transition=self._nearest_transition(0.0), held_stable=False, dynamic_margin=nan)
-
-
-_background: jit.Background | None = None
-
-
-def background(tables: np.ndarray) -> jit.Background:
-    """The state machine compiling in a daemon thread (one per process; ``tables``: packed tables to compile it
-    with): ``background(tables).pick(digest)`` is digest once compiled, before that its interpreted source."""
-    global _background
-    if _background is None:
-        _background = jit.Background(lambda: _warm_up(tables.copy()), "vibsync_ros estimator compiler")
-    return _background
-
-
-def _warm_up(tables: np.ndarray) -> None:
-    """Compile (or load) ``digest`` and ``_forget`` on a memory of their own."""
-    memory, status = np.empty(MEMORY_SIZE), np.empty(len(STATUS_FIELDS))
-    _forget(memory)
-    digest(memory, tables, 0.0, 0.0, 0.0, 0.0, status)
 
 
 def _interpolate(table: list, step: float, omega: float) -> float:

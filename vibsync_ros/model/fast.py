@@ -17,16 +17,16 @@ closed_form.py, kinematics.py); ``check_against_reference`` compares one derivat
 step and point P's outputs with the reference path, and ConveyorSimulation runs it whenever it
 builds a fast stepper, so stale compiled code that computes something else cannot go unnoticed.
 
-On an empty cache (the first start after an install) compiling takes ~10 s. ``background`` compiles in a
-daemon thread instead (the twin): until it is done, ``rk4_steps`` and ``outputs_into`` run as interpreted
-Python (jit.interpreted: the same statements) around the compiled closed form, which it compiles first.
+On an empty cache (the first start after an install) compiling takes ~10 s: the twin does not wait for it
+(precompile.py): until it is done, ``rk4_steps`` and ``outputs_into`` run as interpreted Python
+(jit.interpreted: the same statements) around the compiled closed form, which it compiles first.
 """
 from __future__ import annotations
 
 import numba
 import numpy as np
 
-from . import closed_form, drive, integrator, jit, kinematics
+from . import closed_form, drive, integrator, kinematics
 from .equations import N_DOF, P_BREAKDOWN_SLIP_SPEED, P_BREAKDOWN_TORQUE, P_OMEGA_BASE, P_RAMP_DOWN, P_RAMP_UP
 from .integrator import N_STATE, derivative, rk4_step
 
@@ -281,23 +281,3 @@ def check_against_reference(p: np.ndarray, rtol: float = 1e-9) -> None:
                                "delete vibsync_ros/model/__pycache__/*.nb[ic]); max difference "
                                f"{np.abs(compiled - reference).max():.3g} of {scale:.3g}")
 
-
-_background: jit.Background | None = None
-
-
-def background(p: np.ndarray) -> jit.Background:
-    """The fast path compiling in a daemon thread (one per process; ``p``: a packed parameter vector for its
-    check_against_reference): ``background(p).pick(rk4_steps)`` is rk4_steps once compiled and checked, before
-    that its interpreted source calling the compiled closed form (a first call waits for that, ~1 s)."""
-    global _background
-    if _background is None:
-        _background = jit.Background(lambda: _warm_up(p.copy()), "vibsync_ros fast path compiler",
-                                     compiled=(_state_derivative,))
-    return _background
-
-
-def _warm_up(p: np.ndarray) -> None:
-    """Compile (or load) the closed form as the interpreted steps call it, then the compiled fast path."""
-    work = new_work()
-    _state_derivative(work[0], 0.0, 0.0, p, work[1])
-    check_against_reference(p)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import equations as eq
-from . import fast, kinematics
+from . import fast, jit, kinematics
 from .integrator import N_STATE, derivative, motor_torques, rk4_step
 from .parameters import ParameterError, Parameters
 
@@ -92,9 +92,9 @@ class ConveyorSimulation:
     """The full 8-DOF conveyor with its drive, stepped at a fixed dt."""
 
     def __init__(self, parameters: Parameters, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0),
-                 path: str = "fast", gravity=GRAVITY, compile_in_background: bool = False):
-        """``compile_in_background`` (fast path): do not wait for numba (~10 s on an empty cache): the fast
-        path's source runs interpreted around the compiled closed form until fast.background() is done."""
+                 path: str = "fast", gravity=GRAVITY, compiler: jit.Background | None = None):
+        """``compiler`` (fast path; precompile.background()): do not wait for numba (~10 s on an empty cache):
+        the fast path's source runs interpreted around the compiled closed form until it is done."""
         if not (math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
             raise InputError(f"dt = {dt!r} s is out of range: allowed [1e-06, 0.01] s")
         if path not in PATHS:
@@ -105,7 +105,7 @@ class ConveyorSimulation:
         self.gravity = _finite_vector("gravity", gravity, 3, "m/s^2")
         self.set_parameters(parameters)
         self.reset()
-        self._compiler = fast.background(self.packed) if path == "fast" and compile_in_background else None
+        self._compiler = compiler if path == "fast" else None
         if path == "fast":
             self._work = fast.new_work()
             if self._compiler is None:

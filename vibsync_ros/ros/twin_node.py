@@ -40,7 +40,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ..model import analysis
+from ..model import analysis, precompile
 from ..model.estimator import (
     FAULTS_OUTSIDE_THE_ANALYSIS,
     AnalysisTables,
@@ -97,8 +97,9 @@ class ConveyorTwin(Node):
         value = lambda name: self.get_parameter(name).value  # noqa: E731
         self._log_configuration(source, overrides(loaded, self.parameters))
         dt = value("dt")
+        compiler = precompile.background()  # the twin steps while numba compiles (~10 s after an install)
         self.sim = ConveyorSimulation(self.parameters, dt, value("point_p"), gravity=value("gravity"),
-                                      compile_in_background=True)
+                                      compiler=compiler)
         self.initial_rotor_angles = tuple(value("initial_rotor_angles"))
         self._reset_model()
         self.steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
@@ -106,7 +107,7 @@ class ConveyorTwin(Node):
         if self.analysis_error:
             self._report_analysis(self.analysis_error)
         self.estimator = SynchronizationEstimator(self.parameters, self.steps_per_publish * dt, tables=tables,
-                                                  compile_in_background=True)
+                                                  compiler=compiler)
         self.estimator.update(self.sim.sample())  # waits for the closed form (compiled first, ~1 s on an empty
         self.estimator.reset()                    # numba cache) here, not in the first chunk of steps
         self.diagnostic_period = value("diagnostic_period")

@@ -1,0 +1,70 @@
+"""The model's compiled code made before it is needed: ``python -m vibsync_ros.model.precompile`` (an install
+step) or, for the twin, while it runs (``background``).
+
+numba compiles on the first call and caches the machine code on disk (``cache=True``): after an install,
+with an empty cache, the twin's fast path and estimator took ~10 s to compile before it could step.
+``background()`` returns a jit.Background whose thread compiles the closed form in the process (the
+interpreted fast path calls it; a first call waits for it, ~1 s), then everything else in a child process
+at a lower priority (no contention for this process's GIL or its core), then loads that from the cache.
+Until then ConveyorSimulation and SynchronizationEstimator given it as ``compiler`` run their compiled
+functions' interpreted source (jit.interpreted). A child that fails leaves the compiling to this process.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import estimator, fast, jit
+from .equations import pack
+from .parameters import DEFAULT_PRESET, load_preset
+
+NICENESS = 10
+"""How much lower the child's scheduling priority is (os.nice): the twin's stepping thread comes first."""
+
+_background: jit.Background | None = None
+
+
+def compile_model() -> None:
+    """Compile (or load from numba's cache) the fast path and the estimator's state machine, checked against
+    the reference path (fast.check_against_reference)."""
+    parameters = load_preset(DEFAULT_PRESET)
+    fast.check_against_reference(pack(parameters))
+    memory, status = np.empty(estimator.MEMORY_SIZE), np.empty(len(estimator.STATUS_FIELDS))
+    tables = estimator.pack_tables(estimator.unknown_tables(parameters))
+    estimator._forget(memory)
+    estimator.digest(memory, tables, 0.0, 0.0, 0.0, 0.0, status)
+
+
+def background() -> jit.Background:
+    """The model compiling while the caller runs its interpreted source (one per process)."""
+    global _background
+    if _background is None:
+        _background = jit.Background(_compile_aside, "vibsync_ros model compiler", compiled=(fast._state_derivative,))
+    return _background
+
+
+def _compile_aside() -> None:
+    work = fast.new_work()
+    fast._state_derivative(work[0], 0.0, 0.0, pack(load_preset(DEFAULT_PRESET)), work[1])  # what interpreted calls
+    package_root = str(Path(__file__).resolve().parents[2])
+    environment = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (package_root,
+                                                                            os.environ.get("PYTHONPATH")))))
+    subprocess.run([sys.executable, "-m", __name__, "--nice"], env=environment, stdin=subprocess.DEVNULL,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    compile_model()
+
+
+def main(argv: list[str] | None = None) -> int:
+    arguments = sys.argv[1:] if argv is None else argv
+    if "--nice" in arguments:
+        os.nice(NICENESS)
+    compile_model()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
