@@ -5,7 +5,7 @@ numba compiles on the first call and caches the machine code on disk (``cache=Tr
 with an empty cache, the twin's fast path and estimator took ~10 s to compile before it could step.
 ``background()`` returns a jit.Background whose thread compiles the closed form in the process (the
 interpreted fast path calls it; a first call waits for it, ~1 s), then everything else in a child process
-at a lower priority (no contention for this process's GIL or its core), then loads that from the cache.
+(no contention for this process's interpreter lock), then loads that from the cache.
 Until then ConveyorSimulation and SynchronizationEstimator given it as ``compiler`` run their compiled
 functions' interpreted source (jit.interpreted). A child that fails leaves the compiling to this process.
 """
@@ -14,6 +14,8 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +23,6 @@ import numpy as np
 from . import estimator, fast, jit
 from .equations import pack
 from .parameters import DEFAULT_PRESET, load_preset
-
-NICENESS = 10
-"""How much lower the child's scheduling priority is (os.nice): the twin's stepping thread comes first."""
 
 _background: jit.Background | None = None
 
@@ -53,15 +52,23 @@ def _compile_aside() -> None:
     package_root = str(Path(__file__).resolve().parents[2])
     environment = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (package_root,
                                                                             os.environ.get("PYTHONPATH")))))
-    subprocess.run([sys.executable, "-m", __name__, "--nice"], env=environment, stdin=subprocess.DEVNULL,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+    subprocess.run([sys.executable, "-m", __name__, "--aside", str(os.getpid())], env=environment,
+                   stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     compile_model()
 
 
+def _exit_with(parent: int) -> None:
+    """End this process when ``parent`` has ended (it is then no longer this one's parent)."""
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``--aside PID``: the child of ``background``, which ends with the process PID."""
     arguments = sys.argv[1:] if argv is None else argv
-    if "--nice" in arguments:
-        os.nice(NICENESS)
+    if arguments[:1] == ["--aside"]:
+        threading.Thread(target=_exit_with, args=(int(arguments[1]),), daemon=True).start()
     compile_model()
     return 0
 
