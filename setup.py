@@ -80,6 +80,9 @@ setup(
             "vibsync-plot = vibsync_ros.plot_cli:main",
             "vibsync-status = vibsync_ros.ros.status_cli:main",
         ],
+        # The test kit's fixtures (conveyor_twin, sync_monitor) in every pytest run of this environment;
+        # loading it imports nothing from ROS (docs/testing.md).
+        "pytest11": ["vibsync_ros = vibsync_ros.testing.plugin"],
     },
     cmdclass={"editable_wheel": EditableWheelWithData},
 )
