@@ -1,6 +1,11 @@
 """The layers of the package, read from its source: model/ at the bottom, the offline layer above it, the ROS
-wing (vibsync_ros/ros/) on top. No import runs back up, there is no import cycle between modules, and only
-the ROS wing imports rclpy or a ROS message package (every import counts, also one inside a function).
+wing (vibsync_ros/ros/) above that, and the test kit's public face (vibsync_ros/testing/) on top. No import
+runs back up, there is no import cycle between modules, and only the ROS wing imports rclpy or a ROS message
+package (every import counts, also one inside a function).
+
+vibsync_ros/testing/ is a layer of its own because pytest loads its plugin in every run of an environment
+with the package installed, ROS or not: it drives the ROS wing's nodes (vibsync_ros/ros/testing/), nothing
+in the package imports it, and it imports no ROS package itself.
 """
 from __future__ import annotations
 
@@ -45,15 +50,18 @@ INTERNAL = {name: {m for m in imports_of(path) if m in MODULES and m != name} fo
 
 
 def layer(name: str) -> int:
-    """0: the physics core, 1: the offline layer (scenarios, CLIs, figures, Rerun), 2: the ROS wing."""
+    """0: the physics core, 1: the offline layer (scenarios, CLIs, figures, Rerun), 2: the ROS wing, 3: the test
+    kit's public face (its pytest plugin)."""
     if name.startswith("vibsync_ros.model"):
         return 0
+    if name.startswith("vibsync_ros.testing"):
+        return 3
     return 2 if name.startswith("vibsync_ros.ros") else 1
 
 
 def test_only_the_ros_wing_imports_ros():
     offenders = {name: sorted(m for m in imports_of(path) if m.split(".")[0] in ROS_MODULES)
-                 for name, path in MODULES.items() if layer(name) < 2}
+                 for name, path in MODULES.items() if layer(name) != 2}
     assert {name: found for name, found in offenders.items() if found} == {}
 
 

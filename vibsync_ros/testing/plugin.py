@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from .domains import RANGE_VARIABLE, lease_domain
+from ..ros.testing.domains import RANGE_VARIABLE, lease_domain
 
 
 def pytest_addoption(parser) -> None:
@@ -39,7 +39,7 @@ def ros_domain_id(request):
 def vibsync_bench(ros_domain_id, tmp_path):
     """The test's Bench (bench.py): its nodes are stopped with SIGINT at teardown, and the test fails on a
     non-zero exit code or a traceback in a log, with the log's tail."""
-    from .bench import Bench
+    from ..ros.testing.bench import Bench
 
     bench = Bench(domain_id=ros_domain_id, log_dir=tmp_path)
     yield bench

@@ -21,7 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 
-from ..ros.interface import COMMANDER_QOS
+from ..interface import COMMANDER_QOS
 from .values import as_declared
 from .waiting import wait_until
 

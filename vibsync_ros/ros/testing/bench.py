@@ -11,10 +11,10 @@ from pathlib import Path
 
 from std_srvs.srv import Trigger
 
-from ..model.parameters import DEFAULT_PRESET, load_preset, to_dict
-from ..ros import interface
-from ..ros import parameters as twin_parameters
-from ..ros import sync_monitor as monitor_node
+from ...model.parameters import DEFAULT_PRESET, load_preset, to_dict
+from .. import interface
+from .. import parameters as twin_parameters
+from .. import sync_monitor as monitor_node
 from .domains import DomainLease, lease_domain
 from .probe import Probe
 from .processes import RosProcess
@@ -83,7 +83,11 @@ class NodeHandle:
         return name if name.startswith("/") else f"{self.namespace}/{name}"
 
     def status_name(self, task: str = interface.SYNCHRONIZATION_TASK) -> str:
-        return interface.status_name(self.node_name, task)
+        """``<fully qualified node name>: <task>``; the same without the leading slash while only that one is
+        seen (sync_monitor named its status so until issue 19 §5)."""
+        name = interface.status_name(self.node_name, task)
+        seen = self.bench.probe.statuses_by_name
+        return name[1:] if name not in seen and name[1:] in seen else name
 
     def diagnostics(self, task: str = interface.SYNCHRONIZATION_TASK) -> dict | None:
         """The newest status of ``task`` as a dict of typed values (values.status_values), None before the first."""
