@@ -204,9 +204,9 @@ class TwinHandle(NodeHandle):
             raise AssertionError(f"scenario_player {scenario} ended with exit code {code}\n{player.tail()}")
         return player.log()
 
-    def reset(self) -> None:
-        """The twin's reset service (rotors at rest, inverter at 0 Hz, setpoint and loads from the parameters);
-        returns once the twin reports from the reset state: statuses from before are no longer seen."""
+    def reset(self) -> dict:
+        """The twin's reset service (rotors at rest, inverter at 0 Hz, setpoint and loads from the parameters).
+        Returns the first status from the reset state (typed); statuses from before are no longer seen."""
         called = time.monotonic()
         response = self.bench.probe.call(Trigger, self.topic("reset"), Trigger.Request(), SERVICE_TIMEOUT)
         if not response.success:
@@ -215,15 +215,17 @@ class TwinHandle(NodeHandle):
 
         def restarted():
             self._check_running()
-            for when, _, status in reversed(list(self.bench.probe.statuses_by_name.get(name, ()))):
+            for when, stamp, status in reversed(list(self.bench.probe.statuses_by_name.get(name, ()))):
                 if when <= called:
                     return None
-                values = {kv.key: kv.value for kv in status.values}
-                if values.get("state") == "starting" and float(values.get("sim_time_s", "inf")) < 0.5:
-                    return when
+                values = status_values(status, stamp)
+                if values.get("state") == "starting" and values.get("sim_time_s", math.inf) < 0.5:
+                    return when, values
             return None
-        self._since = wait_until(restarted, WAIT_TIMEOUT, f"{name!r} from the reset state",
-                                 details=self.process.tail) - 1e-9
+        when, values = wait_until(restarted, WAIT_TIMEOUT, f"{name!r} from the reset state",
+                                  details=self.process.tail)
+        self._since = when - 1e-9
+        return values
 
     def _remap(self) -> list[str]:
         return ["-r", f"__ns:={self.namespace}"] if self.namespace else []
@@ -278,13 +280,13 @@ class Bench:
             values["preset"] = preset
         namespace = namespaced(namespace)
         arguments = start_arguments("conveyor_twin", values, self._twin_defaults)
-        self.probe   # subscribed before the twin starts: its first statuses are not missed
+        probe = self.probe   # subscribed before the twin starts: its first statuses are not missed
         process = self.start_process("conveyor_twin", "vibsync_ros.ros.twin_node",
                                      [*arguments, *(["-r", f"__ns:={namespace}"] if namespace else []), *ros_args])
         twin = TwinHandle(self, process, namespace)
         twin._wait_started(interface.SIMULATION_TASK, start_timeout)
         for topic in ("speed_setpoint", "load_torque", "load_torques"):
-            self.probe.wait_for_subscribers(twin.topic(topic), start_timeout)
+            probe.wait_for_subscribers(twin.topic(topic), start_timeout)
         return twin
 
     def sync_monitor(self, twin: TwinHandle, *, start_timeout: float = START_TIMEOUT, **params) -> MonitorHandle:

@@ -30,9 +30,9 @@ _STARTS = itertools.count()
 
 def parse_range(text: str) -> range:
     """``'first-last'`` (inclusive) or a single id as a range; ValueError naming the allowed form."""
-    first, _, last = text.strip().partition("-")
+    first, dash, last = text.strip().partition("-")
     try:
-        low, high = int(first), int(last or first)
+        low, high = int(first), int(last if dash else first)
     except ValueError:
         raise ValueError(f"domain range {text!r}: expected 'first-last', e.g. '1-101'") from None
     if not 0 <= low <= high <= MAX_DOMAIN_ID:
