@@ -1,29 +1,33 @@
 """Start the conveyor twin: `ros2 launch vibsync_ros conveyor_twin.launch.py preset:=fig9_a`.
 
-Arguments: preset (a name from config/presets/), namespace (moves every topic, e.g. line1),
-real_time_factor (1.0 = wall clock, 0.0 = as fast as possible; a double: write 2.0, not 2).
-For a parameter file use `ros2 run vibsync_ros conveyor_twin --ros-args --params-file FILE`.
+Arguments (vibsync_ros/launch_arguments.py): preset, namespace, real_time_factor, rerun, publish_clock,
+params_file (a ROS parameter file; its values win) and monitor (true: sync_monitor beside the twin, in its
+namespace, on its trough/imu). Two twins side by side: fleet.launch.py.
 """
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from launch import LaunchDescription
-from vibsync_ros.model.parameters import DEFAULT_PRESET
+from vibsync_ros.launch_arguments import ARGUMENTS, starts_monitor, twin_parameters
+
+
+def nodes(context) -> list:
+    """The twin, and the monitor if asked for, from the resolved arguments."""
+    values = {argument.name: LaunchConfiguration(argument.name).perform(context) for argument in ARGUMENTS}
+    namespace = values["namespace"]
+    started = [Node(package="vibsync_ros", executable="conveyor_twin", name="conveyor_twin", namespace=namespace,
+                    parameters=twin_parameters(values), output="screen", emulate_tty=True)]
+    if starts_monitor(values):
+        started.append(Node(package="vibsync_ros", executable="sync_monitor", name="sync_monitor",
+                            namespace=namespace, output="screen", emulate_tty=True))
+    return started
 
 
 def generate_launch_description() -> LaunchDescription:
-    """The twin node with its preset, namespace and real-time factor."""
+    """Every argument of launch_arguments.ARGUMENTS, then the nodes they ask for."""
     return LaunchDescription([
-        DeclareLaunchArgument("preset", default_value=DEFAULT_PRESET,
-                              description="parameter preset from config/presets/"),
-        DeclareLaunchArgument("namespace", default_value="",
-                              description="namespace for all of the twin's topics"),
-        DeclareLaunchArgument("real_time_factor", default_value="1.0",
-                              description="simulated seconds per wall-clock second; 0.0 = free run"),
-        Node(package="vibsync_ros", executable="conveyor_twin", name="conveyor_twin",
-             namespace=LaunchConfiguration("namespace"),
-             parameters=[{"preset": LaunchConfiguration("preset"),
-                          "real_time_factor": LaunchConfiguration("real_time_factor")}],
-             output="screen", emulate_tty=True),
+        *(DeclareLaunchArgument(argument.name, default_value=argument.default, description=argument.description)
+          for argument in ARGUMENTS),
+        OpaqueFunction(function=nodes),
     ])

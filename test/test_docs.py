@@ -15,7 +15,7 @@ import tomllib
 REPO = Path(__file__).resolve().parents[1]
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 VENV_TOOLS = {"python", "pip", "rerun"}          # what the venv has besides the console scripts
-TOP_FOLDERS = ("docs", "config", "test", "tools", "bench", "vibsync_ros", "launch", "resource", ".ci")
+TOP_FOLDERS = ("docs", "config", "test", "tools", "bench", "vibsync_ros", "launch", "resource", ".ci", "examples")
 
 
 def text_of(path: Path) -> str:

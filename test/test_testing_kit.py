@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from vibsync_ros.testing import Bench, wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "test_my_monitor.py"
+DOCS = REPO / "docs" / "testing.md"
 ROS_PACKAGES = ("rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rcl_interfaces", "std_srvs")
 
 
@@ -153,3 +155,11 @@ def test_the_example_passes_in_an_empty_folder(tmp_path):
     result = run_pytest_in(tmp_path, "-q", "-s", os.fspath(EXAMPLE.name))
     assert result.returncode == 0, result.stdout[-6000:] + result.stderr[-3000:]
     assert "1 passed" in result.stdout
+
+
+def test_the_docs_show_the_example_as_it_is():
+    """docs/testing.md's first test is examples/test_my_monitor.py (its comments and print aside)."""
+    shown = re.search(r"## A first test.*?```python\n(.*?)```", DOCS.read_text(), re.S).group(1)
+    example = [line.split("  #")[0].rstrip() for line in EXAMPLE.read_text().splitlines()]
+    missing = [line for line in shown.splitlines() if line.strip() and line.split("  #")[0].rstrip() not in example]
+    assert missing == []
