@@ -39,6 +39,7 @@ PYTHON_DEPENDENCIES = {
     "matplotlib": ("python3-matplotlib", "matplotlib"),
     "rerun": (None, "rerun-sdk"),
     "distributed": (None, "distributed"),   # vibsync-sweep --scheduler (extra cluster), pip only
+    "pytest": (None, "pytest"),   # only the test kit's plugin, which pytest itself loads (test extra, <test_depend>)
 }
 # ROS packages imported only by the launch file (not on PyPI: the ros extra cannot bring them).
 LAUNCH_ONLY = {"launch", "launch_ros"}
