@@ -9,10 +9,7 @@ import contextlib
 import itertools
 import math
 import os
-import shutil
 import signal
-import subprocess
-import sys
 import threading
 import time
 from collections import defaultdict
@@ -25,7 +22,7 @@ os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_PYTHON_CHECK_FI
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import AccelStamped  # noqa: E402
-from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.msg import Log, Parameter  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -35,66 +32,48 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from vibsync_ros.ros.testing import processes  # noqa: E402
+from vibsync_ros.ros.testing.domains import lease_domain, user_domain_id  # noqa: E402
+from vibsync_ros.ros.testing.probe import assert_all_finite, double, stamp_seconds  # noqa: E402, F401
+from vibsync_ros.ros.testing.processes import executable  # noqa: E402, F401
+
 REPO = Path(__file__).resolve().parents[1]
-_DOMAIN_COUNTER = itertools.count()
 OK, WARN, ERROR = b"\x00", b"\x01", b"\x02"
+DOMAINS_PER_PROCESS = 8
+"""Domains a test process leases at its first unique_domain_id() and holds until it ends; the calls take them
+in turn, so a domain is used again only after seven others (its last twin has long stopped)."""
+_domains: list[int] = []
+_leases: list = []
+_turn = itertools.count()
 
 
 def unique_domain_id() -> int:
-    """A ROS_DOMAIN_ID in [1, 200] unique per call within this process, spread by the pid across processes."""
-    return 1 + (os.getpid() * 17 + next(_DOMAIN_COUNTER)) % 200
+    """The test kit's rule (docs/testing.md, "Domains"): the user's ROS_DOMAIN_ID when set, else one of
+    DOMAINS_PER_PROCESS domains leased (locked) for this process, in turn: parallel test processes never
+    share one."""
+    user = user_domain_id()
+    if user is not None:
+        return user
+    if not _domains:
+        _leases.extend(lease_domain() for _ in range(DOMAINS_PER_PROCESS))
+        _domains.extend(lease.domain_id for lease in _leases)
+    return _domains[next(_turn) % len(_domains)]
 
 
 def ros_environment(domain_id: int) -> dict:
-    """Environment of a subprocess on its own domain, loopback only, message fields checked."""
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_PYTHON_CHECK_FIELDS="1", PYTHONUNBUFFERED="1")
+    """The kit's environment of a subprocess on ``domain_id`` (loopback only, message fields checked), with this
+    source tree first on PYTHONPATH."""
+    env = processes.ros_environment(domain_id)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in [env.get("PYTHONPATH")] if p])
     return env
 
 
-def executable(name: str, module: str) -> list[str]:
-    """The console script ``name`` (next to sys.executable or on PATH), else ``python -m module``."""
-    beside = Path(sys.executable).with_name(name)
-    if beside.is_file() and os.access(beside, os.X_OK):
-        return [str(beside)]
-    found = shutil.which(name)
-    return [found] if found else [sys.executable, "-m", module]
-
-
-class RosProcess:
-    """A real executable on its own domain; ``stop`` sends a signal and returns (exit code, seconds)."""
+class RosProcess(processes.RosProcess):
+    """The kit's RosProcess, run from the repository; ``stop`` sends a signal and returns (exit code, seconds)."""
 
     def __init__(self, name: str, module: str, ros_args: list[str], domain_id: int, log_dir: Path,
                  args: list[str] = (), name_suffix: str = ""):
-        self.log_path = log_dir / f"{name}{name_suffix}-{domain_id}.log"
-        self.log_file = self.log_path.open("w")
-        self.command = executable(name, module) + list(args) + ["--ros-args"] + ros_args
-        self.process = subprocess.Popen(self.command, env=ros_environment(domain_id), cwd=REPO,
-                                        stdout=self.log_file, stderr=subprocess.STDOUT)
-
-    def stop(self, signum=signal.SIGINT, timeout: float = 10.0) -> tuple[int | None, float]:
-        start = time.monotonic()
-        if self.process.poll() is None:
-            self.process.send_signal(signum)
-        try:
-            code = self.process.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-            code = None
-        self.log_file.close()
-        return code, time.monotonic() - start
-
-    def log(self) -> str:
-        if not self.log_file.closed:
-            self.log_file.flush()
-        return self.log_path.read_text()
-
-
-def double(name: str, value: float) -> Parameter:
-    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        super().__init__(name, module, ros_args, domain_id, log_dir, args=args, name_suffix=name_suffix, cwd=REPO)
 
 
 class Probe:
@@ -193,10 +172,6 @@ class Probe:
         rclpy.try_shutdown(context=self.context)
 
 
-def stamp_seconds(message) -> float:
-    return message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
-
-
 class Twin:
     """A running conveyor_twin subprocess (namespace ``namespace``) and a probe on the same fresh domain."""
 
@@ -241,40 +216,6 @@ class Twin:
                                                                                "message": status.message}
             return None
         return self.probe.spin_until(received, timeout, f"a new status {name!r}\n{self.process.log()[-3000:]}")
-
-
-def _finite_fields(message) -> bool:
-    """Every float field of a ROS message (nested, arrays included) is finite."""
-    for field in message.get_fields_and_field_types():
-        value = getattr(message, field)
-        if isinstance(value, float):
-            if not math.isfinite(value):
-                return False
-        elif hasattr(value, "get_fields_and_field_types"):
-            if not _finite_fields(value):
-                return False
-        elif hasattr(value, "__len__") and not isinstance(value, (str, bytes)) and len(value) and \
-                isinstance(value[0], float) and not all(math.isfinite(v) for v in value):
-            return False
-    return True
-
-
-def assert_all_finite(probe: Probe) -> int:
-    """Nothing non-finite was ever published: every float of every state message, and no diagnostic value
-    reads nan or inf. Returns the number of messages checked."""
-    checked = 0
-    for topic, records in probe.messages.items():
-        if topic in ("/rosout", "/clock"):
-            continue
-        for _, message in records:
-            checked += 1
-            if topic.endswith("/diagnostics"):
-                for status in message.status:
-                    texts = [kv.value.lower() for kv in status.values]
-                    assert not any(t in ("nan", "inf", "-inf") for t in texts), (topic, status)
-            else:
-                assert _finite_fields(message), (topic, message)
-    return checked
 
 
 @contextlib.contextmanager
