@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from vibsync_ros.ros.pacing import StepPacer, TwinClock
+from vibsync_ros.ros.pacing import StepPacer, TwinClock, stamp_time
 
 DT = 1e-3
 
@@ -70,7 +70,7 @@ def test_at_factor_1_stamps_are_the_wall_time_the_step_was_due_even_after_an_ove
     step = take(pacer, step)
     assert pacer.overruns == 1
     # The stamp of the newest step is at most max_lag behind the wall clock, not 1.95 s.
-    assert 0.0 <= (clock.now + offset) - twin.at(step, offset + pacer.wall_time(step)) <= 0.05 + 1e-9
+    assert 0.0 <= (clock.now + offset) - stamp_time(twin, pacer, step, offset) <= 0.05 + 1e-9
 
 
 def test_a_run_at_factor_0_then_1_never_stamps_ahead_of_the_wall_and_clock_never_goes_back():
@@ -80,7 +80,7 @@ def test_a_run_at_factor_0_then_1_never_stamps_ahead_of_the_wall_and_clock_never
     published = []
 
     def stamp(step):
-        return twin.at(step, offset + pacer.wall_time(step) if twin.real_time else 0.0)
+        return stamp_time(twin, pacer, step, offset)
 
     def publish_clock(step):
         if twin.clock_message_due(stamp(step)):

@@ -406,15 +406,15 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
 
     from vibsync_ros.model.estimator import SynchronizationEstimator
     from vibsync_ros.model.simulation import ConveyorSimulation
-    from vibsync_ros.ros import twin_node as twin_node
+    from vibsync_ros.ros import stepper
     from vibsync_ros.ros.interface import synchronization_status
 
     def broken(parameters):
         raise np.linalg.LinAlgError("Singular matrix")
 
-    monkeypatch.setattr(twin_node, "analysis_tables", broken)
+    monkeypatch.setattr(stepper, "analysis_tables", broken)
     parameters = load_preset(CASE_A)
-    tables, error = twin_node.safe_analysis_tables(parameters)
+    tables, error = stepper.safe_analysis_tables(parameters)
     assert error == "LinAlgError: Singular matrix"
     sim = ConveyorSimulation(parameters)
     estimator = SynchronizationEstimator(parameters, 0.01, tables=tables)
@@ -428,7 +428,7 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     assert diagnostic.level == WARN and "analysis not available: LinAlgError: Singular matrix" in diagnostic.message
     assert values["predicted_state"] == values["m_sync_max_nm"] == values["margin_nm"] == "none"
     delivered = []
-    builder = twin_node.TablesBuilder(lambda *result: delivered.append((threading.current_thread().name, result)))
+    builder = stepper.TablesBuilder(lambda *result: delivered.append((threading.current_thread().name, result)))
     try:
         builder.request(parameters)
         deadline = time.monotonic() + 30.0
@@ -458,18 +458,19 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
         def fail():
             raise ParameterError("broken request")
 
-        node.inbox.extend([(refuse, None, ()), (fail, None, ())])
-        monkeypatch.setattr(node.sim, "step", lambda steps: 1 / 0)
+        stepper = node.stepper
+        stepper.inbox.extend([(refuse, None, ()), (fail, None, ())])
+        monkeypatch.setattr(stepper.sim, "step", lambda steps: 1 / 0)
         deadline = time.monotonic() + 10.0
-        while not node.halted and time.monotonic() < deadline:
+        while not stepper.halted and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert "ZeroDivisionError" in node.halted and node.stepper.is_alive()
+        assert "ZeroDivisionError" in stepper.halted and stepper.thread.is_alive()
         monkeypatch.undo()
         assert node.set_parameters([RclpyParameter("margin_warn", value=0.2)])[0].successful
-        steps = node.step_count
-        while node.step_count == steps and time.monotonic() < deadline + 10.0:
+        steps = stepper.step_count
+        while stepper.step_count == steps and time.monotonic() < deadline + 10.0:
             time.sleep(0.01)
-        assert node.step_count > steps and not node.halted and node.rejected_commands == 0
+        assert stepper.step_count > steps and not stepper.halted and stepper.rejected_commands == 0
     finally:
         node.close()
         node.destroy_node()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -18,6 +19,9 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
+
+if TYPE_CHECKING:
+    from . import stepper
 
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -229,22 +233,7 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
     return _status(name, level, message, hardware_id, values)
 
 
-@dataclass(frozen=True)
-class RunFigures:
-    """What the simulation status reports: model time, pace, overruns, commands, halt."""
-
-    sim_time: float            # model time since start or reset [s]
-    target_rtf: float          # real_time_factor [1], 0 = as fast as possible
-    achieved_rtf: float        # over the last RTF window of wall time [1]
-    overruns: int              # since start
-    new_overruns: int          # in the last diagnostic period
-    lost_time: float           # simulated time the overruns dropped, since start [s]
-    commands: int              # commands applied, since start
-    rejected_commands: int     # commands rejected (each logged with its reason), since start
-    halted: str = ""           # why the model is halted ('' while running)
-
-
-def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:
+def simulation_status(figures: stepper.RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:
     """DiagnosticStatus '<node>: simulation': ERROR while halted (with the reason), WARN after overruns."""
     if figures.halted:
         level, message = DiagnosticStatus.ERROR, figures.halted

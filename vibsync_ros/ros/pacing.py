@@ -95,3 +95,10 @@ class TwinClock:
             return False
         self.latest_clock = time_now
         return True
+
+
+def stamp_time(clock: TwinClock, pacer: StepPacer, step: int, wall_offset: float) -> float:
+    """The twin clock at ``step`` [s]: at factor 1 the ROS wall time at which the step was due (its steady-clock
+    due time plus ``wall_offset``, the wall clock less the steady clock [s]), else simulated time."""
+    wall = wall_offset + pacer.wall_time(step) if clock.real_time else 0.0
+    return clock.at(step, wall)

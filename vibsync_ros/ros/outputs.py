@@ -1,0 +1,133 @@
+"""What the conveyor twin sends: the state topics, /clock, /diagnostics and the Rerun live view.
+
+TwinOutputs is called by the stepping thread only (stepper.Stepper, whose module docstring lists
+the calls); it publishes and formats, and never steps or changes the model.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import AccelStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+
+from ..model import analysis
+from ..model.equations import N_DOF, ROTOR_INDEX
+from ..model.simulation import ConveyorSimulation, Sample
+from . import interface as ri
+from .state_messages import StateMessages
+
+MAINTENANCE_SPEEDS = 513
+"""Speeds in [0, 1.05 omega_max] of the maintenance-margin table built once per parameter set with a motor off."""
+
+
+class TwinOutputs:
+    """The twin's publishers (created on ``node``) and its Rerun logger ``rerun`` (or None)."""
+
+    def __init__(self, node: Node, sample: Sample, *, trough_frame_id: str, imu_frame_id: str, margin_warn: float,
+                 transition_warn_distance: float, rerun=None):
+        name = node.get_fully_qualified_name()
+        self.logger = node.get_logger()
+        self.hardware_id = f"vibsync_ros twin {name}"
+        self.status_names = (ri.status_name(name, ri.SYNCHRONIZATION_TASK), ri.status_name(name, ri.SIMULATION_TASK))
+        self.margin_warn = margin_warn
+        self.transition_warn_distance = transition_warn_distance
+        self.rerun = rerun
+        self.maintenance = MaintenanceMargin()
+        # The state messages, serialized once and refilled in place at every publication.
+        self.stamp = ri.stamp(0.0)
+        self.state_messages = StateMessages(sample, trough_frame_id, imu_frame_id)
+        self.pub_rotors = node.create_publisher(JointState, "rotor_states", ri.STATE_QOS)
+        self.pub_alpha = node.create_publisher(Float64, "phase_difference", ri.STATE_QOS)
+        self.pub_accel = node.create_publisher(AccelStamped, "trough/accel", ri.STATE_QOS)
+        self.pub_imu = node.create_publisher(Imu, "trough/imu", ri.STATE_QOS)
+        self.pub_diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", ri.STATE_QOS)
+        self.pub_clock = node.create_publisher(Clock, "/clock", ri.CLOCK_QOS)
+
+    def use_settings(self, names: dict) -> None:
+        """Accepted values of the output settings among the parameters ``names``."""
+        self.margin_warn = names.get("margin_warn", self.margin_warn)
+        self.transition_warn_distance = names.get("transition_warn_distance", self.transition_warn_distance)
+
+    def state(self, sample: Sample, status, time: float) -> None:
+        """The four state topics of ``sample`` stamped ``time`` [s] (only finite ones), and the live view."""
+        if self.rerun is not None:
+            self.rerun.log(sample, status)
+        stamp = ri.stamp(time, self.stamp)
+        rotors, alpha, accel, imu = self.state_messages.serialize(sample, stamp)
+        if sample.finite:
+            self.pub_rotors.publish(rotors)
+            self.pub_alpha.publish(alpha)
+            self.pub_accel.publish(accel)
+            self.pub_imu.publish(imu)
+        else:
+            self._publish_finite(sample, rotors, alpha, accel, imu)
+
+    def _publish_finite(self, sample, rotors: bytes, alpha: bytes, accel: bytes, imu: bytes) -> None:
+        """Publish only the (serialized) messages whose inputs are finite; log the others."""
+        for publisher, message, inputs in (
+                (self.pub_rotors, rotors, (sample.phi, sample.omega, sample.m_el)),
+                (self.pub_alpha, alpha, (sample.alpha,)),
+                (self.pub_accel, accel, (sample.body_acceleration,)),
+                (self.pub_imu, imu, (sample.imu_orientation, sample.imu_angular_velocity, sample.imu_specific_force))):
+            if ri.finite(*inputs):
+                publisher.publish(message)
+            else:
+                self.logger.error(f"not publishing {publisher.topic_name}: non-finite model output",
+                                  throttle_duration_sec=1.0)
+
+    def clock(self, time: float) -> None:
+        """/clock at ``time`` [s]."""
+        self.pub_clock.publish(Clock(clock=ri.stamp(time)))
+
+    def diagnostics(self, time: float, status, figures, sim: ConveyorSimulation, analysis_error: str) -> None:
+        """/diagnostics stamped ``time`` [s]: '<node>: synchronization' from the estimator's ``status`` (none
+        after a reset until the first sample) and '<node>: simulation' from ``figures`` (stepper.RunFigures)."""
+        statuses = [ri.simulation_status(figures, self.hardware_id, self.status_names[1])]
+        if status is not None:
+            statuses.insert(0, ri.synchronization_status(
+                status, sim.setpoint, self.hardware_id, self.margin_warn, self.transition_warn_distance,
+                self.status_names[0], analysis_error, self.maintenance.faults(sim)))
+        array = DiagnosticArray(status=statuses)
+        array.header.stamp = ri.stamp(time)
+        self.pub_diagnostics.publish(array)
+
+    def event(self, text: str, level: str) -> None:
+        """A line in the live view's text log."""
+        if self.rerun is not None:
+            self.rerun.event(text, level=level)
+
+    def close(self) -> None:
+        """Release the Rerun sink (never blocks long: the logger owns that)."""
+        if self.rerun is not None:
+            self.rerun.close()
+            self.rerun = None
+
+
+class MaintenanceMargin:
+    """The active faults and, with one motor without supply, its rotor's maintenance margin (analysis.
+    maintenance_margin less analysis.rotor_resistance, eq 4.2) at the speed of the rotor whose motor runs:
+    the pair's speed while it is in step, the speed the tripped rotor would have to keep once it is not.
+    From a table over the speed built once per parameter set (at the first diagnostic after the change),
+    then an interpolation."""
+
+    def __init__(self):
+        self.table = None  # (parameters, speeds, margins) of the motor-off rotor at no resistance
+
+    def faults(self, sim: ConveyorSimulation) -> ri.ActiveFaults:
+        parameters = sim.parameters
+        tripped = [rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied]
+        margin = math.nan
+        if len(tripped) == 1:
+            if self.table is None or self.table[0] is not parameters:
+                speeds = np.linspace(0.0, 1.05 * parameters.omega_max, MAINTENANCE_SPEEDS)
+                self.table = (parameters, speeds, analysis.maintenance_margin(parameters, speeds, 0.0, rotor=tripped[0]))
+            _, speeds, margins = self.table
+            omega = float(sim.y[N_DOF + ROTOR_INDEX[2 - tripped[0]]])     # the running rotor's speed
+            resistance = analysis.rotor_resistance(parameters, omega, sim.rotor_loads)[tripped[0] - 1]
+            margin = float(np.interp(omega, speeds, margins, left=math.nan)) - float(resistance)
+        return ri.ActiveFaults(parameters.faults.active(), margin)
