@@ -93,5 +93,11 @@ def test_the_import_reader_resolves_relative_imports():
     source = PACKAGE / "model" / "analysis.py"
     assert "vibsync_ros.model.parameters" in imports_of(source)
     assert layer("vibsync_ros.ros.interface") > layer("vibsync_ros.scenario") > layer("vibsync_ros.model.fast")
-    twin_imports = imports_of(MODULES["vibsync_ros.ros.twin_node"])
-    assert "vibsync_ros.scenario" in twin_imports or "vibsync_ros.model" in twin_imports
+    stepper_imports = imports_of(MODULES["vibsync_ros.ros.stepper"])
+    assert {"vibsync_ros.scenario", "vibsync_ros.model.estimator", "vibsync_ros.ros.pacing"} <= stepper_imports
+
+
+@pytest.mark.parametrize("name", ["vibsync_ros.ros.stepper", "vibsync_ros.ros.pacing"])
+def test_the_stepping_thread_needs_no_ros(name):
+    """The stepper and its pacing import no ROS package (test_stepper.py drives them with fakes)."""
+    assert sorted(m for m in imports_of(MODULES[name]) if m.split(".")[0] in ROS_MODULES) == []

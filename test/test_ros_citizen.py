@@ -459,7 +459,8 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
             raise ParameterError("broken request")
 
         stepper = node.stepper
-        stepper.inbox.extend([(refuse, None, ()), (fail, None, ())])
+        stepper.inbox.request(refuse)
+        stepper.inbox.request(fail)
         monkeypatch.setattr(stepper.sim, "step", lambda steps: 1 / 0)
         deadline = time.monotonic() + 10.0
         while not stepper.halted and time.monotonic() < deadline:
@@ -470,7 +471,7 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
         steps = stepper.step_count
         while stepper.step_count == steps and time.monotonic() < deadline + 10.0:
             time.sleep(0.01)
-        assert stepper.step_count > steps and not stepper.halted and stepper.rejected_commands == 0
+        assert stepper.step_count > steps and not stepper.halted and stepper.inbox.rejected_commands == 0
     finally:
         node.close()
         node.destroy_node()

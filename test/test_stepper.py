@@ -111,7 +111,8 @@ def test_each_publish_boundary_updates_the_estimator_then_the_outputs_stamped_wh
     outputs = twin.outputs
     assert twin.step_count == 20 and twin.sim.calls == [10, 10]   # one model call per chunk, none past a boundary
     assert [sample for sample, _, _ in outputs.states] == twin.estimator.samples       # every sample, in order
-    assert [time for _, _, time in outputs.states] == pytest.approx([WALL_OFFSET + 100.010, WALL_OFFSET + 100.020], abs=1e-6)
+    expected = [WALL_OFFSET + 100.010, WALL_OFFSET + 100.020]
+    assert [time for _, _, time in outputs.states] == pytest.approx(expected, abs=1e-6)
     assert outputs.states[-1][2] == stamp_time(twin.clock, twin.pacer, twin.step_count, twin.wall_offset)
     assert len(outputs.diagnostics_sent) == 1 and outputs.diagnostics_sent[0][2].sim_time == pytest.approx(0.01)
     assert not outputs.clocks                    # factor 1 from the start: no /clock
@@ -119,13 +120,14 @@ def test_each_publish_boundary_updates_the_estimator_then_the_outputs_stamped_wh
 
 def test_a_command_waits_for_the_next_tick_and_a_bad_one_is_rejected_with_its_reason():
     twin, clock = stepper()
-    twin.command("speed_setpoint", twin.sim.set_speed_setpoint, -1.0)
-    twin.command("speed_setpoint", twin.sim.set_speed_setpoint, 150.0)
+    twin.inbox.command("speed_setpoint", twin.sim.set_speed_setpoint, -1.0)
+    twin.inbox.command("speed_setpoint", twin.sim.set_speed_setpoint, 150.0)
     assert twin.sim.setpoint == 0.0              # the executor thread only queues
     clock.now += 0.010
     twin.step_or_wait()
-    assert twin.sim.setpoint == 150.0 and (twin.commands, twin.rejected_commands) == (1, 1)
-    warning = "rejected speed_setpoint = -1.0 rad/s is out of range: allowed [0, 1000] rad/s; keeping the last good value"
+    assert twin.sim.setpoint == 150.0 and (twin.inbox.commands, twin.inbox.rejected_commands) == (1, 1)
+    warning = ("rejected speed_setpoint = -1.0 rad/s is out of range: allowed [0, 1000] rad/s; "
+               "keeping the last good value")
     assert ("warning", warning) in twin.logger.lines and ("warning", warning) in twin.outputs.events
     status = twin.outputs.states[-1][1]
     assert status.state == "desired" and twin.outputs.diagnostics_sent[-1][1] is status   # sent at the change
@@ -136,7 +138,7 @@ def test_a_failing_step_halts_reports_every_diagnostic_period_and_a_parameter_ch
     twin.sim.step = lambda steps: 1 / 0
     clock.now += 0.010
     twin.step_or_wait()
-    assert twin.halted.startswith("ZeroDivisionError") and twin.achieved_rtf == 0.0
+    assert twin.halted.startswith("ZeroDivisionError") and twin.rate.value == 0.0
     sent = len(twin.outputs.diagnostics_sent)
     for _ in range(10):                          # 0.2 s of wall time halted: a report at 0, 0.06, 0.12, 0.18 s
         twin.step_or_wait()
@@ -144,7 +146,7 @@ def test_a_failing_step_halts_reports_every_diagnostic_period_and_a_parameter_ch
     reports = twin.outputs.diagnostics_sent[sent:]
     assert len(reports) == 4 and all(r[2].halted == twin.halted for r in reports)
     del twin.sim.step                            # the model's own step again
-    twin.request(twin.use_parameters, None, {"margin_warn": 0.2})
+    twin.inbox.request(twin.use_parameters, None, {"margin_warn": 0.2})
     twin.step_or_wait()
     assert not twin.halted and twin.outputs.settings == {"margin_warn": 0.2}
     clock.now += 0.010

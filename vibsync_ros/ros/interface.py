@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -19,9 +18,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
-
-if TYPE_CHECKING:
-    from . import stepper
+from .stepper import RunFigures
 
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -233,7 +230,7 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
     return _status(name, level, message, hardware_id, values)
 
 
-def simulation_status(figures: stepper.RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:
+def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:
     """DiagnosticStatus '<node>: simulation': ERROR while halted (with the reason), WARN after overruns."""
     if figures.halted:
         level, message = DiagnosticStatus.ERROR, figures.halted

@@ -125,7 +125,8 @@ class MaintenanceMargin:
         if len(tripped) == 1:
             if self.table is None or self.table[0] is not parameters:
                 speeds = np.linspace(0.0, 1.05 * parameters.omega_max, MAINTENANCE_SPEEDS)
-                self.table = (parameters, speeds, analysis.maintenance_margin(parameters, speeds, 0.0, rotor=tripped[0]))
+                margins = analysis.maintenance_margin(parameters, speeds, 0.0, rotor=tripped[0])
+                self.table = (parameters, speeds, margins)
             _, speeds, margins = self.table
             omega = float(sim.y[N_DOF + ROTOR_INDEX[2 - tripped[0]]])     # the running rotor's speed
             resistance = analysis.rotor_resistance(parameters, omega, sim.rotor_loads)[tripped[0] - 1]

@@ -17,6 +17,7 @@ TablesBuilder builds the estimator's analysis tables in a third thread after a p
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -65,6 +66,17 @@ def reset_text(rotor_angles: tuple[float, float]) -> str:
     return f"reset: rotors at rest at {rotor_angles} rad, inverter at 0 Hz, setpoint and loads from the parameters"
 
 
+def use_model_parameters(sim: ConveyorSimulation, parameters: Parameters, names: dict) -> None:
+    """The model runs on with ``parameters``; the loads or the setpoint follow them when ``names`` (the
+    accepted ROS names) include them (otherwise the commanded values stay)."""
+    sim.set_parameters(parameters)
+    loads = parameters.loads
+    if {"loads.delta_m_load", "loads.m_load_common"} & names.keys():
+        sim.set_loads(loads.delta_m_load, loads.m_load_common)
+    if "inverter.omega_setpoint" in names:
+        sim.set_speed_setpoint(parameters.inverter.omega_setpoint)
+
+
 def rotor_loads_command(sim: ConveyorSimulation) -> Callable[..., None]:
     """The load_torques command: exactly two values (M_load1, M_load2) [N m]."""
     def apply(*values) -> None:
@@ -73,6 +85,100 @@ def rotor_loads_command(sim: ConveyorSimulation) -> Callable[..., None]:
                              f"each in [-{LOAD_LIMIT:g}, {LOAD_LIMIT:g}] N m")
         sim.set_rotor_loads(*values)
     return apply
+
+
+class Inbox:
+    """Requests and commands from other threads, applied in order by the stepping thread (``serve``).
+
+    A command (from a topic) is counted when applied; one the model refuses (InputError) is counted as
+    rejected and logged with its reason, the model keeping its last good value. Any other failure of a
+    request is logged and the twin runs on. ``outputs.event`` shows rejections in the live view.
+    """
+
+    def __init__(self, logger, outputs):
+        self.logger, self.outputs = logger, outputs
+        self.queue = deque()  # (function, command topic or None, arguments); deque appends are thread-safe
+        self.commands = self.rejected_commands = 0
+
+    def __bool__(self) -> bool:
+        return bool(self.queue)
+
+    def command(self, topic: str, apply: Callable[..., None], *arguments) -> None:
+        """A command from ``topic``: ``apply(*arguments)`` in the stepping thread, counted (or rejected)."""
+        self.queue.append((apply, topic, arguments))
+
+    def request(self, apply: Callable[..., None], *arguments) -> None:
+        """``apply(*arguments)`` in the stepping thread (a reset, accepted parameters, new tables)."""
+        self.queue.append((apply, None, arguments))
+
+    def serve(self) -> None:
+        """Apply everything waiting, in order (stepping thread)."""
+        while self.queue:
+            apply, topic, arguments = self.queue.popleft()
+            try:
+                apply(*arguments)
+            except InputError as error:
+                label = topic or apply.__name__
+                self.rejected_commands += topic is not None
+                text = str(error) if str(error).startswith(label) else f"{label}: {error}"
+                text = f"rejected {text}; keeping the last good value"
+                self.logger.warning(text)
+                self.outputs.event(text, "warning")
+                continue
+            except Exception as error:  # noqa: BLE001 - the twin reports any failure and runs on
+                self.logger.error(f"could not apply {topic or apply.__name__}: {type(error).__name__}: {error}")
+                continue
+            if topic is not None:
+                self.commands += 1
+
+
+class RateMeter:
+    """The achieved real-time factor over the last RTF_WINDOW of wall time [1] (nan until a window ends)."""
+
+    def __init__(self, dt: float, monotonic: Callable[[], float]):
+        self.dt, self.monotonic = dt, monotonic
+        self.value = math.nan
+        self.restart(0)
+
+    def restart(self, step: int) -> None:
+        """A window begins now at ``step`` (at the start, after a halt)."""
+        self.mark = (step, self.monotonic())  # (step, steady time) of the last measurement
+
+    def measure(self, step: int, now: float) -> None:
+        """At the end of a tick: ``step`` steps taken by steady time ``now`` [s]."""
+        mark_step, wall = self.mark
+        if now - wall >= RTF_WINDOW:
+            self.value = (step - mark_step) * self.dt / (now - wall)
+            self.mark = (step, now)
+
+
+class DiagnosticSchedule:
+    """When /diagnostics is due: every ``period`` [s] of twin time while running (and on a change of state,
+    which the stepper decides), every ``period`` of steady-clock time while halted; and the overruns of the
+    last period."""
+
+    def __init__(self, period: float):
+        self.period = period
+        self.next = 0.0                # twin time of the next periodic /diagnostics [s]
+        self.next_halted = 0.0         # steady-clock time of the next /diagnostics while halted [s]
+        self.diagnosed_overruns = self.recent_overruns = 0
+
+    def periodic_due(self, clock_time: float, overruns: int) -> bool:
+        """Whether the periodic /diagnostics is due at twin time ``clock_time`` [s]; if so, the next one is
+        a period later and ``recent_overruns`` counts those since the last one (of ``overruns`` in all)."""
+        if clock_time < self.next - 1e-9:
+            return False
+        self.next = clock_time + self.period
+        self.recent_overruns = overruns - self.diagnosed_overruns
+        self.diagnosed_overruns = overruns
+        return True
+
+    def halted_due(self, now: float) -> bool:
+        """While halted: whether /diagnostics is due at steady-clock time ``now`` [s]."""
+        if now < self.next_halted:
+            return False
+        self.next_halted = now + self.period
+        return True
 
 
 class Stepper:
@@ -90,7 +196,6 @@ class Stepper:
                  monotonic: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time):
         self.sim, self.estimator, self.outputs, self.logger = sim, estimator, outputs, logger
         self.steps_per_publish = steps_per_publish
-        self.diagnostic_period = diagnostic_period
         self.publish_clock = publish_clock
         self.initial_rotor_angles = tuple(initial_rotor_angles)
         self.analysis_error = analysis_error
@@ -101,34 +206,22 @@ class Stepper:
         self.wall_offset = wall_clock() - monotonic()  # steady clock -> ROS wall clock, renewed every tick
         self.status = None
         self.halted = ""
-        self.next_diagnostic = 0.0           # twin time of the next periodic /diagnostics [s]
-        self.next_halted_diagnostic = 0.0    # steady-clock time of the next /diagnostics while halted [s]
-        self.diagnosed_overruns = self.recent_overruns = 0
-        self.achieved_rtf = float("nan")
-        self.commands = self.rejected_commands = 0
-        self.inbox = deque()  # (function, command topic or None, arguments), applied by the stepping thread
+        self.diagnostics = DiagnosticSchedule(diagnostic_period)
+        self.rate = RateMeter(sim.dt, monotonic)
+        self.inbox = Inbox(logger, outputs)
         self.tables_wanted: Parameters | None = None  # the newest parameter set whose tables are wanted
         self.stopping = threading.Event()
-        self.rate_mark = (0, monotonic())  # (step, steady time) of the last RTF measurement
         self.thread = threading.Thread(target=self.run, name="conveyor_twin_model", daemon=True)
 
     # --- other threads ------------------------------------------------------------------------------
-    def command(self, topic: str, apply: Callable[..., None], *arguments) -> None:
-        """A command from ``topic``: ``apply(*arguments)`` in the stepping thread, counted (or rejected)."""
-        self.inbox.append((apply, topic, arguments))
-
-    def request(self, apply: Callable[..., None], *arguments) -> None:
-        """``apply(*arguments)`` in the stepping thread (a reset, accepted parameters, new tables)."""
-        self.inbox.append((apply, None, arguments))
-
     def deliver_tables(self, parameters: Parameters, tables: AnalysisTables, error: str) -> None:
         """From the tables builder: hand the tables to the stepping thread."""
-        self.request(self._use_tables, parameters, tables, error)
+        self.inbox.request(self._use_tables, parameters, tables, error)
 
     def start(self) -> None:
         """Start stepping: step 0 is due now (set-up time is not time due)."""
         self.pacer.restart(self.step_count)
-        self.rate_mark = (self.step_count, self.monotonic())
+        self.rate.restart(self.step_count)
         self.thread.start()
 
     def close(self) -> None:
@@ -137,38 +230,11 @@ class Stepper:
         if self.thread.is_alive():
             self.thread.join(timeout=1.0)
 
-    @property
-    def clock_time(self) -> float:
-        """Simulated time of all steps since start [s] (a reset does not turn it back)."""
-        return self.step_count * self.sim.dt
-
     def stamp_time(self) -> float:
         """The twin clock at the current step [s] (pacing.stamp_time)."""
         return stamp_time(self.clock, self.pacer, self.step_count, self.wall_offset)
 
-    # --- the inbox (stepping thread) ------------------------------------------------------------------
-    def serve_inbox(self) -> None:
-        """Apply every request and command waiting, in order; a bad one is rejected with its reason."""
-        while self.inbox:
-            apply, topic, arguments = self.inbox.popleft()
-            try:
-                apply(*arguments)
-            except InputError as error:
-                label = topic or apply.__name__
-                self.rejected_commands += topic is not None
-                text = str(error) if str(error).startswith(label) else f"{label}: {error}"
-                self._reject(f"rejected {text}; keeping the last good value")
-                continue
-            except Exception as error:  # noqa: BLE001 - the twin reports any failure and runs on
-                self.logger.error(f"could not apply {topic or apply.__name__}: {type(error).__name__}: {error}")
-                continue
-            if topic is not None:
-                self.commands += 1
-
-    def _reject(self, text: str) -> None:
-        self.logger.warning(text)
-        self.outputs.event(text, "warning")
-
+    # --- requests (stepping thread) -----------------------------------------------------------------
     def reset(self) -> None:
         """Rotors at rest at the initial angles, estimator and status cleared; a halted model runs again."""
         reset_model(self.sim, self.initial_rotor_angles)
@@ -182,12 +248,7 @@ class Stepper:
     def use_parameters(self, parameters: Parameters | None, names: dict) -> None:
         """Accepted parameter values ``names`` (by ROS name); ``parameters``: the new model set, or None."""
         if parameters is not None:
-            self.sim.set_parameters(parameters)
-            loads = parameters.loads
-            if {"loads.delta_m_load", "loads.m_load_common"} & names.keys():
-                self.sim.set_loads(loads.delta_m_load, loads.m_load_common)
-            if "inverter.omega_setpoint" in names:
-                self.sim.set_speed_setpoint(parameters.inverter.omega_setpoint)
+            use_model_parameters(self.sim, parameters, names)
         self.initial_rotor_angles = tuple(names.get("initial_rotor_angles", self.initial_rotor_angles))
         self.publish_clock = names.get("publish_clock", self.publish_clock)
         self.outputs.use_settings(names)
@@ -224,7 +285,7 @@ class Stepper:
 
     def step_or_wait(self) -> None:
         """Apply the inbox, then take the steps due and sleep to the next publish boundary (halted: report)."""
-        self.serve_inbox()
+        self.inbox.serve()
         if self.halted:
             self._diagnose_halted()
             self.stopping.wait(MAX_PACED_SLEEP)
@@ -257,7 +318,7 @@ class Stepper:
                 due = self.pacer.steps_due(self.step_count)
             if self.monotonic() - started >= TICK_BUDGET or self.inbox:
                 break
-        self._measure_real_time_factor(self.monotonic())
+        self.rate.measure(self.step_count, self.monotonic())
 
     def _advance(self, steps: int) -> None:
         """Take ``steps`` steps (not past a publish boundary); the outputs at the boundary and on /clock."""
@@ -290,21 +351,18 @@ class Stepper:
             status = self.status
             self.logger.info(f"synchronization: {previous or 'reset'} -> {status.state} at t = {status.t:.3f} s "
                              f"(omega = {status.omega:.4g} rad/s, alpha = {status.alpha:.3f} rad)")
-        if self.clock_time >= self.next_diagnostic - 1e-9:
-            self.next_diagnostic = self.clock_time + self.diagnostic_period
-            self.recent_overruns = self.pacer.overruns - self.diagnosed_overruns
-            self.diagnosed_overruns = self.pacer.overruns
-            self._send_diagnostics(now)
-        elif changed:
+        clock_time = self.step_count * self.sim.dt  # simulated time since start: a reset does not turn it back
+        if self.diagnostics.periodic_due(clock_time, self.pacer.overruns) or changed:
             self._send_diagnostics(now)
 
     # --- figures, halts ------------------------------------------------------------------------------
     def figures(self) -> RunFigures:
         """The simulation status's figures now."""
         pacer = self.pacer
-        return RunFigures(sim_time=self.sim.t, target_rtf=pacer.real_time_factor, achieved_rtf=self.achieved_rtf,
-                          overruns=pacer.overruns, new_overruns=self.recent_overruns, lost_time=pacer.lost_time,
-                          commands=self.commands, rejected_commands=self.rejected_commands, halted=self.halted)
+        return RunFigures(sim_time=self.sim.t, target_rtf=pacer.real_time_factor, achieved_rtf=self.rate.value,
+                          overruns=pacer.overruns, new_overruns=self.diagnostics.recent_overruns,
+                          lost_time=pacer.lost_time, commands=self.inbox.commands,
+                          rejected_commands=self.inbox.rejected_commands, halted=self.halted)
 
     def _send_diagnostics(self, now: float) -> None:
         self.outputs.diagnostics(now, self.status, self.figures(), self.sim, self.analysis_error)
@@ -312,14 +370,13 @@ class Stepper:
     def _halt(self, reason: str) -> None:
         self.halted = f"{reason}; halted until reset or a parameter change"
         self.logger.error(self.halted)
-        self.achieved_rtf = 0.0
-        self.next_halted_diagnostic = 0.0
+        self.rate.value = 0.0
+        self.diagnostics.next_halted = 0.0
 
     def _diagnose_halted(self) -> None:
         """While halted: /diagnostics with the ERROR and its reason every diagnostic_period of wall time."""
         now = self.monotonic()
-        if now >= self.next_halted_diagnostic:
-            self.next_halted_diagnostic = now + self.diagnostic_period
+        if self.diagnostics.halted_due(now):
             self.wall_offset = self.wall_clock() - now
             self._send_diagnostics(self.wall_offset + now if self.clock.real_time else self.stamp_time())
 
@@ -328,14 +385,7 @@ class Stepper:
             self.halted = ""
             self.logger.info("resumed")
             self.pacer.restart(self.step_count)
-            self.rate_mark = (self.step_count, self.monotonic())
-
-    def _measure_real_time_factor(self, now: float) -> None:
-        """Achieved real-time factor over the last RTF_WINDOW of wall time, measured at the end of a tick."""
-        step, wall = self.rate_mark
-        if now - wall >= RTF_WINDOW:
-            self.achieved_rtf = (self.step_count - step) * self.sim.dt / (now - wall)
-            self.rate_mark = (self.step_count, now)
+            self.rate.restart(self.step_count)
 
 
 def report_analysis(logger, error: str) -> None:

@@ -129,7 +129,7 @@ class ConveyorTwin(Node):
 
     def _create_inputs(self, sim: ConveyorSimulation) -> None:
         """Command subscriptions and the reset service: no model access here, the stepper applies them in order."""
-        command = self.stepper.command
+        command = self.stepper.inbox.command
         loads = rotor_loads_command(sim)
         self.create_subscription(Float64, "speed_setpoint",
                                  lambda m: command("speed_setpoint", sim.set_speed_setpoint, m.data), ri.COMMAND_QOS)
@@ -140,7 +140,7 @@ class ConveyorTwin(Node):
         self.create_service(Trigger, "reset", self._on_reset)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self.stepper.request(self.stepper.reset)
+        self.stepper.inbox.request(self.stepper.reset)
         response.success = True
         response.message = reset_text(self.stepper.initial_rotor_angles)
         return response
@@ -172,7 +172,7 @@ class ConveyorTwin(Node):
             if not ANALYSIS_FREE.issuperset(model):
                 self.stepper.tables_wanted = self.parameters
                 self.tables_builder.request(self.parameters)
-        self.stepper.request(self.stepper.use_parameters, self.parameters if model else None, names)
+        self.stepper.inbox.request(self.stepper.use_parameters, self.parameters if model else None, names)
         shown = ", ".join(f"{name} = {_shown(value)!r}" for name, value in names.items())
         self.get_logger().info(f"parameters set: {shown}")
 
