@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import types
 from pathlib import Path
 
 import pytest
@@ -163,3 +164,40 @@ def test_the_docs_show_the_example_as_it_is():
     example = [line.split("  #")[0].rstrip() for line in EXAMPLE.read_text().splitlines()]
     missing = [line for line in shown.splitlines() if line.strip() and line.split("  #")[0].rstrip() not in example]
     assert missing == []
+
+
+def test_wait_for_state_sees_a_state_held_between_two_looks():
+    """The newest status at the call counts; after it every status does, not only the newest at each look."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+    from vibsync_ros.ros.testing.bench import NodeHandle
+
+    name = "/line1/conveyor_twin: synchronization"
+
+    def record(when, state):
+        return when, when / 10, DiagnosticStatus(name=name, values=[KeyValue(key="state", value=state)])
+    records = [record(1.0, "starting"), record(2.0, "desired")]
+
+    class Process:
+        """Running; two statuses arrive between the call and its first look."""
+        arrivals = [record(3.0, "unsynchronized"), record(4.0, "undesired")]
+
+        @property
+        def running(self):
+            records.extend(self.arrivals)
+            self.arrivals = []
+            return True
+
+        def tail(self):
+            return ""
+    probe = types.SimpleNamespace(statuses_by_name={name: records},
+                                  newest_status=lambda _, since: records[-1][1:])
+    bench = types.SimpleNamespace(probe=probe)
+    handle = NodeHandle(bench, Process(), "/line1", "conveyor_twin")
+    with pytest.raises(AssertionError, match="to say state 'starting'.*\n.*last: 'undesired'"):
+        handle.wait_for_state("starting", timeout=0.0)   # only before the newest at the call: not seen
+    del records[2:]
+    Process.arrivals = [record(3.0, "unsynchronized"), record(4.0, "undesired")]
+    handle = NodeHandle(bench, Process(), "/line1", "conveyor_twin")
+    assert handle.wait_for_state("unsynchronized", timeout=0.0)["stamp"] == 0.3
+    assert handle.wait_for_state("undesired", timeout=0.0)["stamp"] == 0.4

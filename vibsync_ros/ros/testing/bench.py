@@ -87,7 +87,7 @@ class NodeHandle:
         seen (sync_monitor named its status so until issue 19 §5)."""
         name = interface.status_name(self.node_name, task)
         seen = self.bench.probe.statuses_by_name
-        return name[1:] if name not in seen and name[1:] in seen else name
+        return name[1:] if not seen.get(name) and seen.get(name[1:]) else name
 
     def diagnostics(self, task: str = interface.SYNCHRONIZATION_TASK) -> dict | None:
         """The newest status of ``task`` as a dict of typed values (values.status_values), None before the first."""
@@ -95,14 +95,29 @@ class NodeHandle:
         return None if newest is None else status_values(newest[1], newest[0])
 
     def wait_for_state(self, state: str, timeout: float = WAIT_TIMEOUT) -> dict:
-        """The synchronization status values (typed) once its ``state`` is ``state``; AssertionError with the
-        log's tail after ``timeout`` wall seconds or when the node ends."""
+        """The synchronization status values (typed) of the first status that says ``state``: the newest one at
+        the call, else the first received after it (none is skipped, however briefly the state holds).
+        AssertionError with the last state and the log's tail after ``timeout`` wall seconds, or when the node
+        ends."""
+        records = self._records()
+        cursor = max(len(records) - 1, 0)
+
         def reached():
+            nonlocal records, cursor
             self._check_running()
-            status = self.diagnostics()
-            return status if status is not None and status.get("state") == state else None
-        return wait_until(reached, timeout, f"{self.status_name()!r} to say state {state!r} "
-                          f"(last: {self._last_state()})", details=self.process.tail)
+            if not records:   # no status yet: its name may still change (status_name)
+                records = self._records()
+            for when, stamp, status in records[cursor:]:
+                cursor += 1
+                if when > self._since and any(kv.key == "state" and kv.value == state for kv in status.values):
+                    return status_values(status, stamp)
+            return None
+        return wait_until(reached, timeout, f"{self.status_name()!r} to say state {state!r}",
+                          details=lambda: f"last: {self._last_state()}\n{self.process.tail()}")
+
+    def _records(self) -> list:
+        """[(wall time, stamp, DiagnosticStatus)] of the synchronization status, as the probe appends them."""
+        return self.bench.probe.statuses_by_name.get(self.status_name(), [])
 
     def _last_state(self) -> str:
         status = self.diagnostics()
