@@ -20,7 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters
 from rclpy.parameter import Parameter as RclpyParameter  # after ros_probe, which skips where rclpy is missing
-from ros_probe import WARN, Probe, RosProcess, Twin, twin_in_process, unique_domain_id, wait_for_a_build
+from ros_probe import WARN, Probe, RosProcess, twin_in_process, unique_domain_id, wait_for_a_build
 
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 
@@ -50,50 +50,42 @@ def doubles(name: str, values) -> Parameter:
                                                      double_array_value=list(values)))
 
 
-def _first_status(twin: Twin, condition, timeout: float = 30.0) -> dict:
-    """The first synchronization status received from now on that meets ``condition``."""
-    seen = len(twin.statuses("synchronization"))
-    return twin.probe.spin_until(lambda: next((status for status in twin.statuses("synchronization")[seen:]
-                                               if condition(status)), None), timeout, "the status")
-
-
-def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(tmp_path):
+def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(conveyor_twin):
     """As ros2 param describe / set would: each fault parameter is a run-time array with its unit and range; bad
     values are refused with the parameter and the range; motor 2 off at 50 Hz makes the status WARN, naming the
-    fault and the maintenance margin (+1.57 N m, analysis.maintenance_margin); healthy again, the status says none."""
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=5.0"])
-    try:
-        twin.wait_for_state("desired", 60.0)
-        reply = twin.probe.call(DescribeParameters, "/conveyor_twin/describe_parameters",
-                                DescribeParameters.Request(names=list(FAULTS)))
-        for descriptor in reply.descriptors:
-            kind, allowed = FAULTS[descriptor.name]
-            assert descriptor.type == kind and not descriptor.read_only, descriptor
-            assert "per rotor (1, 2), each allowed " + allowed in descriptor.description, descriptor.description
-        refused = twin.probe.set_parameters(bools("faults.motor_supply", [True, False, True]),
-                                            doubles("faults.bearing_loss", [0.0, 20.0]),
-                                            doubles("faults.unbalance_factor", [1.0, math.nan]),
-                                            doubles("faults.rated_torque_factor", [0.05, 1.0]),
-                                            doubles("faults.motor_supply", [1.0, 0.0]))
-        assert [r.successful for r in refused] == [False] * 5
-        assert "faults.motor_supply = [True, False, True]: expected 2 values (rotor 1, rotor 2)" in refused[0].reason
-        assert "faults.bearing_loss[2] = 20.0 is out of range: allowed [0, 10] N m s/rad" in refused[1].reason
-        assert "faults.unbalance_factor[2] = nan is out of range: allowed (0, 5] 1" in refused[2].reason
-        assert "faults.rated_torque_factor[1] = 0.05 is out of range: allowed [0.1, 10] 1" in refused[3].reason
-        assert "BOOL_ARRAY" in refused[4].reason            # rclpy's own type check (it names no parameter)
-        assert twin.probe.set_parameters(bools("faults.motor_supply", [True, False]))[0].successful
-        tripped = _first_status(twin, lambda status: status["active_faults"] != "none")
-        assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == WARN
-        assert tripped["state"] == "desired"
-        assert float(tripped["maintenance_margin_nm"]) == pytest.approx(1.57, abs=0.05)
-        expected = (r"; fault: motor_supply\[2\] = false "
-                    r"\(maintenance margin \+1\.5\d N m: the trough can keep it in step\)$")
-        assert re.search(expected, tripped["message"]), tripped["message"]
-        assert twin.probe.set_parameters(bools("faults.motor_supply", [True, True]))[0].successful
-        healthy = _first_status(twin, lambda status: status["active_faults"] == "none")
-        assert healthy["maintenance_margin_nm"] == "none" and "fault" not in healthy["message"]
-    finally:
-        twin.stop()
+    fault and the maintenance margin (+1.57 N m, analysis.maintenance_margin); healthy again, the status says none.
+    Driven with the test kit (docs/testing.md): its handle trips and restores the motor."""
+    twin = conveyor_twin(real_time_factor=5.0)
+    probe = twin.bench.probe
+    twin.wait_for_state("desired", 60.0)
+    reply = probe.call(DescribeParameters, "/conveyor_twin/describe_parameters",
+                       DescribeParameters.Request(names=list(FAULTS)))
+    for descriptor in reply.descriptors:
+        kind, allowed = FAULTS[descriptor.name]
+        assert descriptor.type == kind and not descriptor.read_only, descriptor
+        assert "per rotor (1, 2), each allowed " + allowed in descriptor.description, descriptor.description
+    refused = probe.set_parameters(bools("faults.motor_supply", [True, False, True]),
+                                   doubles("faults.bearing_loss", [0.0, 20.0]),
+                                   doubles("faults.unbalance_factor", [1.0, math.nan]),
+                                   doubles("faults.rated_torque_factor", [0.05, 1.0]),
+                                   doubles("faults.motor_supply", [1.0, 0.0]))
+    assert [r.successful for r in refused] == [False] * 5
+    assert "faults.motor_supply = [True, False, True]: expected 2 values (rotor 1, rotor 2)" in refused[0].reason
+    assert "faults.bearing_loss[2] = 20.0 is out of range: allowed [0, 10] N m s/rad" in refused[1].reason
+    assert "faults.unbalance_factor[2] = nan is out of range: allowed (0, 5] 1" in refused[2].reason
+    assert "faults.rated_torque_factor[1] = 0.05 is out of range: allowed [0.1, 10] 1" in refused[3].reason
+    assert "BOOL_ARRAY" in refused[4].reason            # rclpy's own type check (it names no parameter)
+    twin.trip(2)
+    tripped = twin.wait_for_status(lambda status: status["active_faults"] is not None, 30.0, "a fault")
+    assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == WARN[0]
+    assert tripped["state"] == "desired"
+    assert tripped["maintenance_margin_nm"] == pytest.approx(1.57, abs=0.05)
+    expected = (r"; fault: motor_supply\[2\] = false "
+                r"\(maintenance margin \+1\.5\d N m: the trough can keep it in step\)$")
+    assert re.search(expected, tripped["message"]), tripped["message"]
+    twin.restore(2)
+    healthy = twin.wait_for_status(lambda status: status["active_faults"] is None, 30.0, "no fault")
+    assert healthy["maintenance_margin_nm"] is None and "fault" not in healthy["message"]
 
 
 def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch):

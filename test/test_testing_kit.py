@@ -17,7 +17,7 @@ import pytest
 
 from vibsync_ros.ros.testing.domains import lease_domain, parse_range
 from vibsync_ros.ros.testing.values import ros_argument, typed
-from vibsync_ros.testing import Bench, wait_until
+from vibsync_ros.testing import Bench
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "test_my_monitor.py"
@@ -105,23 +105,22 @@ def test_the_handle_drives_the_real_twin(tmp_path):
                                    params={"diagnostic_period": 0.2})
         assert twin.node_name == "/kit/conveyor_twin" and "running" in twin.log
 
-        def status_with(key, predicate):
-            return lambda: (s := twin.diagnostics()) is not None and predicate(s[key]) and s
+        def says(key, expected):
+            return lambda values: values[key] == (pytest.approx(expected) if isinstance(expected, float) else expected)
         twin.set_speed(hz=25.0)
-        wait_until(status_with("setpoint_rad_s", lambda v: v == pytest.approx(2 * math.pi * 25 / 2, abs=1e-3)),
-                   30, "setpoint 25 Hz")
+        twin.wait_for_status(says("setpoint_rad_s", 2 * math.pi * 25 / 2), 30, "setpoint 25 Hz")
         twin.set_speed(rad_s=70)
-        wait_until(status_with("setpoint_rad_s", lambda v: v == pytest.approx(70.0)), 30, "setpoint 70 rad/s")
+        twin.wait_for_status(says("setpoint_rad_s", 70.0), 30, "setpoint 70 rad/s")
         twin.set_loads(delta_m_load=0.1)
-        wait_until(status_with("delta_m_load_nm", lambda v: v == pytest.approx(0.1)), 30, "dM = 0.1 N m")
+        twin.wait_for_status(says("delta_m_load_nm", 0.1), 30, "dM = 0.1 N m")
         twin.set_loads(loads=(0.3, 0.1))
-        wait_until(status_with("delta_m_load_nm", lambda v: v == pytest.approx(0.2)), 30, "dM = 0.2 N m")
+        twin.wait_for_status(says("delta_m_load_nm", 0.2), 30, "dM = 0.2 N m")
         twin.set_parameters({"loads.delta_m_load": 0})   # an int for a double parameter
-        wait_until(status_with("delta_m_load_nm", lambda v: v == 0.0), 30, "dM = 0")
+        twin.wait_for_status(says("delta_m_load_nm", 0.0), 30, "dM = 0")
         twin.trip(2)
-        wait_until(status_with("active_faults", lambda v: v == "motor_supply[2] = false"), 30, "rotor 2 tripped")
+        twin.wait_for_status(says("active_faults", "motor_supply[2] = false"), 30, "rotor 2 tripped")
         twin.restore(2)
-        wait_until(status_with("active_faults", lambda v: v is None), 30, "rotor 2 restored")
+        twin.wait_for_status(says("active_faults", None), 30, "rotor 2 restored")
         with pytest.raises(AssertionError, match="refused loads.delta_m_load: .*out of range"):
             twin.set_parameters({"loads.delta_m_load": 5000.0})
         before = twin.diagnostics()["sim_time_s"]

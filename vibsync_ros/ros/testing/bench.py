@@ -95,10 +95,13 @@ class NodeHandle:
         return None if newest is None else status_values(newest[1], newest[0])
 
     def wait_for_state(self, state: str, timeout: float = WAIT_TIMEOUT) -> dict:
-        """The synchronization status values (typed) of the first status that says ``state``: the newest one at
-        the call, else the first received after it (none is skipped, however briefly the state holds).
-        AssertionError with the last state and the log's tail after ``timeout`` wall seconds, or when the node
-        ends."""
+        """The synchronization status values (typed) of the first status that says ``state`` (wait_for_status)."""
+        return self.wait_for_status(lambda values: values.get("state") == state, timeout, f"state {state!r}")
+
+    def wait_for_status(self, condition, timeout: float = WAIT_TIMEOUT, what: str = "the condition") -> dict:
+        """The values (typed) of the first synchronization status that meets ``condition(values)``: the newest one
+        at the call, else the first received after it (none is skipped, however briefly it holds). AssertionError
+        with the last state and the log's tail after ``timeout`` wall seconds, or when the node ends."""
         records = self._records()
         cursor = max(len(records) - 1, 0)
 
@@ -109,10 +112,10 @@ class NodeHandle:
                 records = self._records()
             for when, stamp, status in records[cursor:]:
                 cursor += 1
-                if when > self._since and any(kv.key == "state" and kv.value == state for kv in status.values):
-                    return status_values(status, stamp)
+                if when > self._since and condition(values := status_values(status, stamp)):
+                    return values
             return None
-        return wait_until(reached, timeout, f"{self.status_name()!r} to say state {state!r}",
+        return wait_until(reached, timeout, f"{self.status_name()!r} to say {what}",
                           details=lambda: f"last: {self._last_state()}\n{self.process.tail()}")
 
     def _records(self) -> list:
