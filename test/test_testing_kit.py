@@ -22,6 +22,15 @@ from vibsync_ros.testing import Bench
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "test_my_monitor.py"
 DOCS = REPO / "docs" / "testing.md"
+SHORT_SCENARIO = """\
+preset: table1_7a_7e
+duration: 2.0
+setpoint:
+  - {type: step, t: 0.0, omega_s: 100.0}
+loads:
+  delta_m_load:
+    - {type: step, t: 0.5, value: 0.1}
+"""
 ROS_PACKAGES = ("rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rcl_interfaces", "std_srvs")
 
 
@@ -129,6 +138,9 @@ def test_the_handle_drives_the_real_twin(tmp_path):
         assert twin.diagnostics()["sim_time_s"] < before
         state = twin.wait_for_state("desired", timeout=60)
         assert state["slip_count"] == 0 and isinstance(state["omega_rad_s"], float)
+        (tmp_path / "short.yaml").write_text(SHORT_SCENARIO)
+        assert "scenario 'short' done at t = 2 s" in twin.play(tmp_path / "short.yaml")
+        assert (twin.diagnostics()["setpoint_rad_s"], twin.diagnostics()["delta_m_load_nm"]) == (100.0, 0.1)
 
 
 @pytest.mark.slow
