@@ -315,9 +315,13 @@ def test_json_records_each_fault_the_prediction_and_what_followed(tmp_path):
     assert trip["at"]["state"] == "desired" and trip["at"]["omega2"] == pytest.approx(157.0, abs=0.5)
     prediction = trip["prediction"]
     assert prediction["kind"] == "maintenance" and prediction["expected"] == "in step"
-    assert prediction["margin"] == pytest.approx(float(analysis.maintenance_margin(
+    assert prediction["rotor"] == 2 and prediction["out_of_step_after"] is None
+    assert prediction["static_margin"] == pytest.approx(float(analysis.maintenance_margin(
         load_scenario(run).parameters.replace("faults", motor_supply=(True, False)),
         prediction["omega"], 5e-4 * prediction["omega"])))
+    # the look-ahead's margin: the extra resistance a sudden trip survives, less than the static figure
+    assert 0.0 < prediction["margin"] < prediction["static_margin"]
+    assert prediction["margin"] == pytest.approx(prediction["margin_bearing_loss"] * trip["at"]["omega2"])
     followed = trip["followed"]
     assert followed["until"] == 1.0 and followed["state"] == "desired"
     assert followed["slips"] == 0 and followed["out_of_step_t"] is None
@@ -325,6 +329,7 @@ def test_json_records_each_fault_the_prediction_and_what_followed(tmp_path):
     assert loss["kind"] == "bearing_loss" and loss["value"] == 0.012 and loss["from"] == 0.0
     assert loss["active"] == ["motor_supply[2] = false", "bearing_loss[2] = 0.012 N m s/rad"]
     assert loss["prediction"]["margin"] < 0.0 and loss["prediction"]["expected"] == "out of step"
+    assert loss["prediction"]["static_margin"] < 0.0 and loss["prediction"]["out_of_step_after"] > 0.0
     assert loss["followed"]["until"] == 1.2 and loss["followed"]["end"]["omega2"] < loss["at"]["omega2"] - 1.0
 
 

@@ -7,15 +7,22 @@ one record)::
     {"t": 20.0, "kind": "motor_supply", "rotor": 2, "value": false, "from": true,
      "active": ["motor_supply[2] = false"],                        # FaultParameters.active() after it
      "at": {"state": "desired", "omega1": ..., "omega2": ..., "alpha": ..., "slip_count": 0},
-     "prediction": {"kind": "maintenance", "margin": 1.57, "omega": 156.98, "expected": "in step"},
+     "prediction": {"kind": "maintenance", "rotor": 2, "expected": "in step", "out_of_step_after": null,
+                    "margin": 1.20, "margin_bearing_loss": 0.0076, "horizon": 8.0,
+                    "static_margin": 1.57, "omega": 156.98},
      "followed": {"until": 40.0, "state": "desired", "in_step": true, "slips": 0, "out_of_step_t": null,
                   "ran_down_t": [null, null], "lowest_omega": [...], "end": {...}, "state_changes": [...]}}
 
 ``t`` is the time of the output sample at which the step took effect (its first at or after the
-step's time). The prediction (analysis.fault_margin, at the estimator's mean rotor speed and the
-loads then) is for a pair held in step: with a motor without supply the maintenance margin of its
-rotor, with both supplied eq 4.2's margin of the unequal rotors; "expected" is "in step" where the
-margin is > 0, else "out of step"; kind "none" (with the reason) when the pair is not held in a
+step's time). The prediction is for a pair held in step. "expected", "out_of_step_after" [s] and
+"margin" come from the look-ahead (lookahead.outlook: the model run ``horizon`` seconds ahead from
+the state at the step with the new faults and the inputs then): "in step" when alpha does not move
+a full turn within the horizon; "margin" [N m] is the extra resistance the change still survives,
+an extra bearing loss "margin_bearing_loss" [N m s/rad] on the rotor: the one whose motor is
+without supply (kind "maintenance"), else the one that needs more (kind "synchronization"). The
+analysis' averaged figure stays as "static_margin" (analysis.fault_margin at the estimator's mean
+rotor speed "omega"), labelled static: it assumes the rotor reaches the held orbit, which a sudden
+trip need not (docs/predictions.md). Kind "none" (with the reason) when the pair is not held in a
 state at the step, or both motors are off. ``followed`` covers the time to the next step or the
 end: the state then, the slips (full turns of alpha) and the first one's time, when each rotor
 fell below half its speed at the step (ran down), its lowest speed, and the state changes.
@@ -27,7 +34,8 @@ import math
 
 import numpy as np
 
-from .model import analysis
+from .model import analysis, lookahead
+from .model import equations as eq
 from .model.parameters import FaultParameters, Parameters
 
 HELD_STATES = ("desired", "undesired")
@@ -58,11 +66,13 @@ class FaultLog:
         self.records: list[dict] = []
         self._following: _Following | None = None
 
-    def add(self, t: float, before: Parameters, after: Parameters, at: dict, rotor_loads) -> None:
-        """A fault step applied at t [s], the pair as ``at`` (t, omega1, omega2, alpha, state, slip_count, omega)."""
+    def add(self, t: float, before: Parameters, after: Parameters, at: dict, rotor_loads,
+            snapshot: lookahead.Snapshot) -> None:
+        """A fault step applied at t [s], the pair as ``at`` (t, omega1, omega2, alpha, state, slip_count, omega)
+        and the model as ``snapshot`` (with the inputs from then on)."""
         if self._following is not None:
             self._following.close(t, at)
-        prediction = _prediction(after, at, rotor_loads)
+        prediction = _prediction(after, at, rotor_loads, snapshot)
         state = {key: at[key] for key in ("state", "omega1", "omega2", "alpha")}
         state = {key: value if key == "state" else float(value) for key, value in state.items()}
         state["slip_count"] = int(at["slip_count"])
@@ -129,13 +139,24 @@ class _Following:
             record["followed"] = dict(followed)
 
 
-def _prediction(parameters: Parameters, at: dict, rotor_loads) -> dict:
-    """analysis.fault_margin for the pair as it is at the step (see the module docstring)."""
+def _prediction(parameters: Parameters, at: dict, rotor_loads, snapshot: lookahead.Snapshot) -> dict:
+    """The look-ahead's outcome and margin for the pair as it is at the step, and the static margin (see the
+    module docstring)."""
     omega = float(at["omega"])
     if at["state"] not in HELD_STATES:
         return {"kind": "none", "reason": f"the pair is {at['state']} at the step, not held in a synchronous state"}
-    kind, margin = analysis.fault_margin(parameters, omega, rotor_loads, at["state"])
-    if kind == "none" or not math.isfinite(margin):
-        return {"kind": "none", "reason": "both motors are without supply: the pair runs down"
-                if kind == "none" else f"the analysis cannot judge at {omega:.6g} rad/s"}
-    return {"kind": kind, "margin": margin, "omega": omega, "expected": "in step" if margin > 0.0 else "out of step"}
+    kind, static = analysis.fault_margin(parameters, omega, rotor_loads, at["state"])
+    if kind == "none":
+        return {"kind": "none", "reason": "both motors are without supply: the pair runs down"}
+    tripped = [rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied]
+    rotor = tripped[0] if tripped else 1 if analysis.synchronization_need(parameters, omega, rotor_loads) > 0 else 2
+    ahead = lookahead.outlook(snapshot, eq.pack(parameters), rotor)
+    return {"kind": kind, "rotor": rotor, "expected": "in step" if ahead.in_step else "out of step",
+            "out_of_step_after": _seconds(ahead.out_of_step_after), "margin": ahead.margin,
+            "margin_bearing_loss": ahead.margin_bearing_loss, "horizon": ahead.horizon,
+            "static_margin": static if math.isfinite(static) else None, "omega": omega}
+
+
+def _seconds(value: float) -> float | None:
+    """A time [s] for the JSON: None when it did not happen (inf) or is unknown (nan)."""
+    return round(value, 9) if math.isfinite(value) else None

@@ -25,6 +25,7 @@ from .fault_log import FaultLog
 from .model import batch
 from .model.batch import ROW
 from .model.estimator import STATES, AnalysisTables, SynchronizationEstimator, analysis_parameters, analysis_tables
+from .model.lookahead import Snapshot
 from .model.parameters import Parameters
 from .model.simulation import Sample
 from .scenario import Scenario
@@ -103,10 +104,13 @@ class RunSummary:
         self.faults.observe(rows[:, ROW.t], rows[:, ROW.omega1], rows[:, ROW.omega2], rows[:, ROW.slip_count])
         self._window.extend(rows[-self._window.maxlen:, _AMPLITUDE_COLUMNS].tolist())
 
-    def add_fault(self, t: float, before: Parameters, after: Parameters) -> None:
-        """A fault step takes effect at t [s] (the time of the last sample seen), before the steps that follow it."""
+    def add_fault(self, t: float, before: Parameters, after: Parameters, simulation) -> None:
+        """A fault step takes effect at t [s] (the time of the last sample seen), before the steps that follow it;
+        ``simulation`` is the model then (the look-ahead starts from a copy of it, with the scenario's inputs at t)."""
         delta_m_load, common = self.scenario.loads_at(t)
-        self.faults.add(t, before, after, self.final, (common + 0.5 * delta_m_load, common - 0.5 * delta_m_load))
+        loads = (common + 0.5 * delta_m_load, common - 0.5 * delta_m_load)
+        snapshot = Snapshot.of(simulation, self.scenario.setpoint.at(t), loads)
+        self.faults.add(t, before, after, self.final, loads, snapshot)
 
     def _observe(self, t: float, state: str, omega: float, delta_m_load: float, slip_count: int) -> None:
         previous = self._state
@@ -261,7 +265,7 @@ def apply_faults(scenario: Scenario, t: float, simulation, estimator: Synchroniz
     if faults == simulation.parameters.faults:
         return
     parameters = scenario.parameters_at(t)
-    summary.add_fault(t, simulation.parameters, parameters)
+    summary.add_fault(t, simulation.parameters, parameters, simulation)
     simulation.set_parameters(parameters)
     analysed = analysis_parameters(parameters)
     if analysed != analysis_parameters(estimator.parameters):
