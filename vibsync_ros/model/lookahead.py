@@ -159,9 +159,18 @@ class Forecast:
     t: float              # [s] simulated time the forecast starts from
     horizon: float        # [s] how far it looked (less if the model diverged on the way)
     state: str            # the estimator's state at t + horizon
-    change_in: float      # [s] from t to the next state change; inf if none within the horizon
-    next_state: str       # the state it changes to; "" if none
+    changes: tuple        # ((seconds from t [s], new state), ...): every state change within the horizon
     setpoint_rate: float  # [rad/s^2] the setpoint ramp it assumed
+
+    @property
+    def change_in(self) -> float:
+        """[s] from t to the next state change; inf if none within the horizon."""
+        return self.changes[0][0] if self.changes else math.inf
+
+    @property
+    def next_state(self) -> str:
+        """The state of the next change; "" if none within the horizon."""
+        return self.changes[0][1] if self.changes else ""
 
 
 def forecast(simulation, estimator: SynchronizationEstimator, horizon: float = FORECAST_HORIZON,
@@ -176,17 +185,13 @@ def forecast(simulation, estimator: SynchronizationEstimator, horizon: float = F
     setpoints = np.clip(simulation.setpoint + setpoint_rate * (ahead - interval), 0.0, simulation.parameters.omega_max)
     loads = simulation.rotor_loads
     rows = np.empty((count, len(batch.ROW_FIELDS)))
-    status = estimator.status_values.copy()
     done, _ = batch._advance(
         simulation.y.copy(), simulation.omega_s, fast.new_work(), simulation.packed, simulation.dt,
         simulation.point_p, simulation.gravity, simulation.t + ahead, np.full(count, steps_per_sample, np.int64),
         setpoints, np.full(count, loads[0] - loads[1]), np.full(count, 0.5 * (loads[0] + loads[1])),
-        estimator.memory.copy(), estimator.packed_tables, status, rows)
-    states = rows[:done, batch.ROW.state]
-    now = estimator.status_values[S_STATE]
-    changed = np.flatnonzero(states != now)
-    change_in, next_state = (float(ahead[changed[0]]), STATES[int(states[changed[0]])]) if changed.size \
-        else (math.inf, "")
-    final = STATES[int(states[-1])] if done else STATES[int(now)]
-    return Forecast(float(simulation.t), float(ahead[done - 1]) if done else 0.0, final, change_in, next_state,
+        estimator.memory.copy(), estimator.packed_tables, estimator.status_values.copy(), rows)
+    states = np.concatenate([[estimator.status_values[S_STATE]], rows[:done, batch.ROW.state]])
+    changed = np.flatnonzero(np.diff(states)) + 1
+    changes = tuple((float(ahead[i - 1]), STATES[int(states[i])]) for i in changed)
+    return Forecast(float(simulation.t), float(ahead[done - 1]) if done else 0.0, STATES[int(states[-1])], changes,
                     float(setpoint_rate))
