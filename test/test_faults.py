@@ -197,7 +197,8 @@ def test_motor_trip_overload_falls_out_of_step_runs_down_and_hangs_at_the_y_reso
 
 def test_vibsync_sim_prints_each_fault_with_its_margin_and_outcome(capsys):
     assert sim_cli.main(["motor_trip", "--duration", "30"]) == 0
-    assert ("t =    20.000 s  fault motor_supply[2] = false (maintenance margin +1.5"
+    # the look-ahead's margin; the static one is +1.57 N m
+    assert ("t =    20.000 s  fault motor_supply[2] = false (maintenance margin +1.19"
             in capsys.readouterr().out)
 
 

@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--json", metavar="OUT.json", type=Path,
                         help="summary: final speeds and alpha, every state change (t, omega, from, to), when and "
                              "at which delta_m_load synchronism was lost, every fault (t, kind, rotor, value, the "
-                             "analysis' margin at it, what followed), wall time, real-time factor")
+                             "look-ahead's outcome and margin at it and the static margin, what followed), "
+                             "wall time, real-time factor")
     parser.add_argument("--rerun", metavar="OUT.rrd", type=Path,
                         help="Rerun recording of the run (needs rerun-sdk)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress line either)")
@@ -237,8 +238,9 @@ def _print_summary(summary: dict) -> None:
         print(f"  t = {change['t']:9.3f} s  omega = {change['omega']:8.3f} rad/s  {change['from']} -> {change['to']}")
     for fault in summary["faults"]:
         prediction, followed = fault["prediction"], fault["followed"]
-        margin = f"{prediction['kind']} margin {prediction['margin']:+.3f} N m, {prediction['expected']} expected" \
-            if prediction["kind"] != "none" else "no prediction"
+        margin = (f"{prediction['kind']} margin {prediction['margin']:+.3f} N m after a sudden change, "
+                  f"{prediction['expected']} expected; static {_signed(prediction['static_margin'])} N m"
+                  if prediction["kind"] != "none" else "no prediction")
         outcome = [f"{followed['state']}, " + ("in step" if followed["in_step"] else f"{followed['slips']} slips")]
         outcome += [f"rotor {i} ran down at {t:g} s" for i, t in enumerate(followed["ran_down_t"], 1) if t is not None]
         print(f"  t = {fault['t']:9.3f} s  fault {fault['kind']}[{fault['rotor']}] = {str(fault['value']).lower()} "
@@ -246,6 +248,10 @@ def _print_summary(summary: dict) -> None:
     lost = summary["synchronism_lost"]
     if lost:
         print(f"synchronism lost at t = {lost['t']:.3f} s with delta_m_load = {lost['delta_m_load']:.4g} N m")
+
+
+def _signed(value: float | None) -> str:
+    return "none" if value is None else f"{value:+.3f}"
 
 
 if __name__ == "__main__":
