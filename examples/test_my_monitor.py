@@ -1,8 +1,9 @@
 """Test a monitor against the twin (docs/testing.md): copy this file into your own tests and run pytest.
 
-``pip install vibsync_ros[ros]`` installs the pytest plugin that gives the fixtures ``conveyor_twin`` and
-``sync_monitor``; nothing else is needed (no conftest.py, no ROS setup). Here the monitor under test is the
-package's own ``sync_monitor`` on the twin's trough/imu; yours subscribes to the same topic.
+Installing the package (the README's set-up, ``pip install -e '.[ros,test]'``) installs the pytest plugin that
+gives the fixtures ``conveyor_twin`` and ``sync_monitor``; nothing else is needed (no conftest.py, no ROS
+setup). Here the monitor under test is the package's own ``sync_monitor`` on the twin's trough/imu; yours
+subscribes to the same topic.
 
 The default preset (Table 1 row "5b, 7c") needs a load difference to leave the desired state when the speed
 falls: with ``loads.delta_m_load`` = 0 the symmetric pair stays on alpha = pi. The inverter slows down at
