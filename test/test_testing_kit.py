@@ -16,8 +16,9 @@ from pathlib import Path
 import pytest
 
 from vibsync_ros.ros.testing.domains import lease_domain, parse_range
+from vibsync_ros.ros.testing.processes import RosProcess
 from vibsync_ros.ros.testing.values import ros_argument, typed
-from vibsync_ros.testing import Bench
+from vibsync_ros.testing import Bench, wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "test_my_monitor.py"
@@ -212,3 +213,31 @@ def test_wait_for_state_sees_a_state_held_between_two_looks():
     handle = NodeHandle(bench, Process(), "/line1", "conveyor_twin")
     assert handle.wait_for_state("unsynchronized", timeout=0.0)["stamp"] == 0.3
     assert handle.wait_for_state("undesired", timeout=0.0)["stamp"] == 0.4
+
+
+FAKE_NODE = '''\
+import signal, sys, time
+print("Traceback (most recent call last):" if "traceback" in sys.argv else "running", flush=True)
+if "stubborn" in sys.argv:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    print("ignoring SIGINT", flush=True)
+try:
+    time.sleep(60)
+except KeyboardInterrupt:
+    sys.exit(0)
+'''
+
+
+@pytest.mark.parametrize("argument, problem", [("plain", ""), ("traceback", "printed a traceback"),
+                                               ("stubborn", "did not end within 0.5 s of SIGINT (killed)")])
+def test_the_teardown_reports_a_traceback_or_a_node_that_will_not_stop(tmp_path, argument, problem):
+    (tmp_path / "fake_node.py").write_text(FAKE_NODE)
+    node = RosProcess("fake_node_without_script", "fake_node", domain_id=0, log_dir=tmp_path, args=[argument])
+    wait_until(lambda: "running" in node.log() or "Traceback" in node.log(), 30, "the fake node's start")
+    if argument == "stubborn":
+        wait_until(lambda: "ignoring SIGINT" in node.log(), 30, "the fake node to ignore SIGINT")
+    node.stop(timeout=0.5 if argument == "stubborn" else 10.0)
+    found = node.problem()
+    assert (problem in found if problem else found == ""), found
+    if problem:
+        assert "--- last lines of" in found

@@ -54,6 +54,7 @@ class RosProcess:
         self.process = subprocess.Popen(self.command, env=env, cwd=cwd or log_dir, stdout=self.log_file,
                                         stderr=subprocess.STDOUT)
         self.exit_code: int | None = None
+        self._stopped_by = ("SIGINT", STOP_TIMEOUT)   # (signal, timeout [s]) of the last stop
 
     @property
     def running(self) -> bool:
@@ -71,7 +72,7 @@ class RosProcess:
             code = None
         if not self.log_file.closed:
             self.log_file.close()
-        self.exit_code = code
+        self.exit_code, self._stopped_by = code, (signal.Signals(signum).name, timeout)
         return code, time.monotonic() - start
 
     def log(self) -> str:
@@ -87,7 +88,8 @@ class RosProcess:
         """After ``stop``: '' for a clean end (exit code 0, no traceback in the log), else what went wrong."""
         text = self.log()
         if self.exit_code != 0:
-            what = "did not end within 10 s of SIGINT (killed)" if self.exit_code is None else \
+            signal_name, timeout = self._stopped_by
+            what = f"did not end within {timeout:g} s of {signal_name} (killed)" if self.exit_code is None else \
                 f"exited with code {self.exit_code}"
         elif "Traceback (most recent call last)" in text:
             what = "printed a traceback"
