@@ -109,3 +109,59 @@ def test_the_quick_test_command_deselects_a_registered_marker():
     assert ".venv/bin/python -m pytest -m 'not slow'" in readme
     markers = tomllib.loads(text_of(REPO / "pyproject.toml"))["tool"]["pytest"]["ini_options"]["markers"]
     assert any(marker.startswith("slow:") for marker in markers)
+
+
+# --- The README is a tour; the pages link up ----------------------------------------------
+
+README_MAX_LINES = 300
+MARKDOWN = [path for path in sorted(REPO.rglob("*.md")) if not {".venv", "build", "install"} & set(path.parts)
+            and "__pycache__" not in path.parts]
+
+
+def headings_of(path: Path) -> list[str]:
+    """The markdown headings of a file, outside its fenced code blocks, as written."""
+    return [line.lstrip("#").strip() for line in prose_of(path).splitlines() if re.match(r"#{1,6} ", line)]
+
+
+def anchor_of(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.lower()).replace(" ", "-")
+
+
+def test_readme_is_a_short_tour():
+    lines = text_of(REPO / "README.md").splitlines()
+    assert len(lines) <= README_MAX_LINES, f"README.md has {len(lines)} lines: move detail to docs/"
+
+
+@pytest.mark.parametrize("path", MARKDOWN, ids=lambda p: p.relative_to(REPO).as_posix())
+def test_no_heading_twice(path):
+    headings = headings_of(path)
+    twice = sorted({heading for heading in headings if headings.count(heading) > 1})
+    assert not twice, f"{path.relative_to(REPO)} has these headings more than once: {twice}"
+
+
+@pytest.mark.parametrize("path", DOCS, ids=lambda p: p.relative_to(REPO).as_posix())
+def test_every_relative_link_resolves(path):
+    """A link [text](target#anchor) to a file of the repository: the file exists, the anchor is a heading of it."""
+    broken = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", prose_of(path)):
+        if "://" in target or target.startswith("mailto:"):
+            continue
+        file_part, _, anchor = target.partition("#")
+        linked = (path.parent / file_part).resolve() if file_part else path
+        if not linked.exists():
+            broken.append(f"{target} (no file {linked.relative_to(REPO) if linked.is_relative_to(REPO) else linked})")
+        elif anchor and linked.suffix == ".md" and anchor not in {anchor_of(h) for h in headings_of(linked)}:
+            broken.append(f"{target} (no heading with anchor #{anchor} in {linked.relative_to(REPO)})")
+    assert not broken, f"{path.relative_to(REPO)}: broken links: {broken}"
+
+
+def test_readme_links_every_docs_page():
+    readme = text_of(REPO / "README.md")
+    unlinked = [page.name for page in sorted((REPO / "docs").glob("*.md")) if f"](docs/{page.name}" not in readme]
+    assert not unlinked, f"README.md does not link {unlinked}"
+
+
+def test_the_anchor_rule_is_githubs():
+    assert anchor_of("Without ros2cli: the pip route") == "without-ros2cli-the-pip-route"
+    assert anchor_of("Figures: `vibsync-plot`") == "figures-vibsync-plot"
