@@ -47,7 +47,7 @@ def test_sync_map_lines_are_sgn_g(tmp_path):
         dotted = [line.get_xdata()[0] for line in ax.lines[1:]]
         np.testing.assert_allclose(dotted, analysis.transition_speeds(parameters, omega[-1]))
     row_5b = figure.axes[1].lines[0]
-    # Fig. 5b (README table): undesired at 27-99 and 128-138 rad/s, desired elsewhere (157 rad/s: desired)
+    # Fig. 5b (docs/reproduction.md table): undesired at 27-99 and 128-138 rad/s, desired elsewhere (157 rad/s: desired)
     at = dict(zip(np.round(row_5b.get_xdata()), row_5b.get_ydata()))
     assert [at[w] for w in (20.0, 50.0, 115.0, 133.0, 157.0)] == [1, -1, 1, -1, 1]
     assert png_shape(figures.save_png(figure, tmp_path / "map.png")) == (WIDTH, HEIGHT)

@@ -2,8 +2,8 @@
 
 The runs are the shipped scenarios (config/scenarios/) through ``runner.run_scenario``, the
 same path as ``vibsync-sim``; the synchronization state is the estimator's. The long ones
-(Fig. 7, 8, 9: 175-150 s of simulated time each) are marked slow. README "Reproducing the
-paper" lists the paper's value next to the twin's for every test here.
+(Fig. 7, 8, 9: 175-150 s of simulated time each) are marked slow. docs/reproduction.md
+lists the paper's value next to the twin's for every test here.
 """
 import functools
 import math

@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run a vibratory-conveyor scenario (the full 8-DOF model with its drive) faster than "
                     "real time and write its time series and a summary.",
         epilog="Shipped scenarios: " + ", ".join(_shipped()) + ". Scenario format: see vibsync_ros/scenario.py "
-               "and README 'Reproducing the paper'. A progress line shows on a terminal (not with --quiet). "
+               "and docs/reproduction.md. A progress line shows on a terminal (not with --quiet). "
                "Ctrl-C stops the run: the CSV keeps the rows so far, the JSON is marked interrupted. "
                "Exit codes: 0 done, 1 the model diverged, 2 bad scenario, option or output path, 130 interrupted.")
     parser.add_argument("scenario", metavar="SCENARIO",

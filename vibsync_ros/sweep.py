@@ -358,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="vibsync-sweep",
         description="Run a study: one scenario over parameter axes or a list of samples, one CSV row per run, "
                     "in parallel on the local cores or on a Dask cluster.",
-        epilog="Study format: see vibsync_ros/sweep.py and README 'Sweeps'. Shipped studies: "
+        epilog="Study format: see vibsync_ros/sweep.py and docs/reproduction.md 'Sweeps'. Shipped studies: "
                + ", ".join(sorted(p.stem for p in sweeps_dir().glob("*.yaml")))
                + ". Exit codes: 0 done, 2 bad study or option, 130 interrupted.")
     parser.add_argument("study", metavar="STUDY", help="shipped study name (e.g. fig5b_speeds) or a study YAML file")

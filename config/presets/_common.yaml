@@ -1,6 +1,6 @@
 # Values shared by every preset. Table 1 of the paper gives m_k, m_w, J_eta, e, L, beta and
 # the stiffness k_x, k_y, k_psi of each row (the row presets set those); everything else the
-# paper leaves out (docs/model.md) is chosen here, once, and documented in README "Parameters".
+# paper leaves out is chosen here, once, and documented in docs/model.md ("What the project chose").
 # Units: SI (kg, m, rad, N/m, N m/rad, N m, Hz, rad/s, rad/s^2).
 conveyor:
   m_k: 77.34            # [kg] Table 1
@@ -43,5 +43,5 @@ inverter:
 loads:
   delta_m_load: 0.0     # [N m] eq 4.5
   m_load_common: 0.0    # [N m]
-# faults: optional (healthy when absent), per rotor [1, 2]; README "Faults", e.g.
+# faults: optional (healthy when absent), per rotor [1, 2]; docs/faults.md, e.g.
 #   faults: {motor_supply: [true, false], bearing_loss: [0.0, 0.002]}

@@ -1,4 +1,4 @@
-# Issue 14: motor 2 loses its supply at the working speed and gets it back (README "Faults").
+# Issue 14: motor 2 loses its supply at the working speed and gets it back (docs/faults.md).
 # Default preset (Table 1 row "5b, 7c"), start-up from rest to 50 Hz in the desired phase; at
 # t = 20 s motor 2 trips (no torque, m_el2 = 0), at t = 40 s its supply returns. Vibrator 2 keeps
 # turning in step, driven through the trough alone (vibrational maintenance of rotation): the

@@ -1,7 +1,7 @@
 # Fig. 5b as a study (eq 3.4): which state the vibrators of Table 1 row "5b, 7c" settle in, at
 # 41 rotor speeds from 80 to 180 rad/s, started near the undesired (alpha = 0.7 rad) and near
 # the desired state (alpha = 2.5 rad). The sign of G changes at 99.1, 128.1 and 137.7 rad/s
-# (README "Reproducing the paper"); predicted_state is the twin's analysis at the final speed.
+# (docs/reproduction.md); predicted_state is the twin's analysis at the final speed.
 # The Blekhman criterion (eq 3.1) assumes constant speeds (eq 2.13): a 20 N m drive with 10 %
 # rated slip holds them within 1 % while alpha moves (test/test_reproduction.py, Fig. 5).
 # Run: vibsync-sweep fig5b_speeds --csv fig5b_speeds.csv   (82 runs of 30 s)
