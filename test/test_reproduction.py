@@ -7,6 +7,8 @@ lists the paper's value next to the twin's for every test here.
 """
 import functools
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -266,3 +268,43 @@ def test_fig9_lower_synchronization_plane_carries_more():
     """Fig. 9 D, E: the plane below C raises the synchronizing moment (D over B, E over A)."""
     assert load_at_loss("d") > load_at_loss("b")
     assert load_at_loss("e") > load_at_loss("a")
+
+
+# --- The numbers the docs quote are the runs' numbers ------------------------------------
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def unquoted(text: str, speeds) -> list[str]:
+    """The speeds [rad/s], written to 0.1 rad/s as the docs write them, that ``text`` does not quote."""
+    return [f"{speed:.1f}" for speed in speeds if not re.search(rf"(?<![\d.]){speed:.1f}(?!\d)", text)]
+
+
+def paragraph(path: str, start: str) -> str:
+    """The paragraph of ``path`` (relative to the repository) that begins with ``start``."""
+    text = (REPO / path).read_text(encoding="utf-8")
+    return text[text.index(start):].split("\n\n")[0]
+
+
+def table_row(path: str, start: str) -> str:
+    text = (REPO / path).read_text(encoding="utf-8")
+    return text[text.index("\n" + start):].splitlines()[1]
+
+
+def test_docs_quote_the_sign_changes_of_g():
+    changes = analysis.transition_speeds(load_preset("table1_5b_7c"))
+    assert not unquoted(table_row("docs/reproduction.md", "| 5b |"), changes[changes > 50.0])
+
+
+@pytest.mark.slow
+def test_docs_quote_the_fig7_and_fig8_switch_speeds():
+    """README (what it shows, the tour's step 1) and docs/reproduction.md quote the speeds the runs give."""
+    fig7 = [speed for speed, _, _ in locked_switches(run_shipped("fig7")[0], after=ramp_start("fig7"))]
+    fig8 = [speed for speed, _, _ in locked_switches(run_shipped("fig8")[0], after=ramp_start("fig8"))]
+    changes = [change["omega"] for change in run_shipped("fig7")[0]["state_changes"]
+               if change["t"] > ramp_start("fig7")]
+    assert len(fig7) == 3 and len(changes) == 6
+    assert not unquoted(paragraph("README.md", "The two rotors are coupled"), fig7)
+    assert not unquoted(paragraph("README.md", "Its summary lists every state change"), changes)
+    assert not unquoted(table_row("docs/reproduction.md", "| 7 |"), fig7)
+    assert not unquoted(table_row("docs/reproduction.md", "| 8 |"), fig8)

@@ -287,7 +287,7 @@ def test_settings_out_of_range_are_refused_with_the_field_and_its_range(changes,
 # --- the full model ---------------------------------------------------------------------------------------
 
 def model_imu(sample, gravity=(0.0, 0.0, -GRAVITY)):
-    """The twin's virtual IMU at P (docs/ros_interface.md: REP-145 specific force and angular velocity, both in body axes)."""
+    """The twin's virtual IMU at P (docs/ros_interface.md: REP-145 specific force and angular velocity, body axes)."""
     body, rates = sample.body, sample.body_velocity
     to_body = Rotation.from_rotvec([body[PHI], body[THETA], body[PSI]]).inv()
     return (to_body.apply(sample.point_acceleration - np.asarray(gravity)),
