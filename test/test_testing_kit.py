@@ -18,7 +18,7 @@ import pytest
 from vibsync_ros.ros.testing.domains import lease_domain, parse_range
 from vibsync_ros.ros.testing.processes import RosProcess
 from vibsync_ros.ros.testing.values import ros_argument, typed
-from vibsync_ros.testing import Bench, wait_until
+from vibsync_ros.testing import wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "test_my_monitor.py"
@@ -99,7 +99,15 @@ def test_diagnostic_values_are_typed():
     assert ros_argument("loads.delta_m_load", 0.02) == ["-p", "loads.delta_m_load:=0.02"]
 
 
+def ros_kit():
+    """vibsync_ros.testing with ROS: the test is skipped where rclpy is not installed."""
+    pytest.importorskip("rclpy")
+    import vibsync_ros.testing as kit
+    return kit
+
+
 def test_an_unknown_parameter_is_refused_before_anything_starts(tmp_path, monkeypatch):
+    Bench = ros_kit().Bench
     monkeypatch.setenv("VIBSYNC_TEST_LOCK_DIR", str(tmp_path))
     with Bench(domain_id=0, log_dir=tmp_path) as bench:
         with pytest.raises(ValueError, match="not a parameter of conveyor_twin: loads.delta_m_lod"):
@@ -110,10 +118,17 @@ def test_an_unknown_parameter_is_refused_before_anything_starts(tmp_path, monkey
 @pytest.mark.slow
 def test_the_handle_drives_the_real_twin(tmp_path):
     """Every command of the handle reaches the twin, as its own synchronization status reports."""
-    with Bench(log_dir=tmp_path) as bench:
+    kit = ros_kit()
+    from std_msgs.msg import Float64
+    with kit.Bench(log_dir=tmp_path) as bench:
         twin = bench.conveyor_twin(preset="table1_7a_7e", namespace="kit", real_time_factor=4.0,
                                    params={"diagnostic_period": 0.2})
         assert twin.node_name == "/kit/conveyor_twin" and "running" in twin.log
+        recorder = kit.Probe(bench.domain_id, topics={twin.topic("phase_difference"): Float64}, name="recorder")
+        try:
+            wait_until(lambda: recorder.latest("/kit/phase_difference"), 30, "phase_difference")
+        finally:
+            recorder.close()
 
         def says(key, expected):
             return lambda values: values[key] == (pytest.approx(expected) if isinstance(expected, float) else expected)
@@ -180,6 +195,7 @@ def test_the_docs_show_the_example_as_it_is():
 
 def test_wait_for_state_sees_a_state_held_between_two_looks():
     """The newest status at the call counts; after it every status does, not only the newest at each look."""
+    ros_kit()
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
     from vibsync_ros.ros.testing.bench import NodeHandle

@@ -12,21 +12,18 @@ from collections import defaultdict
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, GetParameterTypes, SetParameters
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 
 from ..interface import COMMANDER_QOS
 from .values import as_declared
 from .waiting import wait_until
 
-OK, WARN, ERROR, STALE = b"\x00", b"\x01", b"\x02", b"\x03"
-"""diagnostic_msgs/DiagnosticStatus levels as the messages carry them."""
 RECORD_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 """Reliable, depth 1000: every sample of a reliable publisher, a best-effort one's too while the reader keeps up."""
 
@@ -42,10 +39,11 @@ def double(name: str, value: float) -> Parameter:
 
 
 class Probe:
-    """A node (own Context, ``domain_id``) recording ``topics`` ({name: message type}), /diagnostics statuses by
-    name, /rosout, and optionally /clock; ``qos``: of the topic and /clock subscriptions (RECORD_QOS)."""
+    """A node (own Context, ``domain_id``) that records ``topics`` ({name: message type}) and /diagnostics (by
+    status name), publishes commands and calls services; it spins in a thread of its own. ``qos``: of the topic
+    subscriptions (RECORD_QOS)."""
 
-    def __init__(self, domain_id: int, topics: dict | None = None, name: str = "probe", clock: bool = False,
+    def __init__(self, domain_id: int, topics: dict | None = None, name: str = "probe",
                  qos: QoSProfile | None = None):
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")   # as the subprocesses
         self.domain_id = domain_id
@@ -54,18 +52,12 @@ class Probe:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.start = time.monotonic()
-        self.first_seen: dict[str, float] = {}
         self.statuses_by_name = defaultdict(list)   # name -> [(wall time, stamp [s], DiagnosticStatus)]
         topics = dict(topics or {})
         topics.setdefault("/diagnostics", DiagnosticArray)
-        self.messages = {topic: [] for topic in [*topics, "/rosout", "/clock"]}   # topic -> [(wall time, msg)]
-        qos = qos or RECORD_QOS
+        self.messages = {topic: [] for topic in topics}   # topic -> [(wall time, message)]
         for topic, kind in topics.items():
-            self.node.create_subscription(kind, topic, self._recorder(topic), qos)
-        if clock:
-            self.node.create_subscription(Clock, "/clock", self._recorder("/clock"), qos)
-        self.node.create_subscription(Log, "/rosout", self._recorder("/rosout"), QoSProfile(depth=1000))
+            self.node.create_subscription(kind, topic, self._recorder(topic), qos or RECORD_QOS)
         self.publishers: dict[str, object] = {}
         self._clients: dict[tuple, object] = {}
         self._spinner = threading.Thread(target=self._spin, name=f"probe_{name}_{domain_id}", daemon=True)
@@ -83,7 +75,6 @@ class Probe:
 
         def record(message):
             now = time.monotonic()
-            self.first_seen.setdefault(topic, now - self.start)
             self.messages[topic].append((now, message))
             if diagnostics:
                 stamp = stamp_seconds(message)
@@ -91,28 +82,10 @@ class Probe:
                     self.statuses_by_name[status.name].append((now, stamp, status))
         return record
 
-    def spin_until(self, predicate, timeout: float, what: str = "condition"):
-        """``predicate()``'s first truthy value (wait_until), or an AssertionError after ``timeout`` wall seconds."""
-        return wait_until(predicate, timeout, what)
-
-    def spin_for(self, seconds: float) -> None:
-        """Go on receiving for ``seconds`` (a window of samples, never a proof of absence)."""
-        time.sleep(seconds)
-
     def latest(self, topic: str):
+        """The newest message received on ``topic``, None before the first."""
         records = self.messages[topic]
         return records[-1][1] if records else None
-
-    def statuses(self, name: str, since: float = -math.inf) -> list[dict]:
-        """Every status called ``name`` received after wall time ``since`` (monotonic), as a dict of its values
-        (texts, as sent) plus level (bytes), message and stamp [s]."""
-        found = []
-        for when, stamp, status in list(self.statuses_by_name.get(name, ())):
-            if when > since:
-                values = {kv.key: kv.value for kv in status.values}
-                values.update(level=status.level, message=status.message, stamp=stamp)
-                found.append(values)
-        return found
 
     def newest_status(self, name: str, since: float = -math.inf):
         """(stamp [s], DiagnosticStatus) of the newest status called ``name`` received after ``since``, or None."""
@@ -120,9 +93,6 @@ class Probe:
         if records and records[-1][0] > since:
             return records[-1][1:]
         return None
-
-    def rosout_containing(self, text: str) -> list[str]:
-        return [m.msg for _, m in list(self.messages["/rosout"]) if text in m.msg]
 
     # --- sending ----------------------------------------------------------------------------------------
     def publisher(self, kind, topic: str, qos):
