@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import os
+import re
 import runpy
+import subprocess
 import sys
 import types
 from pathlib import Path
@@ -14,6 +17,8 @@ import pytest
 
 from vibsync_ros.launch_arguments import ARGUMENTS, flag, number, twin_parameters
 from vibsync_ros.model.parameters import DEFAULT_PRESET, ParameterError
+from vibsync_ros.ros.testing.domains import lease_domain
+from vibsync_ros.ros.testing.processes import ros_environment
 
 REPO = Path(__file__).resolve().parents[1]
 TWIN_LAUNCH = REPO / "launch" / "conveyor_twin.launch.py"
@@ -139,8 +144,66 @@ def test_the_launch_testing_example_starts_the_twin_and_the_monitor():
     assert executables == ["conveyor_twin", "sync_monitor"] and "generate_test_description" in functions
 
 
-@pytest.mark.skipif(importlib.util.find_spec("launch_ros") is None,
-                    reason="launch_ros is not installed (the workspace route has it; PyPI does not)")
+needs_launch_ros = pytest.mark.skipif(importlib.util.find_spec("launch_ros") is None,
+                                      reason="launch_ros is not installed (the workspace route has it; PyPI does not)")
+
+
+@needs_launch_ros
 def test_the_real_launch_reads_the_arguments():
     description = runpy.run_path(str(TWIN_LAUNCH))["generate_launch_description"]()
     assert [a.name for a in description.get_launch_arguments()] == [a.name for a in ARGUMENTS]
+
+
+RUN_UNTIL_DESIRED = """\
+import sys
+from launch import LaunchDescription, LaunchService
+from launch.actions import IncludeLaunchDescription, RegisterEventHandler, Shutdown, TimerAction
+from launch.event_handlers import OnProcessIO
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+
+def on_output(event):
+    if b"state desired" in event.text and "sync_monitor" in event.action.name:
+        print("the monitor says desired: shutting down", flush=True)
+        return [Shutdown(reason="the monitor says desired")]
+
+service = LaunchService()
+service.include_launch_description(LaunchDescription([
+    RegisterEventHandler(OnProcessIO(on_stdout=on_output, on_stderr=on_output)),
+    IncludeLaunchDescription(PythonLaunchDescriptionSource(sys.argv[1]),
+                             launch_arguments=[tuple(a.split(":=", 1)) for a in sys.argv[2:]]),
+    TimerAction(period=120.0, actions=[Shutdown(reason="timed out")])]))
+sys.exit(service.run())
+"""
+"""Runs a launch file until sync_monitor reports the desired state (or 120 s pass), then shuts it down."""
+
+
+@pytest.mark.slow
+@needs_launch_ros
+def test_the_launch_starts_the_twin_and_its_monitor_and_stops_both_cleanly(tmp_path):
+    runner = tmp_path / "run_until_desired.py"
+    runner.write_text(RUN_UNTIL_DESIRED)
+    with lease_domain() as lease:
+        env = ros_environment(lease.domain_id)
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join(filter(None, [sys.prefix, env.get("AMENT_PREFIX_PATH")]))
+        result = subprocess.run([sys.executable, str(runner), str(TWIN_LAUNCH), "namespace:=line1",
+                                 "real_time_factor:=5", "monitor:=true", "rerun:=off"],
+                                env=env, capture_output=True, text=True, timeout=300)
+    output = re.sub(r"\x1b\[[0-9;]*m", "", result.stdout + result.stderr)
+    assert result.returncode == 0, output[-4000:]
+    assert "the monitor says desired" in output and "conveyor twin /line1/conveyor_twin running" in output
+    assert "real_time_factor = 5," in output and output.count("process has finished cleanly") == 2, output[-4000:]
+
+
+@pytest.mark.slow
+@needs_launch_ros
+@pytest.mark.skipif(importlib.util.find_spec("launch_testing") is None,
+                    reason="launch_testing is not installed (the workspace route has it; PyPI does not)")
+def test_the_launch_testing_example_passes(tmp_path):
+    with lease_domain() as lease:
+        env = ros_environment(lease.domain_id)
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join(filter(None, [sys.prefix, env.get("AMENT_PREFIX_PATH")]))
+        result = subprocess.run([sys.executable, "-m", "launch_testing.launch_test", str(LAUNCH_TEST_EXAMPLE)],
+                                cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output[-4000:]
+    assert output.count("\nOK") == 2 and "Ran 2 tests" in output and "Ran 1 test" in output, output[-4000:]
