@@ -308,3 +308,12 @@ def test_docs_quote_the_fig7_and_fig8_switch_speeds():
     assert not unquoted(paragraph("README.md", "Its summary lists every state change"), changes)
     assert not unquoted(table_row("docs/reproduction.md", "| 7 |"), fig7)
     assert not unquoted(table_row("docs/reproduction.md", "| 8 |"), fig8)
+
+
+@pytest.mark.slow
+def test_docs_quote_when_fig9_a_and_b_lose_synchronism():
+    """docs/reproduction.md's Fig. 9 rows: the time [s] and load [N m] at which cases A and B lost synchronism."""
+    for case, row in (("a", "| 9 A |"), ("b", "| 9 B, C |")):
+        lost = run_shipped(f"fig9_{case}")[0]["synchronism_lost"]
+        text = table_row("docs/reproduction.md", row)
+        assert f"lost at {lost['t']:.1f} s" in text and f"{lost['delta_m_load']:.1f} N m" in text, (case, lost, text)
