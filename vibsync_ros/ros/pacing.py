@@ -7,7 +7,7 @@ more than ``max_lag`` of wall time behind, the excess is dropped (never run as a
 counted as an overrun, and the simulated time lost is summed in ``lost_time``. Free run
 (r = 0): a fixed chunk of steps each call.
 
-TwinClock: the time of every header stamp and of /clock (README "Time base"). At r = 1 it
+TwinClock: the time of every header stamp and of /clock (docs/ros_interface.md, "Time base"). At r = 1 it
 is the wall clock (ROS time) at which the step was due, so that stamps agree with every
 other node's clock however much simulated time overruns drop; at r != 1 it is simulated
 time, counted from 0 when the twin starts at r != 1 and from the last stamp when r leaves 1,

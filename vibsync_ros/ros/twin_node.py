@@ -1,6 +1,6 @@
 """The ROS 2 node ``conveyor_twin``: a thin adapter from topics to ConveyorSimulation and back.
 
-Interface (README "ROS interface", ``conveyor_twin --help``): subscriptions ``speed_setpoint``,
+Interface (docs/ros_interface.md, ``conveyor_twin --help``): subscriptions ``speed_setpoint``,
 ``load_torque``, ``load_torques``; publications ``rotor_states``, ``phase_difference``,
 ``trough/accel``, ``trough/imu`` at ``publish_rate`` of simulated time, ``/diagnostics`` every
 ``diagnostic_period`` of simulated time and on a change of the synchronization state, ``/clock``
@@ -207,7 +207,7 @@ def _open_rerun(node: Node, sim: ConveyorSimulation, sink: str):
 
 USAGE = """\
 The conveyor twin: a vibratory conveyor with two self-synchronizing inertial vibrators, simulated
-and published over ROS 2 (README "ROS interface").
+and published over ROS 2 (docs/ros_interface.md).
 
 topics (relative names: --ros-args -r __ns:=/line1 moves them and the service):
   in   speed_setpoint   std_msgs/Float64             inverter setpoint omega_s = 2 pi f / p [rad/s]
