@@ -61,6 +61,11 @@ def namespaced(namespace: str | None) -> str:
     return f"/{text}" if text else ""
 
 
+def namespace_remap(namespace: str) -> list[str]:
+    """The ROS arguments that put a node into ``namespace`` ('' for the root namespace: none)."""
+    return ["-r", f"__ns:={namespace}"] if namespace else []
+
+
 class NodeHandle:
     """A running node of the bench: its process, log, and its synchronization status on /diagnostics."""
 
@@ -213,7 +218,7 @@ class TwinHandle(NodeHandle):
         configures and resets the twin first). ``wait``: until it ends, AssertionError unless it ends with exit
         code 0; returns its log. Else returns its RosProcess at once (stopped at the bench's close)."""
         player = self.bench.start_process("scenario_player", "vibsync_ros.ros.scenario_player",
-                                          self._remap(), args=[str(scenario)])
+                                          namespace_remap(self.namespace), args=[str(scenario)])
         if not wait:
             return player
         wait_until(lambda: not player.running, timeout, f"scenario {scenario} to end", details=player.tail)
@@ -244,9 +249,6 @@ class TwinHandle(NodeHandle):
                                   details=self.process.tail)
         self._since = when - 1e-9
         return values
-
-    def _remap(self) -> list[str]:
-        return ["-r", f"__ns:={self.namespace}"] if self.namespace else []
 
 
 class MonitorHandle(NodeHandle):
@@ -300,7 +302,7 @@ class Bench:
         arguments = start_arguments("conveyor_twin", values, self._twin_defaults)
         probe = self.probe   # subscribed before the twin starts: its first statuses are not missed
         process = self.start_process("conveyor_twin", "vibsync_ros.ros.twin_node",
-                                     [*arguments, *(["-r", f"__ns:={namespace}"] if namespace else []), *ros_args])
+                                     [*arguments, *namespace_remap(namespace), *ros_args])
         twin = TwinHandle(self, process, namespace)
         twin._wait_started(interface.SIMULATION_TASK, start_timeout)
         for topic in ("speed_setpoint", "load_torque", "load_torques"):
@@ -312,8 +314,8 @@ class Bench:
         handle once it publishes its first status."""
         defaults = {setting.name: setting.default for setting in monitor_node.SETTINGS}
         arguments = start_arguments("sync_monitor", params, defaults)
-        remap = ["-r", f"__ns:={twin.namespace}"] if twin.namespace else []
-        process = self.start_process("sync_monitor", "vibsync_ros.ros.sync_monitor", [*arguments, *remap])
+        process = self.start_process("sync_monitor", "vibsync_ros.ros.sync_monitor",
+                                     [*arguments, *namespace_remap(twin.namespace)])
         monitor = MonitorHandle(self, process, twin)
         monitor._wait_started(interface.SYNCHRONIZATION_TASK, start_timeout)
         return monitor
