@@ -26,7 +26,7 @@ from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 
 REAL_TIME_FACTOR = "6.0"
 """As in test_sync_monitor.py: faster, a Python reader on a loaded 2-core machine falls behind."""
-MONITOR = "sync_monitor: synchronization"
+MONITOR = "/sync_monitor: synchronization"
 TRIP, BACK = 20.0, 40.0
 """[s] of scenario time: motor 2 loses its supply and gets it back (both scenarios)."""
 SETTLE = 1.5

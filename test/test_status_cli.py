@@ -97,7 +97,7 @@ def test_twin_statuses_match_the_fully_qualified_name_as_a_word():
     array = DiagnosticArray(status=[status("conveyor_twin: synchronization", "vibsync_ros twin /conveyor_twin"),
                                     status("conveyor_twin: synchronization", "vibsync_ros twin /line1/conveyor_twin"),
                                     status("/line2/conveyor_twin: simulation", ""),
-                                    status("sync_monitor: synchronization", "vibsync_ros monitor /sync_monitor")])
+                                    status("/sync_monitor: synchronization", "imu /trough/imu (imu_link)")])
     assert [s.hardware_id for s in status_cli.twin_statuses(array, "/conveyor_twin")] == [
         "vibsync_ros twin /conveyor_twin"]
     assert [s.hardware_id for s in status_cli.twin_statuses(array, "/line1/conveyor_twin")] == [

@@ -22,16 +22,15 @@ from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 from vibsync_ros.scenario import load_scenario
 
 SCENARIO = "fig7"
-"""The shipped Fig. 7 run (175 s: start-up to 50 Hz, ramp down at 0.51 rad/s^2 to 80 rad/s). A ramp from
-145 rad/s gives the same switches (vibsync-sim: within 0.7 rad/s) in 122 s, but it drops only plain desired
-time, so the ~3 s that no accelerometer can tell (alpha drifting at ~0.4 rad/s while the line still points
-across the trough: the twin calls it unsynchronized from its analysis) weigh more: 96 % instead of 97-98 %
-for 9 s less at 6x. The ramp rate itself is physics (faster, the phase has no time to turn over)."""
+"""The shipped Fig. 7 run (175 s: start-up to 50 Hz, ramp down at 0.51 rad/s^2 to 80 rad/s). Its desired
+time before the ramp keeps the seconds that no accelerometer can tell (alpha drifting while the line still
+points across the trough, which the twin calls unsynchronized from its analysis) a small part of the
+compared time. The ramp rate itself is physics (faster, the phase has no time to turn over)."""
 REAL_TIME_FACTOR = "6.0"
 """As in test_plant_monitoring.py: faster, a Python reader on a loaded 2-core machine falls behind. The
-monitors need no sample in particular, but a best-effort reader that falls behind loses whole seconds
-(seen at load 16: gaps of 4 s of twin time); so both subscribe reliable (the standard QoS override) and
-may stall 1000 samples, 1.7 s of wall time, without a loss."""
+monitors need no sample in particular, but a best-effort reader that falls behind loses whole seconds; so
+both subscribe reliable (the standard QoS override) and may stall 1000 samples (interface.STATE_QOS) without
+a loss."""
 AGREEMENT = 0.95
 MAX_HELD = 0.25
 """Largest part of the compared time in which a monitor may hold its state for want of samples."""
@@ -132,7 +131,7 @@ def fig7_run(tmp_path_factory):
                 NOISY: RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
                                   ["-r", f"__node:={NOISY}", "-r", "trough/imu:=trough/imu_noisy",
                                    "-p", reliable.format("trough/imu_noisy")], domain, tmp_path)}
-    names = {name: f"{name}: synchronization" for name in monitors}
+    names = {name: f"/{name}: synchronization" for name in monitors}
     player = None
     try:
         probe.spin_until(lambda: probe.statuses(SYNC_STATUS_NAME) and all(probe.statuses(n) for n in names.values()),
@@ -182,7 +181,7 @@ def test_the_statuses_name_each_monitor_and_its_topic_and_say_what_they_measure(
     for status in (clean, noisy):
         assert status["state"] == "undesired" and status["level"] == b"\x02"   # Fig. 7 ends across the trough
         assert abs(float(status["direction_deg"])) > 60.0
-        assert float(status["rotor_speed_rad_s"]) == pytest.approx(80.0, abs=3.0)  # the ramp's end
+        assert float(status["omega_rad_s"]) == pytest.approx(80.0, abs=3.0)  # the ramp's end
         assert float(status["sample_rate_hz"]) > 50.0
         assert float(status["rocking_amplitude_rad"]) > 0.0
         assert "none" not in (status["amplitude_m_s2"], status["frequency_hz"])
@@ -216,7 +215,7 @@ def test_a_silent_topic_warns_and_run_time_changes_are_checked(tmp_path):
     monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
                          ["-r", "__ns:=/line1", "-p", "stale_timeout:=0.5"], domain, tmp_path)
     try:
-        status = probe.spin_until(lambda: probe.statuses("line1/sync_monitor: synchronization"), 30.0,
+        status = probe.spin_until(lambda: probe.statuses("/line1/sync_monitor: synchronization"), 30.0,
                                   "the 'no samples' status")[-1]
         rejected, accepted = probe.set_parameters(double("drift_exit", 0.5), node="/line1/sync_monitor") + \
             probe.set_parameters(double("window", 2.0), node="/line1/sync_monitor")

@@ -1,5 +1,5 @@
-"""What the rclpy command lines (scenario_player, vibsync-status) share: their own arguments, and a run
-in an rclpy context that always ends with an exit code and a clean shutdown."""
+"""What the ROS executables (conveyor_twin, sync_monitor, scenario_player, vibsync-status) share: their own
+arguments, and a run in an rclpy context that always ends with an exit code and a clean shutdown."""
 from __future__ import annotations
 
 import argparse
@@ -22,11 +22,16 @@ def parse_own_arguments(parser: argparse.ArgumentParser, argv: list[str]) -> arg
     return parser.parse_args(own)
 
 
-def run_in_ros(prog: str, argv: list[str], work: Callable[[list], None], failures: dict[type, int]) -> int:
+def run_in_ros(prog: str, argv: list[str], work: Callable[[list], None], failures: dict[type, int],
+               interrupted: int = INTERRUPTED) -> int:
     """rclpy.init, then ``work(nodes)``; the nodes it appends are destroyed and rclpy shut down afterwards.
 
-    Exit code: 0 when ``work`` returns, 130 on SIGINT or SIGTERM, else the code ``failures`` gives for
-    the first exception class the error is an instance of (its message printed as 'prog: message').
+    The one ``main`` of the package's ROS executables. Exit code: 0 when ``work`` returns; ``interrupted``
+    on SIGINT or SIGTERM (130 for a program with an end, 0 for a node that runs until it is stopped); else
+    the code ``failures`` gives for the first exception class the error is an instance of (its message
+    printed as 'prog: message'). Any other error is raised, unless ROS has been shut down by a signal
+    (then it is the end of the run: a callback cut off by the shutdown). While the nodes are destroyed a
+    second signal is ignored (``ros2 launch`` forwards Ctrl-C to the whole process group).
     """
     rclpy.init(args=argv)
     signal.signal(signal.SIGTERM, _interrupt)
@@ -35,11 +40,17 @@ def run_in_ros(prog: str, argv: list[str], work: Callable[[list], None], failure
         work(nodes)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
-        return INTERRUPTED
+        return interrupted
     except tuple(failures) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return next(code for kind, code in failures.items() if isinstance(error, kind))
+    except Exception:
+        if rclpy.ok():
+            raise
+        return interrupted
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -3,6 +3,12 @@
 Frames (parameters.py, docs/model.md): x transverse to the trough, y along it (conveying
 direction), z up along the rotor axes. Small body rotations (phi, theta, Psi) about
 (x, y, z) as in eq 2.3.
+
+Diagnostics (the twin's and sync_monitor's): each status is named ``<fully qualified node name>: <task>``
+(``status_name``); its values are text: numbers in the SI unit their key ends with (``_rad_s``, ``_nm``,
+``_s``), ``true``/``false``, a state name, and ``none`` where the quantity has no value at that moment
+(a number that is not finite, never ``nan``; a prediction without the analysis; no active fault). One
+quantity has one key in both nodes (the rotor speed: ``omega_rad_s``).
 """
 from __future__ import annotations
 
@@ -20,14 +26,17 @@ from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
 from .stepper import RunFigures
 
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
-"""The twin's command subscriptions (speed_setpoint, load_torque, load_torques).
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+"""The inputs of the package's nodes: the twin's commands (speed_setpoint, load_torque, load_torques) and
+sync_monitor's trough/imu.
 
-Best effort, so that every publisher matches: a reliable one (default QoS, scenario_player) and a
-best-effort one (sensor-data QoS, teleop and joystick nodes); a reliable subscription refuses the
-latter. Depth 1000: a burst of up to 1000 commands waits in the reader while the executor is busy
-(on one host best effort loses a sample only when that history overflows)."""
+Best effort, so that every publisher matches: a reliable one (default QoS, scenario_player, the twin's
+trough/imu) and a best-effort one (sensor-data QoS, REP-2003: teleop and joystick nodes, most IMU
+drivers); a reliable subscription refuses the latter. Depth 1000: a burst of up to 1000 messages waits
+in the reader while its executor is busy; a reader that falls further behind loses messages. A user
+who wants every one from a reliable publisher sets the standard override
+``qos_overrides.<topic as resolved>.subscription.reliability:=reliable`` (sync_monitor offers it)."""
 
 COMMANDER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
@@ -38,10 +47,10 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=
                        durability=DurabilityPolicy.VOLATILE)
 """State topics: reliable so monitors see every sample; reliable and best-effort subscribers both match.
 
-A reliable writer with KEEP_LAST overwrites what a slow reader has not acknowledged yet, so the
-depth is the reader stall that costs no sample: 1000 is 10 s of simulated time at 100 Hz, still
-0.3-1 s of wall time for a free-running twin. A reader that stays slower than the twin (a Python
-subscriber to a free-running twin on a loaded machine) loses samples at any depth: pace the twin."""
+A reliable writer with KEEP_LAST overwrites what a slow reader has not acknowledged yet, so the depth
+is the reader stall that costs no sample: 1000 messages, 10 s of simulated time at the default 100 Hz,
+10 s / r of wall time at real-time factor r. A reader that stays slower than the twin loses samples at
+any depth: pace the twin."""
 
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

@@ -6,8 +6,11 @@
 
 A thin adapter: every sensor_msgs/Imu sample (header stamp, linear_acceleration = specific force,
 angular_velocity, both in body axes) goes to model.vibration_monitor.VibrationMonitor; its status
-goes out on /diagnostics as ``<node>: synchronization`` every ``diagnostic_period`` of sensor time
-and at once on a change of state or level. Levels as the twin's synchronization status: ERROR
+goes out on /diagnostics as ``<fully qualified node name>: synchronization`` (``/sync_monitor:
+synchronization``; under __ns:=/line1 ``/line1/sync_monitor: synchronization``, as the twin names its
+own) every ``diagnostic_period`` of sensor time and at once on a change of state or level. Values are
+text in the units their keys name, ``none`` for a quantity without a value (not yet measured, not
+finite); the rotor speed is ``omega_rad_s``, as in the twin's status. Levels as the twin's synchronization status: ERROR
 undesired or unsynchronized, WARN starting (or no samples, a window held for want of samples, a
 sample rate too low to trust), OK desired.
 The monitor knows nothing of the model; its parameters are the window, the sensor position and
@@ -25,7 +28,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -33,14 +35,10 @@ from sensor_msgs.msg import Imu
 
 from ..model.parameters import ParameterError
 from ..model.vibration_monitor import MonitorSettings, VibrationMonitor, VibrationStatus
+from . import interface as ri
+from .cli import parse_own_arguments, run_in_ros
 from .parameters import Setting, setting_descriptor
 
-IMU_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                     durability=DurabilityPolicy.VOLATILE)
-"""Best effort (REP-2003 for sensor data) matches a reliable publisher (the twin) and a sensor-data one (most
-IMU drivers); the least-squares fit does not need every sample (a lost one thins the window). A reader on a
-busy machine loses whole seconds this way: against a reliable publisher, set the standard override
-``qos_overrides./trough/imu.subscription.reliability:=reliable`` (the topic as resolved, after remapping)."""
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 STALE_CHECK_PERIOD = 1.0
@@ -79,9 +77,9 @@ class SyncMonitor(Node):
         for setting in SETTINGS:
             self.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
         self.monitor = VibrationMonitor(self._settings({}))
-        self.status_name = f"{self.get_fully_qualified_name().lstrip('/')}: synchronization"
+        self.status_name = ri.status_name(self.get_fully_qualified_name(), ri.SYNCHRONIZATION_TASK)
         overrides = QoSOverridingOptions.with_default_policies()
-        self.subscription = self.create_subscription(Imu, "trough/imu", self._on_imu, IMU_QOS,
+        self.subscription = self.create_subscription(Imu, "trough/imu", self._on_imu, ri.INPUT_QOS,
                                                      qos_overriding_options=overrides)
         self.topic = self.subscription.topic_name
         self.frame_id = ""
@@ -190,7 +188,7 @@ def diagnostic_status(status: VibrationStatus, name: str, hardware_id: str,
         "displacement_amplitude_m": _number(status.displacement),
         "rocking_amplitude_rad": _number(status.rocking),
         "frequency_hz": _number(status.frequency),
-        "rotor_speed_rad_s": _number(status.rotor_speed),
+        "omega_rad_s": _number(status.rotor_speed),
         "rotor_acceleration_rad_s2": _number(status.rotor_acceleration, ".3g"),
         "drift_rate_rad_s": _number(status.drift_rate, ".3g"),
         "signal_to_rest": _number(status.snr, ".3g"),
@@ -218,25 +216,13 @@ def usage() -> argparse.ArgumentParser:
 def main(args=None) -> int:
     """Entry point ``sync_monitor``: spin until SIGINT or SIGTERM (exit code 0); 1 on bad parameters."""
     argv = sys.argv if args is None else args
-    usage().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])   # --help prints and exits 0 here
-    rclpy.init(args=argv)   # rclpy's own handlers turn SIGINT and SIGTERM into a shutdown
-    try:
-        node = SyncMonitor()
-    except (ParameterError, ParameterException) as error:
-        print(f"sync_monitor: {error}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001 - a take cut off by the shutdown a signal started ("Unable to convert call
-        if rclpy.ok():  # argument", seen once under load while samples arrived): that is the end, not an error
-            raise
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    parse_own_arguments(usage(), argv)   # --help prints and exits 0 here
+
+    def spin(nodes: list) -> None:
+        nodes.append(SyncMonitor())
+        rclpy.spin(nodes[0])
+
+    return run_in_ros("sync_monitor", argv, spin, {ParameterError: 1, ParameterException: 1}, interrupted=0)
 
 
 if __name__ == "__main__":

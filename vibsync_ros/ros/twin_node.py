@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 from typing import NoReturn
 
@@ -26,7 +25,6 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.utilities import remove_ros_args
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -34,6 +32,7 @@ from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstima
 from ..model.parameters import ParameterError
 from ..model.simulation import ConveyorSimulation, InputError
 from . import interface as ri
+from .cli import parse_own_arguments, run_in_ros
 from .outputs import TwinOutputs
 from .parameters import (
     MODEL_LOOKUP,
@@ -132,11 +131,11 @@ class ConveyorTwin(Node):
         command = self.stepper.inbox.command
         loads = rotor_loads_command(sim)
         self.create_subscription(Float64, "speed_setpoint",
-                                 lambda m: command("speed_setpoint", sim.set_speed_setpoint, m.data), ri.COMMAND_QOS)
+                                 lambda m: command("speed_setpoint", sim.set_speed_setpoint, m.data), ri.INPUT_QOS)
         self.create_subscription(Float64, "load_torque",
-                                 lambda m: command("load_torque", sim.set_loads, m.data), ri.COMMAND_QOS)
+                                 lambda m: command("load_torque", sim.set_loads, m.data), ri.INPUT_QOS)
         self.create_subscription(Float64MultiArray, "load_torques",
-                                 lambda m: command("load_torques", loads, *m.data), ri.COMMAND_QOS)
+                                 lambda m: command("load_torques", loads, *m.data), ri.INPUT_QOS)
         self.create_service(Trigger, "reset", self._on_reset)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -177,10 +176,15 @@ class ConveyorTwin(Node):
         self.get_logger().info(f"parameters set: {shown}")
 
     def close(self) -> None:
-        """Stop the threads and release the Rerun sink (never blocks long: the logger owns that)."""
+        """Stop the threads and release the Rerun sink (never blocks long: the logger owns that); again: nothing."""
         self.stepper.close()
         self.tables_builder.close()
         self.outputs.close()
+
+    def destroy_node(self) -> None:
+        """``close``, then rclpy's own clean-up of the node."""
+        self.close()
+        super().destroy_node()
 
 
 def _shown(value):
@@ -237,63 +241,37 @@ def _command_line() -> argparse.ArgumentParser:
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(args=None) -> NoReturn:
     """Entry point ``conveyor_twin``: spin until SIGINT or SIGTERM (exit code 0); 1 on an unusable
     configuration, 2 on a bad command line; ``--help`` prints the usage and starts nothing.
 
     After the node and the ROS context are shut down cleanly the process ends at once (``os._exit``):
-    the interpreter's own finalization of numba, numpy and the DDS libraries took 0.3 s on an idle
-    machine and over 2 s on a loaded one, and there is nothing left for it to do.
+    the interpreter's own finalization of numba, numpy and the DDS libraries is slow and has nothing
+    left to do.
     """
     argv = sys.argv if args is None else args
-    _command_line().parse_args(remove_ros_args(argv)[1:])  # exits here on --help (0) or a bad argument (2)
-    rclpy.init(args=argv)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    code = 0
-    try:
-        node = ConveyorTwin()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok():  # wake now and then, so that Python runs the signal handlers promptly
-            _spin_once(executor, node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError as error:
-        if rclpy.ok():  # not the shutdown a signal started: a real error
-            print(f"conveyor_twin: {error}", file=sys.stderr)
-            code = 1
-    except (ParameterError, ParameterException, InputError) as error:
-        print(f"conveyor_twin: {error}", file=sys.stderr)
-        code = 1
-    except Exception as error:  # noqa: BLE001 - one line, not a traceback, for any other start-up failure
-        print(f"conveyor_twin: cannot start: {type(error).__name__}: {error}", file=sys.stderr)
-        code = 1
-    finally:
-        # ros2 launch forwards Ctrl-C to the whole group: a second signal must not break the clean-up.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    parse_own_arguments(_command_line(), argv)  # exits here on --help (0) or a bad argument (2)
+    code = run_in_ros("conveyor_twin", argv, _spin, {ParameterError: 1, ParameterException: 1, InputError: 1},
+                      interrupted=0)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
 
 
-def _spin_once(executor: SingleThreadedExecutor, node: ConveyorTwin) -> None:
-    """One executor callback; a callback that fails is logged and the twin serves on."""
-    try:
-        executor.spin_once(timeout_sec=SIGNAL_POLL)
-    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
-        raise
-    except Exception as error:  # noqa: BLE001
-        node.get_logger().error(f"callback failed: {type(error).__name__}: {error}")
+def _spin(nodes: list) -> None:
+    """Serve the twin until ROS shuts down; a callback that fails is logged and the twin serves on. The
+    executor wakes every SIGNAL_POLL, so that Python runs the signal handlers promptly."""
+    node = ConveyorTwin()
+    nodes.append(node)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while rclpy.ok():
+        try:
+            executor.spin_once(timeout_sec=SIGNAL_POLL)
+        except (KeyboardInterrupt, ExternalShutdownException, RCLError):
+            raise
+        except Exception as error:  # noqa: BLE001
+            node.get_logger().error(f"callback failed: {type(error).__name__}: {error}")
 
 
 if __name__ == "__main__":
