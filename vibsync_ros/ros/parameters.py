@@ -70,7 +70,10 @@ def model_descriptor(section: str, name: str) -> ParameterDescriptor:
 
 @dataclass(frozen=True)
 class Setting:
-    """One of the twin's own parameters: default, description (with unit), range, run-time flag."""
+    """One of a node's own parameters (not a model parameter): the one style of the twin's, sync_monitor's
+    and scenario_player's settings. Default, description (with unit), range [low, high] (``(low, high]``
+    with ``low_open``) for a number, ``runtime``: changeable while the node runs (else read-only),
+    ``dynamic``: its type may change (rerun: a string or a YAML boolean)."""
 
     name: str
     default: object
@@ -79,6 +82,12 @@ class Setting:
     high: float | None = None
     runtime: bool = False
     dynamic: bool = False
+    low_open: bool = False
+
+    @property
+    def allowed(self) -> str:
+        """The range as text, '[0, 1000]' or '(0, 3600]'; '' without one."""
+        return "" if self.low is None else f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
 
 
 SETTINGS: tuple[Setting, ...] = (
@@ -111,7 +120,7 @@ SETTINGS: tuple[Setting, ...] = (
 
 
 def setting_descriptor(setting: Setting) -> ParameterDescriptor:
-    """Descriptor of one of the twin's own parameters."""
+    """Descriptor of one of a node's own parameters."""
     descriptor = ParameterDescriptor(name=setting.name, description=setting.description,
                                      read_only=not setting.runtime, dynamic_typing=setting.dynamic)
     if setting.low is not None:
@@ -120,21 +129,43 @@ def setting_descriptor(setting: Setting) -> ParameterDescriptor:
     return descriptor
 
 
-def declare_settings(node: Node) -> None:
-    """Declare the twin's own parameters (before the model ones: ``preset`` picks their defaults)."""
-    for setting in SETTINGS:
+def declare_settings(node: Node, settings: Iterable[Setting]) -> dict:
+    """Declare ``settings`` on ``node`` (overrides from -p / --params-file apply); their values, by name,
+    checked by ``check_ranges``."""
+    for setting in settings:
         node.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
-    check_settings({setting.name: node.get_parameter(setting.name).value for setting in SETTINGS})
+    values = {setting.name: node.get_parameter(setting.name).value for setting in settings}
+    check_ranges(settings, values)
+    return values
+
+
+def check_ranges(settings: Iterable[Setting], values: dict) -> None:
+    """The ranges of ``settings`` at ``values`` (by name; a name not given is not checked), checked strictly
+    (rclpy accepts a double within a relative 1e-6 beyond a bound, and cannot express an open bound);
+    ParameterError naming the parameter and its range."""
+    for setting in settings:
+        value = values.get(setting.name)
+        if setting.low is None or value is None:
+            continue
+        above_low = value > setting.low if setting.low_open else value >= setting.low
+        if not (math.isfinite(value) and above_low and value <= setting.high):
+            raise ParameterError(f"{setting.name} = {value!r} is out of range: allowed {setting.allowed}")
+
+
+def settings_help(settings: Iterable[Setting]) -> str:
+    """One line per setting (name, default, range, meaning) for a node's ``--help``."""
+    lines = []
+    for setting in settings:
+        bounds = f" in {setting.allowed}" if setting.allowed else ""
+        when = "" if setting.runtime else "; start-up only"
+        lines.append(f"  {setting.name} (default {setting.default!r}{bounds}{when}): {setting.description}")
+    return "\n".join(lines)
 
 
 def check_settings(values: dict) -> None:
-    """Ranges, checked strictly (rclpy accepts a double within a relative 1e-6 beyond a bound), and the cross-checks the
-    descriptors cannot express; ParameterError naming the parameter."""
-    for setting in SETTINGS:
-        value = values[setting.name]
-        if setting.low is not None and not (setting.low <= value <= setting.high):
-            raise ParameterError(f"{setting.name} = {value!r} is out of range: allowed [{setting.low:g}, "
-                                 f"{setting.high:g}]")
+    """The twin's settings ``values`` (all of them, by name): their ranges (``check_ranges``) and the
+    cross-checks the descriptors cannot express; ParameterError naming the parameter."""
+    check_ranges(SETTINGS, values)
     for name in ("point_p", "gravity"):
         vector = values[name]
         if len(vector) != 3 or not all(math.isfinite(v) for v in vector):
@@ -146,16 +177,6 @@ def check_settings(values: dict) -> None:
     if dt * values["publish_rate"] > 1.0 + 1e-9:
         raise ParameterError(f"publish_rate = {values['publish_rate']:g} Hz is out of range: "
                              f"allowed [0.01, {1.0 / dt:g}] Hz (at most one message per model step dt = {dt:g} s)")
-
-
-def settings_help() -> str:
-    """One line per twin setting (name, default, range, meaning) for ``conveyor_twin --help``."""
-    lines = []
-    for setting in SETTINGS:
-        bounds = f" in [{setting.low:g}, {setting.high:g}]" if setting.low is not None else ""
-        when = "" if setting.runtime else "; start-up only"
-        lines.append(f"  {setting.name} (default {setting.default!r}{bounds}{when}): {setting.description}")
-    return "\n".join(lines)
 
 
 def rerun_sink(value) -> str:

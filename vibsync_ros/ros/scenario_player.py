@@ -29,13 +29,12 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import textwrap
 import time
 
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMessage
-from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -46,17 +45,18 @@ from ..model.parameters import ParameterError, describe, to_dict
 from ..scenario import FAULT_FIELDS, Scenario, load_scenario, scenario_names
 from .cli import parse_own_arguments, run_in_ros
 from .interface import CLOCK_QOS, COMMANDER_QOS
-from .parameters import MODEL_NAMES, ros_name
+from .parameters import MODEL_NAMES, Setting, declare_settings, ros_name, settings_help
 
-# name -> (default, description): the player's ROS parameters, declared and listed by --help from here.
-PARAMETERS = {
-    "scenario": ("", "shipped scenario name or scenario file path (or give it as the argument)"),
-    "twin": ("conveyor_twin", "node name of the twin whose parameters and reset service it uses"),
-    "configure_twin": (True, "true: set the twin's run-time parameters and initial rotor angles to the "
-                             "scenario's and reset it; false: play into the twin as it is"),
-    "wait_timeout": (30.0, "wall time to wait for the twin, its /clock and its services [s], (0, 3600]"),
-    "rate": (50.0, "input updates per second of the player's clock [Hz], [0.1, 10000]"),
-}
+SETTINGS: tuple[Setting, ...] = (
+    Setting("scenario", "", "shipped scenario name or scenario file path (or give it as the argument)"),
+    Setting("twin", "conveyor_twin", "node name of the twin whose parameters and reset service it uses"),
+    Setting("configure_twin", True, "true: set the twin's run-time parameters and initial rotor angles to the "
+            "scenario's and reset it; false: play into the twin as it is"),
+    Setting("wait_timeout", 30.0, "wall time to wait for the twin, its /clock and its services [s]", 0.0, 3600.0,
+            low_open=True),
+    Setting("rate", 50.0, "input updates per second of the player's clock [Hz]", 0.1, 10000.0),
+)
+"""The player's ROS parameters (start-up only), declared and listed by --help from here."""
 WAIT_REPORT = 5.0         # [s] wall time between "still waiting" lines
 PROGRESS_STEPS = 10       # progress lines per scenario
 
@@ -90,12 +90,8 @@ examples:
 
 
 def usage() -> str:
-    """The --help text, its parameter list from PARAMETERS."""
-    def shown(value):
-        return str(value).lower() if isinstance(value, bool) else (value or "none")
-    lines = [textwrap.fill(f"{description}; default {shown(default)}", 100, initial_indent=f"  {name:16s}",
-                           subsequent_indent=" " * 18) for name, (default, description) in PARAMETERS.items()]
-    return USAGE.format(parameters="\n".join(lines))
+    """The --help text, its parameter list from SETTINGS."""
+    return USAGE.format(parameters=settings_help(SETTINGS))
 
 
 class TwinMismatch(Exception):
@@ -107,20 +103,13 @@ class ScenarioPlayer(Node):
 
     def __init__(self, scenario_name: str | None):
         super().__init__("scenario_player")
-        for parameter, (default, description) in PARAMETERS.items():
-            self.declare_parameter(parameter, default, _describe(description))
-        name = scenario_name or self.get_parameter("scenario").value
+        values = declare_settings(self, SETTINGS)
+        name = scenario_name or values["scenario"]
         if not name:
             raise ParameterError(f"no scenario: give one, e.g. 'scenario_player fig7' "
                                  f"(shipped: {', '.join(scenario_names())})")
         self.scenario: Scenario = load_scenario(name)
-        self.rate = self.get_parameter("rate").value
-        if not (math.isfinite(self.rate) and 0.1 <= self.rate <= 10000.0):
-            raise ParameterError(f"rate = {self.rate!r} Hz is out of range: allowed [0.1, 10000] Hz")
-        self.twin = self.get_parameter("twin").value
-        self.timeout = self.get_parameter("wait_timeout").value
-        if not (math.isfinite(self.timeout) and 0.0 < self.timeout <= 3600.0):
-            raise ParameterError(f"wait_timeout = {self.timeout!r} s is out of range: allowed (0, 3600] s")
+        self.rate, self.twin, self.timeout = values["rate"], values["twin"], values["wait_timeout"]
         self.pub_setpoint = self.create_publisher(Float64, "speed_setpoint", COMMANDER_QOS)
         self.pub_loads = self.create_publisher(Float64MultiArray, "load_torques", COMMANDER_QOS)
         self.start: float | None = None
@@ -290,10 +279,6 @@ def _same(twin_value, value) -> bool:
     return list(twin_value) == value if isinstance(value, list) else twin_value == value
 
 
-def _describe(text: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=text, read_only=True)
-
-
 def main(args=None) -> int:
     """Entry point ``scenario_player``; see the module docstring for arguments and exit codes."""
     argv = sys.argv if args is None else args
@@ -315,7 +300,7 @@ def main(args=None) -> int:
         if player.refused:
             raise TwinMismatch(player.refused)
 
-    return run_in_ros("scenario_player", argv, play, {ParameterError: 2, TwinMismatch: 1})
+    return run_in_ros("scenario_player", argv, play, {ParameterError: 2, ParameterException: 2, TwinMismatch: 1})
 
 
 if __name__ == "__main__":

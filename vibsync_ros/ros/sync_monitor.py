@@ -37,7 +37,7 @@ from ..model.parameters import ParameterError
 from ..model.vibration_monitor import MonitorSettings, VibrationMonitor, VibrationStatus
 from . import interface as ri
 from .cli import parse_own_arguments, run_in_ros
-from .parameters import Setting, setting_descriptor
+from .parameters import Setting, check_ranges, declare_settings, settings_help
 
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
@@ -53,7 +53,8 @@ def monitor_settings() -> tuple[Setting, ...]:
     settings = []
     for f in dataclasses.fields(MonitorSettings):
         meta, vector = f.metadata, isinstance(f.default, tuple)
-        description = f"{meta['doc']} [{meta['unit']}], allowed [{meta['low']:g}, {meta['high']:g}]"
+        each = f", each in [{meta['low']:g}, {meta['high']:g}]" if vector else ""
+        description = f"{meta['doc']} [{meta['unit']}]{each}"
         settings.append(Setting(f.name, list(f.default) if vector else f.default, description,
                                 None if vector else meta["low"], None if vector else meta["high"], runtime=True))
     return tuple(settings)
@@ -66,7 +67,8 @@ NODE_SETTINGS: tuple[Setting, ...] = (
             0.1, 3600.0, runtime=True),
     Setting("hardware_id", "", "hardware_id of the status; empty: 'imu <topic> (<frame_id of the samples>)'"),
 )
-SETTINGS = monitor_settings() + NODE_SETTINGS
+MONITOR_SETTINGS = monitor_settings()
+SETTINGS = MONITOR_SETTINGS + NODE_SETTINGS
 
 
 class SyncMonitor(Node):
@@ -74,8 +76,8 @@ class SyncMonitor(Node):
 
     def __init__(self, **kwargs):
         super().__init__("sync_monitor", **kwargs)
-        for setting in SETTINGS:
-            self.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
+        declare_settings(self, NODE_SETTINGS)
+        declare_settings(self, MONITOR_SETTINGS)  # MonitorSettings checks their ranges (``_settings``)
         self.monitor = VibrationMonitor(self._settings({}))
         self.status_name = ri.status_name(self.get_fully_qualified_name(), ri.SYNCHRONIZATION_TASK)
         overrides = QoSOverridingOptions.with_default_policies()
@@ -110,6 +112,7 @@ class SyncMonitor(Node):
     def _check_parameters(self, changes) -> SetParametersResult:
         values = {change.name: change.value for change in changes}
         try:
+            check_ranges(NODE_SETTINGS, values)
             self._settings(values)
         except ParameterError as error:
             self.get_logger().warning(f"rejected {error}")
@@ -205,11 +208,11 @@ def diagnostic_status(status: VibrationStatus, name: str, hardware_id: str,
 
 def usage() -> argparse.ArgumentParser:
     """The --help text: what the monitor reads and publishes, and every parameter with its default."""
-    lines = [f"  {s.name} (default {s.default!r}): {s.description}" for s in SETTINGS]
     parser = argparse.ArgumentParser(
         prog="sync_monitor", formatter_class=argparse.RawDescriptionHelpFormatter,
         description=__doc__.replace("``", ""),
-        epilog="ROS parameters (-p NAME:=VALUE after --ros-args; doubles need a decimal point):\n" + "\n".join(lines))
+        epilog="ROS parameters (-p NAME:=VALUE after --ros-args; doubles need a decimal point):\n"
+               + settings_help(SETTINGS))
     return parser
 
 

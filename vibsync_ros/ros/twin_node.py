@@ -75,7 +75,7 @@ class ConveyorTwin(Node):
 
     def __init__(self, **kwargs):
         super().__init__("conveyor_twin", allow_undeclared_parameters=True, **kwargs)
-        declare_settings(self)
+        check_settings(declare_settings(self, SETTINGS))  # before the model parameters: preset picks those
         loaded, source = initial_parameters(self)
         self.parameters = declare_model_parameters(self, loaded)  # accepted by the executor thread
         self._log_configuration(source, overrides(loaded, self.parameters))
@@ -237,7 +237,7 @@ printed), 2 bad command line"""
 
 def _command_line() -> argparse.ArgumentParser:
     return argparse.ArgumentParser(prog="conveyor_twin", usage="conveyor_twin [-h] [--ros-args ...]",
-                                   description=USAGE.format(settings=settings_help()),
+                                   description=USAGE.format(settings=settings_help(SETTINGS)),
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
