@@ -5,9 +5,6 @@ the calls); it publishes and formats, and never steps or changes the model.
 """
 from __future__ import annotations
 
-import math
-
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from rclpy.node import Node
@@ -16,13 +13,9 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
 from ..model import analysis
-from ..model.equations import N_DOF, ROTOR_INDEX
 from ..model.simulation import ConveyorSimulation, Sample
 from . import interface as ri
 from .state_messages import StateMessages
-
-MAINTENANCE_SPEEDS = 513
-"""Speeds in [0, 1.05 omega_max] of the maintenance-margin table built once per parameter set with a motor off."""
 
 
 class TwinOutputs:
@@ -109,26 +102,13 @@ class TwinOutputs:
 
 
 class MaintenanceMargin:
-    """The active faults and, with one motor without supply, its rotor's maintenance margin (analysis.
-    maintenance_margin less analysis.rotor_resistance, eq 4.2) at the speed of the rotor whose motor runs:
-    the pair's speed while it is in step, the speed the tripped rotor would have to keep once it is not.
-    From a table over the speed built once per parameter set (at the first diagnostic after the change),
-    then an interpolation."""
+    """The active faults and, with one motor without supply, its rotor's maintenance margin
+    (analysis.MaintenanceTable: at the speed of the rotor whose motor runs)."""
 
     def __init__(self):
-        self.table = None  # (parameters, speeds, margins) of the motor-off rotor at no resistance
+        self.table = analysis.MaintenanceTable()  # built at the first diagnostic with a motor off
 
     def faults(self, sim: ConveyorSimulation) -> ri.ActiveFaults:
         parameters = sim.parameters
-        tripped = [rotor for rotor, supplied in enumerate(parameters.faults.motor_supply, start=1) if not supplied]
-        margin = math.nan
-        if len(tripped) == 1:
-            if self.table is None or self.table[0] is not parameters:
-                speeds = np.linspace(0.0, 1.05 * parameters.omega_max, MAINTENANCE_SPEEDS)
-                margins = analysis.maintenance_margin(parameters, speeds, 0.0, rotor=tripped[0])
-                self.table = (parameters, speeds, margins)
-            _, speeds, margins = self.table
-            omega = float(sim.y[N_DOF + ROTOR_INDEX[2 - tripped[0]]])     # the running rotor's speed
-            resistance = analysis.rotor_resistance(parameters, omega, sim.rotor_loads)[tripped[0] - 1]
-            margin = float(np.interp(omega, speeds, margins, left=math.nan)) - float(resistance)
+        margin = self.table.margin(parameters, sim.rotor_speeds, sim.rotor_loads)
         return ri.ActiveFaults(parameters.faults.active(), margin)
