@@ -30,7 +30,7 @@ class TwinOutputs:
         self.margin_warn = margin_warn
         self.transition_warn_distance = transition_warn_distance
         self.rerun = rerun
-        self.maintenance = MaintenanceMargin()
+        self.maintenance = analysis.MaintenanceTable()  # built at the first diagnostic with a motor off
         # The state messages, serialized once and refilled in place at every publication.
         self.stamp = ri.stamp(0.0)
         self.state_messages = StateMessages(sample, trough_frame_id, imu_frame_id)
@@ -84,10 +84,17 @@ class TwinOutputs:
         if status is not None:
             statuses.insert(0, ri.synchronization_status(
                 status, sim.setpoint, self.hardware_id, self.margin_warn, self.transition_warn_distance,
-                self.status_names[0], analysis_error, self.maintenance.faults(sim)))
+                self.status_names[0], analysis_error, self._faults(sim)))
         array = DiagnosticArray(status=statuses)
         array.header.stamp = ri.stamp(time)
         self.pub_diagnostics.publish(array)
+
+    def _faults(self, sim: ConveyorSimulation) -> ri.ActiveFaults:
+        """The active faults and, with one motor without supply, its rotor's maintenance margin
+        (analysis.MaintenanceTable: at the speed of the rotor whose motor runs)."""
+        parameters = sim.parameters
+        margin = self.maintenance.margin(parameters, sim.rotor_speeds, sim.rotor_loads)
+        return ri.ActiveFaults(parameters.faults.active(), margin)
 
     def event(self, text: str, level: str) -> None:
         """A line in the live view's text log."""
@@ -99,16 +106,3 @@ class TwinOutputs:
         if self.rerun is not None:
             self.rerun.close()
             self.rerun = None
-
-
-class MaintenanceMargin:
-    """The active faults and, with one motor without supply, its rotor's maintenance margin
-    (analysis.MaintenanceTable: at the speed of the rotor whose motor runs)."""
-
-    def __init__(self):
-        self.table = analysis.MaintenanceTable()  # built at the first diagnostic with a motor off
-
-    def faults(self, sim: ConveyorSimulation) -> ri.ActiveFaults:
-        parameters = sim.parameters
-        margin = self.table.margin(parameters, sim.rotor_speeds, sim.rotor_loads)
-        return ri.ActiveFaults(parameters.faults.active(), margin)

@@ -1,7 +1,7 @@
 """``scenario_player``: play a scenario's setpoint, load and fault programs to a running twin.
 
 Its usage, parameters, time base and exit codes are USAGE (``scenario_player --help``), its
-parameters PARAMETERS; the scenario format is docs/scenarios.md. Contract: ScenarioPlayer
+parameters SETTINGS; the scenario format is docs/scenarios.md. Contract: ScenarioPlayer
 configures the twin once (its run-time parameters to the scenario's, initial_rotor_angles, reset;
 TwinMismatch when a read-only one differs) and then, on each update of its clock (the twin's /clock
 if it publishes one, else its steady wall clock), publishes the program values at the scenario

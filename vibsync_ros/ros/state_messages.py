@@ -1,11 +1,11 @@
 """The twin's four state messages kept serialized (CDR) and refilled in place at every publication.
 
-Publishing a message object makes rclpy convert it field by field (4-6 us per message here), after
-the Python code that filled it; publishing bytes skips both (about 1.3 us). So each message is
-serialized once from the builders of ros_interface.py, the byte offsets of its changing numbers
-(stamp, values) are found by writing sentinels into it, and a publication writes the sample's numbers
-there with struct and publishes a copy of the bytes (issue 13, "publish from prebuilt
-messages"). test_state_messages.py holds the bytes equal to serialize_message of the builders' messages.
+Publishing a message object makes rclpy convert it field by field, after the Python code that filled
+it; publishing bytes skips both. So each message is serialized once from the builders of interface.py,
+the byte offsets of its changing numbers (stamp, values) are found by writing sentinels into it, and a
+publication writes the sample's numbers there with struct and publishes a copy of the bytes
+(bench/bare_publisher.py measures both ways). test_state_messages.py holds the bytes equal to
+serialize_message of the builders' messages.
 """
 from __future__ import annotations
 
