@@ -3,9 +3,8 @@
 Publishing a message object makes rclpy convert it field by field, after the Python code that filled
 it; publishing bytes skips both. So each message is serialized once from the builders of interface.py,
 the byte offsets of its changing numbers (stamp, values) are found by writing sentinels into it, and a
-publication writes the sample's numbers there with struct and publishes a copy of the bytes
-(bench/bare_publisher.py measures both ways). test_state_messages.py holds the bytes equal to
-serialize_message of the builders' messages.
+publication writes the sample's numbers there with struct and publishes a copy of the bytes.
+test_state_messages.py holds the bytes equal to serialize_message of the builders' messages.
 """
 from __future__ import annotations
 
