@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import threading
 from typing import Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
 INTERRUPTED = 130
+SIGNALLED = threading.Event()
+"""Set by the first SIGINT or SIGTERM of a ``run_in_ros``."""
 
 
 def parse_own_arguments(parser: argparse.ArgumentParser, argv: list[str]) -> argparse.Namespace:
@@ -29,12 +32,15 @@ def run_in_ros(prog: str, argv: list[str], work: Callable[[list], None], failure
     The one ``main`` of the package's ROS executables. Exit code: 0 when ``work`` returns; ``interrupted``
     on SIGINT or SIGTERM (130 for a program with an end, 0 for a node that runs until it is stopped); else
     the code ``failures`` gives for the first exception class the error is an instance of (its message
-    printed as 'prog: message'). Any other error is raised, unless ROS has been shut down by a signal
-    (then it is the end of the run: a callback cut off by the shutdown). While the nodes are destroyed a
-    second signal is ignored (``ros2 launch`` forwards Ctrl-C to the whole process group).
+    printed as 'prog: message'). Any other error is raised, unless a signal came first (then it is the end
+    of the run: a KeyboardInterrupt raised inside rclpy's conversion of a message reaches here as a
+    RuntimeError). While the nodes are destroyed a second signal is ignored (``ros2 launch`` forwards
+    Ctrl-C to the whole process group). The Python handlers are set before rclpy.init, so that rclpy's
+    own (which shut the context down) run first and then hand the signal on to them.
     """
-    rclpy.init(args=argv)
+    signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
+    rclpy.init(args=argv)
     nodes: list = []
     try:
         work(nodes)
@@ -45,9 +51,9 @@ def run_in_ros(prog: str, argv: list[str], work: Callable[[list], None], failure
         print(f"{prog}: {error}", file=sys.stderr)
         return next(code for kind, code in failures.items() if isinstance(error, kind))
     except Exception:
-        if rclpy.ok():
-            raise
-        return interrupted
+        if SIGNALLED.is_set() or not rclpy.ok():
+            return interrupted
+        raise
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -57,4 +63,5 @@ def run_in_ros(prog: str, argv: list[str], work: Callable[[list], None], failure
 
 
 def _interrupt(signum, frame):
+    SIGNALLED.set()
     raise KeyboardInterrupt

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -24,7 +25,9 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
-from .stepper import RunFigures
+
+if TYPE_CHECKING:  # the stepper, no ROS, makes them; only their type here
+    from .stepper import RunFigures
 
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
