@@ -26,8 +26,8 @@ def test_slowing_from_50_to_40_hz_flips_the_conveyor_into_the_undesired_state(co
     seen_by_twin = twin.wait_for_state("undesired", timeout=120)
     seen_by_monitor = monitor.wait_for_state("undesired", timeout=60)
     print(f"twin: undesired at {seen_by_twin['omega_rad_s']:.1f} rad/s, t = {seen_by_twin['sim_time_s']:.1f} s; "
-          f"monitor: undesired at {seen_by_monitor['rotor_speed_rad_s']:.1f} rad/s "
+          f"monitor: undesired at {seen_by_monitor['omega_rad_s']:.1f} rad/s "
           f"({seen_by_monitor['direction_deg']:.0f} deg from the trough's axis)")
     # The pair leaves the desired state at ~136 rad/s and locks into the undesired one a few rad/s lower.
     assert 126.0 < seen_by_twin["omega_rad_s"] < 137.0
-    assert 126.0 < seen_by_monitor["rotor_speed_rad_s"] < 137.0
+    assert 126.0 < seen_by_monitor["omega_rad_s"] < 137.0

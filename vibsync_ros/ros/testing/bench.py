@@ -83,11 +83,8 @@ class NodeHandle:
         return name if name.startswith("/") else f"{self.namespace}/{name}"
 
     def status_name(self, task: str = interface.SYNCHRONIZATION_TASK) -> str:
-        """``<fully qualified node name>: <task>``; the same without the leading slash while only that one is
-        seen (sync_monitor named its status so until issue 19 §5)."""
-        name = interface.status_name(self.node_name, task)
-        seen = self.bench.probe.statuses_by_name
-        return name[1:] if not seen.get(name) and seen.get(name[1:]) else name
+        """``<fully qualified node name>: <task>`` (interface.status_name, both nodes)."""
+        return interface.status_name(self.node_name, task)
 
     def diagnostics(self, task: str = interface.SYNCHRONIZATION_TASK) -> dict | None:
         """The newest status of ``task`` as a dict of typed values (values.status_values), None before the first."""
@@ -108,7 +105,7 @@ class NodeHandle:
         def reached():
             nonlocal records, cursor
             self._check_running()
-            if not records:   # no status yet: its name may still change (status_name)
+            if not records:   # no status yet: the probe's list of this name begins with the first
                 records = self._records()
             for when, stamp, status in records[cursor:]:
                 cursor += 1
