@@ -89,7 +89,7 @@ def test_trip_outlook_is_the_simulated_outcome_around_the_boundary(held, rotor):
         b = boundary + offset
         if b < 0.0:
             continue
-        predicted = lookahead.trip_outlook(snapshot, _tripped(held.parameters, rotor, b), rotor)
+        predicted = lookahead.trip_outlook(snapshot, rotor, eq.pack(_tripped(held.parameters, rotor, b)))
         print(f"  b = {b:.5f}: simulated {'in step' if _stays_in_step(held, rotor, b) else 'out of step'}, "
               f"look-ahead {predicted}")
         assert predicted.in_step == _stays_in_step(held, rotor, b) == (offset < 0.0)
@@ -98,10 +98,24 @@ def test_trip_outlook_is_the_simulated_outcome_around_the_boundary(held, rotor):
         assert predicted.margin == pytest.approx(predicted.margin_bearing_loss * speed)
 
 
+@pytest.mark.parametrize("b", [0.0, 0.0011, 0.0030])
+def test_a_guess_only_speeds_the_search_up(held, b):
+    """From an earlier margin, near or far off, the bisection ends at the same boundary (within its tolerance)."""
+    packed = eq.pack(_tripped(held.parameters, 2, b))
+    snapshot = lookahead.Snapshot.of(held)
+    plain = lookahead.outlook(snapshot, packed, 2)
+    for guess in (plain.margin_bearing_loss, plain.margin_bearing_loss + 3e-5, 0.5 * plain.margin_bearing_loss,
+                  -plain.margin_bearing_loss, 3.0 * plain.margin_bearing_loss):
+        guessed = lookahead.outlook(snapshot, packed, 2, guess=guess)
+        assert guessed.in_step == plain.in_step
+        assert guessed.margin_bearing_loss == pytest.approx(plain.margin_bearing_loss,
+                                                            abs=lookahead.MARGIN_TOLERANCE), guess
+
+
 def test_trip_outlook_refuses_a_third_rotor():
     held = ConveyorSimulation(load_preset(ROW_5B))
     with pytest.raises(ValueError, match="rotor"):
-        lookahead.trip_outlook(lookahead.Snapshot.of(held), held.parameters, 3)
+        lookahead.trip_outlook(lookahead.Snapshot.of(held), 3)
 
 
 @pytest.mark.parametrize("b", [0.0070, 0.0074, 0.0078, 0.0082])
@@ -149,7 +163,7 @@ def _run_with_forecasts(name: str):
         state = rows[-1, batch.ROW.state]
         t = second + 1.0
         rate = scenario.setpoint.at(t) - scenario.setpoint.at(t - 1.0)
-        forecasts.append(lookahead.forecast(sim, estimator, setpoint_rate=rate))
+        forecasts.append(lookahead.forecast(lookahead.Snapshot.of(sim, estimator=estimator), setpoint_rate=rate))
     return changes, forecasts
 
 
@@ -171,12 +185,13 @@ def test_forecast_names_each_state_change_of_the_fig7_ramp_5_s_ahead():
 
 
 def test_forecast_leaves_the_twin_as_it_was():
+    """The forecast runs on copies: model and estimator are as they were (the start-up from rest is forecast)."""
     scenario = load_scenario("fig7")
     sim = scenario.create_simulation()
     estimator = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
     estimator.update(sim.sample())
     y, memory, status = sim.y.copy(), estimator.memory.copy(), estimator.status_values.copy()
-    ahead = lookahead.forecast(sim, estimator, horizon=8.0)
+    ahead = lookahead.forecast(lookahead.Snapshot.of(sim, estimator=estimator), horizon=8.0)
     assert ahead.horizon == pytest.approx(8.0) and ahead.t == 0.0
     assert ahead.next_state == "desired" and 5.0 < ahead.change_in < 8.0   # the start-up to 50 Hz takes 5 s
     np.testing.assert_array_equal(sim.y, y)

@@ -29,7 +29,6 @@ from . import batch, fast
 from . import equations as eq
 from .estimator import S_STATE, STATES, SynchronizationEstimator
 from .jit import numba
-from .parameters import Parameters
 
 TRIP_HORIZON = 8.0
 """[s] of simulated time a trip outlook runs ahead: on rows 5b at 40-50 Hz a trip 3e-6 N m s/rad beyond the
@@ -52,22 +51,35 @@ _compile = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 @dataclass(frozen=True)
 class Snapshot:
-    """A copy of what the model runs on: state y, inverter speed omega_s [rad/s], setpoint [rad/s],
-    rotor loads (M_load1, M_load2) [N m] and step dt [s]."""
+    """A copy of what the model runs on, taken between two steps: state y, inverter speed omega_s [rad/s],
+    setpoint [rad/s], rotor loads (M_load1, M_load2) [N m], step dt [s], time t [s], packed parameters
+    (equations.pack), point P and gravity, the setpoint's upper limit omega_max [rad/s]; and of the
+    synchronization estimator, if given: its memory and status arrays, tables and sample interval [s]."""
 
     y: np.ndarray
     omega_s: float
     setpoint: float
     rotor_loads: np.ndarray
     dt: float
+    t: float
+    packed: np.ndarray
+    point_p: np.ndarray
+    gravity: np.ndarray
+    omega_max: float
+    estimator: tuple | None = None   # (memory, status_values, packed_tables, dt)
 
     @classmethod
-    def of(cls, simulation, setpoint: float | None = None, rotor_loads=None) -> "Snapshot":
-        """The simulation as it is now (``setpoint``, ``rotor_loads``: the inputs from now on, if not its own)."""
+    def of(cls, simulation, setpoint: float | None = None, rotor_loads=None,
+           estimator: SynchronizationEstimator | None = None) -> "Snapshot":
+        """The simulation (and the estimator) as they are now; ``setpoint``, ``rotor_loads``: the inputs from now
+        on, if not the simulation's own."""
+        copied = None if estimator is None else (estimator.memory.copy(), estimator.status_values.copy(),
+                                                 estimator.packed_tables, estimator.dt)
         return cls(simulation.y.copy(), float(simulation.omega_s),
                    float(simulation.setpoint if setpoint is None else setpoint),
                    np.array(simulation.rotor_loads if rotor_loads is None else rotor_loads, float),
-                   float(simulation.dt))
+                   float(simulation.dt), float(simulation.t), simulation.packed.copy(), simulation.point_p.copy(),
+                   simulation.gravity.copy(), float(simulation.parameters.omega_max), copied)
 
 
 @dataclass(frozen=True)
@@ -84,11 +96,12 @@ class Outlook:
 
 
 def outlook(snapshot: Snapshot, packed: np.ndarray, rotor: int, horizon: float = TRIP_HORIZON,
-            tolerance: float = MARGIN_TOLERANCE) -> Outlook:
+            tolerance: float = MARGIN_TOLERANCE, guess: float | None = None) -> Outlook:
     """The pair's outcome when the model continues from ``snapshot`` with the packed parameters ``packed``
     (equations.pack, with the change applied) and the snapshot's inputs held; the margin by bisection over an
-    extra bearing loss on ``rotor`` (1 or 2). Costs one look-ahead of ``horizon`` per bisection step (~1 ms per
-    second ahead; 10-15 steps)."""
+    extra bearing loss on ``rotor`` (1 or 2), the search started around ``guess`` [N m s/rad] (an earlier
+    margin) if given. Costs one look-ahead of ``horizon`` per bisection step (~1 ms per second ahead; 10-15
+    steps, 3-5 from a good guess)."""
     if rotor not in (1, 2):
         raise ValueError(f"rotor = {rotor!r}: expected 1 or 2")
     friction = eq.P_FRICTION.start + rotor - 1
@@ -102,35 +115,52 @@ def outlook(snapshot: Snapshot, packed: np.ndarray, rotor: int, horizon: float =
 
     slip = slip_after(0.0)
     in_step = slip == math.inf
-    low, high = _bracket(slip_after, in_step, -base)
+    low, high = _bracket(lambda extra: (slip_after(extra) == math.inf) == in_step, in_step, -base,
+                         guess, 4.0 * tolerance)
     while high - low > tolerance and math.isfinite(low) and math.isfinite(high):
         middle = 0.5 * (low + high)
         low, high = (middle, high) if slip_after(middle) == math.inf else (low, middle)
-    margin = 0.5 * (low + high) if math.isfinite(low) and math.isfinite(high) else (high if in_step else low)
+    margin = 0.5 * (low + high) if math.isfinite(low) and math.isfinite(high) else (low if in_step else high)
     speed = abs(float(snapshot.y[eq.N_DOF + eq.ROTOR_INDEX[rotor - 1]]))
     return Outlook(rotor, in_step, slip, margin, margin * speed, horizon)
 
 
-def _bracket(slip_after, in_step: bool, lowest: float) -> tuple[float, float]:
-    """(surviving, failing) extra bearing losses around the boundary; the missing end is +-inf (beyond
-    MAX_EXTRA, or below ``lowest``: a frictionless rotor fails too), the other then the end tried."""
-    step, known = FIRST_TRY, 0.0
+def _bracket(as_at_zero, in_step: bool, lowest: float, guess: float | None, near: float) -> tuple[float, float]:
+    """(surviving, failing) extra bearing losses around the boundary, searched from 0 (whose outcome is
+    ``in_step``) upwards if it survives, else downwards to ``lowest`` (a frictionless rotor); ``as_at_zero(x)``:
+    x has the outcome of 0. From ``guess`` +- ``near`` first when it lies on that side; then steps that double
+    from FIRST_TRY. A missing end is +-inf (beyond MAX_EXTRA, or a frictionless rotor fails too); the other is
+    then the last one tried."""
+    direction = 1.0 if in_step else -1.0
+
+    def ordered(same: float, other: float) -> tuple[float, float]:
+        return (same, other) if in_step else (other, same)
+
+    known, step = 0.0, FIRST_TRY
+    if guess is not None and direction * guess > 0.0:
+        far = max(guess + direction * near, lowest)
+        if not as_at_zero(far):
+            closer = guess - direction * near
+            return ordered(closer, far) if direction * closer > 0.0 and as_at_zero(closer) else \
+                ordered(known, closer if direction * closer > 0.0 else far)
+        known = far
     while True:
-        trial = known + step if in_step else max(known - step, lowest)
-        if (slip_after(trial) == math.inf) != in_step:
-            return (known, trial) if in_step else (trial, known)
-        known, step = trial, 2.0 * step
         if in_step and known >= MAX_EXTRA:
             return known, math.inf
         if not in_step and known <= lowest:
             return -math.inf, known
+        trial = known + step if in_step else max(known - step, lowest)
+        if not as_at_zero(trial):
+            return ordered(known, trial)
+        known, step = trial, 2.0 * step
 
 
-def trip_outlook(snapshot: Snapshot, parameters: Parameters, rotor: int, horizon: float = TRIP_HORIZON,
+def trip_outlook(snapshot: Snapshot, rotor: int, packed: np.ndarray | None = None, horizon: float = TRIP_HORIZON,
                  tolerance: float = MARGIN_TOLERANCE) -> Outlook:
     """``outlook`` of a sudden supply trip of motor ``rotor`` (its torque 0 from the snapshot on) with the
-    faults of ``parameters`` otherwise; a motor already without supply gives the margin of the present state."""
-    packed = eq.pack(parameters)
+    snapshot's parameters, or ``packed`` (equations.pack); a motor already without supply gives the margin of
+    the present state."""
+    packed = (snapshot.packed if packed is None else packed).copy()
     packed[eq.P_BREAKDOWN_TORQUE.start + rotor - 1] = 0.0
     return outlook(snapshot, packed, rotor, horizon, tolerance)
 
@@ -173,25 +203,25 @@ class Forecast:
         return self.changes[0][1] if self.changes else ""
 
 
-def forecast(simulation, estimator: SynchronizationEstimator, horizon: float = FORECAST_HORIZON,
-             setpoint_rate: float = 0.0) -> Forecast:
-    """Run copies of ``simulation`` and ``estimator`` ``horizon`` [s] ahead with the loads held and the setpoint
-    ramped at ``setpoint_rate`` [rad/s^2] (within [0, omega_max]); the estimator is sampled at its own interval
-    (estimator.dt), as the node and the runner sample it. Neither original changes. ~1.2 ms per second ahead."""
-    steps_per_sample = max(1, round(estimator.dt / simulation.dt))
-    interval = steps_per_sample * simulation.dt
+def forecast(snapshot: Snapshot, horizon: float = FORECAST_HORIZON, setpoint_rate: float = 0.0) -> Forecast:
+    """Run the snapshot's model and estimator (Snapshot.of with an estimator) ``horizon`` [s] ahead with the loads
+    held and the setpoint ramped at ``setpoint_rate`` [rad/s^2] (within [0, omega_max]); the estimator sampled at
+    its own interval, as the node and the runner sample it. ~1.2 ms per second ahead."""
+    memory, status, tables, sample_interval = snapshot.estimator
+    steps_per_sample = max(1, round(sample_interval / snapshot.dt))
+    interval = steps_per_sample * snapshot.dt
     count = max(1, round(horizon / interval))
     ahead = np.arange(1, count + 1) * interval
-    setpoints = np.clip(simulation.setpoint + setpoint_rate * (ahead - interval), 0.0, simulation.parameters.omega_max)
-    loads = simulation.rotor_loads
+    setpoints = np.clip(snapshot.setpoint + setpoint_rate * (ahead - interval), 0.0, snapshot.omega_max)
+    loads = snapshot.rotor_loads
     rows = np.empty((count, len(batch.ROW_FIELDS)))
     done, _ = batch._advance(
-        simulation.y.copy(), simulation.omega_s, fast.new_work(), simulation.packed, simulation.dt,
-        simulation.point_p, simulation.gravity, simulation.t + ahead, np.full(count, steps_per_sample, np.int64),
-        setpoints, np.full(count, loads[0] - loads[1]), np.full(count, 0.5 * (loads[0] + loads[1])),
-        estimator.memory.copy(), estimator.packed_tables, estimator.status_values.copy(), rows)
-    states = np.concatenate([[estimator.status_values[S_STATE]], rows[:done, batch.ROW.state]])
+        snapshot.y.copy(), snapshot.omega_s, fast.new_work(), snapshot.packed, snapshot.dt, snapshot.point_p,
+        snapshot.gravity, snapshot.t + ahead, np.full(count, steps_per_sample, np.int64), setpoints,
+        np.full(count, loads[0] - loads[1]), np.full(count, 0.5 * (loads[0] + loads[1])), memory.copy(), tables,
+        status.copy(), rows)
+    states = np.concatenate([[status[S_STATE]], rows[:done, batch.ROW.state]])
     changed = np.flatnonzero(np.diff(states)) + 1
     changes = tuple((float(ahead[i - 1]), STATES[int(states[i])]) for i in changed)
-    return Forecast(float(simulation.t), float(ahead[done - 1]) if done else 0.0, STATES[int(states[-1])], changes,
+    return Forecast(snapshot.t, float(ahead[done - 1]) if done else 0.0, STATES[int(states[-1])], changes,
                     float(setpoint_rate))

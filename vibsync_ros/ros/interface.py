@@ -149,13 +149,40 @@ def _number(value: float) -> str:
     return f"{value:.6g}" if math.isfinite(value) else "none"
 
 
+HELD_STATES = ("desired", "undesired")
+"""The states in which the rotors are held in step: only there is a margin a margin."""
+
+
+@dataclass(frozen=True)
+class Outlooks:
+    """What the twin's look-ahead (model/lookahead.py) says from a recent copy of its state (issue 18 §4-5).
+
+    ``trip_margins``: per motor, the extra resistance [N m] a sudden supply trip of it survives now (a motor
+    already without supply: the maintenance margin of its rotor; nan where not computed); ``slip_after``: per
+    rotor, the time [s] until the look-ahead's trip makes it slip (inf: it does not); ``forecast``: a
+    lookahead.Forecast or None."""
+
+    trip_margins: tuple[float, float] = (math.nan, math.nan)
+    slip_after: tuple[float, float] = (math.inf, math.inf)
+    forecast: object = None
+
+
 def synchronization_level(status, margin_warn: float, transition_warn_distance: float,
-                          analysis_error: str = "") -> tuple[bytes, str]:
+                          analysis_error: str = "", forecast=None) -> tuple[bytes, str]:
     """Level and message of the synchronization status (issue 5): ERROR undesired or unsynchronized, WARN
     while starting, when the analysis is not available (``analysis_error``) or gives no margin at this
     speed, when the margin is below ``margin_warn`` [N m], when the analysis predicts the other state at
-    this speed, or when the predicted state changes within ``transition_warn_distance`` [rad/s] of the
-    current speed; OK otherwise."""
+    this speed, when the predicted state changes within ``transition_warn_distance`` [rad/s] of the
+    current speed, or when the look-ahead's ``forecast`` (lookahead.Forecast) has a state change within its
+    horizon (issue 18 §5); OK otherwise. The forecast's next change is named in every message."""
+    level, message = _level_now(status, margin_warn, transition_warn_distance, analysis_error)
+    if forecast is None or not forecast.changes:
+        return level, message
+    return max(level, DiagnosticStatus.WARN), (f"{message}; forecast: {forecast.next_state} in "
+                                               f"{forecast.change_in:.3g} s")
+
+
+def _level_now(status, margin_warn: float, transition_warn_distance: float, analysis_error: str) -> tuple[bytes, str]:
     if status.state in ("undesired", "unsynchronized"):
         return DiagnosticStatus.ERROR, f"{status.state} state"
     if status.state == "starting":
@@ -177,31 +204,62 @@ def synchronization_level(status, margin_warn: float, transition_warn_distance: 
 @dataclass(frozen=True)
 class ActiveFaults:
     """What the synchronization status says of the faults (issue 14): FaultParameters.active() and, with one
-    motor without supply, the maintenance margin of its rotor at the current speed [N m] (nan otherwise)."""
+    motor without supply, its rotor (``tripped``, 0 otherwise) and the static maintenance margin of that rotor
+    at the current speed [N m] (analysis.maintenance_margin, averaged over the held orbit; nan otherwise)."""
 
     active: tuple[str, ...] = ()
-    maintenance_margin: float = math.nan
+    static_margin: float = math.nan
+    tripped: int = 0
 
 
-def with_faults(level: bytes, message: str, faults: ActiveFaults) -> tuple[bytes, str]:
-    """An active fault makes the status at least WARN, and the message names it (and the maintenance margin)."""
+def maintenance_margin(state: str, faults: ActiveFaults, outlooks: Outlooks) -> float:
+    """The tripped rotor's maintenance margin [N m] by look-ahead, while the pair holds it in step; nan otherwise
+    (no margin is a margin while the rotor slips)."""
+    if not faults.tripped or state not in HELD_STATES:
+        return math.nan
+    return outlooks.trip_margins[faults.tripped - 1]
+
+
+def with_faults(level: bytes, message: str, faults: ActiveFaults, state: str,
+                outlooks: Outlooks = Outlooks()) -> tuple[bytes, str]:
+    """An active fault makes the status at least WARN, and the message names it. With one motor without supply
+    it says whether its rotor is in step (a held state) or out of step, and, held, the look-ahead's maintenance
+    margin and the static one, each labelled; out of step, no margin (issue 18 §6)."""
     if not faults.active:
         return level, message
     text = f"{message}; fault: {', '.join(faults.active)}"
-    margin = faults.maintenance_margin
-    if math.isfinite(margin):
-        verdict = "can" if margin > 0.0 else "cannot"
-        text += f" (maintenance margin {margin:+.3g} N m: the trough {verdict} keep it in step)"
+    rotor = faults.tripped
+    if rotor:
+        text += f" ({_tripped_rotor(rotor, state, faults, outlooks)})"
     return max(level, DiagnosticStatus.WARN), text
+
+
+def _tripped_rotor(rotor: int, state: str, faults: ActiveFaults, outlooks: Outlooks) -> str:
+    if state not in HELD_STATES:
+        return f"rotor {rotor} out of step: the trough does not keep it"
+    static = (f"static {faults.static_margin:+.3g} N m" if math.isfinite(faults.static_margin)
+              else "no static margin at this speed")
+    margin, slip_after = outlooks.trip_margins[rotor - 1], outlooks.slip_after[rotor - 1]
+    if not math.isfinite(margin):
+        return f"rotor {rotor} in step through the trough; look-ahead pending, {static}"
+    if math.isfinite(slip_after):
+        return (f"rotor {rotor} in step now, out of step in {slip_after:.3g} s by look-ahead: "
+                f"maintenance margin {margin:+.3g} N m, {static}")
+    return (f"rotor {rotor} kept in step through the trough: maintenance margin {margin:+.3g} N m by look-ahead, "
+            f"{static}")
 
 
 def synchronization_status(status, setpoint: float, hardware_id: str, margin_warn: float,
                            transition_warn_distance: float, name: str = SYNC_STATUS_NAME,
-                           analysis_error: str = "", faults: ActiveFaults = ActiveFaults()) -> DiagnosticStatus:
+                           analysis_error: str = "", faults: ActiveFaults = ActiveFaults(),
+                           outlooks: Outlooks = Outlooks()) -> DiagnosticStatus:
     """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus; without the analysis
-    (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``)."""
+    (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``); the look-ahead's
+    trip margins and forecast (``outlooks``) given where the rotors are held."""
     level, message = with_faults(*synchronization_level(status, margin_warn, transition_warn_distance,
-                                                        analysis_error), faults)
+                                                        analysis_error, outlooks.forecast),
+                                 faults, status.state, outlooks)
+    held = status.state in HELD_STATES
     values = {
         "state": status.state,
         "predicted_state": status.predicted_state,
@@ -216,17 +274,30 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
         "c_factor": _number(status.c_factor),
         "machine_class": str(status.machine_class),
         "nearest_transition_rad_s": _number(status.nearest_transition),
-        "held_state_stable": ("true" if status.held_stable else "false")
-        if status.state in ("desired", "undesired") else "none",
+        "held_state_stable": ("true" if status.held_stable else "false") if held else "none",
         "dynamic_margin_1_s": _number(status.dynamic_margin),
         "slip_count": str(int(status.slip_count)),
         "active_faults": ", ".join(faults.active) or "none",
-        "maintenance_margin_nm": _number(faults.maintenance_margin),
+        "tripped_rotor": "none" if not faults.tripped else "in step" if held else "out of step",
+        "maintenance_margin_nm": _number(maintenance_margin(status.state, faults, outlooks)),
+        "static_maintenance_margin_nm": _number(faults.static_margin),
+        **{f"trip_margin_{i}_nm": _number(margin if held else math.nan)
+           for i, margin in enumerate(outlooks.trip_margins, start=1)},
+        **_forecast_values(outlooks.forecast),
         "sim_time_s": _number(status.t),
     }
     if analysis_error:
         values.update(predicted_state="none", nearest_transition_rad_s="none")
     return _status(name, level, message, hardware_id, values)
+
+
+def _forecast_values(forecast) -> dict:
+    """The look-ahead's forecast (lookahead.Forecast) as diagnostic values; 'none' without one."""
+    if forecast is None:
+        return {"forecast_state": "none", "forecast_horizon_s": "none", "next_state": "none",
+                "next_change_in_s": "none"}
+    return {"forecast_state": forecast.state, "forecast_horizon_s": _number(forecast.horizon),
+            "next_state": forecast.next_state or "none", "next_change_in_s": _number(forecast.change_in)}
 
 
 @dataclass(frozen=True)
