@@ -156,13 +156,13 @@ def _bracket(as_at_zero, in_step: bool, lowest: float, guess: float | None, near
 
 
 def trip_outlook(snapshot: Snapshot, rotor: int, packed: np.ndarray | None = None, horizon: float = TRIP_HORIZON,
-                 tolerance: float = MARGIN_TOLERANCE) -> Outlook:
+                 tolerance: float = MARGIN_TOLERANCE, guess: float | None = None) -> Outlook:
     """``outlook`` of a sudden supply trip of motor ``rotor`` (its torque 0 from the snapshot on) with the
     snapshot's parameters, or ``packed`` (equations.pack); a motor already without supply gives the margin of
     the present state."""
     packed = (snapshot.packed if packed is None else packed).copy()
     packed[eq.P_BREAKDOWN_TORQUE.start + rotor - 1] = 0.0
-    return outlook(snapshot, packed, rotor, horizon, tolerance)
+    return outlook(snapshot, packed, rotor, horizon, tolerance, guess)
 
 
 @_compile

@@ -1,0 +1,97 @@
+"""The twin's look-ahead (model/lookahead.py) in a thread of its own (issue 18 §4-5); no ROS here.
+
+The stepping thread asks ``wanted(t, key)`` after a publication; when it says so, it hands over a
+copy of the model and the estimator (``request``), which costs it ~20 us. The worker thread then
+runs, from that copy, the forecast (every ``forecast_period`` of simulated time) and the sudden-trip
+outlook of each motor while the rotors are held in step (every ``trip_period``, and at once when
+the parameters or the loads change: ``key``), and hands an interface.Outlooks and the key it was made
+for to ``deliver`` (the stepping thread's inbox). The compiled look-ahead releases the GIL, so the
+stepping thread is not held up; what the worker costs is CPU: ~12 ms per forecast of 10 s, ~20-60 ms
+per trip outlook (bench/bench_node_cpu.py measures the node with it on and off).
+"""
+from __future__ import annotations
+
+import math
+import threading
+
+from ..model import lookahead
+from .interface import Outlooks
+
+
+class Foresight:
+    """Look-ahead requests from the stepping thread, computed in a worker thread (module docstring)."""
+
+    def __init__(self, deliver, *, forecast_horizon: float = lookahead.FORECAST_HORIZON,
+                 forecast_period: float = 4.0, trip_period: float = 30.0):
+        self.deliver = deliver
+        self.forecast_horizon = forecast_horizon
+        self.forecast_period = forecast_period
+        self.trip_period = trip_period
+        self.last_forecast = self.last_trips = -math.inf   # simulated time of the last requests [s]
+        self.key = None                                    # what the last trip outlooks were made for
+        self.setpoint_mark: tuple[float, float] | None = None   # (t, setpoint) of the last request
+        self.margins: tuple = (None, None)                 # the last margins [N m s/rad]: the next search's guess
+        self.job = None
+        self.busy = False
+        self.closing = False
+        self.condition = threading.Condition()
+        self.thread = threading.Thread(target=self._run, name="conveyor_twin_lookahead", daemon=True)
+        self.thread.start()
+
+    def wanted(self, t: float, key) -> bool:
+        """Whether a request is due at simulated time t [s] for inputs ``key`` (parameters and loads), none in
+        flight. A t before the last request (a reset) starts the periods again."""
+        if t < min(self.last_forecast, self.last_trips):
+            self.last_forecast = self.last_trips = -math.inf
+            self.setpoint_mark = None
+        return not self.busy and (t >= self.last_forecast + self.forecast_period or key != self.key
+                                  or t >= self.last_trips + self.trip_period)
+
+    def request(self, snapshot: lookahead.Snapshot, key, held: bool, supplied: tuple[bool, bool]) -> None:
+        """Compute from ``snapshot`` (Snapshot.of with the estimator): the forecast, and, ``held`` in step, the
+        trip outlook of each supplied motor (both: ``supplied``) or, one without supply, of that one (its
+        maintenance margin). The setpoint ramp assumed is the one since the last request."""
+        t = snapshot.t
+        rate = 0.0
+        if self.setpoint_mark is not None and t > self.setpoint_mark[0]:
+            rate = (snapshot.setpoint - self.setpoint_mark[1]) / (t - self.setpoint_mark[0])
+        self.setpoint_mark = (t, snapshot.setpoint)
+        trips = held and (key != self.key or t >= self.last_trips + self.trip_period)
+        rotors = () if not trips else tuple(r for r in (1, 2) if supplied[r - 1]) if all(supplied) \
+            else tuple(r for r in (1, 2) if not supplied[r - 1]) if any(supplied) else ()
+        if key != self.key:
+            self.margins = (None, None)
+        self.last_forecast = t
+        if trips:
+            self.last_trips, self.key = t, key
+        with self.condition:
+            self.busy = True
+            self.job = (snapshot, key, rate, rotors)
+            self.condition.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self.condition:
+                self.condition.wait_for(lambda: self.job is not None or self.closing)
+                if self.closing:
+                    return
+                job, self.job = self.job, None
+            outlooks = self._compute(*job)
+            self.busy = False
+            self.deliver(outlooks, job[1], bool(job[3]))
+
+    def _compute(self, snapshot: lookahead.Snapshot, key, rate: float, rotors: tuple) -> Outlooks:
+        margins, slips = [math.nan, math.nan], [math.inf, math.inf]
+        for rotor in rotors:
+            outlook = lookahead.trip_outlook(snapshot, rotor, guess=self.margins[rotor - 1])
+            margins[rotor - 1], slips[rotor - 1] = outlook.margin, outlook.out_of_step_after
+            guesses = list(self.margins)
+            guesses[rotor - 1] = outlook.margin_bearing_loss
+            self.margins = tuple(guesses)
+        forecast = lookahead.forecast(snapshot, self.forecast_horizon, rate)
+        return Outlooks(tuple(margins), tuple(slips), forecast)
+
+    def close(self) -> None:
+        with self.condition:
+            self.closing = True
+            self.condition.notify()
