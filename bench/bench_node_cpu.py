@@ -78,8 +78,9 @@ class RotorStateCounter:
         self.rclpy.try_shutdown(context=self.context)
 
 
-def measure(command: list[str], seconds: float, domain_id: int) -> tuple[float, float, float]:
-    """(CPU share [% of one core], rotor_states rate [Hz], stamp time per wall second) of one program."""
+def measure(command: list[str], seconds: float, domain_id: int, warm_up: float = 2.0) -> tuple[float, float, float]:
+    """(CPU share [% of one core], rotor_states rate [Hz], stamp time per wall second) of one program, measured
+    from ``warm_up`` [s] after its first rotor_states message."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONPATH=str(benchlib.ROOT), PYTHONUNBUFFERED="1")
     counter = RotorStateCounter(domain_id)
@@ -92,7 +93,7 @@ def measure(command: list[str], seconds: float, domain_id: int) -> tuple[float, 
             if counter.count == 0:
                 log.seek(0)
                 sys.exit(f"{command} published nothing within 60 s; its output:\n{log.read()[-2000:]}")
-            counter.spin_for(2.0)
+            counter.spin_for(warm_up)
             counter.reset()
             cpu0, wall0 = process_cpu(process.pid), time.monotonic()
             counter.spin_for(seconds)

@@ -103,6 +103,12 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("transition_warn_distance", 5.0,
             "WARN when the predicted state changes within this distance of the current speed [rad/s]",
             0.0, 1e4, runtime=True),
+    Setting("lookahead", True, "run the twin's model ahead from a copy of its state in a thread of its own: "
+            "the forecast and each motor's sudden-trip margin in /diagnostics (docs/predictions.md)"),
+    Setting("forecast_horizon", 10.0, "how far the forecast looks ahead [s] of simulated time", 0.1, 600.0),
+    Setting("forecast_period", 4.0, "simulated time between two forecasts [s]", 0.1, 3600.0),
+    Setting("trip_lookahead_period", 30.0, "simulated time between two sudden-trip look-aheads while the rotors "
+            "are held [s] (at once after a change of the parameters or loads)", 0.1, 3600.0),
     Setting("trough_frame_id", "trough", "frame_id of trough/accel: axes of C x y z (parallel to the fixed frame)"),
     Setting("imu_frame_id", "trough_imu", "frame_id of trough/imu: body axes at point P"),
     Setting("rerun", "auto", "Rerun live view: off, auto, spawn, connect[:URL], save:PATH.rrd, serve "

@@ -466,7 +466,7 @@ class ConveyorTwin(Node):
             omega = float(self.sim.y[N_DOF + ROTOR_INDEX[2 - tripped[0]]])     # the running rotor's speed
             resistance = analysis.rotor_resistance(parameters, omega, self.sim.rotor_loads)[tripped[0] - 1]
             margin = float(np.interp(omega, speeds, margins, left=math.nan)) - float(resistance)
-        return ri.ActiveFaults(parameters.faults.active(), margin)
+        return ri.ActiveFaults(parameters.faults.active(), margin, tripped[0] if len(tripped) == 1 else 0)
 
     def _halt(self, reason: str) -> None:
         self.halted = f"{reason}; halted until reset or a parameter change"
