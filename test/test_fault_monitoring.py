@@ -60,7 +60,8 @@ def _first_status(twin: Twin, condition, timeout: float = 30.0) -> dict:
 def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(tmp_path):
     """As ros2 param describe / set would: each fault parameter is a run-time array with its unit and range; bad
     values are refused with the parameter and the range; motor 2 off at 50 Hz makes the status WARN, naming the
-    fault and the maintenance margin (+1.57 N m, analysis.maintenance_margin); healthy again, the status says none."""
+    fault and the static maintenance margin (+1.57 N m, analysis.maintenance_margin) beside the look-ahead's (pending
+    or made: docs/predictions.md); healthy again, the status says none."""
     twin = Twin(tmp_path, ["-p", "real_time_factor:=5.0"])
     try:
         twin.wait_for_state("desired", 60.0)
@@ -85,13 +86,14 @@ def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(tmp_
         tripped = _first_status(twin, lambda status: status["active_faults"] != "none")
         assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == WARN
         assert tripped["state"] == "desired"
-        assert float(tripped["maintenance_margin_nm"]) == pytest.approx(1.57, abs=0.05)
-        expected = (r"; fault: motor_supply\[2\] = false "
-                    r"\(maintenance margin \+1\.5\d N m: the trough can keep it in step\)$")
+        assert float(tripped["static_maintenance_margin_nm"]) == pytest.approx(1.57, abs=0.05)
+        expected = (r"; fault: motor_supply\[2\] = false \(rotor 2 (in step through the trough; look-ahead pending|"
+                    r"kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead), "
+                    r"static \+1\.5\d N m\)$")
         assert re.search(expected, tripped["message"]), tripped["message"]
         assert twin.probe.set_parameters(bools("faults.motor_supply", [True, True]))[0].successful
         healthy = _first_status(twin, lambda status: status["active_faults"] == "none")
-        assert healthy["maintenance_margin_nm"] == "none" and "fault" not in healthy["message"]
+        assert healthy["static_maintenance_margin_nm"] == "none" and "fault" not in healthy["message"]
     finally:
         twin.stop()
 
@@ -166,8 +168,12 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
     assert {s["state"] for s in twin} == {"desired"}
     during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false"}
-    assert all(float(s["maintenance_margin_nm"]) > 1.0 for s in during)
-    assert all(s["message"].endswith("the trough can keep it in step)") for s in during)
+    # the look-ahead's margin (1.2 N m), or, in the first moments after the trip on a loaded machine, still pending
+    kept = [s for s in during if s["maintenance_margin_nm"] != "none"]
+    assert len(kept) > 0.8 * len(during) and all(float(s["maintenance_margin_nm"]) > 1.0 for s in kept)
+    assert all(re.search(r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead, "
+                         r"static \+1\.5\d N m\)$", s["message"]) for s in kept)
+    assert all(s["message"].endswith("look-ahead pending, static +1.57 N m)") for s in during if s not in kept)
     assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
 
 
@@ -189,7 +195,8 @@ def test_the_monitor_reports_the_change_when_the_tripped_vibrator_falls_out_of_s
     assert {s["state"] for s in twin} == {"unsynchronized"}
     during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false, bearing_loss[2] = 0.012 N m s/rad"}
-    assert all(float(s["maintenance_margin_nm"]) < 0.0 for s in during)
-    assert all(s["message"].endswith("the trough cannot keep it in step)") for s in during)
+    wrong = [s for s in during if s["maintenance_margin_nm"] != "none" or float(s["static_maintenance_margin_nm"]) >= 0
+             or not s["message"].endswith("(rotor 2 out of step: the trough does not keep it)")]
+    assert not wrong, wrong                                               # no margin while it slips (issue 18 §6)
     assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
     assert trips["codes"] == {"monitor": 0, "twin": 0}, trips["logs"]

@@ -58,7 +58,7 @@ def test_the_worker_gives_both_trip_margins_and_the_forecast_from_a_copy():
     foresight = Foresight(lambda *result: delivered.put(result), forecast_period=4.0, trip_period=30.0)
     try:
         y = sim.y.copy()
-        assert foresight.wanted(sim.t, "healthy")
+        assert foresight.wanted(sim.t, "healthy", True)
         outlooks, key, with_trips = _ask(foresight, delivered, sim, estimator, "healthy")
         np.testing.assert_array_equal(sim.y, y)
         assert key == "healthy" and with_trips
@@ -66,13 +66,14 @@ def test_the_worker_gives_both_trip_margins_and_the_forecast_from_a_copy():
         assert outlooks.slip_after == (math.inf, math.inf)
         assert outlooks.forecast.state == "desired" and not outlooks.forecast.changes
         assert outlooks.forecast.horizon == pytest.approx(10.0)
-        assert not foresight.wanted(sim.t + 3.9, "healthy") and foresight.wanted(sim.t + 4.0, "healthy")
-        assert foresight.wanted(sim.t + 1.0, "a load")
+        assert not foresight.wanted(sim.t + 3.9, "healthy", True) and foresight.wanted(sim.t + 4.0, "healthy", True)
+        assert foresight.wanted(sim.t + 1.0, "a load", False)
         _, _, with_trips = _ask(foresight, delivered, sim, estimator, "healthy")
         assert not with_trips
         _, _, with_trips = _ask(foresight, delivered, sim, estimator, "a load")
         assert with_trips
-        assert foresight.wanted(0.0, "a load")          # a reset: time starts again
+        assert not foresight.wanted(sim.t + 1.0, "a load", True)    # trips and forecast made for these inputs
+        assert foresight.wanted(0.0, "a load", False)               # a reset: time starts again
     finally:
         foresight.close()
 

@@ -28,7 +28,7 @@ class Foresight:
         self.forecast_period = forecast_period
         self.trip_period = trip_period
         self.last_forecast = self.last_trips = -math.inf   # simulated time of the last requests [s]
-        self.key = None                                    # what the last trip outlooks were made for
+        self.key = self.trip_key = None                    # the inputs of the last request, of the last trips
         self.setpoint_mark: tuple[float, float] | None = None   # (t, setpoint) of the last request
         self.margins: tuple = (None, None)                 # the last margins [N m s/rad]: the next search's guess
         self.job = None
@@ -38,32 +38,35 @@ class Foresight:
         self.thread = threading.Thread(target=self._run, name="conveyor_twin_lookahead", daemon=True)
         self.thread.start()
 
-    def wanted(self, t: float, key) -> bool:
+    def wanted(self, t: float, key, held: bool) -> bool:
         """Whether a request is due at simulated time t [s] for inputs ``key`` (parameters and loads), none in
-        flight. A t before the last request (a reset) starts the periods again."""
-        if t < min(self.last_forecast, self.last_trips):
+        flight: a forecast every forecast_period or on new inputs; ``held`` in step, the trip outlooks every
+        trip_period or on new inputs. A t before the last request (a reset) starts the periods again."""
+        if t < self.last_forecast:
             self.last_forecast = self.last_trips = -math.inf
             self.setpoint_mark = None
         return not self.busy and (t >= self.last_forecast + self.forecast_period or key != self.key
-                                  or t >= self.last_trips + self.trip_period)
+                                  or self._trips_due(t, key, held))
+
+    def _trips_due(self, t: float, key, held: bool) -> bool:
+        return held and (key != self.trip_key or t >= self.last_trips + self.trip_period)
 
     def request(self, snapshot: lookahead.Snapshot, key, held: bool, supplied: tuple[bool, bool]) -> None:
-        """Compute from ``snapshot`` (Snapshot.of with the estimator): the forecast, and, ``held`` in step, the
-        trip outlook of each supplied motor (both: ``supplied``) or, one without supply, of that one (its
+        """Compute from ``snapshot`` (Snapshot.of with the estimator): the forecast, and, when due (``wanted``),
+        the trip outlook of each supplied motor (both: ``supplied``) or, one without supply, of that one (its
         maintenance margin). The setpoint ramp assumed is the one since the last request."""
         t = snapshot.t
         rate = 0.0
         if self.setpoint_mark is not None and t > self.setpoint_mark[0]:
             rate = (snapshot.setpoint - self.setpoint_mark[1]) / (t - self.setpoint_mark[0])
         self.setpoint_mark = (t, snapshot.setpoint)
-        trips = held and (key != self.key or t >= self.last_trips + self.trip_period)
-        rotors = () if not trips else tuple(r for r in (1, 2) if supplied[r - 1]) if all(supplied) \
-            else tuple(r for r in (1, 2) if not supplied[r - 1]) if any(supplied) else ()
-        if key != self.key:
-            self.margins = (None, None)
-        self.last_forecast = t
-        if trips:
-            self.last_trips, self.key = t, key
+        rotors = ()
+        if self._trips_due(t, key, held):
+            rotors = tuple(r for r in (1, 2) if supplied[r - 1] == all(supplied)) if any(supplied) else ()
+            if key != self.trip_key:
+                self.margins = (None, None)
+            self.last_trips, self.trip_key = t, key
+        self.last_forecast, self.key = t, key
         with self.condition:
             self.busy = True
             self.job = (snapshot, key, rate, rotors)

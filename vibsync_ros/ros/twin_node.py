@@ -41,7 +41,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ..model import analysis
+from ..model import analysis, lookahead
 from ..model.equations import N_DOF, ROTOR_INDEX
 from ..model.estimator import (
     FAULTS_OUTSIDE_THE_ANALYSIS,
@@ -54,6 +54,7 @@ from ..model.parameters import ParameterError, Parameters
 from ..model.simulation import LOAD_LIMIT, ConveyorSimulation, InputError
 from ..scenario import InitialState
 from . import interface as ri
+from .foresight import Foresight
 from .pacing import StepPacer, TwinClock
 from .parameters import (
     MODEL_LOOKUP,
@@ -137,6 +138,10 @@ class ConveyorTwin(Node):
         self.tables_wanted = self.parameters  # the newest parameter set whose analysis tables are wanted
         self.maintenance = None  # (parameters, speeds, margins) of the motor-off rotor at no resistance
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
+        self.foresight = Foresight(self._deliver_outlooks, forecast_horizon=value("forecast_horizon"),
+                                   forecast_period=value("forecast_period"),
+                                   trip_period=value("trip_lookahead_period")) if value("lookahead") else None
+        self.outlooks = (None, ri.Outlooks())  # (the inputs they were made for, the look-ahead's latest outlooks)
 
         self._create_interface()
         self.rerun = _open_rerun(self, rerun_sink(value("rerun")))
@@ -259,6 +264,7 @@ class ConveyorTwin(Node):
         self._reset_model()
         self.estimator.reset()
         self.status = None
+        self.outlooks = (None, ri.Outlooks())
         self._resume()
         text = (f"reset: rotors at rest at {self.initial_rotor_angles} rad, inverter at 0 Hz, "
                 f"setpoint and loads from the parameters")
@@ -302,6 +308,29 @@ class ConveyorTwin(Node):
                                       f"its diagnostics give no M_sync,max, margin or predicted state")
         else:
             self.get_logger().info("analysis available again")
+
+    def _deliver_outlooks(self, outlooks: ri.Outlooks, key, with_trips: bool) -> None:
+        """From the look-ahead thread: hand its outlooks to the stepping thread."""
+        self.inbox.append((self._use_outlooks, None, (outlooks, key, with_trips)))
+
+    def _use_outlooks(self, outlooks: ri.Outlooks, key, with_trips: bool) -> None:
+        """A forecast alone keeps the trip margins made for the same inputs."""
+        kept, previous = self.outlooks
+        if not with_trips and kept == key:
+            outlooks = ri.Outlooks(previous.trip_margins, previous.slip_after, outlooks.forecast)
+        self.outlooks = (key, outlooks)
+
+    def _look_ahead(self) -> None:
+        """Hand the look-ahead thread a copy of the model and estimator when it wants one (foresight.py)."""
+        key, held = (self.sim.parameters, tuple(self.sim.rotor_loads)), self.status.state in ri.HELD_STATES
+        if self.foresight is not None and self.foresight.wanted(self.sim.t, key, held):
+            self.foresight.request(lookahead.Snapshot.of(self.sim, estimator=self.estimator), key, held,
+                                   self.sim.parameters.faults.motor_supply)
+
+    def _current_outlooks(self) -> ri.Outlooks:
+        """The latest outlooks if made for the present inputs, else none."""
+        key, outlooks = self.outlooks
+        return outlooks if key == (self.sim.parameters, tuple(self.sim.rotor_loads)) else ri.Outlooks()
 
     # --- stepping and outputs (stepping thread) -------------------------------------------------
     def _run(self) -> None:
@@ -390,6 +419,7 @@ class ConveyorTwin(Node):
             return
         if self.rerun is not None:
             self.rerun.log(sample, self.status)
+        self._look_ahead()
         stamp = ri.stamp(self._stamp_time(), self.stamp)
         rotors, alpha, accel, imu = self.state_messages.serialize(sample, stamp)
         if sample.finite:
@@ -443,7 +473,7 @@ class ConveyorTwin(Node):
         if self.status is not None:
             statuses.insert(0, ri.synchronization_status(
                 self.status, self.sim.setpoint, self.hardware_id, self.margin_warn, self.transition_warn_distance,
-                self.status_names[0], self.analysis_error, self._faults()))
+                self.status_names[0], self.analysis_error, self._faults(), self._current_outlooks()))
         array = DiagnosticArray(status=statuses)
         array.header.stamp = stamp
         self.pub_diagnostics.publish(array)
@@ -501,6 +531,8 @@ class ConveyorTwin(Node):
         self.stopping.set()
         self.stepper.join(timeout=1.0)
         self.tables_builder.close()
+        if self.foresight is not None:
+            self.foresight.close()
         if self.rerun is not None:
             self.rerun.close()
             self.rerun = None
