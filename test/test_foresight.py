@@ -4,7 +4,6 @@ look-ahead's, the static one labelled; a forecast state change makes the status 
 from __future__ import annotations
 
 import math
-import queue
 
 import numpy as np
 import pytest
@@ -43,37 +42,40 @@ def _held_twin(faults=None):
     return sim, estimator
 
 
-def _ask(foresight: Foresight, delivered: queue.Queue, sim, estimator, key, held=True):
+def _ask(foresight: Foresight, sim, estimator, key, held=True) -> Outlooks:
+    """A request as the stepping thread makes it, and the outlooks once the worker is done."""
     supplied = tuple(sim.parameters.faults.motor_supply)
     foresight.request(lookahead.Snapshot.of(sim, estimator=estimator), key, held, supplied)
-    return delivered.get(timeout=30.0)
+    assert foresight.idle.wait(30.0)
+    return foresight.latest[2]
 
 
 def test_the_worker_gives_both_trip_margins_and_the_forecast_from_a_copy():
     """Held desired at 50 Hz: a sudden trip of either motor survives 1.20 N m more resistance (0.0076 N m s/rad,
-    test_lookahead.py); the forecast sees no change. A request with the same key in the trip period computes the
-    forecast only; a new key (a fault, a load) computes the trips again at once."""
+    test_lookahead.py); the forecast sees no change. A request in the trip period with the same inputs computes the
+    forecast only and keeps the margins; new inputs (a fault, a load) compute the trips again at once."""
     sim, estimator = _held_twin()
-    delivered = queue.Queue()
-    foresight = Foresight(lambda *result: delivered.put(result), forecast_period=4.0, trip_period=30.0)
+    foresight = Foresight(forecast_period=4.0, trip_period=30.0)
     try:
-        y = sim.y.copy()
-        assert foresight.wanted(sim.t, "healthy", True)
-        outlooks, key, with_trips = _ask(foresight, delivered, sim, estimator, "healthy")
+        y, key = sim.y.copy(), (sim.parameters, tuple(sim.rotor_loads))
+        assert foresight.wanted(sim.t, key, True)
+        foresight.offer(sim, estimator, "desired")
+        assert foresight.idle.wait(30.0)
         np.testing.assert_array_equal(sim.y, y)
-        assert key == "healthy" and with_trips
+        outlooks = foresight.current(sim)
         assert outlooks.trip_margins == (pytest.approx(1.196, abs=0.01), pytest.approx(1.196, abs=0.01))
         assert outlooks.slip_after == (math.inf, math.inf)
         assert outlooks.forecast.state == "desired" and not outlooks.forecast.changes
         assert outlooks.forecast.horizon == pytest.approx(10.0)
-        assert not foresight.wanted(sim.t + 3.9, "healthy", True) and foresight.wanted(sim.t + 4.0, "healthy", True)
+        assert not foresight.wanted(sim.t + 3.9, key, True) and foresight.wanted(sim.t + 4.0, key, True)
         assert foresight.wanted(sim.t + 1.0, "a load", False)
-        _, _, with_trips = _ask(foresight, delivered, sim, estimator, "healthy")
-        assert not with_trips
-        _, _, with_trips = _ask(foresight, delivered, sim, estimator, "a load")
-        assert with_trips
-        assert not foresight.wanted(sim.t + 1.0, "a load", True)    # trips and forecast made for these inputs
-        assert foresight.wanted(0.0, "a load", False)               # a reset: time starts again
+        again = _ask(foresight, sim, estimator, key)                 # in the trip period: the forecast only
+        assert again.trip_margins == outlooks.trip_margins and again.forecast is not outlooks.forecast
+        assert math.isnan(_ask(foresight, sim, estimator, "a load", held=False).trip_margins[0])
+        assert not math.isnan(_ask(foresight, sim, estimator, "a load").trip_margins[0])
+        assert foresight.current(sim) == Outlooks()                  # made for other inputs than sim's
+        assert not foresight.wanted(sim.t + 1.0, "a load", True)     # trips and forecast made for these inputs
+        assert foresight.wanted(0.0, "a load", False)                # a reset: time starts again
     finally:
         foresight.close()
 
@@ -83,10 +85,9 @@ def test_the_worker_gives_a_tripped_rotors_maintenance_margin_by_look_ahead():
     look-ahead's margin is negative, the other motor's trip is not computed (both would be off)."""
     sim, estimator = _held_twin()
     sim.set_parameters(sim.parameters.replace("faults", motor_supply=(True, False), bearing_loss=(0.0, 0.012)))
-    delivered = queue.Queue()
-    foresight = Foresight(lambda *result: delivered.put(result))
+    foresight = Foresight()
     try:
-        outlooks, _, _ = _ask(foresight, delivered, sim, estimator, "tripped")
+        outlooks = _ask(foresight, sim, estimator, "tripped")
     finally:
         foresight.close()
     assert math.isnan(outlooks.trip_margins[0]) and outlooks.trip_margins[1] < -0.5

@@ -1,13 +1,14 @@
 """The twin's look-ahead (model/lookahead.py) in a thread of its own (issue 18 §4-5); no ROS here.
 
-The stepping thread asks ``wanted(t, key)`` after a publication; when it says so, it hands over a
-copy of the model and the estimator (``request``), which costs it ~20 us. The worker thread then
-runs, from that copy, the forecast (every ``forecast_period`` of simulated time) and the sudden-trip
-outlook of each motor while the rotors are held in step (every ``trip_period``, and at once when
-the parameters or the loads change: ``key``), and hands an interface.Outlooks and the key it was made
-for to ``deliver`` (the stepping thread's inbox). The compiled look-ahead releases the GIL, so the
-stepping thread is not held up; what the worker costs is CPU: ~12 ms per forecast of 10 s, ~20-60 ms
-per trip outlook (bench/bench_node_cpu.py measures the node with it on and off).
+The stepping thread calls ``offer`` at each publish boundary; when a look-ahead is due it takes a
+copy of the model and the estimator (lookahead.Snapshot, ~20 us) and hands it over. The worker
+thread then runs, from that copy, the forecast (every ``forecast_period`` of simulated time and on
+new inputs) and, while the rotors are held in step, the sudden-trip outlook of each motor (every
+``trip_period``, and at once when the parameters or the loads change). ``current`` gives the
+outputs the latest interface.Outlooks made for the model's present inputs (parameters and loads)
+and not before a reset. The compiled look-ahead releases the GIL, so the stepping thread is not
+held up; what the worker costs is CPU: ~17 ms per 10 s forecast, 60-100 ms per trip outlook on the
+loaded 2-core machine (bench/bench_lookahead_cpu.py measures the node with it on and off).
 """
 from __future__ import annotations
 
@@ -15,15 +16,14 @@ import math
 import threading
 
 from ..model import lookahead
-from .interface import Outlooks
+from .interface import HELD_STATES, Outlooks
 
 
 class Foresight:
     """Look-ahead requests from the stepping thread, computed in a worker thread (module docstring)."""
 
-    def __init__(self, deliver, *, forecast_horizon: float = lookahead.FORECAST_HORIZON,
-                 forecast_period: float = 4.0, trip_period: float = 30.0):
-        self.deliver = deliver
+    def __init__(self, *, forecast_horizon: float = lookahead.FORECAST_HORIZON, forecast_period: float = 4.0,
+                 trip_period: float = 30.0):
         self.forecast_horizon = forecast_horizon
         self.forecast_period = forecast_period
         self.trip_period = trip_period
@@ -31,12 +31,27 @@ class Foresight:
         self.key = self.trip_key = None                    # the inputs of the last request, of the last trips
         self.setpoint_mark: tuple[float, float] | None = None   # (t, setpoint) of the last request
         self.margins: tuple = (None, None)                 # the last margins [N m s/rad]: the next search's guess
+        self.latest = (None, math.inf, Outlooks())         # (key, snapshot time [s], outlooks): one assignment
         self.job = None
-        self.busy = False
+        self.idle = threading.Event()
+        self.idle.set()
         self.closing = False
         self.condition = threading.Condition()
         self.thread = threading.Thread(target=self._run, name="conveyor_twin_lookahead", daemon=True)
         self.thread.start()
+
+    # --- the stepping thread -------------------------------------------------------------------------
+    def offer(self, sim, estimator, state: str) -> None:
+        """At a publish boundary: a copy of ``sim`` and ``estimator`` to the worker if a look-ahead is due."""
+        key, held = (sim.parameters, tuple(sim.rotor_loads)), state in HELD_STATES
+        if self.wanted(sim.t, key, held):
+            self.request(lookahead.Snapshot.of(sim, estimator=estimator), key, held, sim.parameters.faults.motor_supply)
+
+    def current(self, sim) -> Outlooks:
+        """The latest outlooks if made for the present parameters and loads of ``sim`` and not before a reset."""
+        key, t, outlooks = self.latest
+        fresh = key == (sim.parameters, tuple(sim.rotor_loads)) and t <= sim.t
+        return outlooks if fresh else Outlooks()
 
     def wanted(self, t: float, key, held: bool) -> bool:
         """Whether a request is due at simulated time t [s] for inputs ``key`` (parameters and loads), none in
@@ -45,8 +60,8 @@ class Foresight:
         if t < self.last_forecast:
             self.last_forecast = self.last_trips = -math.inf
             self.setpoint_mark = None
-        return not self.busy and (t >= self.last_forecast + self.forecast_period or key != self.key
-                                  or self._trips_due(t, key, held))
+        return self.idle.is_set() and (t >= self.last_forecast + self.forecast_period or key != self.key
+                                       or self._trips_due(t, key, held))
 
     def _trips_due(self, t: float, key, held: bool) -> bool:
         return held and (key != self.trip_key or t >= self.last_trips + self.trip_period)
@@ -60,7 +75,7 @@ class Foresight:
         if self.setpoint_mark is not None and t > self.setpoint_mark[0]:
             rate = (snapshot.setpoint - self.setpoint_mark[1]) / (t - self.setpoint_mark[0])
         self.setpoint_mark = (t, snapshot.setpoint)
-        rotors = ()
+        rotors = None
         if self._trips_due(t, key, held):
             rotors = tuple(r for r in (1, 2) if supplied[r - 1] == all(supplied)) if any(supplied) else ()
             if key != self.trip_key:
@@ -68,10 +83,11 @@ class Foresight:
             self.last_trips, self.trip_key = t, key
         self.last_forecast, self.key = t, key
         with self.condition:
-            self.busy = True
+            self.idle.clear()
             self.job = (snapshot, key, rate, rotors)
             self.condition.notify()
 
+    # --- the worker thread ---------------------------------------------------------------------------
     def _run(self) -> None:
         while True:
             with self.condition:
@@ -79,11 +95,18 @@ class Foresight:
                 if self.closing:
                     return
                 job, self.job = self.job, None
-            outlooks = self._compute(*job)
-            self.busy = False
-            self.deliver(outlooks, job[1], bool(job[3]))
+            self.latest = self._compute(*job)
+            self.idle.set()
 
-    def _compute(self, snapshot: lookahead.Snapshot, key, rate: float, rotors: tuple) -> Outlooks:
+    def _compute(self, snapshot: lookahead.Snapshot, key, rate: float, rotors: tuple | None) -> tuple:
+        """(key, snapshot time, Outlooks); ``rotors`` None: the forecast only, the trip margins kept from the
+        latest outlooks if made for the same inputs."""
+        forecast = lookahead.forecast(snapshot, self.forecast_horizon, rate)
+        if rotors is None:
+            kept_key, _, kept = self.latest
+            margins, slips = (kept.trip_margins, kept.slip_after) if kept_key == key else \
+                ((math.nan, math.nan), (math.inf, math.inf))
+            return key, snapshot.t, Outlooks(margins, slips, forecast)
         margins, slips = [math.nan, math.nan], [math.inf, math.inf]
         for rotor in rotors:
             outlook = lookahead.trip_outlook(snapshot, rotor, guess=self.margins[rotor - 1])
@@ -91,8 +114,7 @@ class Foresight:
             guesses = list(self.margins)
             guesses[rotor - 1] = outlook.margin_bearing_loss
             self.margins = tuple(guesses)
-        forecast = lookahead.forecast(snapshot, self.forecast_horizon, rate)
-        return Outlooks(tuple(margins), tuple(slips), forecast)
+        return key, snapshot.t, Outlooks(tuple(margins), tuple(slips), forecast)
 
     def close(self) -> None:
         with self.condition:

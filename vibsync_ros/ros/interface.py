@@ -18,6 +18,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
+from .stepper import RunFigures
 
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -298,21 +299,6 @@ def _forecast_values(forecast) -> dict:
                 "next_change_in_s": "none"}
     return {"forecast_state": forecast.state, "forecast_horizon_s": _number(forecast.horizon),
             "next_state": forecast.next_state or "none", "next_change_in_s": _number(forecast.change_in)}
-
-
-@dataclass(frozen=True)
-class RunFigures:
-    """What the simulation status reports: model time, pace, overruns, commands, halt."""
-
-    sim_time: float            # model time since start or reset [s]
-    target_rtf: float          # real_time_factor [1], 0 = as fast as possible
-    achieved_rtf: float        # over the last RTF window of wall time [1]
-    overruns: int              # since start
-    new_overruns: int          # in the last diagnostic period
-    lost_time: float           # simulated time the overruns dropped, since start [s]
-    commands: int              # commands applied, since start
-    rejected_commands: int     # commands rejected (each logged with its reason), since start
-    halted: str = ""           # why the model is halted ('' while running)
 
 
 def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:
