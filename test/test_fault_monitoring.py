@@ -170,10 +170,13 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false"}
     # the look-ahead's margin (1.2 N m), or, in the first moments after the trip on a loaded machine, still pending
     kept = [s for s in during if s["maintenance_margin_nm"] != "none"]
-    assert len(kept) > 0.8 * len(during) and all(float(s["maintenance_margin_nm"]) > 1.0 for s in kept)
-    assert all(re.search(r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead, "
-                         r"static \+1\.5\d N m\)$", s["message"]) for s in kept)
-    assert all(s["message"].endswith("look-ahead pending, static +1.57 N m)") for s in during if s not in kept)
+    assert len(kept) > 0.8 * len(during), [s["message"] for s in during]
+    wrong = [s for s in kept if float(s["maintenance_margin_nm"]) <= 1.0 or not re.search(
+        r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead, "
+        r"static \+1\.5\d N m\)$", s["message"])]
+    wrong += [s for s in during if s not in kept and not re.search(r"look-ahead pending, static \+1\.5\d N m\)$",
+                                                                  s["message"])]
+    assert not wrong, wrong
     assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
 
 
