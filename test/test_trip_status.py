@@ -1,5 +1,6 @@
-"""Issue 18 §4 and §6 over real DDS: the live twin (its real entry point) never gives a tripped rotor a positive
-maintenance margin in its text while that rotor slips, and while it is held the margin it gives is the look-ahead's.
+"""Issue 18 §4-6 over real DDS: the live twin (its real entry point) never gives a tripped rotor a positive
+maintenance margin in its text while that rotor slips, and while it is held the margin it gives is the look-ahead's;
+its forecast names the end of the start-up before it comes.
 
 Motor 2 loses its supply at 50 Hz (row 5b): rotor 2 is kept in step through the trough, the status gives the
 look-ahead's maintenance margin (+1.2 N m) beside the static one (+1.57 N m). Then rotor 2 also loses 0.012 N m s/rad
@@ -57,5 +58,24 @@ def test_a_tripped_rotor_that_slips_has_no_positive_margin_in_the_text(tmp_path)
         for status in unheld:
             assert status["message"].endswith("(rotor 2 out of step: the trough does not keep it)"), status["message"]
             assert status["tripped_rotor"] == "out of step" and status["maintenance_margin_nm"] == "none"
+    finally:
+        twin.stop()
+
+
+def test_the_forecast_names_the_end_of_the_start_up_before_it_comes(tmp_path):
+    """From rest to 50 Hz: while starting, the status WARNs with the forecast change to desired and its time; once
+    desired, the forecast sees no change and the healthy twin gives both motors' sudden-trip margins (~1.2 N m)."""
+    twin = Twin(tmp_path, ["-p", "real_time_factor:=2.0", "-p", "forecast_period:=1.0"])
+    try:
+        _, ahead = _statuses_from(twin, lambda s: s["state"] == "starting" and s["next_state"] == "desired")
+        assert re.search(r"^starting; forecast: desired in \d", ahead["message"]), ahead["message"]
+        forecast_at = float(ahead["sim_time_s"]) + float(ahead["next_change_in_s"])
+        _, desired = _statuses_from(twin, lambda s: s["state"] == "desired")
+        assert float(desired["sim_time_s"]) == pytest.approx(forecast_at, abs=1.5)
+        _, held = _statuses_from(twin, lambda s: s["state"] == "desired" and s["trip_margin_2_nm"] != "none"
+                                 and s["forecast_state"] == "desired")
+        assert held["next_state"] == "none" and "forecast" not in held["message"]
+        assert float(held["trip_margin_1_nm"]) == pytest.approx(1.2, abs=0.1)
+        assert float(held["trip_margin_2_nm"]) == pytest.approx(1.2, abs=0.1)
     finally:
         twin.stop()
