@@ -4,6 +4,7 @@ look-ahead's, the static one labelled; a forecast state change makes the status 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from vibsync_ros.model import analysis, batch, lookahead  # noqa: E402
 from vibsync_ros.model import equations as eq  # noqa: E402
 from vibsync_ros.model.estimator import SynchronizationEstimator  # noqa: E402
 from vibsync_ros.model.simulation import ConveyorSimulation  # noqa: E402
-from vibsync_ros.ros.foresight import Foresight  # noqa: E402
+from vibsync_ros.ros.foresight import MAX_DUTY, Foresight  # noqa: E402
 from vibsync_ros.ros.interface import ActiveFaults, Outlooks, synchronization_status  # noqa: E402
 from vibsync_ros.scenario import load_preset  # noqa: E402
 
@@ -93,6 +94,34 @@ def test_the_worker_gives_a_tripped_rotors_maintenance_margin_by_look_ahead():
     assert math.isnan(outlooks.trip_margins[0]) and outlooks.trip_margins[1] < -0.5
     assert 0.3 < outlooks.slip_after[1] < 3.0
     assert outlooks.forecast.next_state == "unsynchronized" and outlooks.forecast.change_in < 3.0
+
+
+def test_the_worker_computes_at_most_a_tenth_of_the_time_however_fast_it_is_asked():
+    """A twin far faster than real time: a forecast due at every publication; the worker rests between jobs."""
+    sim, estimator = _held_twin()
+    foresight = Foresight(forecast_period=0.01, trip_period=3600.0)
+    busy = []
+    compute = foresight._compute
+
+    def timed(*job):
+        started = time.monotonic()
+        result = compute(*job)
+        busy.append(time.monotonic() - started)
+        return result
+
+    foresight._compute = timed
+    key = (sim.parameters, tuple(sim.rotor_loads))
+    try:
+        started, t = time.monotonic(), sim.t
+        while time.monotonic() - started < 3.0:
+            t += 0.01
+            if foresight.wanted(t, key, False):
+                foresight.request(lookahead.Snapshot.of(sim, estimator=estimator), key, False, (True, True))
+            time.sleep(0.001)
+        wall = time.monotonic() - started
+    finally:
+        foresight.close()
+    assert len(busy) >= 2 and sum(busy) / wall < 1.5 * MAX_DUTY, (busy, wall)
 
 
 def status_like(**values):

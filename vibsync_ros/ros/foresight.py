@@ -8,15 +8,22 @@ new inputs) and, while the rotors are held in step, the sudden-trip outlook of e
 outputs the latest interface.Outlooks made for the model's present inputs (parameters and loads)
 and not before a reset. The compiled look-ahead releases the GIL, so the stepping thread is not
 held up; what the worker costs is CPU: ~17 ms per 10 s forecast, 60-100 ms per trip outlook on the
-loaded 2-core machine (bench/bench_lookahead_cpu.py measures the node with it on and off).
+loaded 2-core machine (bench/bench_lookahead_cpu.py measures the node with it on and off), at most MAX_DUTY
+of a core however fast the twin runs.
 """
 from __future__ import annotations
 
 import math
 import threading
+import time
 
 from ..model import lookahead
 from .interface import HELD_STATES, Outlooks
+
+MAX_DUTY = 0.1
+"""Largest share of the wall time the worker computes: after a job it rests (1 / MAX_DUTY - 1) x the job's time
+before it takes the next, so that a twin run far faster than real time (where the periods of simulated time
+come by quickly) spends at most a tenth of a core on its look-ahead. At factor 1 it never waits for this."""
 
 
 class Foresight:
@@ -95,7 +102,10 @@ class Foresight:
                 if self.closing:
                     return
                 job, self.job = self.job, None
+            started = time.monotonic()
             self.latest = self._compute(*job)
+            with self.condition:
+                self.condition.wait_for(lambda: self.closing, (time.monotonic() - started) * (1.0 / MAX_DUTY - 1.0))
             self.idle.set()
 
     def _compute(self, snapshot: lookahead.Snapshot, key, rate: float, rotors: tuple | None) -> tuple:
