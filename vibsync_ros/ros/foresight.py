@@ -9,7 +9,7 @@ outputs the latest interface.Outlooks made for the model's present inputs (param
 and not before a reset. The compiled look-ahead releases the GIL, so the stepping thread is not
 held up; what the worker costs is CPU: ~17 ms per 10 s forecast, 60-100 ms per trip outlook on the
 loaded 2-core machine (bench/bench_lookahead_cpu.py measures the node with it on and off), at most MAX_DUTY
-of a core however fast the twin runs.
+of a core however fast the twin runs (at factor 1 its rests, 0.2-2 s, are shorter than the periods).
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from .interface import HELD_STATES, Outlooks
 MAX_DUTY = 0.1
 """Largest share of the wall time the worker computes: after a job it rests (1 / MAX_DUTY - 1) x the job's time
 before it takes the next, so that a twin run far faster than real time (where the periods of simulated time
-come by quickly) spends at most a tenth of a core on its look-ahead. At factor 1 it never waits for this."""
+come by quickly) spends at most a tenth of a core on its look-ahead."""
 
 
 class Foresight:
