@@ -56,7 +56,7 @@ def test_the_worker_gives_both_trip_margins_and_the_forecast_from_a_copy():
     test_lookahead.py); the forecast sees no change. A request in the trip period with the same inputs computes the
     forecast only and keeps the margins; new inputs (a fault, a load) compute the trips again at once."""
     sim, estimator = _held_twin()
-    foresight = Foresight(forecast_period=4.0, trip_period=30.0)
+    foresight = Foresight(forecast_period=4.0, trip_period=30.0, max_duty=1.0)
     try:
         y, key = sim.y.copy(), (sim.parameters, tuple(sim.rotor_loads))
         assert foresight.wanted(sim.t, key, True)
@@ -86,7 +86,7 @@ def test_the_worker_gives_a_tripped_rotors_maintenance_margin_by_look_ahead():
     look-ahead's margin is negative, the other motor's trip is not computed (both would be off)."""
     sim, estimator = _held_twin()
     sim.set_parameters(sim.parameters.replace("faults", motor_supply=(True, False), bearing_loss=(0.0, 0.012)))
-    foresight = Foresight()
+    foresight = Foresight(max_duty=1.0)
     try:
         outlooks = _ask(foresight, sim, estimator, "tripped")
     finally:

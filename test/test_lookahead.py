@@ -73,6 +73,7 @@ def held(request):
     return _held_at(load_preset(ROW_5B), request.param)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rotor", [1, 2])
 def test_trip_outlook_is_the_simulated_outcome_around_the_boundary(held, rotor):
     """At every b of a grid around the simulated boundary the look-ahead says what the simulation does, and its
@@ -167,6 +168,7 @@ def _run_with_forecasts(name: str):
     return changes, forecasts
 
 
+@pytest.mark.slow
 def test_forecast_names_each_state_change_of_the_fig7_ramp_5_s_ahead():
     """Fig. 7 (row 5b, 50 Hz, then the setpoint ramps down at 0.51 rad/s^2): every state change the run makes
     is in the forecast made at least LEAD seconds before it (the newest such one), to within 0.2 s."""

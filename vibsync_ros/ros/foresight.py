@@ -30,8 +30,9 @@ class Foresight:
     """Look-ahead requests from the stepping thread, computed in a worker thread (module docstring)."""
 
     def __init__(self, *, forecast_horizon: float = lookahead.FORECAST_HORIZON, forecast_period: float = 4.0,
-                 trip_period: float = 30.0):
+                 trip_period: float = 30.0, max_duty: float = MAX_DUTY):
         self.forecast_horizon = forecast_horizon
+        self.rest = 1.0 / max_duty - 1.0   # the worker's rest after a job, in units of the job's time
         self.forecast_period = forecast_period
         self.trip_period = trip_period
         self.last_forecast = self.last_trips = -math.inf   # simulated time of the last requests [s]
@@ -105,7 +106,7 @@ class Foresight:
             started = time.monotonic()
             self.latest = self._compute(*job)
             with self.condition:
-                self.condition.wait_for(lambda: self.closing, (time.monotonic() - started) * (1.0 / MAX_DUTY - 1.0))
+                self.condition.wait_for(lambda: self.closing, (time.monotonic() - started) * self.rest)
             self.idle.set()
 
     def _compute(self, snapshot: lookahead.Snapshot, key, rate: float, rotors: tuple | None) -> tuple:
