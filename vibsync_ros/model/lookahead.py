@@ -101,7 +101,7 @@ def outlook(snapshot: Snapshot, packed: np.ndarray, rotor: int, horizon: float =
     (equations.pack, with the change applied) and the snapshot's inputs held; the margin by bisection over an
     extra bearing loss on ``rotor`` (1 or 2), the search started around ``guess`` [N m s/rad] (an earlier
     margin) if given. Costs one look-ahead of ``horizon`` per bisection step (~1 ms per second ahead; 10-15
-    steps, 3-5 from a good guess)."""
+    steps, 6 from a good guess: the outcome at 0, guess +- 4 tolerances, 3 halvings)."""
     if rotor not in (1, 2):
         raise ValueError(f"rotor = {rotor!r}: expected 1 or 2")
     friction = eq.P_FRICTION.start + rotor - 1
