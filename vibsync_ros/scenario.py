@@ -19,6 +19,8 @@ A scenario (config/scenarios/NAME.yaml, or any path) says what to simulate and f
       omega1: 157.0                             # [rad/s] rotor speeds, default 0 (rest)
       omega2: 157.0
       omega_s: 157.08                           # [rad/s] inverter output at t = 0, default 0
+      body: orbit                               # rest (default: at equilibrium) or orbit: on the
+                                                #   analysis orbit of the rotors' phase and speed
     setpoint:                                   # inverter setpoint program (synchronous speed)
       - {type: step, t: 0.0, frequency_hz: 50}  # Hz -> omega_s = 2 pi f / p (preset's p)
       - {type: ramp, t0: 20.0, t1: 80.0, omega_s: 80.0}   # [rad/s], linear from t0 to t1
@@ -62,6 +64,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .model import analysis
 from .model.drive import frequency_to_omega_s
 from .model.equations import N_DOF, PHI1, PHI2
 from .model.parameters import (
@@ -86,6 +89,7 @@ TIME_RANGE = (0.0, 1e6)         # [s] segment times
 DT_RANGE = (1e-6, 1e-2)         # [s], as ConveyorSimulation
 DECIMATION_RANGE = (1, 1_000_000)
 ANGLE_RANGE = (-1e6, 1e6)       # [rad]
+INITIAL_BODY = ("rest", "orbit")  # initial.body: at equilibrium, or on the analysis orbit
 ROTOR_SPEED_RANGE = (0.0, 1e4)  # [rad/s]
 POINT_RANGE = (-100.0, 100.0)   # [m]
 
@@ -180,20 +184,35 @@ class FaultProgram:
 
 @dataclass(frozen=True)
 class InitialState:
-    """State at t = 0. Body at rest at equilibrium; rotors at rest unless speeds are given."""
+    """State at t = 0. Body at rest at equilibrium, or with ``body = "orbit"`` on the synchronous orbit that
+    analysis.general_steady_state gives for the rotors' phase difference and mean speed (damped, with the drive);
+    rotors at rest unless speeds are given."""
 
     phi1: float = 0.0      # [rad] rotor 1 angle relative to the trough
     phi2: float = 0.0      # [rad] rotor 2 angle (alpha = phi2 - phi1)
     omega1: float = 0.0    # [rad/s] rotor 1 speed relative to the trough
     omega2: float = 0.0    # [rad/s]
     omega_s: float = 0.0   # [rad/s] inverter output (synchronous speed) at t = 0
+    body: str = "rest"     # "rest" or "orbit"
 
     def apply(self, simulation: ConveyorSimulation) -> None:
         """Reset ``simulation`` and put it in this state (t = 0)."""
         simulation.reset()
         simulation.y[PHI1], simulation.y[PHI2] = self.phi1, self.phi2
         simulation.y[N_DOF + PHI1], simulation.y[N_DOF + PHI2] = self.omega1, self.omega2
+        if self.body == "orbit":
+            simulation.y[:PHI1], simulation.y[N_DOF:N_DOF + PHI1] = self.orbit(simulation.parameters)
         simulation.omega_s = self.omega_s
+
+    def orbit(self, parameters: Parameters) -> tuple[np.ndarray, np.ndarray]:
+        """Body position and velocity (x_C .. phi) at t = 0 on the synchronous orbit: q = Re[A e^{i phi1}],
+        A = general_steady_state at the mean speed and alpha = phi2 - phi1 (0 where it cannot be computed)."""
+        omega = 0.5 * (self.omega1 + self.omega2)
+        amplitudes = analysis.general_steady_state(parameters, omega, self.phi2 - self.phi1, damping=True)
+        turn = amplitudes * np.exp(1j * self.phi1)
+        if not np.all(np.isfinite(turn)):
+            return np.zeros(PHI1), np.zeros(PHI1)
+        return np.real(turn), np.real(1j * omega * turn)
 
 
 @dataclass(frozen=True)
@@ -365,11 +384,15 @@ def _base_parameters(data: Mapping, base_dir: Path) -> Parameters:
 
 def _initial(data: Any, omega_max: float) -> InitialState:
     if not isinstance(data, Mapping):
-        raise ScenarioError("initial: expected a mapping with phi1, phi2, omega1, omega2, omega_s")
-    _check_keys(data, "initial", ("phi1", "phi2", "omega1", "omega2", "omega_s"))
+        raise ScenarioError("initial: expected a mapping with phi1, phi2, omega1, omega2, omega_s, body")
+    _check_keys(data, "initial", ("phi1", "phi2", "omega1", "omega2", "omega_s", "body"))
+    body = data.get("body", "rest")
+    if body not in INITIAL_BODY:
+        raise ScenarioError(f"initial.body = {body!r}: expected one of {', '.join(INITIAL_BODY)}")
     ranges = dict(phi1=(ANGLE_RANGE, "rad"), phi2=(ANGLE_RANGE, "rad"), omega1=(ROTOR_SPEED_RANGE, "rad/s"),
                   omega2=(ROTOR_SPEED_RANGE, "rad/s"), omega_s=((0.0, omega_max), "rad/s"))
-    return InitialState(**{key: _number(value, f"initial.{key}", *ranges[key]) for key, value in data.items()})
+    return InitialState(body=body, **{key: _number(value, f"initial.{key}", *ranges[key])
+                                      for key, value in data.items() if key != "body"})
 
 
 def _point(data: Any) -> tuple[float, float, float]:

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import analysis
+from . import equations as eq
 from .parameters import Parameters
 
 STATES = {"desired": math.pi, "undesired": 0.0}
@@ -264,3 +265,136 @@ def dynamic_growth_rates(roots: np.ndarray, statically_stable: np.ndarray) -> np
                                                                  np.take_along_axis(growth, static_root[..., None],
                                                                                     -1)), -1)
     return growth.max(axis=-1)
+
+
+# --- Floquet multipliers of the full model's periodic orbit (issue 18 §2) --------------------------
+
+FLOQUET_BAND = 0.1
+"""Relative half-width of the speed bands around the combination resonances omega = omega_i + omega_j of
+the body modes (i <= j, so 2 omega_i too) where ``floquet_growth`` is computed [1]."""
+
+FLOQUET_STEP = 1e-3
+"""Largest model step over the revolution of ``floquet_growth`` [s] (as simulation.DEFAULT_DT)."""
+
+FLOQUET_PERTURBATION = 1e-7
+"""Central-difference step of ``floquet_growth``: [m] or [rad] on the coordinates, times omega on the speeds."""
+
+
+def body_frequencies(parameters: Parameters) -> np.ndarray:
+    """Undamped natural frequencies of the suspended body with the vibrators' masses, all six coordinates
+    (x_C .. phi), the rotor angles averaged out as in analysis.general_model [rad/s], ascending."""
+    packed = eq.pack(parameters)
+    mass = np.zeros((eq.PHI1, eq.PHI1))
+    for angle in np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False):
+        q = np.zeros(eq.N_DOF)
+        q[eq.PHI1] = q[eq.PHI2] = angle
+        mass += eq.mass_matrix(q, packed)[:eq.PHI1, :eq.PHI1] / 8.0
+    squared = np.linalg.eigvals(np.linalg.solve(mass, np.diag(packed[eq.P_K])))
+    return np.sort(np.sqrt(np.abs(squared.real)))
+
+
+def combination_speeds(parameters: Parameters) -> np.ndarray:
+    """omega_i + omega_j (i <= j) of ``body_frequencies``: where the rotors can pump two body modes at once
+    through the mass matrix's dependence on the rotor angles (parametric and combination resonance) [rad/s]."""
+    frequencies = body_frequencies(parameters)
+    return np.unique(np.add.outer(frequencies, frequencies)[np.triu_indices(len(frequencies))])
+
+
+def near_combination(parameters: Parameters, omega) -> np.ndarray:
+    """True where omega is within FLOQUET_BAND of a combination speed (where averaging can miss a resonance)."""
+    centres = combination_speeds(parameters)
+    w = np.abs(np.asarray(omega, float))[..., None]
+    return np.any(np.abs(w - centres) <= FLOQUET_BAND * centres, axis=-1)
+
+
+def orbit_state(parameters: Parameters, omega: float, state: str = "desired") -> np.ndarray:
+    """Full-model state (q, q') at phi1 = 0 on the synchronous orbit of ``state`` at omega: the rotors at omega,
+    alpha of the state, the body on analysis.general_steady_state (damped, with the drive)."""
+    y = np.zeros(2 * eq.N_DOF)
+    y[eq.PHI2] = STATES[state]
+    y[eq.N_DOF + eq.PHI1] = y[eq.N_DOF + eq.PHI2] = omega
+    amplitudes = analysis.general_steady_state(parameters, omega, STATES[state], damping=True)
+    y[:eq.PHI1], y[eq.N_DOF:eq.N_DOF + eq.PHI1] = np.real(amplitudes), np.real(1j * omega * amplitudes)
+    return y
+
+
+def floquet_growth(parameters: Parameters, omega: float, state: str = "desired") -> float:
+    """Largest Floquet exponent max log|mu| / T of the full model's synchronous orbit of ``state`` at omega [1/s],
+    the neutral multiplier (a shift in time) left out: > 0 the state is not held (it grows at that rate).
+
+    The monodromy matrix over one revolution T = 2 pi / omega by central differences of the compiled model
+    (fast.rk4_steps) about ``orbit_state``, the inverter at the speed where each motor supplies the bearing
+    loss, the common load and half the suspension's losses on that orbit (``holding_setpoint``). It sees what
+    the averaged model (``synchronous_roots``) averages out: the rotor angles' periodic modulation of the mass
+    matrix, which pumps two body modes i, j where omega ~ omega_i + omega_j (``combination_speeds``).
+    nan where the orbit cannot be computed or the motors cannot hold omega.
+    """
+    from . import fast
+
+    y0 = orbit_state(parameters, omega, state)
+    setpoint = float(holding_setpoint(parameters, omega, state))
+    if not (np.isfinite(y0).all() and math.isfinite(setpoint)):
+        return math.nan
+    packed, work = eq.pack(parameters), fast.new_work()
+    loads = np.full(2, parameters.loads.m_load_common) + np.array([0.5, -0.5]) * parameters.loads.delta_m_load
+    steps = max(1, math.ceil(2.0 * math.pi / omega / FLOQUET_STEP))
+    dt = 2.0 * math.pi / omega / steps
+    scale = FLOQUET_PERTURBATION * np.repeat([1.0, omega], eq.N_DOF)
+    monodromy = np.empty((y0.size, y0.size))
+    for j in range(y0.size):
+        ends = []
+        for sign in (1.0, -1.0):
+            y = y0.copy()
+            y[j] += sign * scale[j]
+            fast.rk4_steps(y, setpoint, setpoint, loads, packed, dt, steps, work)
+            ends.append(y)
+        monodromy[:, j] = (ends[0] - ends[1]) / (2.0 * scale[j])
+    multipliers = np.linalg.eigvals(monodromy)
+    if not np.isfinite(multipliers).all():
+        return math.nan
+    multipliers = np.delete(multipliers, np.argmin(np.abs(multipliers - 1.0)))
+    return float(np.max(np.log(np.abs(multipliers))) * omega / (2.0 * math.pi))
+
+
+# --- drivability: what each state's orbit draws from the drive (issue 18 §1) ------------------------
+
+def orbit_power(parameters: Parameters, omega, state: str = "desired") -> np.ndarray:
+    """Mean power the suspension's dampers take on the synchronous orbit of ``state`` at omega (eq 2.10):
+    P_s = 1/2 omega^2 sum_k b_k |A_k|^2, A of analysis.general_steady_state (damped, with the drive) [W]."""
+    w = np.asarray(omega, float)
+    amplitudes = analysis.general_steady_state(parameters, w, STATES[state], damping=True)
+    b = eq.pack(parameters)[eq.P_B]
+    return 0.5 * w ** 2 * np.sum(b * np.abs(amplitudes) ** 2, axis=-1)
+
+
+def holding_torque(parameters: Parameters, omega, state: str = "desired") -> np.ndarray:
+    """Torque each motor supplies to run the pair at omega in ``state``: bearing loss, common load and half the
+    orbit's damping power, M = friction omega + M_load,common + P_s / (2 omega) [N m] (the rotors' mean
+    equations: <M_vib1> + <M_vib2> = P_s / omega, docs/analysis.md "Vibrational maintenance")."""
+    w = np.abs(np.asarray(omega, float))
+    with np.errstate(all="ignore"):
+        share = np.where(w > 0.0, orbit_power(parameters, w, state) / (2.0 * np.where(w > 0.0, w, 1.0)), 0.0)
+    return parameters.motor.friction * w + parameters.loads.m_load_common + share
+
+
+def motor_torque(parameters: Parameters, omega, omega_s) -> np.ndarray:
+    """Kloss torque of one healthy motor at rotor speed omega on the inverter's synchronous speed omega_s
+    (drive.kloss_torque, vectorized) [N m]."""
+    w, s = np.broadcast_arrays(np.asarray(omega, float), np.asarray(omega_s, float))
+    base = parameters.omega_base
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weakening = np.where(s > base, np.minimum(1.0, (base / np.where(s > 0.0, s, 1.0)) ** 2), 1.0)
+    x = (s - w) / (parameters.motor.breakdown_slip * base)
+    return 2.0 * parameters.motor.breakdown_torque * weakening * x / (1.0 + x * x)
+
+
+def holding_setpoint(parameters: Parameters, omega, state: str = "desired") -> np.ndarray:
+    """Inverter speed omega_s at which the motors hold the pair at omega in ``state`` (stable side of the Kloss
+    curve) [rad/s]; nan where the holding torque exceeds the breakdown torque: no setpoint holds it there."""
+    w = np.asarray(omega, float)
+    torque = holding_torque(parameters, w, state)
+    base = parameters.omega_base
+    breakdown = parameters.motor.breakdown_torque * np.minimum(1.0, (base / np.maximum(np.abs(w), 1e-9)) ** 2)
+    with np.errstate(invalid="ignore"):
+        x = torque / (breakdown + np.sqrt(breakdown ** 2 - torque ** 2))
+    return w + x * parameters.motor.breakdown_slip * base
