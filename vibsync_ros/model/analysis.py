@@ -396,8 +396,15 @@ def drive_slopes(parameters: Parameters, omega) -> tuple[np.ndarray, np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         breakdown = motor.breakdown_torque * np.minimum(1.0, (parameters.omega_base / w) ** 2)
         x = torque / (breakdown + np.sqrt(breakdown ** 2 - torque ** 2))  # stable root of 2 M_k x/(1+x^2) = torque
+    return kloss_slopes(parameters, x, breakdown)
+
+
+def kloss_slopes(parameters: Parameters, x, breakdown) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(D, M2, M3) of ``drive_slopes`` at the normalized slip x = (omega_s - omega) / (s_k omega_base) of a
+    motor whose breakdown torque is ``breakdown`` [N m] (any operating point of the Kloss curve)."""
+    slip_speed = parameters.motor.breakdown_slip * parameters.omega_base
     x2, q = x * x, 1.0 + x * x
-    slope = 2.0 * breakdown * (1.0 - x2) / q ** 2 / slip_speed + motor.friction
+    slope = 2.0 * breakdown * (1.0 - x2) / q ** 2 / slip_speed + parameters.motor.friction
     second = 2.0 * breakdown * (2.0 * x2 - 6.0) * x / q ** 3 / slip_speed ** 2
     third = 2.0 * breakdown * (6.0 * x2 ** 2 - 36.0 * x2 + 6.0) / q ** 4 / slip_speed ** 3
     return slope, second, third
@@ -452,12 +459,13 @@ class _Orbit(NamedTuple):
     model: GeneralModel
 
 
-def _orbit(parameters: Parameters, omega, damping: bool, constant_speed: bool) -> _Orbit:
+def _orbit(parameters: Parameters, omega, damping: bool, constant_speed: bool, slope=None) -> _Orbit:
+    """The orbit at the speeds omega; ``slope``: (D, M2, M3) of the drives, by default ``drive_slopes``."""
     model = general_model(parameters)
     w = np.asarray(omega, float)
     if constant_speed:
         slope = (np.full(w.shape, np.inf), np.zeros(w.shape), np.zeros(w.shape))
-    else:
+    elif slope is None:
         slope = drive_slopes(parameters, w)
     z = impedance(model, 1j * w, slope[0], damping)
     forces = -1j * w[..., None, None] ** 2 * model.coupling            # rotor j at unit phase, eq 2.11
@@ -484,8 +492,9 @@ def general_steady_state(parameters: Parameters, omega, alpha=math.pi, damping: 
     return amplitudes
 
 
-def _sync_moment(orbit: _Orbit, z: np.ndarray) -> np.ndarray:
-    """M_sync of eq 4.2 [N m] at the orbit's speeds (shape S) and phases z = exp(i alpha) (shape S + (K,)).
+def _rotor_means(orbit: _Orbit, z: np.ndarray) -> list:
+    """Per rotor i, (<M_vib,i>, the mean change of M_el,i over the speed ripple) [N m] at the orbit's speeds
+    (shape S) and phases z = exp(i alpha) (shape S + (K,)).
 
     Rotor i at phase p_i (p_1 = 1, p_2 = z) feels the vibration moment Re[C_i e^{i phi_i}].q'' (eq 4.1
     in general). To first order its mean is Re[p_i C_i.conj(A'')]/2. To second order the rotors' speed
@@ -526,6 +535,14 @@ def _sync_moment(orbit: _Orbit, z: np.ndarray) -> np.ndarray:
         motor = np.where(driven, 0.25 * second * (np.abs(speed1[i]) ** 2 + np.abs(speed2) ** 2)
                          + 0.125 * third * np.real(speed1[i] ** 2 * np.conj(speed2)), 0.0)
         mean.append((first[i] + modulation + feedback, motor))
+    return mean
+
+
+def _sync_moment(orbit: _Orbit, z: np.ndarray) -> np.ndarray:
+    """M_sync of eq 4.2 [N m] at the orbit's speeds (shape S) and phases z = exp(i alpha) (shape S + (K,)):
+    M_sync = <M_vib2> - <M_vib1> + <M_el1> - <M_el2> of ``_rotor_means``, the differential load dM that a
+    synchronous state at alpha carries."""
+    mean = _rotor_means(orbit, z)
     return mean[1][0] - mean[0][0] + mean[0][1] - mean[1][1]
 
 
