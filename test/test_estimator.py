@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from vibsync_ros.model import analysis as an
-from vibsync_ros.model import stability
+from vibsync_ros.model import drivability, stability
 from vibsync_ros.model.estimator import STATES, SynchronizationEstimator, SyncStatus
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, Sample
@@ -198,9 +198,15 @@ def test_reset_and_set_parameters():
     estimator = SynchronizationEstimator(parameters, DT)
     status = _run(estimator, 2.0, lambda t: 0.1, omega_of_t=lambda t: 131.0)[-1]
     assert status.state == "undesired" and status.predicted_state == "undesired"
+    # the zero of G (eq 3.3) below, above it the undesired orbit needs more than the breakdown torque (issue 18)
     speeds = an.general_transition_speeds(parameters, parameters.omega_max, damping=True)
-    assert status.nearest_transition == pytest.approx(speeds[np.argmin(np.abs(speeds - status.omega))], abs=0.01)
-    assert status.nearest_transition == pytest.approx(128.102, abs=1.0)   # the zero of G (eq 3.3)
+    zero_of_g = speeds[np.argmin(np.abs(speeds - status.omega))]
+    assert zero_of_g == pytest.approx(128.102, abs=1.0)
+    assert status.nearest_transition == pytest.approx(132.8, abs=0.1)
+    assert drivability.drivable(parameters, 132.6, "undesired") and not drivability.drivable(parameters, 133.0,
+                                                                                              "undesired")
+    assert estimator.tables.transitions[estimator.tables.transitions.index(status.nearest_transition) - 1] == \
+        pytest.approx(zero_of_g, abs=0.05)
     assert status.held_stable and status.dynamic_margin > 0.0
     assert status.m_sync_max == pytest.approx(
         abs(float(an.general_sync_moment_amplitude(parameters, status.omega, True))), rel=1e-3)

@@ -7,8 +7,8 @@ import pytest
 from scipy.optimize import curve_fit
 
 from vibsync_ros.model import analysis as an
+from vibsync_ros.model import drivability, estimator
 from vibsync_ros.model import equations as eq
-from vibsync_ros.model import estimator
 from vibsync_ros.model import stability as st
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation
@@ -152,7 +152,11 @@ def test_stability_map_api():
     parameters = conveyor("table1_5b_7c", "soft")
     result = st.stability_map(parameters, np.array([125.0, 135.0, 155.0]))
     assert list(result.static_sign) == [1.0, -1.0, 1.0]
-    assert list(result.predicted_state) == ["desired", "undesired", "unsynchronized"]
+    # 135 rad/s: the undesired state is stable there, but its orbit near the Psi resonance needs more torque than
+    # the motors' breakdown torque (issue 18 §1): not predicted
+    assert list(result.undesired.stable[:2]) == [False, True] and not result.drivable["undesired"][1]
+    assert result.holding_torque["undesired"][1] > drivability.breakdown_torque(parameters, 135.0)
+    assert list(result.predicted_state) == ["desired", "unsynchronized", "unsynchronized"]
     assert result.desired.phase_growth_rate[2] == pytest.approx(1.41, abs=0.02)
     assert result.desired.phase_frequency[2] == pytest.approx(15.1, abs=0.1)
     assert result.desired.margin[2] == pytest.approx(-result.desired.growth_rate[2])
@@ -161,3 +165,37 @@ def test_stability_map_api():
     assert np.all(np.diff(roots.real) <= 1e-12) and abs(roots[phase]) == pytest.approx(abs(1.41 + 15.1j), abs=0.03)
     eigenvalues = st.synchronous_eigenvalues(parameters, 155.0)
     np.testing.assert_allclose(np.sort_complex(eigenvalues), np.sort_complex(roots), atol=1e-8)
+
+
+def test_orbit_draws_the_suspension_dissipation():
+    """Desired state: the torque the orbit draws from each motor is, to first order, half the
+    suspension's damping power over omega, 1/2 omega^2 sum b_k |A_k|^2 / (2 omega) (eqs 2.10, 4.1); the
+    undesired state near row 5b's x resonance draws more than a motor's breakdown torque (issue 18 §1)."""
+    parameters = load_preset("table1_5b_7c")
+    omega = np.array([98.0, 133.0, 150.0])
+    amplitudes = an.general_steady_state(parameters, omega, math.pi, damping=True)
+    dissipated = 0.5 * omega ** 2 * np.sum(eq.pack(parameters)[eq.P_B] * np.abs(amplitudes) ** 2, axis=-1)
+    drawn = drivability.holding_torque(parameters, omega, "desired") - parameters.motor.friction * omega
+    # first order exactly the dissipation; the rotors' 2 omega ripple (second order) adds 9-15 % here
+    np.testing.assert_allclose(drawn, dissipated / (2.0 * omega), rtol=0.2)
+    assert np.all(drawn >= dissipated / (2.0 * omega))
+    assert drivability.holding_torque(parameters, 98.0, "undesired") > 5.0 * parameters.motor.breakdown_torque
+    assert not drivability.drivable(parameters, 98.0, "undesired") and drivability.drivable(parameters, 90.0,
+                                                                                             "undesired")
+
+
+def test_floquet_finds_the_combination_resonance_of_fig9_d():
+    """fig9_d: away from combination speeds the Floquet exponent of the full model's orbit equals the averaged
+    model's growth rate; at 61.7 rad/s (theta + z/phi modes: 29.5 + 34.3 ~ omega) the undesired state, stable
+    in the averaged model, has a growing multiplier (the simulation oscillates there, issue 18)."""
+    parameters = load_preset("fig9_d")
+    for omega, state in ((80.0, "desired"), (75.0, "undesired"), (58.0, "desired")):
+        averaged = st.state_stability(parameters, np.array([omega]), state).growth_rate[0]
+        assert st.floquet_growth(parameters, omega, state) == pytest.approx(averaged, abs=0.01)
+    assert st.state_stability(parameters, np.array([61.67]), "undesired").stable[0]
+    assert st.floquet_growth(parameters, 61.67, "undesired") > 1.0
+    assert np.any(np.abs(st.combination_speeds(parameters) - 61.67) < 1.0)
+    grid = np.linspace(55.0, 66.0, 23)
+    table = st.floquet_growth_table(parameters, grid, "undesired")
+    unstable = grid[table > 0.0]
+    assert unstable.min() == pytest.approx(59.5, abs=1.0) and unstable.max() == pytest.approx(63.0, abs=1.0)

@@ -391,7 +391,6 @@ def drive_slopes(parameters: Parameters, omega) -> tuple[np.ndarray, np.ndarray,
     """
     motor = parameters.motor
     w = np.abs(np.asarray(omega, float))
-    slip_speed = motor.breakdown_slip * parameters.omega_base
     torque = motor.friction * w + parameters.loads.m_load_common
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         breakdown = motor.breakdown_torque * np.minimum(1.0, (parameters.omega_base / w) ** 2)

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis, stability
+from . import analysis, drivability, stability
 from .jit import numba
 from .parameters import FaultParameters, Parameters
 
@@ -173,7 +173,8 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         margins[state] = -np.max(roots.real, axis=-1)
         growth = stability.dynamic_growth_rates(roots, sign * coarse_stiffness > 0)
         neutral = stability.NEUTRAL_TOLERANCE * np.maximum(1.0, coarse)      # a free body's modes: Re = 0
-        dynamic[state] = np.interp(grid, coarse, neutral - growth)
+        dynamic[state] = np.minimum(np.interp(grid, coarse, neutral - growth), _held_criterion(parameters, grid, state,
+                                                                                             sign * stiffness > 0))
     criteria = np.stack([stiffness, dynamic["desired"], dynamic["undesired"]])   # each changes sign somewhere
     criteria[:, 0] = criteria[:, 1]                      # at rest nothing synchronizes: as just above it
     states = stability.predicted_states(np.sign(criteria[0]), criteria[1] > 0, criteria[2] > 0)
@@ -187,6 +188,19 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         stability_step=float(coarse[1]),
         desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
         rated_torque=parameters.motor.rated_torque)
+
+
+def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str, statically_stable: np.ndarray) -> np.ndarray:
+    """> 0 where the motors can hold ``state`` (drivability.drivable: M_k - M_hold at the breakdown point [N m])
+    and no Floquet multiplier of its orbit grows (-stability.floquet_growth_table [1/s], computed where the state
+    is statically stable); the two signs are what the predicted state needs (issue 18 §1, §2)."""
+    top = grid + parameters.motor.breakdown_slip * parameters.omega_base
+    with np.errstate(invalid="ignore"):
+        reserve = drivability.breakdown_torque(parameters, top) - drivability.holding_torque(parameters, grid, state,
+                                                                                             top)
+    reserve = np.where(np.isfinite(reserve), reserve, 1.0)      # at rest: as just above it (nothing is held)
+    floquet = stability.floquet_growth_table(parameters, grid, state, np.where(statically_stable, -1.0, 1.0))
+    return np.minimum(reserve, np.where(floquet > 0.0, -floquet, np.inf))
 
 
 FAULTS_OUTSIDE_THE_ANALYSIS = ("motor_supply", "bearing_loss", "rated_torque_factor", "rated_slip_factor")

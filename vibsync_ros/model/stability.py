@@ -209,37 +209,60 @@ def state_stability(parameters: Parameters, omega, state: str = "desired") -> St
 
 @dataclass(frozen=True)
 class StabilityMap:
-    """Static and dynamic stability of both synchronous states over the speeds ``omega``."""
+    """Static and dynamic stability of both synchronous states over the speeds ``omega``, with what the motors
+    can hold (drivability.py) and the Floquet exponents of the full model's orbit where averaging can miss a
+    resonance (``floquet_growth_table``)."""
 
     omega: np.ndarray             # [rad/s]
     static_sign: np.ndarray       # +1 where the desired state is statically stable (eq 3.4), -1 the undesired, 0
     desired: StateStability
     undesired: StateStability
+    holding_torque: dict          # state -> M_hold of each motor at the breakdown point [N m] (drivability.py)
+    drivable: dict                # state -> a setpoint holds the pair there (M_hold <= M_k)
+    floquet_growth: dict          # state -> max log|mu| / T [1/s], -inf where not computed
+
+    @property
+    def held(self) -> dict:
+        """state -> dynamically stable, drivable and without a growing Floquet multiplier (bool arrays)."""
+        return {state: getattr(self, state).stable & self.drivable[state] & ~(self.floquet_growth[state] > 0.0)
+                for state in STATES}
 
     @property
     def predicted_state(self) -> np.ndarray:
-        """"desired" or "undesired" where that state is stable (statically and dynamically), else "unsynchronized"."""
-        return predicted_states(self.static_sign, self.desired.stable, self.undesired.stable)
+        """"desired" or "undesired" where that state is held (statically and dynamically stable, drivable, no
+        parametric resonance), else "unsynchronized"."""
+        held = self.held
+        return predicted_states(self.static_sign, held["desired"], held["undesired"])
 
 
 def predicted_states(static_sign, desired_stable, undesired_stable) -> np.ndarray:
-    """The state a synchronous pair settles in: the statically stable one if it is dynamically stable too."""
+    """The state a synchronous pair settles in: the statically stable one if it is held there too."""
     return np.where((static_sign > 0) & desired_stable, "desired",
                     np.where((static_sign < 0) & undesired_stable, "undesired", "unsynchronized"))
 
 
 def stability_map(parameters: Parameters, omega) -> StabilityMap:
-    """Static sign, dynamic stability, phase-mode growth rate and frequency of both states at each speed.
+    """Static sign, dynamic stability, drivability and Floquet growth of both states at each speed.
 
-    The static sign is that of analysis.general_sync_stiffness (damped); the dynamic part uses all
-    roots of the averaged model (``synchronous_roots``). A 200-speed map costs well under a second
-    (bench/bench_stability_map.py).
+    The static sign is that of analysis.general_sync_stiffness (damped); the dynamic part uses all roots of
+    the averaged model (``synchronous_roots``); the Floquet exponents are computed only near combination
+    speeds where the averaged model finds the statically stable state stable. A 200-speed map costs about
+    a second (bench/bench_stability_map.py).
     """
+    from . import drivability
+
     w = np.asarray(omega, float)
     static = np.sign(np.nan_to_num(analysis.general_sync_stiffness(parameters, w, damping=True)))
-    return StabilityMap(w, static, state_stability(parameters, w, "desired"),
-                        state_stability(parameters, w, "undesired"))
-
+    states = {state: state_stability(parameters, w, state) for state in STATES}
+    top = w + parameters.motor.breakdown_slip * parameters.omega_base
+    holding = {state: drivability.holding_torque(parameters, w, state, top) for state in STATES}
+    with np.errstate(invalid="ignore"):
+        drivable = {state: holding[state] <= drivability.breakdown_torque(parameters, top) for state in STATES}
+    floquet = {}
+    for state, sign in (("desired", 1.0), ("undesired", -1.0)):
+        candidate = np.where((sign * static > 0) & drivable[state], states[state].growth_rate, np.inf)
+        floquet[state] = floquet_growth_table(parameters, w, state, candidate)
+    return StabilityMap(w, static, states["desired"], states["undesired"], holding, drivable, floquet)
 
 
 def synchronous_eigenvalues(parameters: Parameters, omega, alpha: float = math.pi) -> np.ndarray:
@@ -270,20 +293,24 @@ def dynamic_growth_rates(roots: np.ndarray, statically_stable: np.ndarray) -> np
 
 # --- Floquet multipliers of the full model's periodic orbit (issue 18 §2) --------------------------
 
-FLOQUET_BAND = 0.1
-"""Relative half-width of the speed bands around the combination resonances omega = omega_i + omega_j of
-the body modes (i <= j, so 2 omega_i too) where ``floquet_growth`` is computed [1]."""
+FLOQUET_BAND = 0.04
+"""Relative half-width of the speed bands around the combination speeds omega_i + omega_j of the body modes
+(i <= j) in which ``floquet_growth_table`` computes the Floquet exponents [1]."""
 
-FLOQUET_STEP = 1e-3
-"""Largest model step over the revolution of ``floquet_growth`` [s] (as simulation.DEFAULT_DT)."""
+FLOQUET_STEP = 4e-3
+"""Largest model step over the revolution of ``floquet_growth`` [s]: the exponents move by < 1e-3 1/s from
+1e-3 s (fig9_d, row 5b)."""
 
 FLOQUET_PERTURBATION = 1e-7
-"""Central-difference step of ``floquet_growth``: [m] or [rad] on the coordinates, times omega on the speeds."""
+"""Forward-difference step of ``floquet_growth``: [m] or [rad] on the coordinates, times omega on the speeds."""
+
+FLOQUET_GRID = 1.0
+"""[rad/s] spacing of the speeds at which ``floquet_growth_table`` evaluates ``floquet_growth``."""
 
 
 def body_frequencies(parameters: Parameters) -> np.ndarray:
     """Undamped natural frequencies of the suspended body with the vibrators' masses, all six coordinates
-    (x_C .. phi), the rotor angles averaged out as in analysis.general_model [rad/s], ascending."""
+    (x_C .. phi), the mass matrix averaged over the rotor angles as in analysis.general_model [rad/s], ascending."""
     packed = eq.pack(parameters)
     mass = np.zeros((eq.PHI1, eq.PHI1))
     for angle in np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False):
@@ -296,13 +323,13 @@ def body_frequencies(parameters: Parameters) -> np.ndarray:
 
 def combination_speeds(parameters: Parameters) -> np.ndarray:
     """omega_i + omega_j (i <= j) of ``body_frequencies``: where the rotors can pump two body modes at once
-    through the mass matrix's dependence on the rotor angles (parametric and combination resonance) [rad/s]."""
+    through the rotor angles' modulation of the mass matrix (parametric, combination resonance) [rad/s]."""
     frequencies = body_frequencies(parameters)
     return np.unique(np.add.outer(frequencies, frequencies)[np.triu_indices(len(frequencies))])
 
 
 def near_combination(parameters: Parameters, omega) -> np.ndarray:
-    """True where omega is within FLOQUET_BAND of a combination speed (where averaging can miss a resonance)."""
+    """True where omega lies within FLOQUET_BAND of a combination speed (where averaging can miss a resonance)."""
     centres = combination_speeds(parameters)
     w = np.abs(np.asarray(omega, float))[..., None]
     return np.any(np.abs(w - centres) <= FLOQUET_BAND * centres, axis=-1)
@@ -321,19 +348,24 @@ def orbit_state(parameters: Parameters, omega: float, state: str = "desired") ->
 
 def floquet_growth(parameters: Parameters, omega: float, state: str = "desired") -> float:
     """Largest Floquet exponent max log|mu| / T of the full model's synchronous orbit of ``state`` at omega [1/s],
-    the neutral multiplier (a shift in time) left out: > 0 the state is not held (it grows at that rate).
+    the neutral multiplier (a shift in time) left out: > 0 the state is not held (a perturbation grows at that
+    rate), nan where the orbit cannot be computed or no setpoint holds it (drivability.holding_setpoint).
 
-    The monodromy matrix over one revolution T = 2 pi / omega by central differences of the compiled model
-    (fast.rk4_steps) about ``orbit_state``, the inverter at the speed where each motor supplies the bearing
-    loss, the common load and half the suspension's losses on that orbit (``holding_setpoint``). It sees what
-    the averaged model (``synchronous_roots``) averages out: the rotor angles' periodic modulation of the mass
-    matrix, which pumps two body modes i, j where omega ~ omega_i + omega_j (``combination_speeds``).
-    nan where the orbit cannot be computed or the motors cannot hold omega.
+    The monodromy matrix over one revolution T = 2 pi / omega by forward differences of the compiled model
+    (fast.rk4_steps) about ``orbit_state``, the inverter at the setpoint that holds the pair at omega. It sees
+    what the averaged model (``synchronous_roots``) averages out: the rotor angles' periodic modulation of the
+    mass matrix, which pumps two body modes i, j where omega ~ omega_i + omega_j (``combination_speeds``).
     """
+    from . import drivability
+
+    setpoint = float(drivability.holding_setpoint(parameters, omega, state))
+    return _monodromy_growth(parameters, omega, orbit_state(parameters, omega, state), setpoint)
+
+
+def _monodromy_growth(parameters: Parameters, omega: float, y0: np.ndarray, setpoint: float) -> float:
+    """``floquet_growth`` from the orbit's state y0 at phi1 = 0 and the holding setpoint [1/s]."""
     from . import fast
 
-    y0 = orbit_state(parameters, omega, state)
-    setpoint = float(holding_setpoint(parameters, omega, state))
     if not (np.isfinite(y0).all() and math.isfinite(setpoint)):
         return math.nan
     packed, work = eq.pack(parameters), fast.new_work()
@@ -341,61 +373,42 @@ def floquet_growth(parameters: Parameters, omega: float, state: str = "desired")
     steps = max(1, math.ceil(2.0 * math.pi / omega / FLOQUET_STEP))
     dt = 2.0 * math.pi / omega / steps
     scale = FLOQUET_PERTURBATION * np.repeat([1.0, omega], eq.N_DOF)
+    reference = y0.copy()
+    fast.rk4_steps(reference, setpoint, setpoint, loads, packed, dt, steps, work)
     monodromy = np.empty((y0.size, y0.size))
     for j in range(y0.size):
-        ends = []
-        for sign in (1.0, -1.0):
-            y = y0.copy()
-            y[j] += sign * scale[j]
-            fast.rk4_steps(y, setpoint, setpoint, loads, packed, dt, steps, work)
-            ends.append(y)
-        monodromy[:, j] = (ends[0] - ends[1]) / (2.0 * scale[j])
-    multipliers = np.linalg.eigvals(monodromy)
-    if not np.isfinite(multipliers).all():
+        y = y0.copy()
+        y[j] += scale[j]
+        fast.rk4_steps(y, setpoint, setpoint, loads, packed, dt, steps, work)
+        monodromy[:, j] = (y - reference) / scale[j]
+    if not np.isfinite(monodromy).all():
         return math.nan
+    multipliers = np.linalg.eigvals(monodromy)
     multipliers = np.delete(multipliers, np.argmin(np.abs(multipliers - 1.0)))
     return float(np.max(np.log(np.abs(multipliers))) * omega / (2.0 * math.pi))
 
 
-# --- drivability: what each state's orbit draws from the drive (issue 18 §1) ------------------------
-
-def orbit_power(parameters: Parameters, omega, state: str = "desired") -> np.ndarray:
-    """Mean power the suspension's dampers take on the synchronous orbit of ``state`` at omega (eq 2.10):
-    P_s = 1/2 omega^2 sum_k b_k |A_k|^2, A of analysis.general_steady_state (damped, with the drive) [W]."""
+def floquet_growth_table(parameters: Parameters, omega, state: str, averaged_growth=None) -> np.ndarray:
+    """``floquet_growth`` of ``state`` at the speeds omega [1/s], -inf where it is not computed: outside the bands
+    of ``near_combination`` and where the averaged model already finds the state unstable (``averaged_growth``,
+    max Re lambda at omega; None: computed here). Evaluated FLOQUET_GRID apart in each band, interpolated."""
     w = np.asarray(omega, float)
-    amplitudes = analysis.general_steady_state(parameters, w, STATES[state], damping=True)
-    b = eq.pack(parameters)[eq.P_B]
-    return 0.5 * w ** 2 * np.sum(b * np.abs(amplitudes) ** 2, axis=-1)
+    if averaged_growth is None:
+        averaged_growth = np.max(synchronous_eigenvalues(parameters, w, STATES[state]).real, axis=-1)
+    wanted = near_combination(parameters, w) & (np.asarray(averaged_growth) <= 0.0) & (w > 0.0)
+    out = np.full(w.shape, -np.inf)
+    if not wanted.any():
+        return out
+    nodes = np.unique(np.round(w[wanted] / FLOQUET_GRID) * FLOQUET_GRID)
+    nodes = nodes[nodes > 0.0]
+    from . import drivability
 
-
-def holding_torque(parameters: Parameters, omega, state: str = "desired") -> np.ndarray:
-    """Torque each motor supplies to run the pair at omega in ``state``: bearing loss, common load and half the
-    orbit's damping power, M = friction omega + M_load,common + P_s / (2 omega) [N m] (the rotors' mean
-    equations: <M_vib1> + <M_vib2> = P_s / omega, docs/analysis.md "Vibrational maintenance")."""
-    w = np.abs(np.asarray(omega, float))
-    with np.errstate(all="ignore"):
-        share = np.where(w > 0.0, orbit_power(parameters, w, state) / (2.0 * np.where(w > 0.0, w, 1.0)), 0.0)
-    return parameters.motor.friction * w + parameters.loads.m_load_common + share
-
-
-def motor_torque(parameters: Parameters, omega, omega_s) -> np.ndarray:
-    """Kloss torque of one healthy motor at rotor speed omega on the inverter's synchronous speed omega_s
-    (drive.kloss_torque, vectorized) [N m]."""
-    w, s = np.broadcast_arrays(np.asarray(omega, float), np.asarray(omega_s, float))
-    base = parameters.omega_base
-    with np.errstate(divide="ignore", invalid="ignore"):
-        weakening = np.where(s > base, np.minimum(1.0, (base / np.where(s > 0.0, s, 1.0)) ** 2), 1.0)
-    x = (s - w) / (parameters.motor.breakdown_slip * base)
-    return 2.0 * parameters.motor.breakdown_torque * weakening * x / (1.0 + x * x)
-
-
-def holding_setpoint(parameters: Parameters, omega, state: str = "desired") -> np.ndarray:
-    """Inverter speed omega_s at which the motors hold the pair at omega in ``state`` (stable side of the Kloss
-    curve) [rad/s]; nan where the holding torque exceeds the breakdown torque: no setpoint holds it there."""
-    w = np.asarray(omega, float)
-    torque = holding_torque(parameters, w, state)
-    base = parameters.omega_base
-    breakdown = parameters.motor.breakdown_torque * np.minimum(1.0, (base / np.maximum(np.abs(w), 1e-9)) ** 2)
-    with np.errstate(invalid="ignore"):
-        x = torque / (breakdown + np.sqrt(breakdown ** 2 - torque ** 2))
-    return w + x * parameters.motor.breakdown_slip * base
+    setpoints = drivability.holding_setpoint(parameters, nodes, state)
+    growth = np.array([_monodromy_growth(parameters, float(node), orbit_state(parameters, float(node), state),
+                                         float(setpoint)) for node, setpoint in zip(nodes, setpoints)])
+    growth = np.where(np.isfinite(growth), growth, -np.inf)
+    if nodes.size == 1:
+        out[wanted] = growth[0]
+    else:
+        out[wanted] = np.interp(w[wanted], nodes, growth)
+    return out
