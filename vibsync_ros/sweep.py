@@ -42,6 +42,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
+import numpy as np
+
 from .model import stability
 from .model.parameters import SECTIONS, ParameterError, _read_yaml, config_dir
 
@@ -49,7 +51,9 @@ RESULT_COLUMNS = ("state", "predicted_state", "alpha", "omega", "phase_lag", "m_
                   "lost_t", "lost_delta_m_load", "dynamic_stability")
 """Columns of a run's result after its varied values [-, -, rad, rad/s, rad, N m, N m, -, s, N m, -]."""
 
-_STUDY_KEYS = ("description", "scenario", "axes", "samples")
+_STUDY_KEYS = ("description", "scenario", "axes", "samples", "compare")
+COMPARISONS = ("held",)
+"""Values of a study's ``compare`` key: "held" adds held_speeds.HELD_COLUMNS (a setpoint held from a start at it)."""
 _AXIS_KEYS = ("name", "key", "values", "linspace")
 _PARAMETER_SECTIONS = tuple(SECTIONS)
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
@@ -67,6 +71,7 @@ class Run:
     values: tuple[tuple[str, Any], ...]      # (column, value) in the study's order
     scenario: dict
     base_dir: str                            # where the scenario's relative paths start
+    compare: str = ""                        # "held": add held_speeds.HELD_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -75,6 +80,7 @@ class Study:
     columns: tuple[str, ...]                 # the varied columns
     runs: tuple[Run, ...]
     description: str = ""
+    compare: str = ""                        # see COMPARISONS
 
 
 def sweeps_dir() -> Path:
@@ -110,6 +116,9 @@ def parse_study(data: Mapping[str, Any], name: str = "study", base_dir: Path | N
         raise StudyError("missing key 'scenario' (a shipped scenario, a path or a scenario mapping)")
     if ("axes" in data) == ("samples" in data):
         raise StudyError("give 'axes' (every combination of their values) or 'samples' (a list of runs), one of them")
+    comparison = str(data.get("compare", ""))
+    if comparison and comparison not in COMPARISONS:
+        raise StudyError(f"compare = {comparison!r}: allowed {', '.join(COMPARISONS)}")
     scenario, scenario_dir = _base_scenario(data["scenario"], base_dir)
     columns, points = _grid(data["axes"]) if "axes" in data else _samples(data["samples"])
     runs = []
@@ -123,8 +132,10 @@ def parse_study(data: Mapping[str, Any], name: str = "study", base_dir: Path | N
             parse_scenario(mapping, name=f"{name}_{index}", base_dir=scenario_dir)
         except ParameterError as error:
             raise StudyError(f"{label}: {error}") from None
-        runs.append(Run(index, tuple((column, value) for column, value, _ in point), mapping, str(scenario_dir)))
-    return Study(name=name, columns=columns, runs=tuple(runs), description=str(data.get("description", "")))
+        runs.append(Run(index, tuple((column, value) for column, value, _ in point), mapping, str(scenario_dir),
+                        comparison))
+    return Study(name=name, columns=columns, runs=tuple(runs), description=str(data.get("description", "")),
+                 compare=comparison)
 
 
 def _base_scenario(given: Any, base_dir: Path) -> tuple[dict, Path]:
@@ -265,16 +276,21 @@ def run_point(run: Run) -> dict:
     from .scenario import parse_scenario
 
     scenario = parse_scenario(run.scenario, name=f"run_{run.index}", base_dir=Path(run.base_dir))
+    blocks = []
     try:
-        summary = run_scenario(scenario).as_dict()
+        summary = run_scenario(scenario, observers=[blocks.append] if run.compare else ()).as_dict()
     except FloatingPointError:
         return dict.fromkeys(RESULT_COLUMNS, None) | {"state": "diverged"}
+    extra = {}
+    if run.compare == "held":
+        from . import held_speeds
+        extra = held_speeds.compare(scenario, np.concatenate(blocks))
     final, lost = summary["final"], summary["synchronism_lost"]
     return {"state": final["state"], "predicted_state": final["predicted_state"], "alpha": final["alpha"],
             "omega": 0.5 * (final["omega1"] + final["omega2"]), "phase_lag": final["phase_lag"],
             "m_sync_max": final["m_sync_max"], "margin": final["margin"], "slip_count": final["slip_count"],
             "lost_t": lost["t"] if lost else None, "lost_delta_m_load": lost["delta_m_load"] if lost else None,
-            "dynamic_stability": dynamic_stability(scenario, summary)}
+            "dynamic_stability": dynamic_stability(scenario, summary)} | extra
 
 
 def run_study(study: Study, workers: int | None = None, scheduler: str | None = None,
@@ -332,13 +348,19 @@ def csv_text(study: Study, rows: list[dict]) -> str:
     import csv
     import io
 
-    columns = ("run", *study.columns, *RESULT_COLUMNS)
+    columns = ("run", *study.columns, *RESULT_COLUMNS, *(_held_columns() if study.compare else ()))
     out = io.StringIO()
     writer = csv.writer(out)
     writer.writerow(columns)
     for row in rows:
         writer.writerow([_cell(row[column]) for column in columns])
     return out.getvalue()
+
+
+def _held_columns() -> tuple[str, ...]:
+    from .held_speeds import HELD_COLUMNS
+
+    return HELD_COLUMNS
 
 
 def _cell(value: Any) -> str:
@@ -397,6 +419,10 @@ def main(argv: list[str] | None = None) -> int:
         wall = time.perf_counter() - started
         print(f"{study.name}: {len(rows)} runs in {wall:.3g} s ({60 * len(rows) / wall:.3g} runs per minute) "
               f"on {where}" + (f" -> {args.csv}" if args.csv else ""), file=sys.stderr)
+        if study.compare:
+            agreeing = sum(bool(row.get("agrees")) for row in rows)
+            print(f"{study.name}: the prediction agrees with the simulated outcome in {agreeing} of {len(rows)} "
+                  f"runs ({100 * agreeing / max(len(rows), 1):.1f} %)", file=sys.stderr)
     return 0
 
 

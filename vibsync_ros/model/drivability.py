@@ -95,7 +95,7 @@ def holding_torque(parameters: Parameters, omega, state: str, omega_s=None) -> n
     else:
         phases = np.array([np.exp(1j * STATE_PHASES[state])])
     means = analysis._rotor_means(orbit, np.broadcast_to(phases, w.shape + phases.shape))
-    drawn = 0.5 * (means[0][0] + means[1][0] - means[0][1] - means[1][1]).mean(axis=-1)
+    drawn = 0.5 * (means[0][0] + means[1][0] - means[0][1] - means[1][1]).max(axis=-1)
     return parameters.motor.friction * w + parameters.loads.m_load_common + np.where(w > 0.0, drawn, 0.0)
 
 
