@@ -12,7 +12,7 @@ import pytest
 
 from vibsync_ros.model import analysis as an
 from vibsync_ros.model import drivability, stability
-from vibsync_ros.model.estimator import STATES, SynchronizationEstimator, SyncStatus
+from vibsync_ros.model.estimator import MOTIONS, STATES, SynchronizationEstimator, SyncStatus
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, Sample
 
@@ -55,7 +55,7 @@ def test_interface(case_a):
     names = [f.name for f in dataclasses.fields(SyncStatus)]
     assert names == ["t", "state", "alpha", "alpha_rate", "phase_lag", "slip_count", "omega", "delta_m_load",
                      "m_sync_max", "margin", "c_factor", "machine_class", "predicted_state", "nearest_transition",
-                     "held_stable", "dynamic_margin"]
+                     "held_stable", "dynamic_margin", "motion", "alpha_swing"]
     with pytest.raises(ValueError, match="dt"):
         SynchronizationEstimator(case_a, 0.0)
 
@@ -279,3 +279,23 @@ def test_the_compiled_lookups_read_the_tables_as_the_status_does():
                                  np.asarray(estimator.tables.transitions)])
         compiled = [STATES[predicted_at(estimator.packed_tables, w)] for w in speeds]
         assert compiled == [estimator._predicted(w) for w in speeds], name
+
+
+def test_motion_where_the_state_is_no_clean_lock():
+    """Issue 18 §3: after a minute at a held speed no run is still starting, and the status says what the rotors
+    do: row 5b undesired at 96 rad/s (its orbit needs ~5 N m per motor, over M_n = 1 N m) is captured; desired at
+    120 rad/s held; alpha swinging by 0.4 rad about 0 without slipping oscillating; alpha turning slipping."""
+    parameters = load_preset("table1_5b_7c")
+    estimator = SynchronizationEstimator(parameters, DT)
+    swinging_speed = _run(estimator, 60.0, lambda t: 0.0, omega_of_t=lambda t: 96.0 + 3.0 * math.sin(6.0 * t))[-1]
+    assert swinging_speed.state == "undesired" and swinging_speed.motion == "captured"
+    estimator.reset()
+    assert _run(estimator, 20.0, lambda t: math.pi, omega_of_t=lambda t: 120.0)[-1].motion == "held"
+    estimator.reset()
+    oscillating = _run(estimator, 30.0, lambda t: 0.4 * math.sin(3.0 * t), omega_of_t=lambda t: 90.0)[-1]
+    assert oscillating.slip_count == 0 and oscillating.motion == "oscillating"
+    assert oscillating.alpha_swing == pytest.approx(0.4, abs=0.05)
+    estimator.reset()
+    slipping = _run(estimator, 30.0, lambda t: 2.0 * t, omega_of_t=lambda t: 120.0)[-1]
+    assert slipping.state == "unsynchronized" and slipping.motion == "slipping"
+    assert set(MOTIONS) == {"starting", "held", "captured", "oscillating", "slipping"}

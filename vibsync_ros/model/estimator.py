@@ -14,9 +14,11 @@ state the status says whether it is stable there and its dynamic margin.
 
 States and thresholds (module constants; the rates are filtered, see below):
   starting        after reset or below STOPPED_SPEED, until the rotors' filtered
-                  acceleration has stayed below ACCEL_THRESHOLD for START_HOLD. (No
-                  fraction of the setpoint: an overloaded or resonance-captured drive never
-                  reaches it, and a deceleration by the inverter is not a start.)
+                  acceleration has stayed below ACCEL_THRESHOLD for START_HOLD, or they have
+                  run START_TIMEOUT above STOPPED_SPEED (a pair captured below a resonance keeps
+                  swinging in speed). (No fraction of the setpoint: an overloaded or
+                  resonance-captured drive never reaches it, and a deceleration by the inverter
+                  is not a start.)
   unsynchronized  |alpha_rate| > RATE_ENTER, or a slip within the last SLIP_HOLD; left
                   only when |alpha_rate| < RATE_EXIT.
   desired         |alpha - pi| < pi/2 - BAND_HYSTERESIS (alpha near pi).
@@ -29,7 +31,8 @@ States and thresholds (module constants; the rates are filtered, see below):
   the load is above M_sync,max (margin < 0): the slow part of each slip (Fig. 9 A at
   0.8 N m crawls through the desired band at ~0.15 rad/s) is no lock either.
 A new state is adopted only after it has been indicated for STATE_HOLD (debounce), except
-that a slip switches to unsynchronized at once.
+that a slip switches to unsynchronized at once. Beside the state, ``motion`` (MOTIONS) says
+what the rotors do: held, captured, oscillating or slipping.
 
 Slips: alpha is unwrapped by its wrapped increments; a slip is counted each time the
 unwrapped alpha has moved a full 2 pi away from its anchor, which is set when starting
@@ -63,6 +66,11 @@ from .jit import numba
 from .parameters import FaultParameters, Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
+MOTIONS = ("starting", "held", "captured", "oscillating", "slipping")
+"""SyncStatus.motion (issue 18 §3): starting; held (a lock, alpha steady); captured (a lock whose orbit needs more
+than the rated torque M_n of each motor: its speed is held below a suspension resonance, the Sommerfeld effect);
+oscillating (alpha swings by SWING_LIMIT or more about its mean and has not slipped within MOTION_WINDOW);
+slipping (a 2 pi slip within MOTION_WINDOW)."""
 
 STOPPED_SPEED = 5.0        # [rad/s] below: the rotors are (re)starting
 ACCEL_THRESHOLD = 2.0      # [rad/s^2] filtered |d omega/dt| below which the start-up has ended
@@ -73,6 +81,10 @@ DRIFT_RATE = 0.05          # [rad/s] |alpha_rate| above: a state the analysis do
 SLIP_HOLD = 1.0            # [s] unsynchronized for at least this long after a slip
 BAND_HYSTERESIS = 0.2      # [rad] around |alpha - pi| = pi/2 between desired and undesired
 STATE_HOLD = 0.2           # [s] debounce of state changes
+START_TIMEOUT = 5.0        # [s] above STOPPED_SPEED: start-up ends even if the speed still swings (a captured pair)
+MOTION_WINDOW = 10.0       # [s] a slip within it: the pair is slipping
+SWING_TAU = 5.0            # [s] time constant of the swing's mean and decay
+SWING_LIMIT = 0.125        # [rad] swing amplitude from which a pair that does not slip is oscillating
 SIGNAL_TAU = 0.1           # [s] low-pass of alpha and omega before differentiating
 RATE_TAU = 0.3             # [s] low-pass of the differentiated rates
 GRID_POINTS = 2049         # speeds of the precomputed M_sync,max table in [0, 1.05 omega_max]
@@ -106,6 +118,8 @@ class SyncStatus:
     #                            False if none held
     dynamic_margin: float = math.nan  # decay rate of the slowest perturbation of the held state [1/s]
     #                                   (< 0: it grows); nan if none held
+    motion: str = "starting"   # one of MOTIONS: what the rotors do where the state is not a clean lock
+    alpha_swing: float = 0.0   # amplitude of alpha about its mean over SWING_TAU [rad]
 
 
 @_compile
@@ -151,6 +165,8 @@ class AnalysisTables:
     desired_margin: list            # -max Re lambda of the desired state's non-neutral roots [1/s] (stability.py)
     undesired_margin: list          # the same for the undesired state [1/s]
     rated_torque: float             # M_n (eq 4.4) [N m]
+    desired_holding: list = ()      # M_hold of each motor on the desired orbit on the fine grid [N m] (drivability)
+    undesired_holding: list = ()    # the same for the undesired orbit [N m]
 
 
 def analysis_tables(parameters: Parameters) -> AnalysisTables:
@@ -187,7 +203,9 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         transitions=transitions, predicted_states=tuple(str(states[i]) for i in kept),
         stability_step=float(coarse[1]),
         desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
-        rated_torque=parameters.motor.rated_torque)
+        rated_torque=parameters.motor.rated_torque,
+        desired_holding=np.nan_to_num(drivability.holding_torque(parameters, grid, "desired"), nan=0.0).tolist(),
+        undesired_holding=np.nan_to_num(drivability.holding_torque(parameters, grid, "undesired"), nan=0.0).tolist())
 
 
 def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str, statically_stable: np.ndarray) -> np.ndarray:
@@ -245,14 +263,16 @@ def _crossing(grid: np.ndarray, criteria: np.ndarray, i: int) -> float:
 # --- the arrays the compiled state machine works on ---------------------------------------
 
 (M_T, M_PHI_DIFFERENCE, M_ALPHA, M_ALPHA_FILTERED, M_OMEGA_FILTERED, M_ALPHA_RATE, M_ACCELERATION, M_ANCHOR,
- M_SLIPS, M_LAST_SLIP, M_STEADY_SINCE, M_STATE, M_CANDIDATE, M_CANDIDATE_SINCE, M_DELTA_M, M_REJECTED) = range(16)
-MEMORY_SIZE = 16
+ M_SLIPS, M_LAST_SLIP, M_STEADY_SINCE, M_STATE, M_CANDIDATE, M_CANDIDATE_SINCE, M_DELTA_M, M_REJECTED, M_RUNNING_SINCE,
+ M_ALPHA_MEAN, M_SWING) = range(19)
+MEMORY_SIZE = 19
 """The estimator's memory, one float each: time [s] and phi2 - phi1 [rad] of the last sample; alpha
 unwrapped by its wrapped increments, and low-passed; low-passed mean rotor speed [rad/s]; the
 filtered rates d alpha/dt [rad/s] and d omega/dt [rad/s^2]; the unwrapped alpha slips are counted
 from [rad]; the slip count; time of the last slip; time since which |d omega/dt| < ACCEL_THRESHOLD;
 state and candidate state (codes of STATES) and since when the candidate is indicated [s]; dM of
-the last sample [N m]; samples rejected as not finite."""
+the last sample [N m]; samples rejected as not finite; time since which the rotors run above STOPPED_SPEED [s];
+alpha low-passed over SWING_TAU and the peak of |alpha - that| decaying over SWING_TAU [rad] (the swing)."""
 
 (T_GRID_STEP, T_RATED_TORQUE, T_GRID_POINTS, T_TRANSITION_COUNT) = range(4)
 T_GRID = 4
@@ -301,6 +321,7 @@ class SynchronizationEstimator:
         self._predicted_states = tables.predicted_states
         self._stability_step = tables.stability_step
         self._margins = {"desired": tables.desired_margin, "undesired": tables.undesired_margin}
+        self._holding = {"desired": tables.desired_holding, "undesired": tables.undesired_holding}
         self.packed_tables = pack_tables(tables)
 
     def reset(self) -> None:
@@ -346,7 +367,21 @@ class SynchronizationEstimator:
             slip_count=int(slips), omega=omega, delta_m_load=delta_m, m_sync_max=m_sync_max, margin=margin,
             c_factor=c, machine_class=analysis.machine_class(c),
             predicted_state=self._predicted(omega), nearest_transition=self._nearest_transition(omega),
-            **self._held_stability(STATES[int(state)], omega))
+            **self._held_stability(STATES[int(state)], omega), motion=self._motion(STATES[int(state)], t, omega),
+            alpha_swing=float(self.memory[M_SWING]))
+
+    def _motion(self, state: str, t: float, omega: float) -> str:
+        """What the rotors do (MOTIONS) in ``state`` at time t and mean speed omega."""
+        if state == "starting":
+            return "starting"
+        if t - self.memory[M_LAST_SLIP] < MOTION_WINDOW:
+            return "slipping"
+        if state == "unsynchronized" or self.memory[M_SWING] >= SWING_LIMIT:
+            return "oscillating"
+        holding = self._holding[state]
+        if len(holding) and _interpolate(holding, self.tables.grid_step, omega) > self.tables.rated_torque:
+            return "captured"
+        return "held"
 
     def _predicted(self, omega: float) -> str:
         return self._predicted_states[bisect.bisect_left(self._transitions, abs(omega))]
@@ -371,7 +406,8 @@ class SynchronizationEstimator:
         return SyncStatus(t=t, state="starting", alpha=nan, alpha_rate=nan, phase_lag=nan, slip_count=0,
                           omega=nan, delta_m_load=nan, m_sync_max=nan, margin=nan, c_factor=nan,
                           machine_class="none", predicted_state=self._predicted(0.0),
-                          nearest_transition=self._nearest_transition(0.0), held_stable=False, dynamic_margin=nan)
+                          nearest_transition=self._nearest_transition(0.0), held_stable=False, dynamic_margin=nan,
+                          motion="starting", alpha_swing=0.0)
 
 
 def _interpolate(table: list, step: float, omega: float) -> float:
@@ -403,9 +439,9 @@ def _read(sample) -> tuple[float, float, float, float] | None:
 def _forget(m) -> None:
     """The memory of a new run (the count of rejected samples is kept)."""
     for index in (M_T, M_PHI_DIFFERENCE, M_ALPHA, M_ALPHA_FILTERED, M_OMEGA_FILTERED, M_ANCHOR, M_STEADY_SINCE,
-                  M_CANDIDATE_SINCE, M_DELTA_M):
+                  M_CANDIDATE_SINCE, M_DELTA_M, M_RUNNING_SINCE, M_ALPHA_MEAN):
         m[index] = math.nan
-    m[M_ALPHA_RATE] = m[M_ACCELERATION] = m[M_SLIPS] = 0.0
+    m[M_ALPHA_RATE] = m[M_ACCELERATION] = m[M_SLIPS] = m[M_SWING] = 0.0
     m[M_LAST_SLIP] = -math.inf
     m[M_STATE] = m[M_CANDIDATE] = STARTING
 
@@ -425,8 +461,8 @@ def _update(m, tables, t: float, phi_difference: float, omega: float, delta_m: f
 
 @_compile
 def _start(m, t: float, phi_difference: float, omega: float) -> None:
-    m[M_T] = m[M_STEADY_SINCE] = m[M_CANDIDATE_SINCE] = t
-    m[M_PHI_DIFFERENCE] = m[M_ALPHA] = m[M_ALPHA_FILTERED] = phi_difference
+    m[M_T] = m[M_STEADY_SINCE] = m[M_CANDIDATE_SINCE] = m[M_RUNNING_SINCE] = t
+    m[M_PHI_DIFFERENCE] = m[M_ALPHA] = m[M_ALPHA_FILTERED] = m[M_ALPHA_MEAN] = phi_difference
     m[M_OMEGA_FILTERED] = omega
 
 
@@ -444,6 +480,11 @@ def _advance(m, t: float, phi_difference: float, omega: float) -> None:
     m[M_ALPHA_FILTERED], m[M_OMEGA_FILTERED] = alpha_filtered, omega_filtered
     if abs(m[M_ACCELERATION]) >= ACCEL_THRESHOLD:
         m[M_STEADY_SINCE] = t
+    if omega < STOPPED_SPEED:
+        m[M_RUNNING_SINCE] = t
+    k_swing = _blend(SWING_TAU, step)
+    m[M_ALPHA_MEAN] += k_swing * (m[M_ALPHA] - m[M_ALPHA_MEAN])
+    m[M_SWING] = max(abs(m[M_ALPHA] - m[M_ALPHA_MEAN]), m[M_SWING] * (1.0 - k_swing))
     _count_slips(m, t)
 
 
@@ -461,7 +502,8 @@ def _count_slips(m, t: float) -> None:
 def _indicated(m, tables, t: float, omega: float, delta_m: float) -> int:
     """The state the current signals indicate, before the debounce."""
     state = m[M_STATE]
-    if omega < STOPPED_SPEED or (state == STARTING and t - m[M_STEADY_SINCE] < START_HOLD):
+    if omega < STOPPED_SPEED or (state == STARTING and t - m[M_STEADY_SINCE] < START_HOLD
+                                 and t - m[M_RUNNING_SINCE] < START_TIMEOUT):
         return STARTING
     rate = abs(m[M_ALPHA_RATE])
     if rate > RATE_ENTER or t - m[M_LAST_SLIP] < SLIP_HOLD:
