@@ -26,6 +26,8 @@ RUN_COLUMNS = ("t", "omega1", "omega2", "alpha", "x_c", "y_c")
 """Columns ``read_run`` needs (of vibsync-sim's CSV: t [s], omega [rad/s], alpha [rad], x_c, y_c [m])."""
 UNDESIRED_COLOR = "#f4b6b6"
 UNSTABLE_COLOR = "#fdd9a0"      # map: sgn G > 0, yet the desired state is dynamically unstable
+UNDRIVABLE_COLOR = "#c9c3e6"    # map: the statically stable state's orbit needs more than the breakdown torque
+RESONANCE_COLOR = "#b9e3c6"     # map: a Floquet multiplier of the stable state's orbit grows (parametric resonance)
 TWO_PI = 2.0 * math.pi
 
 
@@ -79,6 +81,10 @@ def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = No
         omega = np.linspace(top / points, top, points)
         for start, end in unstable_desired_bands(parameters, top):
             ax.axvspan(start, end, color=UNSTABLE_COLOR, linewidth=0)
+        bands = held_bands(parameters, top)
+        for kind, color in (("undrivable", UNDRIVABLE_COLOR), ("resonance", RESONANCE_COLOR)):
+            for start, end in bands[kind]:
+                ax.axvspan(start, end, color=color, linewidth=0)
         ax.plot(omega, sign_of_g(parameters, omega), drawstyle="steps-mid", color="tab:blue", label="sgn G")
         label_transitions(ax, analysis.transition_speeds(parameters, top), top)
         ax.set_ylim(-1.4, 1.75)
@@ -89,7 +95,9 @@ def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = No
     axes[-1].set_xlabel("rotor speed ω [rad/s]")
     figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed; "
                     "dotted: transition speeds [rad/s];\n"
-                    "shaded: G > 0, yet the desired state is dynamically unstable with the preset's drive", fontsize=11)
+                    "orange: G > 0, yet the desired state is dynamically unstable with the preset's drive;\n"
+                    "violet: the stable state's orbit needs more than the breakdown torque; green: a combination "
+                    "resonance of body modes destabilizes it (Floquet)", fontsize=10)
     figure.tight_layout()
     return figure
 
@@ -103,6 +111,26 @@ def unstable_desired_bands(parameters: Parameters, omega_max: float) -> list[tup
     with the preset's drive (stability.state_stability), to STABILITY_SPEEDS points [rad/s]."""
     omega = np.linspace(omega_max / STABILITY_SPEEDS, omega_max, STABILITY_SPEEDS)
     band = analysis.desired_is_stable(parameters, omega) & ~stability.state_stability(parameters, omega).stable
+    edges = list(np.flatnonzero(np.diff(band.astype(np.int8))) + 1)
+    starts, ends = [0] + edges, edges + [len(omega) - 1]
+    return [(float(omega[a]), float(omega[b])) for a, b in zip(starts, ends) if band[a]]
+
+
+def held_bands(parameters: Parameters, omega_max: float) -> dict[str, list[tuple[float, float]]]:
+    """Speed intervals in (0, omega_max] where the statically stable state is not held [rad/s]: "undrivable" (its
+    orbit needs more than the breakdown torque, drivability.py) and "resonance" (a growing Floquet multiplier,
+    stability.floquet_growth_table), to STABILITY_SPEEDS points."""
+    omega = np.linspace(omega_max / STABILITY_SPEEDS, omega_max, STABILITY_SPEEDS)
+    result = stability.stability_map(parameters, omega)
+    desired = result.static_sign > 0
+    drivable = np.where(desired, result.drivable["desired"], result.drivable["undesired"])
+    growth = np.where(desired, result.floquet_growth["desired"], result.floquet_growth["undesired"])
+    return {"undrivable": _intervals(omega, ~drivable & (result.static_sign != 0)),
+            "resonance": _intervals(omega, growth > 0.0)}
+
+
+def _intervals(omega: np.ndarray, band: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) of each run of True in ``band`` over ``omega``."""
     edges = list(np.flatnonzero(np.diff(band.astype(np.int8))) + 1)
     starts, ends = [0] + edges, edges + [len(omega) - 1]
     return [(float(omega[a]), float(omega[b])) for a, b in zip(starts, ends) if band[a]]
