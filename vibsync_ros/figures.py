@@ -96,8 +96,8 @@ def sync_map_figure(presets: dict[str, Parameters], omega_max: float | None = No
     figure.suptitle("Synchronization map: sign of G (corrected eq 3.3) over the speed; "
                     "dotted: transition speeds [rad/s];\n"
                     "orange: G > 0, yet the desired state is dynamically unstable with the preset's drive;\n"
-                    "violet: the stable state's orbit needs more than the breakdown torque; green: a combination "
-                    "resonance of body modes destabilizes it (Floquet)", fontsize=10)
+                    "violet: its orbit needs more than the breakdown torque; green: a combination resonance "
+                    "(Floquet)", fontsize=10)
     figure.tight_layout()
     return figure
 
