@@ -18,5 +18,6 @@ def test_the_held_outcome_is_predicted(name):
     agreeing = sum(row["agrees"] for row in rows)
     assert agreeing >= 32, [(row["outcome"], row["outcome_predicted"], row["omega_settled"], row["omega_predicted"])
                             for row in rows if not row["agrees"]]
-    captured = [row for row in rows if row["agrees"] and row["captured_predicted"]]
+    captured = [row for row in rows
+                if row["agrees"] and row["captured_predicted"] and row["outcome"] != "unsynchronized"]
     assert captured and all(abs(row["omega_predicted"] - row["omega_settled"]) <= 1.0 for row in captured)

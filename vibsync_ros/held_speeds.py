@@ -6,7 +6,7 @@ difference slipped a turn or swung over SWING_LIMIT or more (peak to peak) there
 alpha is in (|alpha| > pi/2: desired); its speed is the mean rotor speed there, and it is captured where
 that lies more than drivability.CAPTURE_SLIP below the suspension-free speed of the setpoint. The
 prediction agrees when the state is the same and, where either says the speed is captured in a lock, the
-speeds differ by at most SPEED_TOLERANCE. docs/predictions.md lists what disagrees and why.
+speeds differ by at most SPEED_TOLERANCE. docs/model.md ("Held speeds") lists what disagrees and why.
 """
 from __future__ import annotations
 

@@ -150,7 +150,7 @@ def captured(parameters: Parameters, omega_s, omega) -> np.ndarray:
     return free_speed(parameters, omega_s) - np.asarray(omega, float) > CAPTURE_SLIP
 
 
-# --- the outcome of a held setpoint (issue 18 §1, "Held speeds" in docs/predictions.md) -----------------------
+# --- the outcome of a held setpoint (issue 18 §1, "Held speeds" in docs/model.md) -----------------------
 
 ESCAPE_PHASE = 1.0
 """[rad] a lock whose phase deviation has grown to this is lost (the pair leaves it)."""
