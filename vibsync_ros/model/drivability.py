@@ -89,7 +89,7 @@ def holding_torque(parameters: Parameters, omega, state: str, omega_s=None) -> n
     else:
         s = np.broadcast_to(np.asarray(omega_s, float), w.shape)
         slope = analysis.kloss_slopes(parameters, _slip(parameters, w, s), breakdown_torque(parameters, s))
-    orbit = analysis._orbit(parameters, w, True, False, slope)
+    orbit = analysis.synchronous_orbit(parameters, w, True, False, slope)
     if state == "unsynchronized":
         phases = np.exp(2j * math.pi * np.arange(UNSYNCHRONIZED_PHASES) / UNSYNCHRONIZED_PHASES)
     else:
