@@ -1,4 +1,4 @@
-"""Held speeds (issue 18): what a run at a held setpoint did, beside what drivability.held_outcome predicts.
+"""Held speeds (issue 18): what a run at a held setpoint did, beside what held.held_outcome predicts.
 
 A study with ``compare: held`` (vibsync-sweep, config/sweeps/held_speeds_*.yaml) adds HELD_COLUMNS to each
 row. The simulated outcome is read off the run's last OUTCOME_WINDOW: "unsynchronized" where the phase
@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .model import drivability
+from .model import drivability, held
 from .model.batch import ROW
 
 HELD_COLUMNS = ("outcome", "omega_settled", "alpha_swing", "outcome_predicted", "omega_predicted",
@@ -47,7 +47,7 @@ def compare(scenario, rows: np.ndarray) -> dict:
     simulated = simulated_outcome(rows)
     omega_s = scenario.setpoint_at(scenario.duration)
     alpha0 = scenario.initial.phi2 - scenario.initial.phi1
-    predicted = drivability.held_outcome(scenario.parameters, omega_s, alpha0, scenario.duration)
+    predicted = held.held_outcome(scenario.parameters, omega_s, alpha0, scenario.duration)
     captured = predicted.captured or bool(drivability.captured(scenario.parameters, omega_s,
                                                                simulated["omega_settled"]))
     speeds_agree = (predicted.state == "unsynchronized" or not captured

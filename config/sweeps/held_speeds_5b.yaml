@@ -1,7 +1,7 @@
 # Held speeds (issue 18): Row 5b/7c on the stiff drive. The inverter holds each speed for 60 s; the rotors start at it,
 # alpha0 = 0.05 rad (near the undesired state) or pi - 0.05 (near the desired), the body at rest or on the
 # analysis orbit of that phase. Each row compares the outcome (state and speed over the last 10 s) with what
-# drivability.held_outcome predicts for that setpoint and start (compare: held; columns outcome, omega_settled,
+# held.held_outcome predicts for that setpoint and start (compare: held; columns outcome, omega_settled,
 # outcome_predicted, omega_predicted, agrees; held_speeds.py, docs/model.md "Held speeds").
 # Run: nice -n 10 vibsync-sweep held_speeds_5b --csv held_speeds_5b.csv   (160 runs of 60 s)
 description: "held speeds: Row 5b/7c on the stiff drive, 40 speeds x 2 phases x 2 body starts, 60 s each"

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis
+from . import analysis, drivability
 from . import equations as eq
 from .parameters import Parameters
 
@@ -249,8 +249,6 @@ def stability_map(parameters: Parameters, omega) -> StabilityMap:
     speeds where the averaged model finds the statically stable state stable. A 200-speed map costs about
     a second (bench/bench_stability_map.py).
     """
-    from . import drivability
-
     w = np.asarray(omega, float)
     static = np.sign(np.nan_to_num(analysis.general_sync_stiffness(parameters, w, damping=True)))
     states = {state: state_stability(parameters, w, state) for state in STATES}
@@ -356,8 +354,6 @@ def floquet_growth(parameters: Parameters, omega: float, state: str = "desired")
     what the averaged model (``synchronous_roots``) averages out: the rotor angles' periodic modulation of the
     mass matrix, which pumps two body modes i, j where omega ~ omega_i + omega_j (``combination_speeds``).
     """
-    from . import drivability
-
     setpoint = float(drivability.holding_setpoint(parameters, omega, state))
     return _monodromy_growth(parameters, omega, orbit_state(parameters, omega, state), setpoint)
 
@@ -401,8 +397,6 @@ def floquet_growth_table(parameters: Parameters, omega, state: str, averaged_gro
         return out
     nodes = np.unique(np.round(w[wanted] / FLOQUET_GRID) * FLOQUET_GRID)
     nodes = nodes[nodes > 0.0]
-    from . import drivability
-
     setpoints = drivability.holding_setpoint(parameters, nodes, state)
     growth = np.array([_monodromy_growth(parameters, float(node), orbit_state(parameters, float(node), state),
                                          float(setpoint)) for node, setpoint in zip(nodes, setpoints)])
