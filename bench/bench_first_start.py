@@ -28,8 +28,8 @@ import benchlib
 GOAL = 3.0
 RUNNING = " running: dt = "
 """What the node's INFO line says once it steps (twin_node.ConveyorTwin)."""
-COMPILED = ("fast.rk4_steps", "fast.outputs_into", "estimator.digest")
-"""The twin's compiled entry points: their index files in the cache show that it compiled them."""
+COMPILED = ("fast.rk4_steps", "fast.outputs_into", "estimator.digest", "batch._advance", "lookahead._slip_time")
+"""The twin's compiled entry points, its look-ahead's included: their index files in the cache show them compiled."""
 TIMEOUT = 600.0  # [s] for one start
 COMMAND = [sys.executable, "-m", "vibsync_ros.ros.twin_node", "--ros-args", "-p", "real_time_factor:=0.0",
            "-p", "rerun:=off"]

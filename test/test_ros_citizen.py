@@ -122,25 +122,22 @@ def test_the_first_start_after_an_install_runs_while_numba_compiles(tmp_path, mo
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache))   # as after a fresh install
     twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "diagnostic_period:=0.2"])
 
-    def compiled():
-        return all(list(cache.rglob(f"{name}-*.nbi")) for name in ("fast.rk4_steps", "fast.outputs_into",
-                                                                    "estimator.digest"))
-
     def status_after(sim_time: float, what: str) -> dict:
         return twin.probe.spin_until(
             lambda: [s for s in twin.statuses("simulation") if float(s["sim_time_s"]) >= sim_time], 120.0,
             f"a simulation status at {what}\n{twin.process.log()}")[0]
     try:
-        status_after(1.0, "1 s")
-        twin.probe.spin_until(compiled, 600.0, f"the compiled fast path and estimator in {cache}")
-        twin.probe.spin_for(1.0)                               # the twin loads them from the cache
-        switched = twin.latest_status("simulation", newer_than=time.monotonic())
+        assert status_after(1.0, "1 s")["model_code"].startswith("interpreted")
+        switched = twin.probe.spin_until(
+            lambda: [s for s in twin.statuses("simulation") if s["model_code"] == "compiled"], 600.0,
+            f"the twin on compiled code\n{twin.process.log()}")[0]
         later = status_after(float(switched["sim_time_s"]) + 2.0, "2 s after the compile")
     finally:
         code, _ = twin.stop()
     assert code == 0
     assert float(later["lost_time_s"]) - float(switched["lost_time_s"]) < 0.5, (switched, later)
     assert assert_all_finite(twin.probe) > 100     # state messages were published throughout
+    assert list(cache.rglob("fast.rk4_steps-*.nbi")) and list(cache.rglob("estimator.digest-*.nbi"))
 
 
 @pytest.mark.slow
@@ -422,15 +419,15 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
 
     from vibsync_ros.model.estimator import SynchronizationEstimator
     from vibsync_ros.model.simulation import ConveyorSimulation
-    from vibsync_ros.ros import twin_node as twin_node
+    from vibsync_ros.ros import stepper
     from vibsync_ros.ros.interface import synchronization_status
 
     def broken(parameters):
         raise np.linalg.LinAlgError("Singular matrix")
 
-    monkeypatch.setattr(twin_node, "analysis_tables", broken)
+    monkeypatch.setattr(stepper, "analysis_tables", broken)
     parameters = load_preset(CASE_A)
-    tables, error = twin_node.safe_analysis_tables(parameters)
+    tables, error = stepper.safe_analysis_tables(parameters)
     assert error == "LinAlgError: Singular matrix"
     sim = ConveyorSimulation(parameters)
     estimator = SynchronizationEstimator(parameters, 0.01, tables=tables)
@@ -444,7 +441,7 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     assert diagnostic.level == WARN and "analysis not available: LinAlgError: Singular matrix" in diagnostic.message
     assert values["predicted_state"] == values["m_sync_max_nm"] == values["margin_nm"] == "none"
     delivered = []
-    builder = twin_node.TablesBuilder(lambda *result: delivered.append((threading.current_thread().name, result)))
+    builder = stepper.TablesBuilder(lambda *result: delivered.append((threading.current_thread().name, result)))
     try:
         builder.request(parameters)
         deadline = time.monotonic() + 30.0
@@ -474,18 +471,20 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
         def fail():
             raise ParameterError("broken request")
 
-        node.inbox.extend([(refuse, None, ()), (fail, None, ())])
-        monkeypatch.setattr(node.sim, "step", lambda steps: 1 / 0)
+        stepper = node.stepper
+        stepper.inbox.request(refuse)
+        stepper.inbox.request(fail)
+        monkeypatch.setattr(stepper.sim, "step", lambda steps: 1 / 0)
         deadline = time.monotonic() + 10.0
-        while not node.halted and time.monotonic() < deadline:
+        while not stepper.halted and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert "ZeroDivisionError" in node.halted and node.stepper.is_alive()
+        assert "ZeroDivisionError" in stepper.halted and stepper.thread.is_alive()
         monkeypatch.undo()
         assert node.set_parameters([RclpyParameter("margin_warn", value=0.2)])[0].successful
-        steps = node.step_count
-        while node.step_count == steps and time.monotonic() < deadline + 10.0:
+        steps = stepper.step_count
+        while stepper.step_count == steps and time.monotonic() < deadline + 10.0:
             time.sleep(0.01)
-        assert node.step_count > steps and not node.halted and node.rejected_commands == 0
+        assert stepper.step_count > steps and not stepper.halted and stepper.inbox.rejected_commands == 0
     finally:
         node.close()
         node.destroy_node()

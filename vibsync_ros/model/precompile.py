@@ -4,10 +4,11 @@ step) or, for the twin, while it runs (``background``).
 numba compiles on the first call and caches the machine code on disk (``cache=True``): after an install,
 with an empty cache, the twin's fast path and estimator took ~10 s to compile before it could step.
 ``background()`` returns a jit.Background whose thread compiles the closed form in the process (the
-interpreted fast path calls it; a first call waits for it, ~1 s), then everything else in a child process
-(no contention for this process's interpreter lock), then loads that from the cache.
+interpreted fast path calls it; a first call waits for it, ~1 s), then everything else (``compile_model``) in
+a child process (no contention for this process's interpreter lock), then loads that from the cache.
 Until then ConveyorSimulation and SynchronizationEstimator given it as ``compiler`` run their compiled
-functions' interpreted source (jit.interpreted). A child that fails leaves the compiling to this process.
+functions' interpreted source (jit.interpreted); the look-ahead (ros/foresight.py) waits for it. A child
+that fails leaves the compiling to this process.
 """
 from __future__ import annotations
 
@@ -18,24 +19,26 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
-from . import estimator, fast, jit
+from . import fast, jit, lookahead
 from .equations import pack
+from .estimator import SynchronizationEstimator, unknown_tables
 from .parameters import DEFAULT_PRESET, load_preset
+from .simulation import ConveyorSimulation
 
 _background: jit.Background | None = None
 
 
 def compile_model() -> None:
-    """Compile (or load from numba's cache) the fast path and the estimator's state machine, checked against
-    the reference path (fast.check_against_reference)."""
+    """Compile (or load from numba's cache) the fast path, checked against the reference path
+    (fast.check_against_reference), the estimator's state machine and the twin's look-ahead (lookahead.py)."""
     parameters = load_preset(DEFAULT_PRESET)
-    fast.check_against_reference(pack(parameters))
-    memory, status = np.empty(estimator.MEMORY_SIZE), np.empty(len(estimator.STATUS_FIELDS))
-    tables = estimator.pack_tables(estimator.unknown_tables(parameters))
-    estimator._forget(memory)
-    estimator.digest(memory, tables, 0.0, 0.0, 0.0, 0.0, status)
+    simulation = ConveyorSimulation(parameters)          # the fast path, checked
+    simulation.set_speed_setpoint(50.0)
+    estimator = SynchronizationEstimator(parameters, 0.01, tables=unknown_tables(parameters))
+    estimator.update(simulation.sample())
+    snapshot = lookahead.Snapshot.of(simulation, estimator=estimator)
+    lookahead.forecast(snapshot, horizon=0.05)
+    lookahead.trip_outlook(snapshot, rotor=1, horizon=0.05)
 
 
 def background() -> jit.Background:

@@ -207,6 +207,12 @@ class ConveyorSimulation:
         self.y, self.omega_s = y, omega_s
         self.t += n * dt
 
+    @property
+    def compiled(self) -> bool:
+        """Whether ``step`` and ``sample`` run compiled code (False while the fast path compiles in the background,
+        and on the reference path)."""
+        return self.path == "fast" and (self._compiler is None or self._compiler.done.is_set())
+
     def _fast(self, function):
         """A compiled function of the fast path, or its interpreted source while it compiles in the background."""
         return function if self._compiler is None else self._compiler.pick(function)
