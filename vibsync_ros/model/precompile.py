@@ -4,8 +4,9 @@ step) or, for the twin, while it runs (``background``).
 numba compiles on the first call and caches the machine code on disk (``cache=True``): after an install,
 with an empty cache, the twin's fast path and estimator took ~10 s to compile before it could step.
 ``background()`` returns a jit.Background whose thread compiles the closed form in the process (the
-interpreted fast path calls it; a first call waits for it, ~1 s), then everything else (``compile_model``) in
-a child process (no contention for this process's interpreter lock), then loads that from the cache.
+interpreted fast path calls it; a first call waits for it, ~1 s), then, if that was not in the cache,
+everything else (``compile_model``) in a child process (no contention for this process's interpreter lock),
+then loads that from the cache.
 Until then ConveyorSimulation and SynchronizationEstimator given it as ``compiler`` run their compiled
 functions' interpreted source (jit.interpreted); the look-ahead (ros/foresight.py) waits for it. A child
 that fails leaves the compiling to this process.
@@ -41,6 +42,12 @@ def compile_model() -> None:
     lookahead.trip_outlook(snapshot, rotor=1, horizon=0.05)
 
 
+def current(dispatcher):
+    """``dispatcher``, or its interpreted source while ``background()`` compiles in this process (for code that
+    the twin calls from Python before it is compiled: stability's Floquet table at its start)."""
+    return dispatcher if _background is None else _background.pick(dispatcher)
+
+
 def background() -> jit.Background:
     """The model compiling while the caller runs its interpreted source (one per process)."""
     global _background
@@ -52,6 +59,9 @@ def background() -> jit.Background:
 def _compile_aside() -> None:
     work = fast.new_work()
     fast._state_derivative(work[0], 0.0, 0.0, pack(load_preset(DEFAULT_PRESET)), work[1])  # what interpreted calls
+    if not fast._state_derivative.stats.cache_misses:    # loaded from the cache: the rest is there too
+        compile_model()
+        return
     package_root = str(Path(__file__).resolve().parents[2])
     environment = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (package_root,
                                                                             os.environ.get("PYTHONPATH")))))

@@ -360,8 +360,9 @@ def floquet_growth(parameters: Parameters, omega: float, state: str = "desired")
 
 def _monodromy_growth(parameters: Parameters, omega: float, y0: np.ndarray, setpoint: float) -> float:
     """``floquet_growth`` from the orbit's state y0 at phi1 = 0 and the holding setpoint [1/s]."""
-    from . import fast
+    from . import fast, precompile
 
+    rk4_steps = precompile.current(fast.rk4_steps)      # interpreted while the twin's first start compiles
     if not (np.isfinite(y0).all() and math.isfinite(setpoint)):
         return math.nan
     packed, work = eq.pack(parameters), fast.new_work()
@@ -370,12 +371,12 @@ def _monodromy_growth(parameters: Parameters, omega: float, y0: np.ndarray, setp
     dt = 2.0 * math.pi / omega / steps
     scale = FLOQUET_PERTURBATION * np.repeat([1.0, omega], eq.N_DOF)
     reference = y0.copy()
-    fast.rk4_steps(reference, setpoint, setpoint, loads, packed, dt, steps, work)
+    rk4_steps(reference, setpoint, setpoint, loads, packed, dt, steps, work)
     monodromy = np.empty((y0.size, y0.size))
     for j in range(y0.size):
         y = y0.copy()
         y[j] += scale[j]
-        fast.rk4_steps(y, setpoint, setpoint, loads, packed, dt, steps, work)
+        rk4_steps(y, setpoint, setpoint, loads, packed, dt, steps, work)
         monodromy[:, j] = (y - reference) / scale[j]
     if not np.isfinite(monodromy).all():
         return math.nan
