@@ -42,10 +42,21 @@ def compile_model() -> None:
     lookahead.trip_outlook(snapshot, rotor=1, horizon=0.05)
 
 
+_cached = threading.Event()
+"""Set by ``background`` once the closed form was compiled or loaded; then ``_from_cache`` says which."""
+_from_cache = False
+
+
 def current(dispatcher):
     """``dispatcher``, or its interpreted source while ``background()`` compiles in this process (for code that
-    the twin calls from Python before it is compiled: stability's Floquet table at its start)."""
-    return dispatcher if _background is None else _background.pick(dispatcher)
+    the twin calls from Python before it is compiled: stability's Floquet table at its start). With a warm
+    cache it waits for the loading instead (well under a second)."""
+    if _background is None:
+        return dispatcher
+    _cached.wait()
+    if _from_cache:
+        _background.done.wait()
+    return _background.pick(dispatcher)
 
 
 def background() -> jit.Background:
@@ -58,8 +69,13 @@ def background() -> jit.Background:
 
 def _compile_aside() -> None:
     work = fast.new_work()
-    fast._state_derivative(work[0], 0.0, 0.0, pack(load_preset(DEFAULT_PRESET)), work[1])  # what interpreted calls
-    if not fast._state_derivative.stats.cache_misses:    # loaded from the cache: the rest is there too
+    global _from_cache
+    try:
+        fast._state_derivative(work[0], 0.0, 0.0, pack(load_preset(DEFAULT_PRESET)), work[1])  # interpreted calls it
+        _from_cache = not fast._state_derivative.stats.cache_misses     # then the rest is in the cache too
+    finally:
+        _cached.set()
+    if _from_cache:
         compile_model()
         return
     package_root = str(Path(__file__).resolve().parents[2])
