@@ -4,9 +4,9 @@ step) or, for the twin, while it runs (``background``).
 numba compiles on the first call and caches the machine code on disk (``cache=True``): after an install,
 with an empty cache, the twin's fast path and estimator took ~10 s to compile before it could step.
 ``background()`` returns a jit.Background whose thread compiles the closed form in the process (the
-interpreted fast path calls it; a first call waits for it, ~1 s), then, if that was not in the cache,
-everything else (``compile_model``) in a child process (no contention for this process's interpreter lock),
-then loads that from the cache.
+interpreted fast path calls it; a first call waits for it, ~1 s); if that was not in the cache (a first
+start), everything else (``compile_model``) in a child process (no contention for this process's interpreter
+lock), then loads that from the cache; if it was, it is done.
 Until then ConveyorSimulation and SynchronizationEstimator given it as ``compiler`` run their compiled
 functions' interpreted source (jit.interpreted); the look-ahead (ros/foresight.py) waits for it. A child
 that fails leaves the compiling to this process.
@@ -49,14 +49,12 @@ _from_cache = False
 
 def current(dispatcher):
     """``dispatcher``, or its interpreted source while ``background()`` compiles in this process (for code that
-    the twin calls from Python before it is compiled: stability's Floquet table at its start). With a warm
-    cache it waits for the loading instead (well under a second)."""
+    the twin calls from Python before it is compiled: stability's Floquet table at its start); with a warm
+    cache the dispatcher, which loads its code on its first call."""
     if _background is None:
         return dispatcher
     _cached.wait()
-    if _from_cache:
-        _background.done.wait()
-    return _background.pick(dispatcher)
+    return dispatcher if _from_cache else _background.pick(dispatcher)
 
 
 def background() -> jit.Background:
@@ -75,8 +73,7 @@ def _compile_aside() -> None:
         _from_cache = not fast._state_derivative.stats.cache_misses     # then the rest is in the cache too
     finally:
         _cached.set()
-    if _from_cache:
-        compile_model()
+    if _from_cache:       # each compiled function loads its code on its first call, as without a compiler
         return
     package_root = str(Path(__file__).resolve().parents[2])
     environment = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (package_root,
