@@ -1,15 +1,15 @@
-"""The model's compiled code made before it is needed: ``python -m vibsync_ros.model.precompile`` (an install
-step) or, for the twin, while it runs (``background``).
+"""The model's compiled code made before it is needed: ``python -m vibsync_ros.model.precompile`` (an install step) or,
+for the twin, while it runs (``background``).
 
-numba compiles on the first call and caches the machine code on disk (``cache=True``): after an install,
-with an empty cache, the twin's fast path and estimator took ~10 s to compile before it could step.
-``background()`` returns a jit.Background whose thread compiles the closed form in the process (the
-interpreted fast path calls it; a first call waits for it, ~1 s); if that was not in the cache (a first
-start), everything else (``compile_model``) in a child process (no contention for this process's interpreter
-lock), then loads that from the cache; if it was, it is done.
-Until then ConveyorSimulation and SynchronizationEstimator given it as ``compiler`` run their compiled
-functions' interpreted source (jit.interpreted); the look-ahead (ros/foresight.py) waits for it. A child
-that fails leaves the compiling to this process.
+numba compiles on the first call and caches the machine code on disk (``cache=True``): after an install, with an
+empty cache, the twin's fast path and estimator took ~10 s to compile before it could step. ``background()`` returns
+a jit.Background whose thread compiles the closed form in the process (the interpreted fast path calls it; a first
+call waits for it, ~1 s); if the cache lacks what ``compile_model`` compiles last (a first start, or one stopped
+before its compiling was done), everything else (``compile_model``) in a child process (no contention for this
+process's interpreter lock), then loads that from the cache; if it was, it is done. Until then ConveyorSimulation
+and SynchronizationEstimator given it as ``compiler`` run their compiled functions' interpreted source
+(jit.interpreted); the look-ahead (ros/foresight.py) waits for it. A child that fails leaves the compiling to this
+process.
 """
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def _compile_aside() -> None:
     global _from_cache
     try:
         fast._state_derivative(work[0], 0.0, 0.0, pack(load_preset(DEFAULT_PRESET)), work[1])  # interpreted calls it
-        _from_cache = not fast._state_derivative.stats.cache_misses     # then the rest is in the cache too
+        _from_cache = _in_cache(lookahead._slip_time)    # what compile_model compiles last
     finally:
         _cached.set()
     if _from_cache:       # each compiled function loads its code on its first call, as without a compiler
@@ -88,6 +88,15 @@ def _exit_with(parent: int) -> None:
     while os.getppid() == parent:
         time.sleep(0.5)
     os._exit(1)
+
+
+def _in_cache(dispatcher) -> bool:
+    """Whether numba's cache has machine code of ``dispatcher`` for its present source (numba's index file;
+    False where that cannot be read)."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba's cache internals changed, or no cache: compile aside
+        return False
 
 
 def main(argv: list[str] | None = None) -> int:
