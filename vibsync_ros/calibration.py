@@ -1,0 +1,303 @@
+"""Calibrate the twin's suspension and unbalance to a recorded inverter run-down (docs/calibration.md).
+
+The recording's IMU channels become per-revolution harmonic amplitudes over speed (``harmonics``:
+a sine fit at the rotor frequency in each window, the frequency found from the data itself). The
+same feature is computed from a model: from the linear steady state of analysis.general_steady_state
+(``steady_harmonics``, cheap, used to start) and from a simulation of the recorded setpoint series with
+the twin's compiled model (model/rundown.py, the final fit: it has the transient passage through
+resonance that a steady state lacks). ``fit`` minimises the log ratio of the two by least squares
+(scipy), with a robust loss so that windows where the recorded machine and the model sit in different
+synchronous states (the switch moment depends on round-off) do not steer the fit.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+
+from .model import analysis
+from .model.parameters import Parameters
+from .model.rundown import IMU_CHANNELS, simulate_imu
+from .model.simulation import DEFAULT_DT, GRAVITY
+
+WINDOW = 1.0
+"""[s] length of one harmonic window."""
+HOP = 0.5
+"""[s] spacing of the windows."""
+RELATIVE_FLOOR = 0.003
+"""Share of a channel's largest amplitude added to its noise floor: what neither model reproduces (higher
+harmonics, the linearization) counts as noise [1]."""
+MOVING = 10.0
+"""A channel takes part in the fit where its largest amplitude exceeds this many noise floors [1]."""
+FREQUENCY_SPAN = (0.90, 1.04)
+"""The rotor frequency is searched in this band of the window's mean setpoint (slip below, a rotor driven
+ahead by a falling inverter above) [1]."""
+
+DEFAULT_FIT = ("conveyor.k_x", "conveyor.k_y", "conveyor.k_z", "conveyor.k_psi", "conveyor.k_theta", "conveyor.k_phi",
+               "conveyor.damping_ratio_x", "conveyor.damping_ratio_y", "conveyor.damping_ratio_z",
+               "conveyor.damping_ratio_psi", "conveyor.damping_ratio_theta", "conveyor.damping_ratio_phi",
+               "conveyor.e")
+"""What ``fit`` identifies unless told otherwise: stiffness, damping and unbalance (masses, inertias,
+geometry and motor data come from design and nameplate)."""
+IDENTIFIABLE_SIGMA = 10.0
+"""A parameter whose 10 % change moves the features by less than this many noise floors (root sum of squares
+over windows and channels) is not identifiable from the recording [1]."""
+
+
+class Recording(NamedTuple):
+    """A run on a uniform time grid: what ``fit`` reads."""
+
+    t: np.ndarray          # (n,) [s], uniform
+    setpoint: np.ndarray   # (n,) inverter setpoint as synchronous speed [rad/s]
+    imu: np.ndarray        # (n, 6) IMU_CHANNELS [m/s^2, rad/s]
+    point_p: tuple         # IMU position in body axes relative to C [m]
+
+
+class Harmonics(NamedTuple):
+    """First-harmonic amplitudes per window."""
+
+    t: np.ndarray          # (w,) window centres [s]
+    omega: np.ndarray      # (w,) rotor frequency found in the window [rad/s]
+    amplitude: np.ndarray  # (w, 6) per IMU channel [m/s^2, rad/s]
+    floor: np.ndarray      # (6,) amplitude of the noise in one window [m/s^2, rad/s]
+
+
+def windows(t: np.ndarray, window: float = WINDOW, hop: float = HOP) -> np.ndarray:
+    """Index array (w, L) of the samples of each window of ``window`` seconds every ``hop`` seconds."""
+    rate = 1.0 / float(np.median(np.diff(t)))
+    length, step = int(round(window * rate)), int(round(hop * rate))
+    starts = np.arange(0, t.size - length + 1, step)
+    return starts[:, None] + np.arange(length)[None, :]
+
+
+def harmonics(t: np.ndarray, setpoint: np.ndarray, imu: np.ndarray, index: np.ndarray) -> Harmonics:
+    """Per window of ``index``: the rotor frequency (the strongest first harmonic across the channels, with the
+    setpoint's slope as chirp) and each channel's amplitude at it (a least-squares sine fit with an offset)."""
+    tau = t[index] - t[index].mean(axis=1, keepdims=True)                  # (w, L)
+    signal = imu[index] - imu[index].mean(axis=1, keepdims=True)           # (w, L, 6)
+    spread = signal.std(axis=(0, 1))
+    weight = 1.0 / np.maximum(spread, 1e-6 * spread.max() + 1e-300)   # channels count alike in the search
+    centre = setpoint[index].mean(axis=1)
+    slope = np.polyfit(np.arange(index.shape[1]), setpoint[index].T, 1)[0] / np.median(np.diff(t))
+    grid = np.linspace(*FREQUENCY_SPAN, 57)
+    power = np.stack([_power(tau, signal * weight, centre * g, slope) for g in grid], axis=1)   # (w, K)
+    best = np.clip(np.argmax(power, axis=1), 1, grid.size - 2)
+    rows = np.arange(best.size)
+    left, mid, right = power[rows, best - 1], power[rows, best], power[rows, best + 1]
+    shift = np.clip(0.5 * (left - right) / np.where(left - 2 * mid + right == 0, -1, left - 2 * mid + right), -1, 1)
+    omega = centre * (grid[best] + shift * (grid[1] - grid[0]))
+    amplitude, residual = _sine_fit(tau, signal, omega, slope)
+    floor = (np.median(residual, axis=0) * math.sqrt(2.0 / index.shape[1])
+             + RELATIVE_FLOOR * amplitude.max(axis=0))
+    return Harmonics(t[index].mean(axis=1), omega, amplitude, floor)
+
+
+def _power(tau, signal, omega, slope):
+    phase = omega[:, None] * tau + 0.5 * slope[:, None] * tau ** 2
+    c = np.einsum("wl,wlc->wc", np.cos(phase), signal)
+    s = np.einsum("wl,wlc->wc", np.sin(phase), signal)
+    return (c ** 2 + s ** 2).sum(axis=1)
+
+
+def _sine_fit(tau, signal, omega, slope):
+    """Amplitudes (w, 6) of a + b cos + c sin at the given chirp, and the rms of what is left (w, 6)."""
+    phase = omega[:, None] * tau + 0.5 * slope[:, None] * tau ** 2
+    design = np.stack([np.ones_like(phase), np.cos(phase), np.sin(phase)], axis=2)         # (w, L, 3)
+    coefficients = np.linalg.solve(np.einsum("wli,wlj->wij", design, design),
+                                   np.einsum("wli,wlc->wic", design, signal))               # (w, 3, 6)
+    left = signal - np.einsum("wli,wic->wlc", design, coefficients)
+    return np.hypot(coefficients[:, 1], coefficients[:, 2]), np.sqrt((left ** 2).mean(axis=1))
+
+
+def imu_first_harmonic(parameters: Parameters, omega, alpha, point_p) -> np.ndarray:
+    """Complex first-harmonic amplitudes (..., 6) of the IMU at P on the linear steady orbit (small angles).
+
+    With q = Re[A exp(i phi1)] (analysis.general_steady_state) and the rotation vector eps = (phi, theta, Psi)
+    in body axes (eq 2.6 at rest): specific force -omega^2 (A_C + eps x r_P) + eps x g, angular velocity
+    i omega eps.
+    """
+    amplitudes = analysis.general_steady_state(parameters, omega, alpha, damping=True)
+    w = np.asarray(omega, float)[..., None]
+    eps = amplitudes[..., [5, 4, 3]]
+    r = np.broadcast_to(np.asarray(point_p, float), eps.shape)
+    force = -w ** 2 * (amplitudes[..., :3] + np.cross(eps, r)) + np.cross(eps, np.broadcast_to(GRAVITY, eps.shape))
+    return np.concatenate([force, 1j * w * eps], axis=-1)
+
+
+ALPHA_GRID = np.linspace(-math.pi, math.pi, 73)
+"""Phase differences alpha [rad] tried per window by ``steady_harmonics`` (5 degree steps)."""
+
+
+def steady_harmonics(parameters: Parameters, measured: Harmonics, point_p) -> np.ndarray:
+    """Amplitudes (w, 6) of ``imu_first_harmonic`` at the measured window frequencies, at the phase difference of
+    ALPHA_GRID that comes closest to the measured amplitudes in that window (the recording does not say alpha:
+    it is a nuisance of the steady-state fit, which also absorbs an unknown load difference)."""
+    grid = np.abs(imu_first_harmonic(parameters, measured.omega[:, None], ALPHA_GRID[None, :], point_p))
+    error = (_log_ratio(grid, measured.amplitude[:, None, :], measured.floor) ** 2).sum(axis=2)
+    return grid[np.arange(grid.shape[0]), np.argmin(error, axis=1)]
+
+
+def _log_ratio(model, measured, floor):
+    return np.log((model + floor) / (measured + floor))
+
+
+def with_values(base: Parameters, keys: Sequence[str], values: Sequence[float]) -> Parameters:
+    """``base`` with each dotted key (``section.name``) set to its value."""
+    sections: dict[str, dict[str, float]] = {}
+    for key, value in zip(keys, values):
+        section, name = key.split(".")
+        sections.setdefault(section, {})[name] = float(value)
+    for section, changes in sections.items():
+        base = base.replace(section, **changes)
+    return base
+
+
+def value_of(parameters: Parameters, key: str) -> float:
+    section, name = key.split(".")
+    return float(getattr(getattr(parameters, section), name))
+
+
+@dataclasses.dataclass
+class FitResult:
+    """What ``fit`` found: the fitted parameters and how well they are known."""
+
+    parameters: Parameters
+    keys: tuple                        # the parameters fitted
+    values: np.ndarray                 # their fitted values [SI]
+    standard_errors: np.ndarray        # [SI]
+    correlations: np.ndarray           # (k, k)
+    not_identifiable: tuple            # asked for, left at the base value
+    residual_rms: float                # of the log amplitude ratio over windows and channels [1]
+    windows: int
+    simulations: int
+
+
+def identifiable(base: Parameters, keys: Sequence[str], measured: Harmonics, point_p) -> tuple[list, list]:
+    """Split ``keys`` into those the recording reveals and those it cannot (``IDENTIFIABLE_SHARE``)."""
+    reference = steady_harmonics(base, measured, point_p)
+    kept, dropped = [], []
+    for key in keys:
+        moved = steady_harmonics(with_values(base, [key], [1.1 * value_of(base, key)]), measured, point_p)
+        change = np.abs(moved - reference) / (measured.floor + 1e-300)
+        (kept if np.sqrt((change ** 2).sum()) > IDENTIFIABLE_SIGMA else dropped).append(key)
+    return kept, dropped
+
+
+def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FIT, *, dt: float = DEFAULT_DT,
+        delta_m_load: float = 0.01, progress: Callable[[str], None] = lambda text: None) -> FitResult:
+    """Fit ``keys`` of ``base`` to ``recording``: a steady-state fit to start, then the simulated run.
+
+    Values are fitted as log factors of the base values (stiffness and damping stay positive). The simulated
+    run also fits the differential load dM of eq 4.5 [N m] (from ``delta_m_load``): it sets the phase lag, and
+    with it how much of the other state's motion the recording shows.
+    """
+    from scipy.optimize import least_squares
+
+    index = windows(recording.t)
+    measured = harmonics(recording.t, recording.setpoint, recording.imu, index)
+    moving = measured.amplitude.max(axis=0) > MOVING * measured.floor
+    kept, dropped = identifiable(base, keys, measured, recording.point_p)
+    progress(f"{len(index)} windows, channels {', '.join(np.array(IMU_CHANNELS)[moving])}; fitting {', '.join(kept)}"
+             + (f"; not identifiable: {', '.join(dropped)}" if dropped else ""))
+    start = np.array([value_of(base, key) for key in kept])
+
+    def steady_residual(x):
+        model = steady_harmonics(with_values(base, kept, start * np.exp(x)), measured, recording.point_p)
+        return _log_ratio(model, measured.amplitude, measured.floor)[:, moving].ravel()
+
+    first = least_squares(steady_residual, np.zeros(len(kept)), loss="soft_l1", f_scale=0.1, x_scale=0.1)
+    progress(f"steady-state fit: rms {_rms(first.fun):.3g} after {first.nfev} evaluations")
+    count = [0]
+
+    def simulated_residual(x):
+        count[0] += 1
+        parameters = with_values(base, kept, start * np.exp(x[:-1]))
+        run = simulate_imu(parameters, recording.t, recording.setpoint, dt=dt, point_p=recording.point_p,
+                           delta_m_load=x[-1])
+        if not run.finite:
+            return np.full(int(moving.sum()) * len(index), 10.0)
+        model = harmonics(recording.t, recording.setpoint, run.imu, index)
+        return _log_ratio(model.amplitude, measured.amplitude, measured.floor)[:, moving].ravel()
+
+    second = broyden_least_squares(simulated_residual, np.append(first.x, delta_m_load),
+                                   np.append(np.full(len(kept), 0.01), 0.002), progress=progress)
+    values = start * np.exp(second.x[:-1])
+    errors, correlations = _uncertainty(second, values)
+    progress(f"simulated fit: rms {_rms(second.fun):.3g} after {count[0]} simulations, dM {second.x[-1]:.4f} N m")
+    return FitResult(with_values(base, kept, values), tuple(kept), values, errors, correlations, tuple(dropped),
+                     _rms(second.fun), len(index), count[0])
+
+
+class Solution(NamedTuple):
+    """Where ``broyden_least_squares`` stopped: x, the residual there and the Jacobian it holds."""
+
+    x: np.ndarray
+    fun: np.ndarray
+    jac: np.ndarray
+    evaluations: int
+
+
+def broyden_least_squares(residual: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, steps: np.ndarray, *,
+                          f_scale: float = 0.1, max_evaluations: int = 60, tolerance: float = 1e-3,
+                          progress: Callable[[str], None] = lambda text: None) -> Solution:
+    """Levenberg-Marquardt on a robust (soft-l1) cost whose residual is expensive: the Jacobian comes from
+    forward differences with ``steps`` and is then kept up to date by Broyden's rank-one update, so an
+    iteration costs one evaluation (scipy.optimize.least_squares needs len(x) + 1 per iteration).
+
+    When an accepted step lowers the cost by less than ``tolerance`` (relative), or three steps in a row fail,
+    the Jacobian is differenced afresh; the search ends when that happens right after a fresh Jacobian, or
+    after ``max_evaluations`` evaluations.
+    """
+    x = np.asarray(x0, float)
+    r = residual(x)
+    count = [1]
+
+    def differenced(x, r):
+        count[0] += x.size
+        return np.stack([(residual(x + step * unit) - r) / step for step, unit in zip(steps, np.eye(x.size))], 1)
+
+    def cost(values):
+        return float(np.sum(2.0 * (np.sqrt(1.0 + (values / f_scale) ** 2) - 1.0)))
+
+    jacobian, fresh, failures, damping = differenced(x, r), True, 0, 1e-3
+    while count[0] < max_evaluations:
+        weight = np.sqrt(1.0 / np.sqrt(1.0 + (r / f_scale) ** 2))[:, None]      # soft-l1 as reweighted squares
+        a, g = (weight * jacobian).T @ (weight * jacobian), (weight * jacobian).T @ (weight[:, 0] * r)
+        step = np.linalg.solve(a + damping * np.diag(np.diag(a) + 1e-12), -g)
+        trial = residual(x + step)
+        count[0] += 1
+        jacobian = jacobian + np.outer(trial - r - jacobian @ step, step) / float(step @ step)
+        before, after = cost(r), cost(trial)
+        failures = 0 if after < before else failures + 1
+        if after < before:
+            x, r, damping = x + step, trial, max(damping / 3.0, 1e-7)
+            progress(f"  evaluation {count[0]}: cost {after:.5g}")
+        else:
+            damping *= 4.0
+        if (after < before and before - after < tolerance * before) or failures >= 3:
+            if fresh:
+                break
+            jacobian, fresh, failures = differenced(x, r), True, 0
+        elif after < before:
+            fresh = False
+    return Solution(x, r, jacobian, count[0])
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(values ** 2)))
+
+
+def _uncertainty(result, values):
+    """Standard errors [SI] and correlations from the Jacobian at the solution (Gauss-Newton covariance)."""
+    jacobian, residual = result.jac[:, :values.size], result.fun
+    dof = max(1, residual.size - jacobian.shape[1])
+    covariance = np.linalg.pinv(jacobian.T @ jacobian) * float(residual @ residual) / dof
+    sigma = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+    correlations = covariance / np.outer(np.maximum(sigma, 1e-300), np.maximum(sigma, 1e-300))
+    return values * sigma, correlations
+
+
+def channel_names() -> tuple:
+    return IMU_CHANNELS
