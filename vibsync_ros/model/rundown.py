@@ -13,9 +13,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import analysis
+from . import analysis, fast
 from . import equations as eq
-from . import fast
 from .integrator import N_STATE
 from .jit import numba
 from .parameters import Parameters
