@@ -79,6 +79,7 @@ setup(
             "vibsync-sweep = vibsync_ros.sweep:main",
             "vibsync-plot = vibsync_ros.plot_cli:main",
             "vibsync-status = vibsync_ros.ros.status_cli:main",
+            "vibsync-fit = vibsync_ros.fit_cli:main",
         ],
     },
     cmdclass={"editable_wheel": EditableWheelWithData},

@@ -72,16 +72,18 @@ def windows(t: np.ndarray, window: float = WINDOW, hop: float = HOP) -> np.ndarr
     return starts[:, None] + np.arange(length)[None, :]
 
 
-def harmonics(t: np.ndarray, setpoint: np.ndarray, imu: np.ndarray, index: np.ndarray) -> Harmonics:
-    """Per window of ``index``: the rotor frequency (the strongest first harmonic across the channels, with the
-    setpoint's slope as chirp) and each channel's amplitude at it (a least-squares sine fit with an offset)."""
+def harmonics(t: np.ndarray, setpoint: np.ndarray, imu: np.ndarray, index: np.ndarray,
+              span: tuple = FREQUENCY_SPAN, points: int = 57) -> Harmonics:
+    """Per window of ``index``: the rotor frequency (the strongest first harmonic across the channels in ``span``
+    of the mean setpoint, on ``points`` trial frequencies, with the setpoint's slope as chirp) and each channel's
+    amplitude at it (a least-squares sine fit with an offset)."""
     tau = t[index] - t[index].mean(axis=1, keepdims=True)                  # (w, L)
     signal = imu[index] - imu[index].mean(axis=1, keepdims=True)           # (w, L, 6)
     spread = signal.std(axis=(0, 1))
     weight = 1.0 / np.maximum(spread, 1e-6 * spread.max() + 1e-300)   # channels count alike in the search
     centre = setpoint[index].mean(axis=1)
     slope = np.polyfit(np.arange(index.shape[1]), setpoint[index].T, 1)[0] / np.median(np.diff(t))
-    grid = np.linspace(*FREQUENCY_SPAN, 57)
+    grid = np.linspace(*span, points)
     power = np.stack([_power(tau, signal * weight, centre * g, slope) for g in grid], axis=1)   # (w, K)
     best = np.clip(np.argmax(power, axis=1), 1, grid.size - 2)
     rows = np.arange(best.size)
@@ -169,9 +171,12 @@ class FitResult:
     standard_errors: np.ndarray        # [SI]
     correlations: np.ndarray           # (k, k)
     not_identifiable: tuple            # asked for, left at the base value
-    residual_rms: float                # of the log amplitude ratio over windows and channels [1]
-    windows: int
+    residual_rms: float                # of the log amplitude ratio over windows and moving channels [1]
     simulations: int
+    delta_m_load: float                # the differential load the simulated run settled on [N m]
+    measured: Harmonics                # the recording's window amplitudes
+    fitted: Harmonics                  # the fitted model's, from its simulated run
+    moving: np.ndarray                 # (6,) bool: the channels that took part
 
 
 def identifiable(base: Parameters, keys: Sequence[str], measured: Harmonics, point_p) -> tuple[list, list]:
@@ -226,8 +231,12 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
     values = start * np.exp(second.x[:-1])
     errors, correlations = _uncertainty(second, values)
     progress(f"simulated fit: rms {_rms(second.fun):.3g} after {count[0]} simulations, dM {second.x[-1]:.4f} N m")
-    return FitResult(with_values(base, kept, values), tuple(kept), values, errors, correlations, tuple(dropped),
-                     _rms(second.fun), len(index), count[0])
+    fitted = with_values(base, kept, values)
+    run = simulate_imu(fitted, recording.t, recording.setpoint, dt=dt, point_p=recording.point_p,
+                       delta_m_load=second.x[-1])
+    return FitResult(fitted, tuple(kept), values, errors, correlations, tuple(dropped), _rms(second.fun),
+                     count[0] + 1, float(second.x[-1]), measured,
+                     harmonics(recording.t, recording.setpoint, run.imu, index), moving)
 
 
 class Solution(NamedTuple):
@@ -299,5 +308,154 @@ def _uncertainty(result, values):
     return values * sigma, correlations
 
 
-def channel_names() -> tuple:
-    return IMU_CHANNELS
+MAX_RESIDUAL_RMS = 0.5
+"""A fit whose residual rms (log amplitude ratio) stays above this does not describe the recording [1]."""
+MAX_RAMP = 5.0
+"""[rad/s^2] the fastest run-down the fit accepts (docs/calibration.md: about 1.5 rad/s^2)."""
+
+
+def read(path, point_p=(0.0, 0.0, 0.0), *, topics: dict | None = None, dt: float = DEFAULT_DT) -> Recording:
+    """A recording (rundown_recording.load_recording) on a uniform grid of whole model steps."""
+    from .rundown_recording import load_recording, on_grid
+
+    t, setpoint, imu = on_grid(load_recording(path, topics=topics), dt)
+    return settled(Recording(t, setpoint, imu, tuple(float(v) for v in point_p)))
+
+
+SETTLE = 5.0
+"""[s] kept out after a start-up at the head of a recording (the fit's runs start settled)."""
+
+
+def settled(recording: Recording) -> Recording:
+    """The recording from SETTLE seconds after the rotors first run at the setpoint, if they start slower (a
+    start-up recorded with the run: the fit's simulated runs start in steady operation)."""
+    index = windows(recording.t)[:int(60.0 / HOP)]                 # a start-up is over within a minute
+    found = harmonics(recording.t, recording.setpoint, recording.imu, index, span=(0.05, 1.04), points=400)
+    at_speed = found.omega >= 0.95 * recording.setpoint[index].mean(axis=1)
+    first = int(np.argmax(at_speed))
+    if first == 0 or not at_speed.any():
+        return recording
+    keep = recording.t >= recording.t[index[first, -1]] + SETTLE
+    return Recording(recording.t[keep] - recording.t[keep][0], recording.setpoint[keep], recording.imu[keep],
+                     recording.point_p)
+
+
+def check_keys(base: Parameters, keys: Sequence[str]) -> None:
+    """ParameterError naming a key that is not a parameter of ``base`` (dotted ``section.name``)."""
+    from .model.parameters import ParameterError, describe
+
+    for key in keys:
+        section, _, name = key.partition(".")
+        if not name or not hasattr(base, section):
+            raise ParameterError(f"--fit: '{key}' is not a dotted parameter name such as conveyor.k_x")
+        describe(section, name)
+        if not isinstance(value_of(base, key), float) or value_of(base, key) <= 0.0:
+            raise ParameterError(f"--fit: {key} = {getattr(getattr(base, section), name)!r} cannot be fitted "
+                                 "(a positive number is fitted as a factor of its base value)")
+
+
+def check_run(recording: Recording, base: Parameters) -> None:
+    """RecordingError where the run cannot reveal the suspension: too short, too fast, or past no resonance."""
+    from .rundown_recording import RecordingError
+
+    where = "the recording"
+    if recording.t[-1] < 4 * WINDOW:
+        raise RecordingError(f"{where} lasts {recording.t[-1]:.1f} s; a run-down takes about 100 s")
+    speeds = recording.setpoint
+    slope = np.abs(np.diff(speeds)) / np.diff(recording.t)
+    window = max(1, int(round(1.0 / (recording.t[1] - recording.t[0]))))
+    rate = np.convolve(slope, np.ones(window) / window, mode="valid").max() if slope.size >= window else 0.0
+    if rate > MAX_RAMP:
+        raise RecordingError(f"{where} ramps the setpoint at up to {rate:.1f} rad/s^2: too fast for the body to "
+                             f"follow (at most {MAX_RAMP:g}; record at about 1.5 rad/s^2, docs/calibration.md)")
+    resonances = analysis.natural_frequencies(base)
+    passed = (resonances > speeds.min()) & (resonances < speeds.max())
+    if not passed.any():
+        raise RecordingError(
+            f"{where} spans setpoints {speeds.min():.1f}-{speeds.max():.1f} rad/s and passes none of the base "
+            f"preset's resonances ({', '.join(f'{w:.1f}' for w in resonances)} rad/s): run down to below the lowest")
+
+
+def report(result: FitResult, base: Parameters, recording, base_name: str, seconds: float) -> dict:
+    """The report (JSON-ready): parameters with standard errors and correlations, residuals, the natural
+    frequencies and damping of base and fit, and the predicted state transitions of both."""
+    from .model.parameters import describe
+
+    parameters = {}
+    for key, value, error in zip(result.keys, result.values, result.standard_errors):
+        section, name = key.split(".")
+        parameters[key] = {"base": value_of(base, key), "fitted": float(value), "standard_error": float(error),
+                           "unit": describe(section, name)["unit"]}
+    residual = _log_ratio(result.fitted.amplitude, result.measured.amplitude, result.measured.floor)
+    return {
+        "recording": str(recording), "base": base_name, "seconds": round(seconds, 2),
+        "windows": int(result.measured.t.size), "simulations": result.simulations,
+        "parameters": parameters,
+        "not_identifiable": {key: "the recording does not move it (no motion in its coordinate, "
+                                  "or no resonance of it passed)" for key in result.not_identifiable},
+        "correlations": {"keys": list(result.keys), "matrix": np.round(result.correlations, 4).tolist()},
+        "residual_rms": result.residual_rms,
+        "residual_rms_per_channel": {name: float(np.sqrt(np.mean(residual[:, c] ** 2)))
+                                     for c, name in enumerate(IMU_CHANNELS) if result.moving[c]},
+        "delta_m_load_nm": result.delta_m_load,
+        "natural_frequencies_rad_s": {"base": analysis.natural_frequencies(base).tolist(),
+                                      "fitted": analysis.natural_frequencies(result.parameters).tolist()},
+        "damping_ratios": {name: {"base": value_of(base, f"conveyor.{name}"),
+                                  "fitted": value_of(result.parameters, f"conveyor.{name}")}
+                           for name in ("damping_ratio_x", "damping_ratio_y", "damping_ratio_psi")},
+        "transition_speeds_rad_s": {"base": analysis.general_transition_speeds(base, damping=True).tolist(),
+                                    "fitted": analysis.general_transition_speeds(result.parameters,
+                                                                                 damping=True).tolist()},
+    }
+
+
+def fitted_yaml(result: FitResult, base_name: str, recording) -> str:
+    """A preset file: ``inherits`` the base preset (or holds a base file's values), the fitted values below,
+    each with its standard error as a comment."""
+    from pathlib import Path
+
+    from .model.parameters import describe, read_yaml
+
+    lines = [f"# vibsync-fit: {base_name} fitted to {recording} (residual rms {result.residual_rms:.3f};",
+             "# not identifiable, left at the base value: " + (", ".join(result.not_identifiable) or "none") + ")"]
+    base_path = Path(base_name)
+    if base_path.suffix in (".yaml", ".yml"):
+        import yaml
+
+        data = read_yaml(base_path)
+        for key in result.keys:
+            data.get(key.split(".")[0], {}).pop(key.split(".")[1], None)
+        lines.append(yaml.safe_dump(data, sort_keys=False).rstrip())
+    else:
+        lines.append(f"inherits: {base_name}")
+    sections: dict[str, list] = {}
+    for key, value, error in zip(result.keys, result.values, result.standard_errors):
+        section, name = key.split(".")
+        unit = describe(section, name)["unit"]
+        sections.setdefault(section, []).append(f"  {name}: {value:.6g}   # [{unit}] +- {error:.2g} (1 sigma)")
+    for section, entries in sections.items():
+        lines += [f"{section}:", *entries]
+    return "\n".join(lines) + "\n"
+
+
+def plot(recording: Recording, result: FitResult, base: Parameters, path) -> None:
+    """Measured against fitted window amplitudes over the rotor frequency, one panel per moving channel."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    channels = np.flatnonzero(result.moving)
+    figure, axes = plt.subplots(len(channels), 1, figsize=(8, 2.2 * len(channels)), sharex=True, squeeze=False)
+    units = ("m/s^2",) * 3 + ("rad/s",) * 3
+    for axis, c in zip(axes[:, 0], channels):
+        axis.semilogy(result.measured.omega, result.measured.amplitude[:, c], ".", ms=3, label="recorded")
+        axis.semilogy(result.fitted.omega, result.fitted.amplitude[:, c], "-", lw=1, label="fitted twin")
+        axis.set_ylabel(f"{IMU_CHANNELS[c]} [{units[c]}]")
+        axis.grid(True, which="both", alpha=0.3)
+    axes[0, 0].legend(loc="upper left")
+    axes[-1, 0].set_xlabel("rotor speed [rad/s]")
+    axes[0, 0].set_title(f"first-harmonic amplitude per window (residual rms {result.residual_rms:.3f})")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,169 @@
+"""vibsync-fit (calibration.py): the features against known signals, the errors a plant recording can have,
+and the fit against recordings the twin makes itself with hidden parameters and a real sensor's noise."""
+import csv
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from vibsync_ros import calibration as cal
+from vibsync_ros.model.parameters import load_file, load_preset
+from vibsync_ros.model.rundown import simulate_imu
+from vibsync_ros.rundown_recording import CSV_COLUMNS
+from vibsync_ros.scenario import load_scenario
+
+BASE = "table1_5b_7c"
+RATE = 500.0                                      # [Hz] the IMU of the issue's sensor
+NOISE = np.array([0.05] * 3 + [0.002] * 3)        # accelerometer [m/s^2] and gyro [rad/s] sigma per sample
+
+
+def rundown_setpoint(t):
+    """The run of config/scenarios/rundown.yaml from its 50 Hz plateau on (the recording starts in operation)."""
+    scenario = load_scenario("rundown")
+    return np.array([scenario.setpoint_at(10.0 + ti) for ti in t])
+
+
+def hidden_machine(seed: int):
+    """row 5b with stiffness +-25 %, damping x0.5-2 and e +-10 %, drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    base = load_preset(BASE)
+    factors = [rng.uniform(0.75, 1.25) if ".k_" in k else rng.uniform(0.5, 2.0) if "damping" in k
+               else rng.uniform(0.9, 1.1) for k in cal.DEFAULT_FIT]
+    return cal.with_values(base, cal.DEFAULT_FIT, [cal.value_of(base, k) * f for k, f in zip(cal.DEFAULT_FIT, factors)])
+
+
+def write_recording(path, machine, seed: int, dt: float = 1e-3, duration: float = 105.0):
+    t = np.arange(0.0, duration, 1.0 / RATE)
+    setpoint = rundown_setpoint(t)
+    run = simulate_imu(machine, t, setpoint, dt=dt, delta_m_load=0.02)
+    assert run.finite
+    imu = run.imu + np.random.default_rng(seed + 1000).normal(size=run.imu.shape) * NOISE
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(CSV_COLUMNS)
+        writer.writerows(np.column_stack([t, setpoint, imu]).tolist())
+    return path
+
+
+def fig7_switches(parameters):
+    """The Fig. 7 ramp's locked switches [rad/s] of a machine (runner.locked_switches)."""
+    from vibsync_ros import runner
+
+    scenario = load_scenario("fig7")
+    scenario = scenario.__class__(**{**scenario.__dict__, "parameters": parameters})
+    summary = runner.run_scenario(scenario).as_dict()
+    return [change["omega"] for change in summary["state_changes"] if change["to"] in ("desired", "undesired")]
+
+
+def test_harmonics_recover_a_chirped_sine_under_noise():
+    t = np.arange(0.0, 20.0, 1.0 / RATE)
+    setpoint = 120.0 - 1.5 * t
+    omega = 0.99 * setpoint                                  # 1 % slip
+    phase = np.cumsum(omega) / RATE
+    imu = np.zeros((t.size, 6))
+    imu[:, 0] = 7.0 * np.cos(phase + 0.3) + 9.81 * 0.0
+    imu[:, 5] = 0.04 * np.sin(phase)
+    imu += np.random.default_rng(1).normal(size=imu.shape) * NOISE
+    found = cal.harmonics(t, setpoint, imu, cal.windows(t))
+    assert np.allclose(found.amplitude[:, 0], 7.0, rtol=0.01)
+    assert np.allclose(found.amplitude[:, 5], 0.04, rtol=0.03)
+    assert np.allclose(found.omega, np.interp(found.t, t, omega), atol=0.1)
+
+
+def test_the_steady_first_harmonic_is_what_the_simulated_imu_reads_at_a_held_speed():
+    parameters = load_preset(BASE)
+    t = np.arange(0.0, 20.0, 1.0 / RATE)
+    run = simulate_imu(parameters, t, np.full(t.size, 150.0), delta_m_load=0.0, lead_in=20.0)
+    found = cal.harmonics(t, np.full(t.size, 150.0), run.imu, cal.windows(t))
+    expected = np.abs(cal.imu_first_harmonic(parameters, found.omega, math.pi, (0.0, 0.0, 0.0)))
+    moving = expected.max(axis=0) > 1e-3
+    assert np.allclose(found.amplitude[:, moving], expected[:, moving], rtol=0.01)
+
+
+def _fit_cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "vibsync_ros.fit_cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def _csv(path, rows, header=CSV_COLUMNS):
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(rows)
+    return path
+
+
+@pytest.mark.parametrize("case, expected", [
+    ("missing_column", "missing column(s) imu_wz"),
+    ("nan", "imu_ay is nan at line 5"),
+    ("backwards", "IMU time does not increase at sample 4"),
+    ("slow_imu", "the IMU runs at 100 Hz; the fit needs at least 200 Hz"),
+    ("too_fast", "too fast for the body to follow"),
+    ("short", "lasts 2.0 s"),
+    ("no_resonance", "passes none of the base preset's resonances"),
+    ("no_file", "no such file"),
+])
+def test_a_recording_the_fit_cannot_use_is_refused_naming_what_and_where(tmp_path, case, expected):
+    t = np.arange(0.0, 30.0, 1.0 / RATE)
+    setpoint = np.full(t.size, 157.0)
+    imu = np.sin(157.0 * t)[:, None] * np.ones(6)
+    rows = np.column_stack([t, setpoint, imu])
+    if case == "missing_column":
+        path = _csv(tmp_path / "r.csv", rows[:, :-1], CSV_COLUMNS[:-1])
+    elif case == "nan":
+        rows[3, 3] = math.nan
+        path = _csv(tmp_path / "r.csv", rows)
+    elif case == "backwards":
+        rows[3, 0] = rows[1, 0]
+        path = _csv(tmp_path / "r.csv", rows)
+    elif case == "slow_imu":
+        path = _csv(tmp_path / "r.csv", rows[::5])
+    elif case == "too_fast":
+        rows[:, 1] = 157.0 - 10.0 * t
+        path = _csv(tmp_path / "r.csv", rows)
+    elif case == "short":
+        path = _csv(tmp_path / "r.csv", rows[:int(2 * RATE) + 1])
+    elif case == "no_resonance":
+        path = _csv(tmp_path / "r.csv", rows)
+    else:
+        path = tmp_path / "absent.csv"
+    result = _fit_cli(path, "--preset", BASE, "-o", tmp_path / "fitted.yaml")
+    assert result.returncode == 2, result.stderr
+    assert expected in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "fitted.yaml").exists()
+
+
+def test_an_unknown_fit_key_is_refused(tmp_path):
+    result = _fit_cli(tmp_path / "r.csv", "--preset", BASE, "--fit", "conveyor.kx", "-o", tmp_path / "f.yaml")
+    assert result.returncode == 2 and "conveyor.kx" in result.stderr, result.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(5))
+def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path, seed):
+    truth, base = hidden_machine(seed), load_preset(BASE)
+    recording = write_recording(tmp_path / "rundown.csv", truth, seed)
+    result = _fit_cli(recording, "--preset", BASE, "-o", tmp_path / "fitted.yaml", "--report", tmp_path / "r.json",
+                      *(["--plot", tmp_path / "fit.png"] if seed == 0 else []))
+    assert result.returncode == 0, result.stderr
+    fitted = load_file(tmp_path / "fitted.yaml")
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())
+    for key in cal.DEFAULT_FIT:
+        found, true, start = (cal.value_of(p, key) for p in (fitted, truth, base))
+        if key in report["not_identifiable"]:
+            assert found == start, key
+        elif ".k_" in key:
+            assert found == pytest.approx(true, rel=0.01), key
+        elif "damping" in key:
+            assert found == pytest.approx(true, rel=0.15), key
+        else:
+            assert found == pytest.approx(true, rel=0.02), key
+    assert {"conveyor.k_x", "conveyor.k_psi", "conveyor.e"} <= set(report["parameters"])
+    assert {"conveyor.k_z", "conveyor.k_theta", "conveyor.k_phi"} <= set(report["not_identifiable"])
+    assert np.allclose(fig7_switches(fitted), fig7_switches(truth), atol=0.5)
+    if seed == 0:
+        assert (tmp_path / "fit.png").stat().st_size > 10_000
