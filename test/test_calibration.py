@@ -48,13 +48,19 @@ def write_recording(path, machine, seed: int, dt: float = 1e-3, duration: float 
 
 
 def fig7_switches(parameters):
-    """The Fig. 7 ramp's locked switches [rad/s] of a machine (runner.locked_switches)."""
+    """The Fig. 7 ramp's changes into a locked state of a machine: (state, rotor speed [rad/s]).
+
+    Their speeds are not held to the fit: on these hidden machines a locked state is often reached long
+    after a static transition, and that moment is sensitive beyond any fit (seed 0: 0.1 % of k_x moves it
+    by 0.9 rad/s, 10 % of the unidentifiable damping_ratio_y by 3.7 rad/s). The sequence of states is held,
+    and the static transition speeds of analysis.general_transition_speeds to 0.5 rad/s."""
     from vibsync_ros import runner
 
     scenario = load_scenario("fig7")
     scenario = scenario.__class__(**{**scenario.__dict__, "parameters": parameters})
     summary = runner.run_scenario(scenario).as_dict()
-    return [change["omega"] for change in summary["state_changes"] if change["to"] in ("desired", "undesired")]
+    return [(change["to"], change["omega"]) for change in summary["state_changes"]
+            if change["to"] in ("desired", "undesired")]
 
 
 def test_harmonics_recover_a_chirped_sine_under_noise():
@@ -164,7 +170,9 @@ def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path, seed):
             assert found == pytest.approx(true, rel=0.02), key
     assert {"conveyor.k_x", "conveyor.k_psi", "conveyor.e"} <= set(report["parameters"])
     assert {"conveyor.k_z", "conveyor.k_theta", "conveyor.k_phi"} <= set(report["not_identifiable"])
-    assert np.allclose(fig7_switches(fitted), fig7_switches(truth), atol=0.5)
+    assert np.allclose(analysis.general_transition_speeds(fitted, damping=True),
+                       analysis.general_transition_speeds(truth, damping=True), atol=0.5)
+    assert [to for to, _ in fig7_switches(fitted)] == [to for to, _ in fig7_switches(truth)]
     if seed == 0:
         assert (tmp_path / "fit.png").stat().st_size > 10_000
 
