@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from vibsync_ros import calibration as cal
+from vibsync_ros.model import analysis
 from vibsync_ros.model.parameters import load_file, load_preset
 from vibsync_ros.model.rundown import simulate_imu
 from vibsync_ros.rundown_recording import CSV_COLUMNS
