@@ -308,8 +308,9 @@ def _uncertainty(result, values):
     return values * sigma, correlations
 
 
-MAX_RESIDUAL_RMS = 0.5
-"""A fit whose residual rms (log amplitude ratio) stays above this does not describe the recording [1]."""
+MAX_RESIDUAL_RMS = 0.15
+"""A fit whose residual rms (log amplitude ratio) stays above this does not describe the recording [1]
+(fits that found the machine end near 0.07 with a real sensor's noise; one stuck in a local minimum at 0.4)."""
 MAX_RAMP = 5.0
 """[rad/s^2] the fastest run-down the fit accepts (docs/calibration.md: about 1.5 rad/s^2)."""
 

@@ -67,16 +67,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"vibsync-fit: error: {error}", file=sys.stderr)
             return 2
         report = calibration.report(result, base, args.recording, base_name, time.perf_counter() - started)
-        _write(args, result, report, base_name, recording, base)
+        matches = result.residual_rms <= calibration.MAX_RESIDUAL_RMS
+        _write(args, result, report, base_name, recording, base, preset=matches)
     except KeyboardInterrupt:
         print("vibsync-fit: interrupted; nothing written", file=sys.stderr)
         return 130
-    progress(f"wrote {args.output} in {time.perf_counter() - started:.1f} s")
-    if result.residual_rms > calibration.MAX_RESIDUAL_RMS:
+    if not matches:
         print(f"vibsync-fit: the fitted model does not match the recording (residual rms {result.residual_rms:.2f}, "
-              f"at most {calibration.MAX_RESIDUAL_RMS}): check --point-p and the IMU's axes, and that the recording "
-              "is of this machine (docs/calibration.md)", file=sys.stderr)
+              f"at most {calibration.MAX_RESIDUAL_RMS}), so {args.output} is not written: check --point-p and the "
+              "IMU's axes, and that the recording is of this machine; the fit may also have ended in a local "
+              "minimum (docs/calibration.md)", file=sys.stderr)
         return 1
+    progress(f"wrote {args.output} in {time.perf_counter() - started:.1f} s")
     return 0
 
 
@@ -89,10 +91,12 @@ def _base(preset: str):
     return load_preset(preset), preset
 
 
-def _write(args, result, report, base_name, recording, base) -> None:
+def _write(args, result, report, base_name, recording, base, preset: bool) -> None:
+    """The report and the plot; the fitted preset only where the fit matches the recording."""
     from . import calibration
 
-    args.output.write_text(calibration.fitted_yaml(result, base_name, args.recording))
+    if preset:
+        args.output.write_text(calibration.fitted_yaml(result, base_name, args.recording))
     if args.report:
         args.report.write_text(json.dumps(report, indent=2, allow_nan=False, default=_finite) + "\n")
     if args.plot:
