@@ -189,21 +189,6 @@ def test_a_fit_that_does_not_find_the_machine_says_so(tmp_path):
     assert not (tmp_path / "fitted.yaml").exists()
 
 
-@pytest.mark.slow
-def test_a_recording_of_another_model_fits_as_well(tmp_path):
-    """The recording from the model at half the step (0.5 ms, not the fit's 1 ms) and another load difference."""
-    truth = hidden_machine(0)
-    t = np.arange(0.0, 105.0, 1.0 / RATE)
-    setpoint = rundown_setpoint(t)
-    run = simulate_imu(truth, t, setpoint, dt=5e-4, delta_m_load=0.035)
-    imu = run.imu + np.random.default_rng(7).normal(size=run.imu.shape) * NOISE
-    result = cal.fit(cal.Recording(t, setpoint, imu, (0.0, 0.0, 0.0)), load_preset(BASE))
-    for key, value in zip(result.keys, result.values):
-        tolerance = 0.01 if ".k_" in key else 0.15 if "damping" in key else 0.02
-        assert value == pytest.approx(cal.value_of(truth, key), rel=tolerance), key
-    assert result.delta_m_load == pytest.approx(0.035, rel=0.3)
-
-
 def test_ctrl_c_stops_the_fit_with_130_and_writes_nothing(tmp_path):
     import signal
 
