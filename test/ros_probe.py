@@ -36,6 +36,7 @@ from vibsync_ros.ros.testing import processes  # noqa: E402
 from vibsync_ros.ros.testing.domains import lease_domain, user_domain_id  # noqa: E402
 from vibsync_ros.ros.testing.probe import assert_all_finite, double, stamp_seconds  # noqa: E402, F401
 from vibsync_ros.ros.testing.processes import executable  # noqa: E402, F401
+from vibsync_ros.testing import wait_until  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 OK, WARN, ERROR = b"\x00", b"\x01", b"\x02"
@@ -112,14 +113,9 @@ class Probe:
         return record
 
     def spin_until(self, predicate, timeout: float, what: str = "condition"):
-        """Spin until ``predicate()`` is truthy (returns its value) or fail after ``timeout`` wall seconds."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
-            value = predicate()
-            if value:
-                return value
-        raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        """Spin until ``predicate()`` is truthy (returns its value) or fail after ``timeout`` wall seconds
+        (the kit's wait_until, with an executor callback between two looks)."""
+        return wait_until(predicate, timeout, what, step=lambda: self.executor.spin_once(timeout_sec=0.05))
 
     def spin_for(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -248,11 +244,17 @@ def twin_in_process(monkeypatch):
 
 
 def wait_for_a_build(builds: list, count: int, timeout: float = 30.0) -> list:
-    """The builds after the first ``count``, once there is one (or after ``timeout`` wall seconds)."""
-    deadline = time.monotonic() + timeout
-    while len(builds) == count and time.monotonic() < deadline:
-        time.sleep(0.05)
+    """The builds after the first ``count``, once there is one (AssertionError after ``timeout`` wall seconds)."""
+    wait_until(lambda: len(builds) > count, timeout, "a build of analysis tables")
     return builds[count:]
+
+
+def served(node, timeout: float = 10.0) -> None:
+    """Return once the twin's stepping thread has applied everything queued before this call (a request of
+    its own at the end of the inbox has run): what a change did not cause by then, it did not cause."""
+    done = threading.Event()
+    node.stepper.inbox.request(done.set)
+    assert done.wait(timeout), f"the stepping thread did not serve its inbox within {timeout:g} s"
 
 
 def without_relocks(changes: list, new_state) -> list:

@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import math
 import re
-import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters
 from rclpy.parameter import Parameter as RclpyParameter  # after ros_probe, which skips where rclpy is missing
-from ros_probe import WARN, Probe, RosProcess, twin_in_process, unique_domain_id, wait_for_a_build
+from ros_probe import WARN, Probe, RosProcess, served, twin_in_process, unique_domain_id, wait_for_a_build
 
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 
@@ -96,8 +95,8 @@ def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch
         for name, value in (("faults.motor_supply", [True, False]), ("faults.bearing_loss", [0.0, 0.01]),
                             ("faults.rated_torque_factor", [1.0, 0.97]), ("faults.rated_slip_factor", [1.05, 1.0])):
             assert node.set_parameters([RclpyParameter(name, value=value)])[0].successful
-        time.sleep(0.5)
-        assert len(builds) == at_start, builds
+        served(node)                                    # the stepping thread has applied them
+        assert node.stepper.tables_wanted is None and len(builds) == at_start, builds   # no tables asked, none built
         assert node.parameters.faults.active() == ("motor_supply[2] = false", "bearing_loss[2] = 0.01 N m s/rad",
                                                    "rated_torque_factor[2] = 0.97 1", "rated_slip_factor[1] = 1.05 1")
         assert node.set_parameters([RclpyParameter("faults.unbalance_factor", value=[1.0, 1.2])])[0].successful

@@ -35,12 +35,34 @@ GRAVITY = 9.80665
 
 
 @pytest.fixture(scope="module")
-def running_twin(tmp_path_factory):
-    """Case A, free run, started once for the synchronization and input tests."""
+def started_twin(tmp_path_factory):
+    """Case A, free run, started once for the synchronization and input tests (each uses it as ``running_twin``)."""
     twin = Twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"])
     yield twin
     code, _ = twin.stop()
     assert code == 0
+
+
+@pytest.fixture
+def running_twin(started_twin):
+    """The module's twin in one known state for every test, whatever ran before it: the parameters a test may
+    change back at the preset's values, then reset (rotors at rest, setpoint and loads from the parameters),
+    and the first status after the reset received."""
+    probe = started_twin.probe
+    assert probe.set_parameters(double("inverter.ramp_down", PRESET.inverter.ramp_down))[0].successful
+    received = len(probe.messages["/diagnostics"])
+    assert probe.reset().success
+
+    def reset_seen():
+        return any(status.name == SYNC_STATUS_NAME and float(value(status, "sim_time_s")) < 0.5
+                   for _, array in probe.messages["/diagnostics"][received:] for status in array.status)
+    probe.spin_until(reset_seen, 30.0, "the first status after the reset")
+    return started_twin
+
+
+def value(status, key: str) -> str:
+    """The value of ``key`` in a DiagnosticStatus."""
+    return next(kv.value for kv in status.values if kv.key == key)
 
 
 def ramp_slope(times, speeds, low, high) -> float:
@@ -161,7 +183,6 @@ def test_a_non_finite_setpoint_is_rejected_and_the_twin_carries_on(running_twin)
     probe.publish("speed_setpoint", 150.0)
     probe.spin_until(lambda: float(probe.statuses(SYNC_STATUS_NAME)[-1]["setpoint_rad_s"]) == 150.0, 30.0,
                      "the good setpoint")
-    probe.publish("speed_setpoint", PRESET.inverter.omega_setpoint)
     assert_all_finite(probe)
 
 
@@ -175,8 +196,6 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
     assert lost["level"] == ERROR
     assert float(lost["delta_m_load_nm"]) == pytest.approx(1.5 * m_sync_max)
     assert float(lost["margin_nm"]) < 0.0
-    probe.publish("load_torque", 0.0)
-    assert probe.reset().success
     assert_all_finite(probe)
 
 

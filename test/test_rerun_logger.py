@@ -21,6 +21,7 @@ import pytest
 from vibsync_ros import rerun_logger as rl
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, wrap_angle
+from vibsync_ros.testing import wait_until
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
@@ -518,9 +519,7 @@ def grpc_server():
     server = subprocess.Popen([executable, "--serve-grpc", "--port", str(port)], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)
     url = f"rerun+http://127.0.0.1:{port}/proxy"
-    deadline = time.monotonic() + 20.0
-    while not rl.viewer_listening(url) and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_until(lambda: rl.viewer_listening(url), 20.0, f"the rerun server at {url}", poll=0.1)
     yield server, url
     try:
         os.killpg(server.pid, signal.SIGKILL)  # the `rerun` script and the viewer binary it starts

@@ -31,10 +31,12 @@ from ros_probe import (
     double,
     executable,
     ros_environment,
+    served,
     stamp_seconds,
     twin_in_process,
     unique_domain_id,
     wait_for_a_build,
+    wait_until,
 )
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -248,8 +250,9 @@ def test_a_load_or_setpoint_change_builds_no_analysis_tables_and_others_build_th
         for name, value in (("loads.delta_m_load", 0.3), ("loads.m_load_common", 0.1),
                             ("inverter.omega_setpoint", 120.0)):
             assert node.set_parameters([RclpyParameter(name, value=value)])[0].successful
-        time.sleep(0.5)
-        assert len(builds) == at_start, builds          # loads and the setpoint: no tables at all
+        served(node)                                    # the stepping thread has applied them
+        assert node.stepper.sim.parameters.loads.delta_m_load == 0.3 and node.stepper.sim.setpoint == 120.0
+        assert node.stepper.tables_wanted is None and len(builds) == at_start, builds   # no tables asked, none built
         assert node.set_parameters([RclpyParameter("conveyor.k_x", value=5e5)])[0].successful
         assert wait_for_a_build(builds, at_start) == ["conveyor_twin_analysis"]
 
@@ -431,9 +434,7 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     builder = stepper.TablesBuilder(lambda *result: delivered.append((threading.current_thread().name, result)))
     try:
         builder.request(parameters)
-        deadline = time.monotonic() + 30.0
-        while not delivered and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(lambda: delivered, 30.0, "the tables builder's delivery")
     finally:
         builder.close()
     assert delivered and delivered[0][0] == "conveyor_twin_analysis" and delivered[0][1][2] == error
@@ -462,15 +463,12 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
         stepper.inbox.request(refuse)
         stepper.inbox.request(fail)
         monkeypatch.setattr(stepper.sim, "step", lambda steps: 1 / 0)
-        deadline = time.monotonic() + 10.0
-        while not stepper.halted and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(lambda: stepper.halted, 10.0, "the halt")
         assert "ZeroDivisionError" in stepper.halted and stepper.thread.is_alive()
         monkeypatch.undo()
         assert node.set_parameters([RclpyParameter("margin_warn", value=0.2)])[0].successful
         steps = stepper.step_count
-        while stepper.step_count == steps and time.monotonic() < deadline + 10.0:
-            time.sleep(0.01)
+        wait_until(lambda: stepper.step_count > steps, 10.0, "steps after the parameter change")
         assert stepper.step_count > steps and not stepper.halted and stepper.inbox.rejected_commands == 0
     finally:
         node.close()

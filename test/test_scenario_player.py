@@ -14,6 +14,7 @@ from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, uniq
 from sensor_msgs.msg import JointState
 
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
+from vibsync_ros.testing import wait_until
 
 SCENARIO = """\
 preset: table1_7a_7e
@@ -65,7 +66,7 @@ def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
                         args=[str(scenario)])
     twin = None
     try:
-        time.sleep(2.0)
+        wait_until(lambda: "waiting up to" in player.log(), 60.0, "the player to wait for a twin")
         twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node",
                           ["-p", "rerun:=off", "-p", "preset:=table1_7a_7e", "-p", "real_time_factor:=2.0"], domain,
                           tmp_path)

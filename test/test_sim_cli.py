@@ -5,7 +5,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -18,6 +17,7 @@ from vibsync_ros.model import analysis
 from vibsync_ros.runner import RunSummary, run_scenario_per_sample
 from vibsync_ros.scenario import load_scenario
 from vibsync_ros.sim_cli import CSV_COLUMNS, csv_row, main
+from vibsync_ros.testing import wait_until
 
 REQUIRED_COLUMNS = ("t", "omega1", "omega2", "phi1", "phi2", "alpha", "x_c", "y_c", "z_c", "psi", "theta", "phi",
                     "m_el1", "m_el2", "delta_m_load", "state")
@@ -239,9 +239,7 @@ def test_ctrl_c_exits_130_and_leaves_a_complete_csv_and_a_json_marked_interrupte
     process = subprocess.Popen([sys.executable, "-m", "vibsync_ros.sim_cli", str(long_run), "--csv", str(out_csv),
                                 "--json", str(out_json)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
-    deadline = time.monotonic() + 120
-    while not (out_csv.exists() and out_csv.stat().st_size > 100_000) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_until(lambda: out_csv.exists() and out_csv.stat().st_size > 100_000, 120.0, "100 kB of the CSV", poll=0.05)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 130, err
