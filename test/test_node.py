@@ -133,9 +133,10 @@ def test_reaches_the_desired_state_and_the_diagnostic_says_ok(running_twin):
     assert ok["state"] == ok["predicted_state"] == "desired"
     assert float(ok["setpoint_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint)
     assert float(ok["margin_nm"]) > 0.0
-    # alpha = pi: the desired, conveying state (docs/model.md); no load, so no phase lag.
-    alpha = probe.latest("phase_difference").data
-    assert abs(math.remainder(alpha - math.pi, 2 * math.pi)) < 0.2
+    # alpha = pi: the desired, conveying state (docs/model.md); no load, so no phase lag. The newest phase the
+    # probe has read may be older than the OK status (a free-running twin publishes fast): wait for one.
+    probe.spin_until(lambda: abs(math.remainder(probe.latest("phase_difference").data - math.pi, 2 * math.pi)) < 0.2,
+                     30.0, "alpha near pi")
     assert status["state"] == "desired"
     # The IMU at P = C reads the acceleration of C minus gravity, in body axes (rotations ~1e-4 rad).
     accel = {stamp_seconds(m): m.accel.linear for _, m in probe.messages["trough/accel"][-50:]}
