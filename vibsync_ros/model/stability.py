@@ -36,7 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis
+from . import analysis, drivability
+from . import equations as eq
 from .parameters import Parameters
 
 STATES = {"desired": math.pi, "undesired": 0.0}
@@ -208,37 +209,58 @@ def state_stability(parameters: Parameters, omega, state: str = "desired") -> St
 
 @dataclass(frozen=True)
 class StabilityMap:
-    """Static and dynamic stability of both synchronous states over the speeds ``omega``."""
+    """Static and dynamic stability of both synchronous states over the speeds ``omega``, with what the motors
+    can hold (drivability.py) and the Floquet exponents of the full model's orbit where averaging can miss a
+    resonance (``floquet_growth_table``)."""
 
     omega: np.ndarray             # [rad/s]
     static_sign: np.ndarray       # +1 where the desired state is statically stable (eq 3.4), -1 the undesired, 0
     desired: StateStability
     undesired: StateStability
+    holding_torque: dict          # state -> M_hold of each motor at the breakdown point [N m] (drivability.py)
+    drivable: dict                # state -> a setpoint holds the pair there (M_hold <= M_k)
+    floquet_growth: dict          # state -> max log|mu| / T [1/s], -inf where not computed
+
+    @property
+    def held(self) -> dict:
+        """state -> dynamically stable, drivable and without a growing Floquet multiplier (bool arrays)."""
+        return {state: getattr(self, state).stable & self.drivable[state] & ~(self.floquet_growth[state] > 0.0)
+                for state in STATES}
 
     @property
     def predicted_state(self) -> np.ndarray:
-        """"desired" or "undesired" where that state is stable (statically and dynamically), else "unsynchronized"."""
-        return predicted_states(self.static_sign, self.desired.stable, self.undesired.stable)
+        """"desired" or "undesired" where that state is held (statically and dynamically stable, drivable, no
+        parametric resonance), else "unsynchronized"."""
+        held = self.held
+        return predicted_states(self.static_sign, held["desired"], held["undesired"])
 
 
 def predicted_states(static_sign, desired_stable, undesired_stable) -> np.ndarray:
-    """The state a synchronous pair settles in: the statically stable one if it is dynamically stable too."""
+    """The state a synchronous pair settles in: the statically stable one if it is held there too."""
     return np.where((static_sign > 0) & desired_stable, "desired",
                     np.where((static_sign < 0) & undesired_stable, "undesired", "unsynchronized"))
 
 
 def stability_map(parameters: Parameters, omega) -> StabilityMap:
-    """Static sign, dynamic stability, phase-mode growth rate and frequency of both states at each speed.
+    """Static sign, dynamic stability, drivability and Floquet growth of both states at each speed.
 
-    The static sign is that of analysis.general_sync_stiffness (damped); the dynamic part uses all
-    roots of the averaged model (``synchronous_roots``). A 200-speed map costs well under a second
-    (bench/bench_stability_map.py).
+    The static sign is that of analysis.general_sync_stiffness (damped); the dynamic part uses all roots of
+    the averaged model (``synchronous_roots``); the Floquet exponents are computed only near combination
+    speeds where the averaged model finds the statically stable state stable. A 200-speed map costs about
+    a second (bench/bench_stability_map.py).
     """
     w = np.asarray(omega, float)
     static = np.sign(np.nan_to_num(analysis.general_sync_stiffness(parameters, w, damping=True)))
-    return StabilityMap(w, static, state_stability(parameters, w, "desired"),
-                        state_stability(parameters, w, "undesired"))
-
+    states = {state: state_stability(parameters, w, state) for state in STATES}
+    top = w + parameters.motor.breakdown_slip * parameters.omega_base
+    holding = {state: drivability.holding_torque(parameters, w, state, top) for state in STATES}
+    with np.errstate(invalid="ignore"):
+        drivable = {state: holding[state] <= drivability.breakdown_torque(parameters, top) for state in STATES}
+    floquet = {}
+    for state, sign in (("desired", 1.0), ("undesired", -1.0)):
+        candidate = np.where((sign * static > 0) & drivable[state], states[state].growth_rate, np.inf)
+        floquet[state] = floquet_growth_table(parameters, w, state, candidate)
+    return StabilityMap(w, static, states["desired"], states["undesired"], holding, drivable, floquet)
 
 
 def synchronous_eigenvalues(parameters: Parameters, omega, alpha: float = math.pi) -> np.ndarray:
@@ -265,3 +287,122 @@ def dynamic_growth_rates(roots: np.ndarray, statically_stable: np.ndarray) -> np
                                                                  np.take_along_axis(growth, static_root[..., None],
                                                                                     -1)), -1)
     return growth.max(axis=-1)
+
+
+# --- Floquet multipliers of the full model's periodic orbit (issue 18 §2) --------------------------
+
+FLOQUET_BAND = 0.04
+"""Relative half-width of the speed bands around the combination speeds omega_i + omega_j of the body modes
+(i <= j) in which ``floquet_growth_table`` computes the Floquet exponents [1]."""
+
+FLOQUET_STEP = 4e-3
+"""Largest model step over the revolution of ``floquet_growth`` [s]: the exponents move by < 1e-3 1/s from
+1e-3 s (fig9_d, row 5b)."""
+
+FLOQUET_PERTURBATION = 1e-7
+"""Forward-difference step of ``floquet_growth``: [m] or [rad] on the coordinates, times omega on the speeds."""
+
+FLOQUET_GRID = 1.0
+"""[rad/s] spacing of the speeds at which ``floquet_growth_table`` evaluates ``floquet_growth``."""
+
+
+def body_frequencies(parameters: Parameters) -> np.ndarray:
+    """Undamped natural frequencies of the suspended body with the vibrators' masses, all six coordinates
+    (x_C .. phi), the mass matrix averaged over the rotor angles as in analysis.general_model [rad/s], ascending."""
+    packed = eq.pack(parameters)
+    mass = np.zeros((eq.PHI1, eq.PHI1))
+    for angle in np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False):
+        q = np.zeros(eq.N_DOF)
+        q[eq.PHI1] = q[eq.PHI2] = angle
+        mass += eq.mass_matrix(q, packed)[:eq.PHI1, :eq.PHI1] / 8.0
+    squared = np.linalg.eigvals(np.linalg.solve(mass, np.diag(packed[eq.P_K])))
+    return np.sort(np.sqrt(np.abs(squared.real)))
+
+
+def combination_speeds(parameters: Parameters) -> np.ndarray:
+    """omega_i + omega_j (i <= j) of ``body_frequencies``: where the rotors can pump two body modes at once
+    through the rotor angles' modulation of the mass matrix (parametric, combination resonance) [rad/s]."""
+    frequencies = body_frequencies(parameters)
+    return np.unique(np.add.outer(frequencies, frequencies)[np.triu_indices(len(frequencies))])
+
+
+def near_combination(parameters: Parameters, omega) -> np.ndarray:
+    """True where omega lies within FLOQUET_BAND of a combination speed (where averaging can miss a resonance)."""
+    centres = combination_speeds(parameters)
+    w = np.abs(np.asarray(omega, float))[..., None]
+    return np.any(np.abs(w - centres) <= FLOQUET_BAND * centres, axis=-1)
+
+
+def orbit_state(parameters: Parameters, omega: float, state: str = "desired") -> np.ndarray:
+    """Full-model state (q, q') at phi1 = 0 on the synchronous orbit of ``state`` at omega: the rotors at omega,
+    alpha of the state, the body on analysis.general_steady_state (damped, with the drive)."""
+    y = np.zeros(2 * eq.N_DOF)
+    y[eq.PHI2] = STATES[state]
+    y[eq.N_DOF + eq.PHI1] = y[eq.N_DOF + eq.PHI2] = omega
+    amplitudes = analysis.general_steady_state(parameters, omega, STATES[state], damping=True)
+    y[:eq.PHI1], y[eq.N_DOF:eq.N_DOF + eq.PHI1] = np.real(amplitudes), np.real(1j * omega * amplitudes)
+    return y
+
+
+def floquet_growth(parameters: Parameters, omega: float, state: str = "desired") -> float:
+    """Largest Floquet exponent max log|mu| / T of the full model's synchronous orbit of ``state`` at omega [1/s],
+    the neutral multiplier (a shift in time) left out: > 0 the state is not held (a perturbation grows at that
+    rate), nan where the orbit cannot be computed or no setpoint holds it (drivability.holding_setpoint).
+
+    The monodromy matrix over one revolution T = 2 pi / omega by forward differences of the compiled model
+    (fast.rk4_steps) about ``orbit_state``, the inverter at the setpoint that holds the pair at omega. It sees
+    what the averaged model (``synchronous_roots``) averages out: the rotor angles' periodic modulation of the
+    mass matrix, which pumps two body modes i, j where omega ~ omega_i + omega_j (``combination_speeds``).
+    """
+    setpoint = float(drivability.holding_setpoint(parameters, omega, state))
+    return _monodromy_growth(parameters, omega, orbit_state(parameters, omega, state), setpoint)
+
+
+def _monodromy_growth(parameters: Parameters, omega: float, y0: np.ndarray, setpoint: float) -> float:
+    """``floquet_growth`` from the orbit's state y0 at phi1 = 0 and the holding setpoint [1/s]."""
+    from . import fast
+
+    if not (np.isfinite(y0).all() and math.isfinite(setpoint)):
+        return math.nan
+    packed, work = eq.pack(parameters), fast.new_work()
+    loads = np.full(2, parameters.loads.m_load_common) + np.array([0.5, -0.5]) * parameters.loads.delta_m_load
+    steps = max(1, math.ceil(2.0 * math.pi / omega / FLOQUET_STEP))
+    dt = 2.0 * math.pi / omega / steps
+    scale = FLOQUET_PERTURBATION * np.repeat([1.0, omega], eq.N_DOF)
+    reference = y0.copy()
+    fast.rk4_steps(reference, setpoint, setpoint, loads, packed, dt, steps, work)
+    monodromy = np.empty((y0.size, y0.size))
+    for j in range(y0.size):
+        y = y0.copy()
+        y[j] += scale[j]
+        fast.rk4_steps(y, setpoint, setpoint, loads, packed, dt, steps, work)
+        monodromy[:, j] = (y - reference) / scale[j]
+    if not np.isfinite(monodromy).all():
+        return math.nan
+    multipliers = np.linalg.eigvals(monodromy)
+    multipliers = np.delete(multipliers, np.argmin(np.abs(multipliers - 1.0)))
+    return float(np.max(np.log(np.abs(multipliers))) * omega / (2.0 * math.pi))
+
+
+def floquet_growth_table(parameters: Parameters, omega, state: str, averaged_growth=None) -> np.ndarray:
+    """``floquet_growth`` of ``state`` at the speeds omega [1/s], -inf where it is not computed: outside the bands
+    of ``near_combination`` and where the averaged model already finds the state unstable (``averaged_growth``,
+    max Re lambda at omega; None: computed here). Evaluated FLOQUET_GRID apart in each band, interpolated."""
+    w = np.asarray(omega, float)
+    if averaged_growth is None:
+        averaged_growth = np.max(synchronous_eigenvalues(parameters, w, STATES[state]).real, axis=-1)
+    wanted = near_combination(parameters, w) & (np.asarray(averaged_growth) <= 0.0) & (w > 0.0)
+    out = np.full(w.shape, -np.inf)
+    if not wanted.any():
+        return out
+    nodes = np.unique(np.round(w[wanted] / FLOQUET_GRID) * FLOQUET_GRID)
+    nodes = nodes[nodes > 0.0]
+    setpoints = drivability.holding_setpoint(parameters, nodes, state)
+    growth = np.array([_monodromy_growth(parameters, float(node), orbit_state(parameters, float(node), state),
+                                         float(setpoint)) for node, setpoint in zip(nodes, setpoints)])
+    growth = np.where(np.isfinite(growth), growth, -np.inf)
+    if nodes.size == 1:
+        out[wanted] = growth[0]
+    else:
+        out[wanted] = np.interp(w[wanted], nodes, growth)
+    return out

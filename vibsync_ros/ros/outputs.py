@@ -22,7 +22,7 @@ class TwinOutputs:
     """The twin's publishers (created on ``node``) and its Rerun logger ``rerun`` (or None)."""
 
     def __init__(self, node: Node, sample: Sample, *, trough_frame_id: str, imu_frame_id: str, margin_warn: float,
-                 transition_warn_distance: float, rerun=None):
+                 transition_warn_distance: float, rerun=None, foresight=None):
         name = node.get_fully_qualified_name()
         self.logger = node.get_logger()
         self.hardware_id = f"vibsync_ros twin {name}"
@@ -30,6 +30,7 @@ class TwinOutputs:
         self.margin_warn = margin_warn
         self.transition_warn_distance = transition_warn_distance
         self.rerun = rerun
+        self.foresight = foresight  # foresight.Foresight: the look-ahead's outlooks for the diagnostics, or None
         self.maintenance = analysis.MaintenanceTable()  # built at the first diagnostic with a motor off
         # The state messages, serialized once and refilled in place at every publication.
         self.stamp = ri.stamp(0.0)
@@ -84,7 +85,8 @@ class TwinOutputs:
         if status is not None:
             statuses.insert(0, ri.synchronization_status(
                 status, sim.setpoint, self.hardware_id, self.margin_warn, self.transition_warn_distance,
-                self.status_names[0], analysis_error, self._faults(sim)))
+                self.status_names[0], analysis_error, self._faults(sim),
+                self.foresight.current(sim) if self.foresight is not None else ri.Outlooks()))
         array = DiagnosticArray(status=statuses)
         array.header.stamp = ri.stamp(time)
         self.pub_diagnostics.publish(array)
@@ -94,7 +96,8 @@ class TwinOutputs:
         (analysis.MaintenanceTable: at the speed of the rotor whose motor runs)."""
         parameters = sim.parameters
         margin = self.maintenance.margin(parameters, sim.rotor_speeds, sim.rotor_loads)
-        return ri.ActiveFaults(parameters.faults.active(), margin)
+        tripped = analysis.tripped_rotors(parameters)
+        return ri.ActiveFaults(parameters.faults.active(), margin, tripped[0] if len(tripped) == 1 else 0)
 
     def event(self, text: str, level: str) -> None:
         """A line in the live view's text log."""

@@ -33,6 +33,7 @@ from ..model.parameters import ParameterError
 from ..model.simulation import ConveyorSimulation, InputError
 from . import interface as ri
 from .cli import parse_own_arguments, run_in_ros
+from .foresight import Foresight
 from .outputs import TwinOutputs
 from .parameters import (
     MODEL_LOOKUP,
@@ -90,15 +91,18 @@ class ConveyorTwin(Node):
         estimator = SynchronizationEstimator(self.parameters, steps_per_publish * dt, tables=tables)
         estimator.update(sim.sample())  # compiles its state machine now, not in the first chunk of steps
         estimator.reset()
+        self.foresight = Foresight(forecast_horizon=value("forecast_horizon"), forecast_period=value("forecast_period"),
+                                   trip_period=value("trip_lookahead_period")) if value("lookahead") else None
         self.outputs = TwinOutputs(self, sim.sample(), trough_frame_id=value("trough_frame_id"),
                                    imu_frame_id=value("imu_frame_id"), margin_warn=value("margin_warn"),
                                    transition_warn_distance=value("transition_warn_distance"),
-                                   rerun=_open_rerun(self, sim, rerun_sink(value("rerun"))))
+                                   rerun=_open_rerun(self, sim, rerun_sink(value("rerun"))), foresight=self.foresight)
         self.stepper = Stepper(sim, estimator, self.outputs, self.get_logger(), steps_per_publish=steps_per_publish,
                                real_time_factor=value("real_time_factor"),
                                diagnostic_period=value("diagnostic_period"), publish_clock=value("publish_clock"),
                                initial_rotor_angles=tuple(value("initial_rotor_angles")),
-                               analysis_error=analysis_error, fatal=(RCLError,), alive=self.context.ok)
+                               analysis_error=analysis_error, fatal=(RCLError,), alive=self.context.ok,
+                               foresight=self.foresight)
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
         self._create_inputs(sim)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -179,6 +183,8 @@ class ConveyorTwin(Node):
         """Stop the threads and release the Rerun sink (never blocks long: the logger owns that); again: nothing."""
         self.stepper.close()
         self.tables_builder.close()
+        if self.foresight is not None:
+            self.foresight.close()
         self.outputs.close()
 
     def destroy_node(self) -> None:
