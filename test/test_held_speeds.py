@@ -3,6 +3,8 @@ held-speed studies (config/sweeps/held_speeds_5b.yaml, held_speeds_fig9_d.yaml; 
 import pytest
 
 from vibsync_ros import sweep
+from vibsync_ros.model import drivability, held
+from vibsync_ros.model.parameters import load_preset
 
 
 @pytest.mark.slow
@@ -21,3 +23,23 @@ def test_the_held_outcome_is_predicted(name):
     captured = [row for row in rows
                 if row["agrees"] and row["captured_predicted"] and row["outcome"] != "unsynchronized"]
     assert captured and all(abs(row["omega_predicted"] - row["omega_settled"]) <= 1.0 for row in captured)
+
+
+def test_held_outcome_names_the_capture_and_the_resonance():
+    """held.held_outcome against outcomes of the held-speed studies' simulations (60 s, vibsync-sweep): row 5b held
+    at 135 rad/s from alpha ~ 0 is captured in the undesired state below the Psi resonance at 131.98 rad/s (its
+    free speed 134.9); fig9_d at 46.28 below its x resonance at 42.88 rad/s; row 5b at 121.5 holds the desired
+    state at its free speed; fig9_d at 60.38, where the undesired state's orbit has a growing Floquet multiplier,
+    swings (1.7 rad peak to peak) at 59.7 rad/s: not a held state."""
+    row_5b, fig9_d = load_preset("table1_5b_7c"), load_preset("fig9_d")
+    captured = held.held_outcome(row_5b, 135.0, 0.05)
+    assert captured.state == "undesired" and captured.captured and captured.omega == pytest.approx(131.98, abs=0.5)
+    assert drivability.free_speed(row_5b, 135.0) == pytest.approx(134.94, abs=0.02)
+    low = held.held_outcome(fig9_d, 46.28, 3.09)
+    assert (low.state, low.captured) == ("undesired", True) and low.omega == pytest.approx(42.88, abs=0.5)
+    free = held.held_outcome(row_5b, 121.54, 0.05)
+    assert (free.state, free.captured) == ("desired", False)
+    assert free.omega == pytest.approx(float(drivability.free_speed(row_5b, 121.54)), abs=0.05)
+    resonance = held.held_outcome(fig9_d, 60.38, 0.05)
+    assert resonance.state == "unsynchronized" and resonance.omega == pytest.approx(59.7, abs=0.5)
+    assert [state for state, _ in resonance.route] == ["undesired", "unsynchronized"]   # the lock is lost there
