@@ -189,8 +189,8 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         margins[state] = -np.max(roots.real, axis=-1)
         growth = stability.dynamic_growth_rates(roots, sign * coarse_stiffness > 0)
         neutral = stability.NEUTRAL_TOLERANCE * np.maximum(1.0, coarse)      # a free body's modes: Re = 0
-        dynamic[state] = np.minimum(np.interp(grid, coarse, neutral - growth), _held_criterion(parameters, grid, state,
-                                                                                             sign * stiffness > 0))
+        held = _held_criterion(analysis_parameters(parameters), grid, state, sign * stiffness > 0)
+        dynamic[state] = np.minimum(np.interp(grid, coarse, neutral - growth), held)
     criteria = np.stack([stiffness, dynamic["desired"], dynamic["undesired"]])   # each changes sign somewhere
     criteria[:, 0] = criteria[:, 1]                      # at rest nothing synchronizes: as just above it
     states = stability.predicted_states(np.sign(criteria[0]), criteria[1] > 0, criteria[2] > 0)
@@ -211,7 +211,8 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
 def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str, statically_stable: np.ndarray) -> np.ndarray:
     """> 0 where the motors can hold ``state`` (drivability.drivable: M_k - M_hold at the breakdown point [N m])
     and no Floquet multiplier of its orbit grows (-stability.floquet_growth_table [1/s], computed where the state
-    is statically stable); the two signs are what the predicted state needs (issue 18 §1, §2)."""
+    is statically stable); the two signs are what the predicted state needs (issue 18 §1, §2). ``parameters``
+    without the faults the tables do not read (``analysis_parameters``): the Floquet check runs the full model."""
     top = grid + parameters.motor.breakdown_slip * parameters.omega_base
     with np.errstate(invalid="ignore"):
         reserve = drivability.breakdown_torque(parameters, top) - drivability.holding_torque(parameters, grid, state,
