@@ -165,7 +165,8 @@ class AnalysisTables:
     desired_margin: list            # -max Re lambda of the desired state's non-neutral roots [1/s] (stability.py)
     undesired_margin: list          # the same for the undesired state [1/s]
     rated_torque: float             # M_n (eq 4.4) [N m]
-    desired_holding: list = ()      # M_hold of each motor on the desired orbit on the fine grid [N m] (drivability)
+    desired_holding: list = ()      # M_hold of each motor on the desired orbit on the fine grid, the drives at their
+    #                                 breakdown point [N m] (drivability.py)
     undesired_holding: list = ()    # the same for the undesired orbit [N m]
 
 
@@ -182,15 +183,17 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
     stiffness = np.nan_to_num(branches.stiffness)
     coarse = np.linspace(0.0, 1.05 * omega_max, STABILITY_POINTS)
     coarse_stiffness = np.interp(coarse, grid, stiffness)
-    margins, dynamic = {}, {}
+    margins, dynamic, holding = {}, {}, {}
     for state, sign in (("desired", 1.0), ("undesired", -1.0)):
         roots = stability.synchronous_eigenvalues(parameters, coarse[1:], stability.STATES[state])
         roots = np.concatenate([roots[:1], roots])       # at rest as just above it
         margins[state] = -np.max(roots.real, axis=-1)
         growth = stability.dynamic_growth_rates(roots, sign * coarse_stiffness > 0)
         neutral = stability.NEUTRAL_TOLERANCE * np.maximum(1.0, coarse)      # a free body's modes: Re = 0
-        held = _held_criterion(analysis_parameters(parameters), grid, state, sign * stiffness > 0)
-        dynamic[state] = np.minimum(np.interp(grid, coarse, neutral - growth), held)
+        averaged = np.interp(grid, coarse, neutral - growth)
+        held, holding[state] = _held_criterion(analysis_parameters(parameters), grid, state,
+                                               (sign * stiffness > 0) & (averaged > 0))
+        dynamic[state] = np.minimum(averaged, held)
     criteria = np.stack([stiffness, dynamic["desired"], dynamic["undesired"]])   # each changes sign somewhere
     criteria[:, 0] = criteria[:, 1]                      # at rest nothing synchronizes: as just above it
     states = stability.predicted_states(np.sign(criteria[0]), criteria[1] > 0, criteria[2] > 0)
@@ -204,22 +207,24 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         stability_step=float(coarse[1]),
         desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
         rated_torque=parameters.motor.rated_torque,
-        desired_holding=np.nan_to_num(drivability.holding_torque(parameters, grid, "desired"), nan=0.0).tolist(),
-        undesired_holding=np.nan_to_num(drivability.holding_torque(parameters, grid, "undesired"), nan=0.0).tolist())
+        desired_holding=holding["desired"].tolist(), undesired_holding=holding["undesired"].tolist())
 
 
-def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str, statically_stable: np.ndarray) -> np.ndarray:
-    """> 0 where the motors can hold ``state`` (drivability.drivable: M_k - M_hold at the breakdown point [N m])
+def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str,
+                    stable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(criterion, M_hold [N m] at the breakdown point, 0 where not computable) of ``state`` on the grid; criterion
+    > 0 where the motors can hold ``state`` (drivability.drivable: M_k - M_hold at the breakdown point [N m])
     and no Floquet multiplier of its orbit grows (-stability.floquet_growth_table [1/s], computed where the state
-    is statically stable); the two signs are what the predicted state needs (issue 18 §1, §2). ``parameters``
-    without the faults the tables do not read (``analysis_parameters``): the Floquet check runs the full model."""
+    is ``stable`` otherwise: statically and in the averaged model); the two signs are what the predicted state
+    needs (issue 18 §1, §2). ``parameters`` without the faults the tables do not read (``analysis_parameters``):
+    the Floquet check runs the full model."""
     top = grid + parameters.motor.breakdown_slip * parameters.omega_base
+    holding = drivability.holding_torque(parameters, grid, state, top)
     with np.errstate(invalid="ignore"):
-        reserve = drivability.breakdown_torque(parameters, top) - drivability.holding_torque(parameters, grid, state,
-                                                                                             top)
+        reserve = drivability.breakdown_torque(parameters, top) - holding
     reserve = np.where(np.isfinite(reserve), reserve, 1.0)      # at rest: as just above it (nothing is held)
-    floquet = stability.floquet_growth_table(parameters, grid, state, np.where(statically_stable, -1.0, 1.0))
-    return np.minimum(reserve, np.where(floquet > 0.0, -floquet, np.inf))
+    floquet = stability.floquet_growth_table(parameters, grid, state, np.where(stable & (reserve > 0), -1.0, 1.0))
+    return np.minimum(reserve, np.where(floquet > 0.0, -floquet, np.inf)), np.nan_to_num(holding, nan=0.0)
 
 
 FAULTS_OUTSIDE_THE_ANALYSIS = ("motor_supply", "bearing_loss", "rated_torque_factor", "rated_slip_factor")

@@ -333,14 +333,16 @@ def near_combination(parameters: Parameters, omega) -> np.ndarray:
     return np.any(np.abs(w - centres) <= FLOQUET_BAND * centres, axis=-1)
 
 
-def orbit_state(parameters: Parameters, omega: float, state: str = "desired") -> np.ndarray:
+def orbit_state(parameters: Parameters, omega, state: str = "desired") -> np.ndarray:
     """Full-model state (q, q') at phi1 = 0 on the synchronous orbit of ``state`` at omega: the rotors at omega,
-    alpha of the state, the body on analysis.general_steady_state (damped, with the drive)."""
-    y = np.zeros(2 * eq.N_DOF)
-    y[eq.PHI2] = STATES[state]
-    y[eq.N_DOF + eq.PHI1] = y[eq.N_DOF + eq.PHI2] = omega
-    amplitudes = analysis.general_steady_state(parameters, omega, STATES[state], damping=True)
-    y[:eq.PHI1], y[eq.N_DOF:eq.N_DOF + eq.PHI1] = np.real(amplitudes), np.real(1j * omega * amplitudes)
+    alpha of the state, the body on analysis.general_steady_state (damped, with the drive); omega.shape + (24,)."""
+    w = np.asarray(omega, float)
+    y = np.zeros(w.shape + (2 * eq.N_DOF,))
+    y[..., eq.PHI2] = STATES[state]
+    y[..., eq.N_DOF + eq.PHI1] = y[..., eq.N_DOF + eq.PHI2] = w
+    amplitudes = analysis.general_steady_state(parameters, w, STATES[state], damping=True)
+    y[..., :eq.PHI1] = np.real(amplitudes)
+    y[..., eq.N_DOF:eq.N_DOF + eq.PHI1] = np.real(1j * w[..., None] * amplitudes)
     return y
 
 
@@ -398,8 +400,9 @@ def floquet_growth_table(parameters: Parameters, omega, state: str, averaged_gro
     nodes = np.unique(np.round(w[wanted] / FLOQUET_GRID) * FLOQUET_GRID)
     nodes = nodes[nodes > 0.0]
     setpoints = drivability.holding_setpoint(parameters, nodes, state)
-    growth = np.array([_monodromy_growth(parameters, float(node), orbit_state(parameters, float(node), state),
-                                         float(setpoint)) for node, setpoint in zip(nodes, setpoints)])
+    states = orbit_state(parameters, nodes, state)
+    growth = np.array([_monodromy_growth(parameters, float(node), y0, float(setpoint))
+                       for node, y0, setpoint in zip(nodes, states, setpoints)])
     growth = np.where(np.isfinite(growth), growth, -np.inf)
     if nodes.size == 1:
         out[wanted] = growth[0]
