@@ -4,7 +4,8 @@
 
 Timed, for the default preset (row 5b, plane: 20 x 20 averaged model) and fig9_d (3D: 32 x 32):
   * stability.stability_map over 200 speeds in (0, omega_max]: static sign, all roots of both states
-    with eigenvectors (phase mode), the prediction. Target: <= 1 s;
+    with eigenvectors (phase mode), the holding torques (drivability), the Floquet exponents near the
+    combination speeds (issue 18), the prediction. Target: <= 1 s;
   * estimator.analysis_tables (what vibsync-sim and the node build at start-up: 2049 speeds of eq 4.2,
     49 speeds of eigenvalues per state);
   * baseline: stability_map called once per speed from a Python loop (20 speeds timed, scaled to 200).
