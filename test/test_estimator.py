@@ -283,8 +283,8 @@ def test_the_compiled_lookups_read_the_tables_as_the_status_does():
 
 def test_motion_where_the_state_is_no_clean_lock():
     """Issue 18 §3: after a minute at a held speed no run is still starting, and the status says what the rotors
-    do: row 5b undesired at 96 rad/s (its orbit needs ~5 N m per motor, over M_n = 1 N m) is captured; desired at
-    120 rad/s held; alpha swinging by 0.4 rad about 0 without slipping oscillating; alpha turning slipping."""
+    do: row 5b undesired at 96 rad/s (its orbit's load holds the speed ~2 rad/s below the free speed) is captured;
+    desired at 120 rad/s held; alpha swinging 0.4 rad about 0 without slipping oscillating; alpha turning slipping."""
     parameters = load_preset("table1_5b_7c")
     estimator = SynchronizationEstimator(parameters, DT)
     swinging_speed = _run(estimator, 60.0, lambda t: 0.0, omega_of_t=lambda t: 96.0 + 3.0 * math.sin(6.0 * t))[-1]

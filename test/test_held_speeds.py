@@ -1,10 +1,14 @@
 """Held speeds (issue 18 §1-3): drivability.held_outcome against what the simulation does, on a quarter of the
 held-speed studies (config/sweeps/held_speeds_5b.yaml, held_speeds_fig9_d.yaml; vibsync-sweep runs them whole)."""
+from pathlib import Path
+
 import pytest
 
 from vibsync_ros import sweep
 from vibsync_ros.model import drivability, held
 from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.runner import run_scenario_per_sample
+from vibsync_ros.scenario import parse_scenario
 
 
 @pytest.mark.slow
@@ -43,3 +47,20 @@ def test_held_outcome_names_the_capture_and_the_resonance():
     resonance = held.held_outcome(fig9_d, 60.38, 0.05)
     assert resonance.state == "unsynchronized" and resonance.omega == pytest.approx(59.7, abs=0.5)
     assert [state for state, _ in resonance.route] == ["undesired", "unsynchronized"]   # the lock is lost there
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, speed, state, motion", [("held_speeds_5b", 104.23, "undesired", "captured"),
+                                                       ("held_speeds_5b", 121.54, "desired", "held"),
+                                                       ("held_speeds_fig9_d", 61.67, "unsynchronized", "oscillating")])
+def test_the_estimator_says_what_the_rotors_do(name, speed, state, motion):
+    """Issue 18 §3 on the simulation (per-sample path, 60 s held from alpha ~ 0 on the orbit): row 5b at 104.2 rad/s
+    is captured in the undesired state at ~97 (mean of a speed that swings through the x resonance), at 121.5
+    held desired; fig9_d at 61.7 swings in its combination resonance without slipping."""
+    study = sweep.load_study(name)
+    run = next(r for r in study.runs if abs(dict(r.values)["speed"] - speed) < 0.05
+               and dict(r.values)["alpha0"] < 1.0 and dict(r.values)["body"] == "orbit")
+    statuses = []
+    run_scenario_per_sample(parse_scenario(run.scenario, name="held", base_dir=Path(run.base_dir)),
+                            [lambda sample, status: statuses.append(status)])
+    assert (statuses[-1].state, statuses[-1].motion) == (state, motion)

@@ -67,9 +67,9 @@ from .parameters import FaultParameters, Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
 MOTIONS = ("starting", "held", "captured", "oscillating", "slipping")
-"""SyncStatus.motion (issue 18 §3): starting; held (a lock, alpha steady); captured (a lock whose orbit needs more
-than the rated torque M_n of each motor: its speed is held below a suspension resonance, the Sommerfeld effect);
-oscillating (alpha swings by SWING_LIMIT or more about its mean and has not slipped within MOTION_WINDOW);
+"""SyncStatus.motion (issue 18 §3): starting; held (a lock, alpha steady); captured (a lock whose orbit's load holds
+the speed more than drivability.CAPTURE_SLIP below the suspension-free speed: below a resonance, the Sommerfeld
+effect); oscillating (alpha swings by SWING_LIMIT or more about its mean and has not slipped within MOTION_WINDOW);
 slipping (a 2 pi slip within MOTION_WINDOW)."""
 
 STOPPED_SPEED = 5.0        # [rad/s] below: the rotors are (re)starting
@@ -165,9 +165,9 @@ class AnalysisTables:
     desired_margin: list            # -max Re lambda of the desired state's non-neutral roots [1/s] (stability.py)
     undesired_margin: list          # the same for the undesired state [1/s]
     rated_torque: float             # M_n (eq 4.4) [N m]
-    desired_holding: list = ()      # M_hold of each motor on the desired orbit on the fine grid, the drives at their
-    #                                 breakdown point [N m] (drivability.py)
-    undesired_holding: list = ()    # the same for the undesired orbit [N m]
+    desired_capture_slip: list = ()  # how far the desired orbit's load holds the speed below the suspension-free one,
+    #                                  (M_hold - b_r omega - M_load,common) / D on the fine grid [rad/s] (drivability)
+    undesired_capture_slip: list = ()  # the same for the undesired orbit [rad/s]
 
 
 def analysis_tables(parameters: Parameters) -> AnalysisTables:
@@ -207,7 +207,15 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         stability_step=float(coarse[1]),
         desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
         rated_torque=parameters.motor.rated_torque,
-        desired_holding=holding["desired"].tolist(), undesired_holding=holding["undesired"].tolist())
+        desired_capture_slip=_capture_slip(parameters, grid, holding["desired"]),
+        undesired_capture_slip=_capture_slip(parameters, grid, holding["undesired"]))
+
+
+def _capture_slip(parameters: Parameters, grid: np.ndarray, holding: np.ndarray) -> list:
+    """The slip [rad/s] that the suspension's share of M_hold adds on the Kloss curve's light-load slope D."""
+    suspension = holding - parameters.motor.friction * grid - parameters.loads.m_load_common
+    with np.errstate(all="ignore"):
+        return np.nan_to_num(suspension / analysis.drive_slopes(parameters, grid)[0], nan=0.0).tolist()
 
 
 def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str,
@@ -327,7 +335,7 @@ class SynchronizationEstimator:
         self._predicted_states = tables.predicted_states
         self._stability_step = tables.stability_step
         self._margins = {"desired": tables.desired_margin, "undesired": tables.undesired_margin}
-        self._holding = {"desired": tables.desired_holding, "undesired": tables.undesired_holding}
+        self._capture_slip = {"desired": tables.desired_capture_slip, "undesired": tables.undesired_capture_slip}
         self.packed_tables = pack_tables(tables)
 
     def reset(self) -> None:
@@ -384,8 +392,8 @@ class SynchronizationEstimator:
             return "slipping"
         if state == "unsynchronized" or self.memory[M_SWING] >= SWING_LIMIT:
             return "oscillating"
-        holding = self._holding[state]
-        if len(holding) and _interpolate(holding, self.tables.grid_step, omega) > self.tables.rated_torque:
+        slip = self._capture_slip[state]
+        if len(slip) and _interpolate(slip, self.tables.grid_step, omega) > drivability.CAPTURE_SLIP:
             return "captured"
         return "held"
 
