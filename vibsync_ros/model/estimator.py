@@ -81,7 +81,7 @@ DRIFT_RATE = 0.05          # [rad/s] |alpha_rate| above: a state the analysis do
 SLIP_HOLD = 1.0            # [s] unsynchronized for at least this long after a slip
 BAND_HYSTERESIS = 0.2      # [rad] around |alpha - pi| = pi/2 between desired and undesired
 STATE_HOLD = 0.2           # [s] debounce of state changes
-START_TIMEOUT = 5.0        # [s] above STOPPED_SPEED: start-up ends even if the speed still swings (a captured pair)
+START_TIMEOUT = 20.0       # [s] above STOPPED_SPEED: start-up ends even if the speed still swings (a captured pair)
 MOTION_WINDOW = 10.0       # [s] a slip within it: the pair is slipping
 SWING_TAU = 5.0            # [s] time constant of the swing's mean and decay
 SWING_LIMIT = 0.125        # [rad] swing amplitude from which a pair that does not slip is oscillating
