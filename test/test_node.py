@@ -25,6 +25,7 @@ from ros_probe import (
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from vibsync_ros.model.estimator import MOTIONS
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.ros.interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
 
@@ -253,7 +254,8 @@ def test_synchronization_diagnostic_levels(values, level):
     keys = {kv.key: kv.value for kv in status.values}
     assert {"state", "predicted_state", "alpha_rad", "phase_lag_deg", "omega_rad_s", "setpoint_rad_s",
             "delta_m_load_nm", "m_sync_max_nm", "margin_nm", "c_factor", "machine_class",
-            "nearest_transition_rad_s", "slip_count"} <= keys.keys()
+            "nearest_transition_rad_s", "slip_count", "motion", "alpha_swing_rad"} <= keys.keys()
+    assert keys["motion"] in MOTIONS
     assert "nan" not in keys.values()
 
 

@@ -290,6 +290,8 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
         "held_state_stable": ("true" if status.held_stable else "false") if held else "none",
         "dynamic_margin_1_s": _number(status.dynamic_margin),
         "slip_count": str(int(status.slip_count)),
+        "motion": str(status.motion),
+        "alpha_swing_rad": _number(status.alpha_swing),
         "active_faults": ", ".join(faults.active) or "none",
         "tripped_rotor": "none" if not faults.tripped else "in step" if held else "out of step",
         "maintenance_margin_nm": _number(maintenance_margin(status.state, faults, outlooks)),
