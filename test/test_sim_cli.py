@@ -120,7 +120,7 @@ def test_summary_records_state_changes_and_the_loss_of_synchronism():
         sample = SimpleNamespace(t=t, omega=np.array([150.0, 152.0]), alpha=3.0, delta_m_load=load,
                                  phi=np.array([150.0 * t, 150.0 * t + 3.0]), body=np.zeros(6),
                                  body_velocity=np.zeros(6))
-        summary(sample, SimpleNamespace(state=state, phase_lag=0.1, slip_count=slips, omega=151.0,
+        summary(sample, SimpleNamespace(state=state, motion="held", phase_lag=0.1, slip_count=slips, omega=151.0,
                                         predicted_state="desired", m_sync_max=0.59, margin=0.59 - load))
     summary.wall_time = 2.0
     result = summary.as_dict()

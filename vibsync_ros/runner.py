@@ -72,7 +72,7 @@ class RunSummary:
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
         self.final = {"t": sample.t, "omega1": sample.omega[0], "omega2": sample.omega[1], "alpha": sample.alpha,
-                      "state": status.state, "predicted_state": status.predicted_state,
+                      "state": status.state, "predicted_state": status.predicted_state, "motion": status.motion,
                       "phase_lag": status.phase_lag, "slip_count": status.slip_count,
                       "delta_m_load": sample.delta_m_load, "m_sync_max": status.m_sync_max, "margin": status.margin,
                       "omega": status.omega}
@@ -98,6 +98,7 @@ class RunSummary:
         self.final = {"t": last[ROW.t], "omega1": last[ROW.omega1], "omega2": last[ROW.omega2],
                       "alpha": last[ROW.alpha], "state": STATES[int(last[ROW.state])],
                       "predicted_state": last_status.predicted_state if last_status else None,
+                      "motion": last_status.motion if last_status else None,
                       "phase_lag": last[ROW.phase_lag], "slip_count": last[ROW.slip_count],
                       "delta_m_load": last[ROW.delta_m_load], "m_sync_max": last[ROW.m_sync_max],
                       "margin": last[ROW.margin], "omega": last[ROW.omega]}
@@ -137,7 +138,8 @@ class RunSummary:
                       "omega2": float(final["omega2"]), "alpha": float(final["alpha"]), "state": final["state"],
                       "predicted_state": final["predicted_state"], "phase_lag": float(final["phase_lag"]),
                       "slip_count": int(final["slip_count"]), "delta_m_load": as_given(final["delta_m_load"]),
-                      "m_sync_max": float(final["m_sync_max"]), "margin": float(final["margin"])},
+                      "m_sync_max": float(final["m_sync_max"]), "margin": float(final["margin"]),
+                      "motion": final["motion"]},
             "amplitudes": steady_amplitudes(np.array(self._window)),
             "state_changes": self.state_changes,
             "synchronism_lost": self.synchronism_lost,

@@ -26,8 +26,8 @@ from .model import stability
 from .model.parameters import SECTIONS, ParameterError, check_keys, config_dir, read_yaml
 
 RESULT_COLUMNS = ("state", "predicted_state", "alpha", "omega", "phase_lag", "m_sync_max", "margin", "slip_count",
-                  "lost_t", "lost_delta_m_load", "dynamic_stability")
-"""Columns of a run's result after its varied values [-, -, rad, rad/s, rad, N m, N m, -, s, N m, -]."""
+                  "lost_t", "lost_delta_m_load", "dynamic_stability", "motion")
+"""Columns of a run's result after its varied values [-, -, rad, rad/s, rad, N m, N m, -, s, N m, -, -]."""
 
 _STUDY_KEYS = ("description", "scenario", "axes", "samples", "compare")
 COMPARISONS = ("held",)
@@ -263,7 +263,7 @@ def run_point(run: Run) -> dict:
             "omega": 0.5 * (final["omega1"] + final["omega2"]), "phase_lag": final["phase_lag"],
             "m_sync_max": final["m_sync_max"], "margin": final["margin"], "slip_count": final["slip_count"],
             "lost_t": lost["t"] if lost else None, "lost_delta_m_load": lost["delta_m_load"] if lost else None,
-            "dynamic_stability": dynamic_stability(scenario, summary)} | extra
+            "dynamic_stability": dynamic_stability(scenario, summary), "motion": final["motion"]} | extra
 
 
 def run_study(study: Study, workers: int | None = None, scheduler: str | None = None,
