@@ -60,7 +60,7 @@ import numpy as np
 
 from . import analysis, stability
 from .jit import numba
-from .parameters import FaultParameters, Parameters
+from .parameters import FaultParameters, ImuParameters, Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
 
@@ -192,12 +192,14 @@ supplied, with motor.friction (test_faults.py holds it to that)."""
 
 
 def analysis_parameters(parameters: Parameters) -> Parameters:
-    """The part of ``parameters`` that ``analysis_tables`` reads: FAULTS_OUTSIDE_THE_ANALYSIS made healthy.
+    """The part of ``parameters`` that ``analysis_tables`` reads: FAULTS_OUTSIDE_THE_ANALYSIS made healthy, the IMU
+    ideal.
 
-    So a supply loss, a bearing loss or a motor factor needs no new tables: parameter sets equal here share them.
+    So a supply loss, a bearing loss, a motor factor or the sensor needs no new tables: parameter sets equal here
+    share them.
     """
     healthy = FaultParameters()
-    return dataclasses.replace(parameters, faults=dataclasses.replace(
+    return dataclasses.replace(parameters, imu=ImuParameters(), faults=dataclasses.replace(
         parameters.faults, **{name: getattr(healthy, name) for name in FAULTS_OUTSIDE_THE_ANALYSIS}))
 
 

@@ -247,6 +247,30 @@ def rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n, work):
     return omega_s, True
 
 
+IMU_TRUTH = slice(N_STATE + 9, N_STATE + 19)
+"""Point P's IMU in the ``outputs_into`` vector: specific force (3), angular velocity (3), orientation (x, y, z, w)."""
+
+
+@_compile
+def rk4_steps_sampled(y, omega_s, setpoint, rotor_loads, p, dt, n, work, first, every, point_p, gravity, outputs,
+                      truth):
+    """``rk4_steps`` of n steps with point P's IMU (``IMU_TRUTH``) read after steps first, first + every, ... <= n
+    (counted from 1) into the rows of ``truth``; returns (omega_s, finite, rows written).
+
+    The same steps as one ``rk4_steps`` call: a step depends only on y, omega_s and the held inputs.
+    """
+    done, rows, due = 0, 0, first
+    while due <= n:
+        omega_s, finite = rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, due - done, work)
+        if not finite:
+            return omega_s, False, rows
+        outputs_into(y, omega_s, rotor_loads, p, point_p, gravity, outputs)
+        truth[rows, :] = outputs[N_STATE + 9:N_STATE + 19]
+        done, rows, due = due, rows + 1, due + every
+    omega_s, finite = rk4_steps(y, omega_s, setpoint, rotor_loads, p, dt, n - done, work)
+    return omega_s, finite, rows
+
+
 def check_against_reference(p: np.ndarray, rtol: float = 1e-9) -> None:
     """Raise RuntimeError if the compiled derivative, RK4 step or outputs differ from the reference path at a test state.
 

@@ -30,28 +30,40 @@ class ParameterError(ValueError):
 
 ROTORS = 2
 """Per-rotor fields hold one value for rotor (vibrator, motor) 1 and one for rotor 2."""
+AXES = 3
+"""Per-axis fields hold one value for each sensor axis x, y, z."""
 
 
 def _param(unit: str, low: float, high: float, doc: str, *, runtime: bool = False,
-           low_open: bool = False, integer: bool = False):
-    """Field metadata: SI unit, allowed range [low, high] (or (low, high]), description.
+           low_open: bool = False, integer: bool = False, default=dataclasses.MISSING):
+    """Field metadata: SI unit, allowed range [low, high] (or (low, high]), description; required unless ``default``.
 
     ``runtime`` marks a value that may change while the simulation runs (the node
-    exposes the others read-only). ``per_rotor`` (False here) and ``element`` (int or
-    float) let generic code tell a scalar from a per-rotor field (``_rotor_param``).
+    exposes the others read-only). ``size`` (0 here: a scalar), ``per_rotor`` (False here) and ``element``
+    (int or float) let generic code tell a scalar from a per-rotor or per-axis field (``_rotor_param``,
+    ``_axes_param``).
     """
-    return field(metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=runtime, low_open=low_open,
-                               integer=integer, per_rotor=False, element=int if integer else float))
+    return field(default=default, metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=runtime,
+                                                low_open=low_open, integer=integer, per_rotor=False, size=0, element=int if integer else float))
 
 
 def _rotor_param(element: type, default: tuple, unit: str, doc: str, low: float = 0.0, high: float = 1.0, *,
                  low_open: bool = False):
     """A per-rotor field: a tuple (rotor 1, rotor 2) of ``element`` (bool or float), run-time, default ``default``.
 
-    Metadata as ``_param`` with per_rotor=True; each float element must lie in [low, high] (or (low, high]).
+    Metadata as ``_param`` with per_rotor=True, size=ROTORS; each float element must lie in [low, high] (or
+    (low, high]).
     """
     return field(default=default, metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=True,
-                                                low_open=low_open, integer=False, per_rotor=True, element=element))
+                                                low_open=low_open, integer=False, per_rotor=True, size=ROTORS,
+                                                element=element))
+
+
+def _axes_param(unit: str, low: float, high: float, doc: str):
+    """A per-axis field: a tuple (x, y, z) of floats, each in [low, high], default zero, start-up only (size=AXES)."""
+    return field(default=(0.0,) * AXES, metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=False,
+                                                      low_open=False, integer=False, per_rotor=False, size=AXES,
+                                                      element=float))
 
 
 @dataclass(frozen=True)
@@ -203,14 +215,44 @@ class FaultParameters:
 
 
 @dataclass(frozen=True)
+class ImuParameters:
+    """The trough IMU at point P as a real sensor (model/imu.py): its own rate and its errors; ideal by default.
+
+    Per sample and axis the measured value is quantize(saturate(true + bias + noise)): white noise of
+    standard deviation density sqrt(rate / 2) (the density is one-sided, as data sheets give it, over the
+    band up to the Nyquist frequency rate / 2), then clipped to +-range, then rounded to a multiple of the
+    resolution (0: not quantized). A sample is lost with dropout_probability. The defaults are an ideal
+    sensor at the state topics' 100 Hz: no noise, no bias, no saturation a conveyor can reach, no rounding.
+    """
+
+    rate: float = _param("Hz", 0.0, 10000.0, "sample rate; its period is rounded to whole model steps (at most "
+                         "1 / dt: a 2 kHz IMU needs dt <= 0.5 ms)", low_open=True, default=100.0)
+    accel_noise_density: float = _param("m/s^2/sqrt(Hz)", 0.0, 10.0, "white-noise density of the accelerometer", default=0.0)
+    gyro_noise_density: float = _param("rad/s/sqrt(Hz)", 0.0, 10.0, "white-noise density of the gyroscope", default=0.0)
+    accel_bias: tuple[float, float, float] = _axes_param("m/s^2", -1e3, 1e3, "constant bias of the accelerometer")
+    gyro_bias: tuple[float, float, float] = _axes_param("rad/s", -100.0, 100.0, "constant bias of the gyroscope")
+    accel_range: float = _param("m/s^2", 0.0, 1e6, "accelerometer full scale: readings saturate at +-range",
+                                low_open=True, default=1e6)
+    gyro_range: float = _param("rad/s", 0.0, 1e4, "gyroscope full scale: readings saturate at +-range",
+                               low_open=True, default=1e4)
+    accel_resolution: float = _param("m/s^2", 0.0, 100.0, "accelerometer quantization step (one LSB); 0: none", default=0.0)
+    gyro_resolution: float = _param("rad/s", 0.0, 10.0, "gyroscope quantization step (one LSB); 0: none", default=0.0)
+    dropout_probability: float = _param("1", 0.0, 0.99, "probability that a sample is lost (not published)", default=0.0)
+    seed: int = _param("1", 0, 2 ** 31 - 1, "seed of the noise and the dropouts (the same seed, the same errors)",
+                       integer=True, default=0)
+
+
+
+@dataclass(frozen=True)
 class Parameters:
-    """The complete parameter set of one conveyor twin (``faults`` healthy unless given)."""
+    """The complete parameter set of one conveyor twin (``faults`` healthy, ``imu`` ideal unless given)."""
 
     conveyor: ConveyorParameters
     motor: MotorParameters
     inverter: InverterParameters
     loads: LoadParameters
     faults: FaultParameters = FaultParameters()
+    imu: ImuParameters = ImuParameters()
 
     @property
     def omega_base(self) -> float:
@@ -235,8 +277,9 @@ SECTIONS: dict[str, type] = {
     "inverter": InverterParameters,
     "loads": LoadParameters,
     "faults": FaultParameters,
+    "imu": ImuParameters,
 }
-OPTIONAL_SECTIONS = ("faults",)
+OPTIONAL_SECTIONS = ("faults", "imu")
 """Sections a parameter file may leave out (every field has a default: healthy)."""
 
 
@@ -259,10 +302,12 @@ def check_value(section: str, name: str, value: Any) -> float | int | tuple:
     """The value as float, int or (per-rotor) tuple, or ParameterError naming the field and allowed range."""
     meta = describe(section, name)
     key = f"{section}.{name}"
-    if not meta["per_rotor"]:
+    size = meta["size"]
+    if not size:
         return _check_number(key, meta, value)
-    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__") or len(value) != ROTORS:
-        raise ParameterError(f"{key} = {value!r}: expected {ROTORS} values (rotor 1, rotor 2), each "
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__") or len(value) != size:
+        items = "rotor 1, rotor 2" if meta["per_rotor"] else "x, y, z"
+        raise ParameterError(f"{key} = {value!r}: expected {size} values ({items}), each "
                              f"{'true or false' if meta['element'] is bool else 'in ' + _range_text(meta)}")
     if meta["element"] is bool:
         for i, v in enumerate(value, start=1):

@@ -147,6 +147,30 @@ class ConveyorSimulation:
         self.y, self.omega_s = y, omega_s
         self.t += n * dt
 
+    def step_sampled(self, n: int, first: int, every: int) -> np.ndarray:
+        """Advance n steps as ``step`` and return point P's IMU after steps first, first + every, ... <= n (counted
+        from 1): rows (Sample.imu_specific_force, imu_angular_velocity, imu_orientation), 10 numbers each."""
+        count = max(0, (n - first) // every + 1)
+        truth = np.empty((count, 10))
+        if self.path == "reference":
+            t, done = self.t, 0
+            for row, due in enumerate(range(first, n + 1, every)):
+                self.step(due - done)
+                sample, done = self.sample(), due
+                truth[row] = (*sample.imu_specific_force, *sample.imu_angular_velocity, *sample.imu_orientation)
+            self.step(n - done)
+            self.t = t + n * self.dt   # as one call of step
+            return truth
+        y = self.y.copy()
+        omega_s, finite, _ = fast.rk4_steps_sampled(y, self.omega_s, self.setpoint, self.rotor_loads, self.packed,
+                                                    self.dt, int(n), self._work, int(first), int(every),
+                                                    self.point_p, self.gravity, np.empty(fast.OUTPUT_SIZE), truth)
+        if not finite:
+            raise FloatingPointError(f"the model diverged at t = {self.t:.6g} s; state kept at the last finite step")
+        self.y, self.omega_s = y, omega_s
+        self.t += n * self.dt
+        return truth
+
     # --- outputs ------------------------------------------------------------------------
     def sample(self) -> Sample:
         """Outputs at the current instant (accelerations from the equations of motion, on this path)."""

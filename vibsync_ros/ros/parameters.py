@@ -51,11 +51,11 @@ def model_descriptor(section: str, name: str) -> ParameterDescriptor:
     meta = describe(section, name)
     left = "(" if meta["low_open"] else "["
     allowed = "true or false" if meta["element"] is bool else f"{left}{meta['low']:g}, {meta['high']:g}]"
-    per_rotor = ", per rotor (1, 2), each" if meta["per_rotor"] else ","
-    description = f"{meta['doc']} [{meta['unit']}]{per_rotor} allowed {allowed}"
+    items = (", per rotor (1, 2), each" if meta["per_rotor"] else ", per axis (x, y, z), each") if meta["size"] else ","
+    description = f"{meta['doc']} [{meta['unit']}]{items} allowed {allowed}"
     descriptor = ParameterDescriptor(name=ros_name(section, name), description=description,
                                      read_only=not meta["runtime"])
-    if meta["per_rotor"]:  # ranges are for scalars: check_value checks each element
+    if meta["size"]:  # ranges are for scalars: check_value checks each element
         descriptor.type = (ParameterType.PARAMETER_BOOL_ARRAY if meta["element"] is bool
                            else ParameterType.PARAMETER_DOUBLE_ARRAY)
     elif meta["integer"]:
