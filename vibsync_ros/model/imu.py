@@ -62,7 +62,7 @@ class ImuSensor:
 
     @property
     def accel_variance(self) -> float:
-        """Variance of an accelerometer reading about the truth + bias: noise and rounding (resolution^2 / 12) [m^2/s^4]."""
+        """Variance of an accelerometer reading about truth + bias: noise and rounding (resolution^2 / 12) [m^2/s^4]."""
         return self.accel_sigma ** 2 + self.parameters.accel_resolution ** 2 / 12.0
 
     @property
@@ -102,7 +102,7 @@ class ImuSensor:
 
 
 def sample_period_steps(rate: float, dt: float) -> int:
-    """Model steps per IMU sample: 1 / (rate dt) rounded, at least one (ParameterError naming imu.rate beyond 1 / dt)."""
+    """Model steps per IMU sample: 1 / (rate dt) rounded, at least one; ParameterError naming imu.rate above 1 / dt."""
     if rate * dt > 1.0 + 1e-9:
         raise ParameterError(f"imu.rate = {rate:g} Hz is out of range: allowed (0, {1.0 / dt:g}] Hz (at most one "
                              f"sample per model step dt = {dt:g} s; a faster IMU needs a smaller dt)")

@@ -44,7 +44,8 @@ def _param(unit: str, low: float, high: float, doc: str, *, runtime: bool = Fals
     ``_axes_param``).
     """
     return field(default=default, metadata=dict(unit=unit, low=low, high=high, doc=doc, runtime=runtime,
-                                                low_open=low_open, integer=integer, per_rotor=False, size=0, element=int if integer else float))
+                                                low_open=low_open, integer=integer, per_rotor=False, size=0,
+                                                element=int if integer else float))
 
 
 def _rotor_param(element: type, default: tuple, unit: str, doc: str, low: float = 0.0, high: float = 1.0, *,
@@ -234,29 +235,34 @@ class FaultParameters:
 class ImuParameters:
     """The trough IMU at point P as a real sensor (model/imu.py): its own rate and its errors; ideal by default.
 
-    Per sample and axis the measured value is quantize(saturate(true + bias + noise)): white noise of
-    standard deviation density sqrt(rate / 2) (the density is one-sided, as data sheets give it, over the
-    band up to the Nyquist frequency rate / 2), then clipped to +-range, then rounded to a multiple of the
-    resolution (0: not quantized). A sample is lost with dropout_probability. The defaults are an ideal
-    sensor at the state topics' 100 Hz: no noise, no bias, no saturation a conveyor can reach, no rounding.
+    Per sample and axis the reading is quantize(saturate(true + bias + noise)): white noise of standard
+    deviation density sqrt(rate / 2) (the density is one-sided, as data sheets give it, over the band up to
+    the Nyquist frequency rate / 2), clipped to +-range (full scale), rounded to a multiple of the resolution
+    (one LSB; 0: not rounded). A sample is lost with dropout_probability. The defaults are an ideal sensor at
+    100 Hz (the state topics' default rate): no noise, no bias, a full scale no conveyor reaches, no rounding;
+    its readings are the model's specific force and angular velocity bit for bit.
     """
 
     rate: float = _param("Hz", 0.0, 10000.0, "sample rate; its period is rounded to whole model steps (at most "
                          "1 / dt: a 2 kHz IMU needs dt <= 0.5 ms)", low_open=True, default=100.0)
-    accel_noise_density: float = _param("m/s^2/sqrt(Hz)", 0.0, 10.0, "white-noise density of the accelerometer", default=0.0)
-    gyro_noise_density: float = _param("rad/s/sqrt(Hz)", 0.0, 10.0, "white-noise density of the gyroscope", default=0.0)
+    accel_noise_density: float = _param("m/s^2/sqrt(Hz)", 0.0, 10.0, "white-noise density of the accelerometer "
+                                        "(one-sided)", default=0.0)
+    gyro_noise_density: float = _param("rad/s/sqrt(Hz)", 0.0, 10.0, "white-noise density of the gyroscope "
+                                       "(one-sided)", default=0.0)
     accel_bias: tuple[float, float, float] = _axes_param("m/s^2", -1e3, 1e3, "constant bias of the accelerometer")
     gyro_bias: tuple[float, float, float] = _axes_param("rad/s", -100.0, 100.0, "constant bias of the gyroscope")
     accel_range: float = _param("m/s^2", 0.0, 1e6, "accelerometer full scale: readings saturate at +-range",
                                 low_open=True, default=1e6)
     gyro_range: float = _param("rad/s", 0.0, 1e4, "gyroscope full scale: readings saturate at +-range",
                                low_open=True, default=1e4)
-    accel_resolution: float = _param("m/s^2", 0.0, 100.0, "accelerometer quantization step (one LSB); 0: none", default=0.0)
-    gyro_resolution: float = _param("rad/s", 0.0, 10.0, "gyroscope quantization step (one LSB); 0: none", default=0.0)
-    dropout_probability: float = _param("1", 0.0, 0.99, "probability that a sample is lost (not published)", default=0.0)
+    accel_resolution: float = _param("m/s^2", 0.0, 100.0, "accelerometer quantization step (one LSB); 0: none",
+                                     default=0.0)
+    gyro_resolution: float = _param("rad/s", 0.0, 10.0, "gyroscope quantization step (one LSB); 0: none",
+                                    default=0.0)
+    dropout_probability: float = _param("1", 0.0, 0.99, "probability that a sample is lost (not published)",
+                                        default=0.0)
     seed: int = _param("1", 0, 2 ** 31 - 1, "seed of the noise and the dropouts (the same seed, the same errors)",
                        integer=True, default=0)
-
 
 
 @dataclass(frozen=True)
