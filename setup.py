@@ -43,6 +43,7 @@ ROS = ["ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "ros-jazzy-rmw-fastrtps
 VIZ = ["rerun-sdk>=0.41,<0.42"]
 PLOT = ["matplotlib>=3.8"]
 CLUSTER = ["distributed>=2024.1"]   # vibsync-sweep --scheduler: runs a study on a Dask cluster
+RECORD = ["mcap>=1.1", "mcap-ros2-support>=0.5"]   # vibsync-sim --mcap, the twin's record, vibsync-replay
 
 setup(
     name=PACKAGE,
@@ -54,6 +55,7 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
+    package_data={PACKAGE: ["msg_definitions/*/msg/*.msg"]},   # the schemas of MCAP recordings
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -67,7 +69,8 @@ setup(
         "viz": VIZ,
         "plot": PLOT,
         "cluster": CLUSTER,
-        "test": ["pytest>=8", "sympy>=1.12", "catkin_pkg>=1.0", "ruff>=0.6", *VIZ, *PLOT, *CLUSTER],
+        "record": RECORD,
+        "test": ["pytest>=8", "sympy>=1.12", "catkin_pkg>=1.0", "ruff>=0.6", *VIZ, *PLOT, *CLUSTER, *RECORD],
     },
     zip_safe=False,
     entry_points={

@@ -39,6 +39,8 @@ PYTHON_DEPENDENCIES = {
     "matplotlib": ("python3-matplotlib", "matplotlib"),
     "rerun": (None, "rerun-sdk"),
     "distributed": (None, "distributed"),   # vibsync-sweep --scheduler (extra cluster), pip only
+    "mcap": (None, "mcap"),                 # MCAP recording and replay (extra record), pip only
+    "mcap_ros2": (None, "mcap-ros2-support"),
 }
 # ROS packages imported only by the launch file (not on PyPI: the ros extra cannot bring them).
 LAUNCH_ONLY = {"launch", "launch_ros"}

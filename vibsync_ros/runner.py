@@ -25,6 +25,7 @@ from .fault_log import FaultLog
 from .model import batch
 from .model.batch import ROW
 from .model.estimator import STATES, AnalysisTables, SynchronizationEstimator, analysis_parameters, analysis_tables
+from .model.imu import ImuSamples, ImuSensor
 from .model.parameters import Parameters
 from .model.simulation import Sample
 from .scenario import Scenario
@@ -39,6 +40,7 @@ _AMPLITUDE_COLUMNS = [getattr(ROW, name) for name in
 
 RowsObserver = Callable[[np.ndarray], None]
 SampleObserver = Callable[[Sample, object], None]
+ImuObserver = Callable[[ImuSensor, float, ImuSamples], None]
 
 
 class RunSummary:
@@ -295,10 +297,15 @@ def rounded_to_nanoseconds(times: np.ndarray) -> np.ndarray:
 
 
 def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserver] = (),
-                            stop: Callable[[], bool] = lambda: False) -> RunSummary:
+                            stop: Callable[[], bool] = lambda: False,
+                            imu_observers: Iterable[ImuObserver] = ()) -> RunSummary:
     """Run ``scenario`` one output sample at a time; each Sample and SyncStatus goes to the observers (``stop``: as
-    above)."""
+    above). With ``imu_observers`` the model steps through an imu.ImuSensor of the scenario's imu parameters
+    (the same steps, bit for bit), and each observer gets (sensor, time before the steps [s], ImuSamples) of
+    every stretch of steps."""
     simulation = scenario.create_simulation()
+    imu_observers = tuple(imu_observers)
+    sensor = ImuSensor(scenario.parameters.imu, scenario.dt) if imu_observers else None
     estimator = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
     summary = RunSummary(scenario)
     targets = (summary, *observers)
@@ -311,12 +318,21 @@ def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserv
             observe(sample, status)
 
     emit()
+    if sensor is not None:
+        first = sensor.read(simulation)
+        for observe in imu_observers:
+            observe(sensor, simulation.t, first)
     steps_left = scenario.n_steps
     while steps_left > 0:
         chunk = min(scenario.decimation, steps_left)
         apply_faults(scenario, round(simulation.t, 9), simulation, estimator, summary)
         scenario.apply_inputs(simulation)
-        simulation.step(chunk)
+        if sensor is None:
+            simulation.step(chunk)
+        else:
+            before, readings = simulation.t, sensor.advance(simulation, chunk)
+            for observe in imu_observers:
+                observe(sensor, before, readings)
         steps_left -= chunk
         emit()
         if stop():

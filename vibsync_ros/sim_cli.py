@@ -85,6 +85,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "analysis' margin at it, what followed), wall time, real-time factor")
     parser.add_argument("--rerun", metavar="OUT.rrd", type=Path,
                         help="Rerun recording of the run (needs rerun-sdk)")
+    parser.add_argument("--mcap", metavar="OUT.mcap", type=Path,
+                        help="ROS 2 MCAP recording of the run as the twin publishes it (ros2 bag, Foxglove, "
+                             "vibsync-replay): state topics, trough/imu at the IMU's rate (parameters imu), "
+                             "/diagnostics, speed_setpoint and load_torques, stamped on simulated time; needs "
+                             "pip install 'vibsync_ros[record]' (docs/recording.md)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress line either)")
     return parser
 
@@ -142,16 +147,23 @@ def _run_with_outputs(scenario, args) -> dict:
         if progress:
             closers.append(progress.close)
         with _ctrl_c_stops_the_run() as stop:
-            if args.rerun:  # one Sample and SyncStatus per output sample
-                logger = _open_rerun(args.rerun, scenario)
-                closers.append(logger.close)
+            if args.rerun or args.mcap:  # one Sample and SyncStatus per output sample
+                imu_observers = []
+                if args.rerun:
+                    logger = _open_rerun(args.rerun, scenario)
+                    closers.append(logger.close)
+                    observers.append(logger.log)
+                if args.mcap:
+                    recording = _open_mcap(args.mcap, scenario)
+                    closers.append(recording.close)
+                    observers.append(recording.on_sample)
+                    imu_observers.append(recording.on_imu)
                 if args.csv:
                     writer = csv.writer(handle)
-                    observers.append(lambda sample, status: writer.writerow(csv_row(sample, status)))
-                observers.append(logger.log)
+                    observers.insert(0, lambda sample, status: writer.writerow(csv_row(sample, status)))
                 if progress:
                     observers.append(lambda sample, status: progress.show(sample.t))
-                summary = runner.run_scenario_per_sample(scenario, observers, stop)
+                summary = runner.run_scenario_per_sample(scenario, observers, stop, imu_observers)
             else:
                 if args.csv:
                     observers.append(lambda rows: handle.write(csv_text(rows)))
@@ -225,6 +237,15 @@ def _open_rerun(path: Path, scenario):
     if logger is None:
         raise UsageError(f"--rerun {path}: the Rerun recording could not be opened (is rerun-sdk installed?)")
     return logger
+
+
+def _open_mcap(path: Path, scenario):
+    from .sim_recording import SimRecording
+
+    try:
+        return SimRecording(path, scenario)
+    except ImportError as error:
+        raise UsageError(str(error)) from None
 
 
 def _print_summary(summary: dict) -> None:

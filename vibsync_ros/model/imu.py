@@ -87,6 +87,16 @@ class ImuSensor:
         return ImuSamples(steps=first + every * np.arange(count), specific_force=specific_force,
                           angular_velocity=angular_velocity, orientation=truth[:, 6:10], kept=kept)
 
+    def read(self, simulation: ConveyorSimulation) -> ImuSamples:
+        """One reading at the simulation's current instant (a run's first, at its start), steps = [0]; the sensor's
+        period goes on from its last sample, as before."""
+        sample = simulation.sample()
+        specific_force, angular_velocity, kept = self.measure(sample.imu_specific_force[None, :],
+                                                              sample.imu_angular_velocity[None, :])
+        return ImuSamples(steps=np.zeros(1, np.int64), specific_force=specific_force,
+                          angular_velocity=angular_velocity, orientation=sample.imu_orientation[None, :].copy(),
+                          kept=kept)
+
     def measure(self, specific_force: np.ndarray, angular_velocity: np.ndarray) -> tuple:
         """(accelerometer readings, gyroscope readings, kept) of true values (N x 3 each), consecutive samples."""
         true = np.concatenate([np.asarray(specific_force, float), np.asarray(angular_velocity, float)], axis=1)

@@ -6,7 +6,6 @@ direction), z up along the rotor axes. Small body rotations (phi, theta, Psi) ab
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +15,8 @@ from geometry_msgs.msg import AccelStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
+from .. import messages
+from ..messages import IMU_COVARIANCE, ROTOR_NAMES, ActiveFaults, with_faults, wrap_position
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
 
@@ -46,10 +47,6 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
                        durability=DurabilityPolicy.VOLATILE)
 """/clock: only the newest time matters; rclpy's best-effort TimeSource subscription matches it."""
 
-ROTOR_NAMES = ("vibrator_1", "vibrator_2")
-IMU_COVARIANCE = 1e-12
-"""Diagonal of the IMU covariances: the twin is noise-free (known, negligible; all-zero would mean unknown)."""
-
 SYNCHRONIZATION_TASK, SIMULATION_TASK = "synchronization", "simulation"
 
 
@@ -71,11 +68,6 @@ def stamp(seconds: float, into: Time | None = None) -> Time:
         return Time(sec=seconds_part, nanosec=nanoseconds)
     into.sec, into.nanosec = seconds_part, nanoseconds
     return into
-
-
-def wrap_position(angle: float) -> float:
-    """Angle wrapped to [-pi, pi) (JointState position)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def finite(*values) -> bool:
@@ -144,89 +136,20 @@ def _new_imu(frame_id: str) -> Imu:
     return message
 
 
-def _number(value: float) -> str:
-    """Diagnostic value text of a number; 'none' for a non-finite one (never 'nan')."""
-    return f"{value:.6g}" if math.isfinite(value) else "none"
-
-
-def synchronization_level(status, margin_warn: float, transition_warn_distance: float,
-                          analysis_error: str = "") -> tuple[bytes, str]:
-    """Level and message of the synchronization status (issue 5): ERROR undesired or unsynchronized, WARN
-    while starting, when the analysis is not available (``analysis_error``) or gives no margin at this
-    speed, when the margin is below ``margin_warn`` [N m], when the analysis predicts the other state at
-    this speed, or when the predicted state changes within ``transition_warn_distance`` [rad/s] of the
-    current speed; OK otherwise."""
-    if status.state in ("undesired", "unsynchronized"):
-        return DiagnosticStatus.ERROR, f"{status.state} state"
-    if status.state == "starting":
-        return DiagnosticStatus.WARN, "starting"
-    if analysis_error:
-        return DiagnosticStatus.WARN, f"desired; analysis not available: {analysis_error}"
-    if not math.isfinite(status.margin):
-        return DiagnosticStatus.WARN, "desired; the analysis gives no M_sync,max at this speed"
-    if status.margin < margin_warn:
-        return DiagnosticStatus.WARN, f"desired, low margin {status.margin:.3g} N m"
-    if status.predicted_state != status.state:
-        return DiagnosticStatus.WARN, f"desired, but {status.predicted_state} is predicted at this speed"
-    distance = abs(status.nearest_transition - status.omega)
-    if math.isfinite(distance) and distance < transition_warn_distance:
-        return DiagnosticStatus.WARN, f"desired, state change predicted at {status.nearest_transition:.4g} rad/s"
-    return DiagnosticStatus.OK, "desired"
-
-
-@dataclass(frozen=True)
-class ActiveFaults:
-    """What the synchronization status says of the faults (issue 14): FaultParameters.active() and, with one
-    motor without supply, the maintenance margin of its rotor at the current speed [N m] (nan otherwise)."""
-
-    active: tuple[str, ...] = ()
-    maintenance_margin: float = math.nan
-
-
-def with_faults(level: bytes, message: str, faults: ActiveFaults) -> tuple[bytes, str]:
-    """An active fault makes the status at least WARN, and the message names it (and the maintenance margin)."""
-    if not faults.active:
-        return level, message
-    text = f"{message}; fault: {', '.join(faults.active)}"
-    margin = faults.maintenance_margin
-    if math.isfinite(margin):
-        verdict = "can" if margin > 0.0 else "cannot"
-        text += f" (maintenance margin {margin:+.3g} N m: the trough {verdict} keep it in step)"
-    return max(level, DiagnosticStatus.WARN), text
+_number = messages.number
+_LEVEL_BYTES = {messages.OK: DiagnosticStatus.OK, messages.WARN: DiagnosticStatus.WARN,
+                messages.ERROR: DiagnosticStatus.ERROR}
 
 
 def synchronization_status(status, setpoint: float, hardware_id: str, margin_warn: float,
                            transition_warn_distance: float, name: str = SYNC_STATUS_NAME,
-                           analysis_error: str = "", faults: ActiveFaults = ActiveFaults()) -> DiagnosticStatus:
-    """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus; without the analysis
-    (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``)."""
-    level, message = with_faults(*synchronization_level(status, margin_warn, transition_warn_distance,
-                                                        analysis_error), faults)
-    values = {
-        "state": status.state,
-        "predicted_state": status.predicted_state,
-        "alpha_rad": _number(status.alpha),
-        "alpha_rate_rad_s": _number(status.alpha_rate),
-        "phase_lag_deg": _number(math.degrees(status.phase_lag)),
-        "omega_rad_s": _number(status.omega),
-        "setpoint_rad_s": _number(setpoint),
-        "delta_m_load_nm": _number(status.delta_m_load),
-        "m_sync_max_nm": _number(status.m_sync_max),
-        "margin_nm": _number(status.margin),
-        "c_factor": _number(status.c_factor),
-        "machine_class": str(status.machine_class),
-        "nearest_transition_rad_s": _number(status.nearest_transition),
-        "held_state_stable": ("true" if status.held_stable else "false")
-        if status.state in ("desired", "undesired") else "none",
-        "dynamic_margin_1_s": _number(status.dynamic_margin),
-        "slip_count": str(int(status.slip_count)),
-        "active_faults": ", ".join(faults.active) or "none",
-        "maintenance_margin_nm": _number(faults.maintenance_margin),
-        "sim_time_s": _number(status.t),
-    }
-    if analysis_error:
-        values.update(predicted_state="none", nearest_transition_rad_s="none")
-    return _status(name, level, message, hardware_id, values)
+                           analysis_error: str = "", faults: ActiveFaults = messages.NO_FAULTS) -> DiagnosticStatus:
+    """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus (messages.synchronization_level,
+    with_faults and synchronization_values: without the analysis its predictions read 'none')."""
+    level, message = with_faults(*messages.synchronization_level(status, margin_warn, transition_warn_distance,
+                                                                 analysis_error), faults)
+    values = messages.synchronization_values(status, setpoint, analysis_error, faults)
+    return _status(name, _LEVEL_BYTES[level], message, hardware_id, values)
 
 
 @dataclass(frozen=True)

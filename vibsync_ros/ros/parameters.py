@@ -22,6 +22,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..messages import MARGIN_WARN, TRANSITION_WARN_DISTANCE
 from ..model.parameters import (
     DEFAULT_PRESET,
     SECTIONS,
@@ -98,9 +99,9 @@ SETTINGS: tuple[Setting, ...] = (
             "(desired) does not excite the x resonance on the way up", runtime=True),
     Setting("point_p", [0.0, 0.0, 0.0], "point P of the virtual IMU relative to C, body axes (x, y, z) [m]"),
     Setting("gravity", [0.0, 0.0, -9.80665], "gravity in the world frame for the IMU's specific force [m/s^2]"),
-    Setting("margin_warn", 0.1, "WARN when the synchronization margin M_sync,max - |dM| falls below this [N m]",
+    Setting("margin_warn", MARGIN_WARN, "WARN when the synchronization margin M_sync,max - |dM| falls below this [N m]",
             0.0, 1e3, runtime=True),
-    Setting("transition_warn_distance", 5.0,
+    Setting("transition_warn_distance", TRANSITION_WARN_DISTANCE,
             "WARN when the predicted state changes within this distance of the current speed [rad/s]",
             0.0, 1e4, runtime=True),
     Setting("trough_frame_id", "trough", "frame_id of trough/accel: axes of C x y z (parallel to the fixed frame)"),

@@ -1,0 +1,206 @@
+"""The twin's topics and messages as plain data, without ROS: what ros/interface.py publishes and what an MCAP
+recording (mcap_recording.py) holds.
+
+Topic names are relative to the twin's namespace; types are ROS 2 resource names. The builders return the
+messages as mappings with the fields of their .msg definitions (msg_definitions/), which mcap_ros2 encodes to
+CDR; ros/interface.py fills rclpy messages from the same conventions (test_recording.py holds the bytes equal).
+Frames (docs/model.md): x across the trough, y along it, z up; body rotations (phi, theta, Psi) about x, y, z.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .model.equations import PHI, PSI, THETA
+
+STATE_TOPICS = {
+    "rotor_states": "sensor_msgs/msg/JointState",
+    "phase_difference": "std_msgs/msg/Float64",
+    "trough/accel": "geometry_msgs/msg/AccelStamped",
+    "trough/imu": "sensor_msgs/msg/Imu",
+}
+"""The state topics of a twin and their types."""
+INPUT_TOPICS = {"speed_setpoint": "std_msgs/msg/Float64", "load_torques": "std_msgs/msg/Float64MultiArray"}
+"""The inputs a recording holds: the inverter setpoint [rad/s] and the rotor loads (M_load1, M_load2) [N m]."""
+DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE = "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"
+CLOCK_TOPIC, CLOCK_TYPE = "/clock", "rosgraph_msgs/msg/Clock"
+TOPIC_TYPES = {**STATE_TOPICS, DIAGNOSTICS_TOPIC: DIAGNOSTICS_TYPE, **INPUT_TOPICS}
+"""Every topic a recording of a twin holds (relative names resolve in the twin's namespace)."""
+
+ROTOR_NAMES = ("vibrator_1", "vibrator_2")
+IMU_COVARIANCE = 1e-12
+"""Diagonal of the covariances of an ideal IMU: known and negligible (all-zero would mean unknown)."""
+OK, WARN, ERROR = 0, 1, 2
+"""diagnostic_msgs/DiagnosticStatus levels (REP-107)."""
+MARGIN_WARN, TRANSITION_WARN_DISTANCE = 0.1, 5.0
+"""The defaults of the twin's margin_warn [N m] and transition_warn_distance [rad/s] (synchronization_level)."""
+
+
+def topic_name(namespace: str, topic: str) -> str:
+    """The fully qualified name of ``topic`` in ``namespace`` ('/' or '/line1'); absolute topics stay."""
+    if topic.startswith("/"):
+        return topic
+    return f"{namespace.rstrip('/')}/{topic}"
+
+
+def nanoseconds(seconds: float) -> int:
+    """A non-negative time [s] in whole nanoseconds (the stamps of the twin's messages)."""
+    return int(round(seconds * 1e9))
+
+
+def stamp(seconds: float) -> dict:
+    """builtin_interfaces/Time of a non-negative time [s]."""
+    sec, nanosec = divmod(nanoseconds(seconds), 1_000_000_000)
+    return {"sec": sec, "nanosec": nanosec}
+
+
+def wrap_position(angle: float) -> float:
+    """Angle wrapped to [-pi, pi) (JointState position)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _header(seconds: float, frame_id: str = "") -> dict:
+    return {"stamp": stamp(seconds), "frame_id": frame_id}
+
+
+def _vector(values) -> dict:
+    x, y, z = (float(v) for v in values)
+    return {"x": x, "y": y, "z": z}
+
+
+def rotor_states(sample) -> dict:
+    """JointState of both rotors: position [rad] in [-pi, pi), velocity [rad/s], effort = M_el [N m]."""
+    return {"header": _header(sample.t), "name": list(ROTOR_NAMES),
+            "position": [wrap_position(float(phi)) for phi in sample.phi], "velocity": sample.omega.tolist(),
+            "effort": sample.m_el.tolist()}
+
+
+def phase_difference(sample) -> dict:
+    return {"data": float(sample.alpha)}
+
+
+def trough_accel(sample, frame_id: str) -> dict:
+    """Acceleration of C: linear (x_C'', y_C'', z_C'') [m/s^2], angular (phi'', theta'', Psi'') [rad/s^2]."""
+    acceleration = sample.body_acceleration
+    return {"header": _header(sample.t, frame_id),
+            "accel": {"linear": _vector(acceleration[:3]),
+                      "angular": _vector(acceleration[[PHI, THETA, PSI]])}}
+
+
+def trough_imu(t: float, specific_force, angular_velocity, orientation, frame_id: str,
+               accel_variance: float = IMU_COVARIANCE, gyro_variance: float = IMU_COVARIANCE) -> dict:
+    """sensor_msgs/Imu at P (REP-145): specific force a_P - g [m/s^2], angular velocity [rad/s], body axes; the
+    covariances diagonal (the sensor's variances; an ideal sensor's IMU_COVARIANCE)."""
+    x, y, z, w = (float(v) for v in orientation)
+
+    def diagonal(variance):
+        return [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance]
+
+    return {"header": _header(t, frame_id), "orientation": {"x": x, "y": y, "z": z, "w": w},
+            "orientation_covariance": diagonal(IMU_COVARIANCE),
+            "angular_velocity": _vector(angular_velocity), "angular_velocity_covariance": diagonal(gyro_variance),
+            "linear_acceleration": _vector(specific_force),
+            "linear_acceleration_covariance": diagonal(accel_variance)}
+
+
+def speed_setpoint(omega_s: float) -> dict:
+    return {"data": float(omega_s)}
+
+
+def load_torques(m_load1: float, m_load2: float) -> dict:
+    return {"layout": {"dim": [], "data_offset": 0}, "data": [float(m_load1), float(m_load2)]}
+
+
+def diagnostic_array(t: float, statuses: list[dict]) -> dict:
+    """DiagnosticArray of statuses (``diagnostic_status``) stamped t [s]."""
+    return {"header": _header(t), "status": statuses}
+
+
+def diagnostic_status(name: str, level: int, message: str, hardware_id: str, values: dict) -> dict:
+    return {"level": level, "name": name, "message": message, "hardware_id": hardware_id,
+            "values": [{"key": k, "value": v} for k, v in values.items()]}
+
+
+# --- the synchronization status (issue 5) ------------------------------------------------------------------
+
+def number(value: float) -> str:
+    """Diagnostic value text of a number; 'none' for a non-finite one (never 'nan')."""
+    return f"{value:.6g}" if math.isfinite(value) else "none"
+
+
+def synchronization_level(status, margin_warn: float, transition_warn_distance: float,
+                          analysis_error: str = "") -> tuple[int, str]:
+    """Level and message of the synchronization status: ERROR undesired or unsynchronized, WARN while
+    starting, when the analysis is not available (``analysis_error``) or gives no margin at this speed, when
+    the margin is below ``margin_warn`` [N m], when the analysis predicts the other state at this speed, or
+    when the predicted state changes within ``transition_warn_distance`` [rad/s] of the current speed; OK
+    otherwise."""
+    if status.state in ("undesired", "unsynchronized"):
+        return ERROR, f"{status.state} state"
+    if status.state == "starting":
+        return WARN, "starting"
+    if analysis_error:
+        return WARN, f"desired; analysis not available: {analysis_error}"
+    if not math.isfinite(status.margin):
+        return WARN, "desired; the analysis gives no M_sync,max at this speed"
+    if status.margin < margin_warn:
+        return WARN, f"desired, low margin {status.margin:.3g} N m"
+    if status.predicted_state != status.state:
+        return WARN, f"desired, but {status.predicted_state} is predicted at this speed"
+    distance = abs(status.nearest_transition - status.omega)
+    if math.isfinite(distance) and distance < transition_warn_distance:
+        return WARN, f"desired, state change predicted at {status.nearest_transition:.4g} rad/s"
+    return OK, "desired"
+
+
+@dataclass(frozen=True)
+class ActiveFaults:
+    """What the synchronization status says of the faults (issue 14): FaultParameters.active() and, with one
+    motor without supply, the maintenance margin of its rotor at the current speed [N m] (nan otherwise)."""
+
+    active: tuple[str, ...] = ()
+    maintenance_margin: float = math.nan
+
+
+NO_FAULTS = ActiveFaults()
+
+def with_faults(level: int, message: str, faults: ActiveFaults) -> tuple[int, str]:
+    """An active fault makes the status at least WARN, and the message names it (and the maintenance margin)."""
+    if not faults.active:
+        return level, message
+    text = f"{message}; fault: {', '.join(faults.active)}"
+    margin = faults.maintenance_margin
+    if math.isfinite(margin):
+        verdict = "can" if margin > 0.0 else "cannot"
+        text += f" (maintenance margin {margin:+.3g} N m: the trough {verdict} keep it in step)"
+    return max(level, WARN), text
+
+
+def synchronization_values(status, setpoint: float, analysis_error: str = "",
+                           faults: ActiveFaults = NO_FAULTS) -> dict[str, str]:
+    """The key/values of the synchronization status (strings, SI units, 'none' where there is no number)."""
+    values = {
+        "state": status.state,
+        "predicted_state": status.predicted_state,
+        "alpha_rad": number(status.alpha),
+        "alpha_rate_rad_s": number(status.alpha_rate),
+        "phase_lag_deg": number(math.degrees(status.phase_lag)),
+        "omega_rad_s": number(status.omega),
+        "setpoint_rad_s": number(setpoint),
+        "delta_m_load_nm": number(status.delta_m_load),
+        "m_sync_max_nm": number(status.m_sync_max),
+        "margin_nm": number(status.margin),
+        "c_factor": number(status.c_factor),
+        "machine_class": str(status.machine_class),
+        "nearest_transition_rad_s": number(status.nearest_transition),
+        "held_state_stable": ("true" if status.held_stable else "false")
+        if status.state in ("desired", "undesired") else "none",
+        "dynamic_margin_1_s": number(status.dynamic_margin),
+        "slip_count": str(int(status.slip_count)),
+        "active_faults": ", ".join(faults.active) or "none",
+        "maintenance_margin_nm": number(faults.maintenance_margin),
+        "sim_time_s": number(status.t),
+    }
+    if analysis_error:
+        values.update(predicted_state="none", nearest_transition_rad_s="none")
+    return values
