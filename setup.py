@@ -82,6 +82,7 @@ setup(
             "vibsync-sweep = vibsync_ros.sweep:main",
             "vibsync-plot = vibsync_ros.plot_cli:main",
             "vibsync-status = vibsync_ros.ros.status_cli:main",
+            "vibsync-replay = vibsync_ros.ros.replay:main",
         ],
     },
     cmdclass={"editable_wheel": EditableWheelWithData},
