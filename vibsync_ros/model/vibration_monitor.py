@@ -58,7 +58,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .jit import numba
 from .parameters import ParameterError
+
+_compile = numba.njit(cache=True, nogil=True)
 
 MIN_SAMPLES_PER_PERIOD = 3.0
 """Samples per vibration period the monitor needs (see the module docstring)."""
@@ -214,9 +217,9 @@ def dominant_tone(t: np.ndarray, channels: np.ndarray, search: int, low: float, 
         raise ValueError(f"empty frequency range [{low:g}, {high:g}] Hz")
     tau = t - t[-1]
     grid = np.arange(low, high + 0.5 * resolution, resolution)
-    # Coarse search on the periodogram of the centred samples (one matrix product), refined by exact fits.
+    # Coarse search on the periodogram of the centred samples (compiled), refined by exact fits.
     centred = channels[:, :search] - channels[:, :search].mean(axis=0)
-    power = np.sum(np.abs(np.exp(-2j * math.pi * np.outer(grid, tau)) @ centred) ** 2, axis=1)
+    power = periodogram(tau, np.ascontiguousarray(centred), low, resolution, len(grid))
     best = int(np.argmax(power))
     frequency, step = float(grid[best]), resolution
     for _ in range(REFINEMENTS):
@@ -235,6 +238,29 @@ def dominant_tone(t: np.ndarray, channels: np.ndarray, search: int, low: float, 
     tone_power = 0.5 * float(np.sum(np.abs(phasors[:search]) ** 2)) / search
     snr = tone_power / residual if residual > 0.0 else math.inf
     return Tone(frequency=frequency, phasors=phasors, snr=snr)
+
+
+@_compile
+def periodogram(tau, channels, low, step, count):
+    """sum over channels of |sum_n channels[n] exp(-2 pi i f tau_n)|^2 at f = low + k step, k < count (N x K in).
+
+    Per sample two complex exponentials, then the grid by recurrence (exp(-2 pi i f tau) times exp(-2 pi i
+    step tau) per step; after K steps the error is about K machine epsilons): O(N K) multiplications instead
+    of O(N K) exponentials.
+    """
+    sums = np.zeros((count, channels.shape[1]), np.complex128)
+    for n in range(tau.shape[0]):
+        z = np.exp(-2j * np.pi * low * tau[n])
+        rotation = np.exp(-2j * np.pi * step * tau[n])
+        for k in range(count):
+            for c in range(channels.shape[1]):
+                sums[k, c] += z * channels[n, c]
+            z *= rotation
+    power = np.zeros(count)
+    for k in range(count):
+        for c in range(channels.shape[1]):
+            power[k] += sums[k, c].real ** 2 + sums[k, c].imag ** 2
+    return power
 
 
 def _fit(tau: np.ndarray, channels: np.ndarray, frequencies: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -308,10 +334,46 @@ class _Analysis:
     measured: _Measurement | None  # None: no vibration in that window
 
 
+class _SampleWindow:
+    """The samples of the window in one array, rows (t, specific force x y z, angular velocity x y z), in time
+    order: appended at the end, dropped from the start; the array grows (doubles) only when more than half of it
+    holds the window, else the window moves back to its start."""
+
+    INITIAL_ROWS = 1024
+
+    def __init__(self):
+        self._rows = np.empty((self.INITIAL_ROWS, 7))
+        self._start = self._end = 0
+        self.last_t = math.nan
+
+    def __len__(self) -> int:
+        return self._end - self._start
+
+    def append(self, values: tuple) -> None:
+        if self._end == len(self._rows):
+            kept = self._rows[self._start:self._end]
+            rows = np.empty((2 * len(self._rows), 7)) if 2 * len(kept) > len(self._rows) else self._rows
+            rows[:len(kept)] = kept.copy()
+            self._rows, self._start, self._end = rows, 0, len(kept)
+        self._rows[self._end] = values
+        self._end += 1
+        self.last_t = values[0]
+
+    def drop_through(self, t: float) -> None:
+        """Drop the samples at times <= t [s]."""
+        self._start += int(np.searchsorted(self._rows[self._start:self._end, 0], t, side="right"))
+
+    def rows(self) -> np.ndarray:
+        """The window's samples (a view: valid until the next append)."""
+        return self._rows[self._start:self._end]
+
+
 class VibrationMonitor:
     """Sample-by-sample classifier of the vibration seen by a trough IMU (see the module docstring)."""
 
     def __init__(self, settings: MonitorSettings | None = None):
+        """Also compiles (or loads from numba's cache) the periodogram, so that the first analysis does not wait."""
+        periodogram(np.zeros(1), np.zeros((1, 1)), 0.0, 1.0, 1)
         self.set_settings(settings or MonitorSettings())
         self.samples_rejected = 0
         self.reset()
@@ -323,7 +385,7 @@ class VibrationMonitor:
 
     def reset(self) -> None:
         """Forget the signal and the state (the rejected count is kept)."""
-        self._samples: deque = deque()
+        self._samples = _SampleWindow()
         self._history: deque[_Analysis] = deque()
         self._sensor_rates: deque[tuple[float, float]] = deque()    # (t, rate [Hz]) of the recent windows
         self._next_analysis = math.nan
@@ -336,23 +398,23 @@ class VibrationMonitor:
     def add(self, t: float, specific_force, angular_velocity) -> bool:
         """Take one sample; returns whether it was used. Analyses (``self.status``) every update_period."""
         try:
-            values = (float(t), *(float(v) for v in specific_force), *(float(v) for v in angular_velocity))
+            (fx, fy, fz), (wx, wy, wz) = specific_force, angular_velocity
+            values = (float(t), float(fx), float(fy), float(fz), float(wx), float(wy), float(wz))
         except (TypeError, ValueError):
             values = ()
-        if len(values) != 7 or not all(math.isfinite(v) for v in values):
+        if len(values) != 7 or not all(map(math.isfinite, values)):
             self.samples_rejected += 1
             return False
         t = values[0]
-        if self._samples:
-            last = self._samples[-1][0]
+        if len(self._samples):
+            last = self._samples.last_t
             if t < last - self.settings.window:
                 self.reset()
             elif t <= last:
                 self.samples_rejected += 1
                 return False
         self._samples.append(values)
-        while self._samples[0][0] <= t - self.settings.window:
-            self._samples.popleft()
+        self._samples.drop_through(t - self.settings.window)
         if not t < self._next_analysis:
             self._next_analysis = t + self.settings.update_period
             self.status = self._analyse(t)
@@ -360,7 +422,7 @@ class VibrationMonitor:
 
     # --- analysis -------------------------------------------------------------------------------------
     def _analyse(self, t: float) -> VibrationStatus:
-        data = np.array(self._samples)
+        data = self._samples.rows()
         times = data[:, 0]
         rates = self._rates(t, times)
         gap = self._gap(times, rates[0])

@@ -5,7 +5,9 @@
     sync_monitor --ros-args -p sensor_position:=[0.0,0.6,0.1]
 
 A thin adapter: every sensor_msgs/Imu sample (header stamp, linear_acceleration = specific force,
-angular_velocity, both in body axes) goes to model.vibration_monitor.VibrationMonitor; its status
+angular_velocity, both in body axes) goes to model.vibration_monitor.VibrationMonitor (read from the CDR
+bytes, taken every POLL_PERIOD from a hidden reader node ``_<node>_imu_reader``: it keeps up with a 2 kHz IMU
+and costs less than the twin at 100 Hz, bench/bench_monitor_cpu.py); its status
 goes out on /diagnostics as ``<node>: synchronization`` every ``diagnostic_period`` of sensor time
 and at once on a change of state or level. Levels as the twin's synchronization status: ERROR
 undesired or unsynchronized, WARN starting (or no samples, a window held for want of samples, a
@@ -18,10 +20,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import struct
 import sys
 import time
 
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
@@ -29,6 +33,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 from ..model.parameters import ParameterError
@@ -43,6 +48,13 @@ busy machine loses whole seconds this way: against a reliable publisher, set the
 ``qos_overrides./trough/imu.subscription.reliability:=reliable`` (the topic as resolved, after remapping)."""
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+POLL_PERIOD = 0.05
+"""Wall time between two takes of the waiting IMU messages [s]. A callback per message would wake the executor
+100-2000 times a second, a few hundred microseconds of Python each: more than the analysis (bench_monitor_cpu.py);
+the state is judged every update_period (0.1 s) of sensor time anyway. The reader's depth (1000) holds 0.5 s
+of a 2 kHz IMU."""
+MAX_POLLED = 5000
+"""Most messages taken in one poll (then the executor serves the timers and services again)."""
 STALE_CHECK_PERIOD = 1.0
 """Wall time between checks for a silent IMU topic [s]."""
 
@@ -81,8 +93,7 @@ class SyncMonitor(Node):
         self.monitor = VibrationMonitor(self._settings({}))
         self.status_name = f"{self.get_fully_qualified_name().lstrip('/')}: synchronization"
         overrides = QoSOverridingOptions.with_default_policies()
-        self.subscription = self.create_subscription(Imu, "trough/imu", self._on_imu, IMU_QOS,
-                                                     qos_overriding_options=overrides)
+        self.subscription = self._imu_reader(overrides)
         self.topic = self.subscription.topic_name
         self.frame_id = ""
         self.publisher = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
@@ -93,6 +104,7 @@ class SyncMonitor(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_timer(STALE_CHECK_PERIOD, self._check_stale)
+        self.create_timer(POLL_PERIOD, self._poll)
         settings, reliability = self.monitor.settings, self.subscription.qos_profile.reliability.name.lower()
         self.get_logger().info(
             f"monitoring {self.topic} ({reliability}): window {settings.window:g} s, needs >= "
@@ -122,12 +134,43 @@ class SyncMonitor(Node):
         self.monitor.set_settings(self._settings({}))
 
     # --- samples --------------------------------------------------------------------------------------------
-    def _on_imu(self, message: Imu) -> None:
+    def _imu_reader(self, overrides: QoSOverridingOptions):
+        """The IMU subscription, on a hidden node of its own that no executor waits on: ``_poll`` takes its
+        messages. The topic and QoS are resolved here first (remapping, namespace, the qos_overrides parameters)."""
+        resolved = self.create_subscription(Imu, "trough/imu", lambda message: None, IMU_QOS,
+                                            qos_overriding_options=overrides, raw=True)
+        topic, qos = resolved.topic_name, resolved.qos_profile
+        self.destroy_subscription(resolved)
+        self.reader = rclpy.create_node(f"_{self.get_name()}_imu_reader", namespace=self.get_namespace(),
+                                        context=self.context, use_global_arguments=False,
+                                        start_parameter_services=False, enable_rosout=False)
+        return self.reader.create_subscription(Imu, topic, lambda message: None, qos, raw=True)
+
+    def _poll(self) -> None:
+        """Every POLL_PERIOD: every message waiting in the reader, in order."""
+        handle = self.subscription.handle
+        for _ in range(MAX_POLLED):
+            with handle:
+                taken = handle.take_message(Imu, True)
+            if taken is None:
+                break
+            self._take(taken[0])
+
+    def destroy_node(self) -> None:
+        self.reader.destroy_node()
+        super().destroy_node()
+
+    def _take(self, serialized: bytes) -> None:
         self.last_sample_wall = time.monotonic()
-        self.frame_id = message.header.frame_id
-        a, w = message.linear_acceleration, message.angular_velocity
-        t = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
-        if not self.monitor.add(t, (a.x, a.y, a.z), (w.x, w.y, w.z)):
+        try:
+            sec, nanosec, frame_id, specific_force, angular_velocity = read_imu(serialized)
+        except (struct.error, UnicodeDecodeError):
+            self.monitor.samples_rejected += 1
+            self.get_logger().warning("rejected a malformed sensor_msgs/Imu message", throttle_duration_sec=5.0)
+            return
+        self.frame_id = frame_id
+        t = sec + 1e-9 * nanosec
+        if not self.monitor.add(t, specific_force, angular_velocity):
             self.get_logger().warning(f"rejected an IMU sample at t = {t:.9g} s (non-finite or out of order); "
                                       f"{self.monitor.samples_rejected} so far", throttle_duration_sec=5.0)
             return
@@ -139,7 +182,7 @@ class SyncMonitor(Node):
             self.next_diagnostic = t + self.value("diagnostic_period")
             self.reported, self.stale_reported = condition, False
             self._publish(diagnostic_status(status, self.status_name, self._hardware_id(),
-                                            self.monitor.settings.required_sample_rate), message.header.stamp)
+                                            self.monitor.settings.required_sample_rate), Time(sec=sec, nanosec=nanosec))
 
     def _check_stale(self) -> None:
         silent = time.monotonic() - self.last_sample_wall
@@ -161,6 +204,29 @@ class SyncMonitor(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = stamp
         self.publisher.publish(array)
+
+
+_IMU_HEAD = struct.Struct("<iII")           # header.stamp.sec, .nanosec, the length of header.frame_id (with NUL)
+_IMU_VECTOR = struct.Struct("<3d")
+_ANGULAR_VELOCITY, _LINEAR_ACCELERATION = 104, 200
+"""Offsets of angular_velocity and linear_acceleration after the orientation (4 doubles, 9 of covariance each)."""
+
+
+def read_imu(serialized: bytes) -> tuple[int, int, str, tuple, tuple]:
+    """(stamp sec, nanosec, frame_id, linear_acceleration, angular_velocity) of a CDR sensor_msgs/Imu (little
+    endian, as ROS 2 writes it): the stamp and the string at fixed places after the 4-byte encapsulation, the
+    doubles from the next multiple of 8 (CDR aligns relative to the end of the encapsulation). About 2 us, against
+    the 20-40 us of rclpy's deserialization into an Imu (its covariances become arrays); test_sync_monitor holds
+    it equal to that."""
+    if serialized[1:2] != b"\x01":   # not CDR little endian: rclpy's deserialization
+        message = deserialize_message(serialized, Imu)
+        a, w, stamp = message.linear_acceleration, message.angular_velocity, message.header.stamp
+        return stamp.sec, stamp.nanosec, message.header.frame_id, (a.x, a.y, a.z), (w.x, w.y, w.z)
+    sec, nanosec, length = _IMU_HEAD.unpack_from(serialized, 4)
+    frame_id = serialized[16:16 + length - 1].decode()
+    orientation = 4 + ((12 + length + 7) // 8) * 8
+    return (sec, nanosec, frame_id, _IMU_VECTOR.unpack_from(serialized, orientation + _LINEAR_ACCELERATION),
+            _IMU_VECTOR.unpack_from(serialized, orientation + _ANGULAR_VELOCITY))
 
 
 def _number(value: float, style: str = ".6g") -> str:
