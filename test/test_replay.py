@@ -59,8 +59,8 @@ def recorded_imu(path):
     with open(path, "rb") as handle:
         reader = mcap_reader.make_reader(handle, decoder_factories=[mcap_ros2_decoder.DecoderFactory()])
         for _, _, message, imu in reader.iter_decoded_messages(topics=["/trough/imu"]):
-            a, w = imu.linear_acceleration, imu.angular_velocity
-            yield message.log_time, (a.x, a.y, a.z), (w.x, w.y, w.z)
+            a, w, stamp = imu.linear_acceleration, imu.angular_velocity, imu.header.stamp
+            yield stamp.sec + 1e-9 * stamp.nanosec, (a.x, a.y, a.z), (w.x, w.y, w.z)   # as sync_monitor reads it
 
 
 def changes(pairs):
@@ -76,12 +76,15 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
     twin = json.loads((recording / "run.json").read_text())
     assert [twin["state_changes"][0]["from"]] + [c["to"] for c in twin["state_changes"]] == TWIN_STATES
     offline, monitor = [], VibrationMonitor()
-    for log_time, force, rate in recorded_imu(recording / "run.mcap"):
-        monitor.add(log_time * 1e-9, force, rate)
+    for t, force, rate in recorded_imu(recording / "run.mcap"):
+        monitor.add(t, force, rate)
         offline.append((round(monitor.status.t, 6), monitor.status.state))
     expected = changes(offline)
     assert [state for _, state in expected] == TWIN_STATES
     end = offline[-1][0]
+
+    def clock_times():
+        return [m.clock.sec + 1e-9 * m.clock.nanosec for _, m in probe.messages["/clock"]]
 
     domain = unique_domain_id()
     probe = Probe(domain, topics={"/diagnostics": DiagnosticArray}, clock=True)
@@ -93,10 +96,12 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
                                  "--wait-for", "/trough/imu"], env=ros_environment(domain), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
     try:
+        probe.spin_until(lambda: replay.poll() is not None, 30.0 + 3 * 30.0 / RATE, "the end of the replay")
         probe.spin_until(lambda: any(float(s["sensor_time_s"]) > end - DIAGNOSTIC_PERIOD for s in probe.statuses(STATUS)
                                      if s.get("sensor_time_s", "none") != "none"),
-                         30.0 + 3 * 30.0 / RATE, "the monitor's status at the recording's end")
+                         30.0, "the monitor's status at the recording's end")
         assert replay.wait(30.0) == 0, replay.stdout.read()
+        probe.spin_until(lambda: clock_times() and clock_times()[-1] > end - 0.011, 10.0, "the last /clock")
     finally:
         if replay.poll() is None:
             replay.kill()
@@ -106,7 +111,7 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
     replayed = changes((round(float(s["sensor_time_s"]), 6), s["state"]) for s in probe.statuses(STATUS)
                        if s.get("sensor_time_s", "none") != "none")
     assert replayed == expected, (replayed, expected)   # the same states, changing at the same sample
-    clock = [m.clock.sec + 1e-9 * m.clock.nanosec for _, m in probe.messages["/clock"]]
+    clock = clock_times()
     assert clock and clock == sorted(clock) and clock[-1] == pytest.approx(end, abs=0.011)   # /clock: at 100 Hz
     wall = probe.messages["/clock"][-1][0] - probe.messages["/clock"][0][0]
     assert wall > 0.8 * (clock[-1] - clock[0]) / RATE                           # the recording's timing, not faster

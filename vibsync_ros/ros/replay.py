@@ -36,6 +36,8 @@ REPLAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability
                         durability=DurabilityPolicy.VOLATILE)
 LONGEST_SLEEP = 0.05
 """[s] of wall time slept at once while waiting for a message's time (so Ctrl-C ends the replay at once)."""
+DISCOVERY_SETTLE = 0.5
+"""[s] of wall time --wait-for waits after the subscriber has matched (0.2-0.5 s of discovery seen here)."""
 FLUSH_TIMEOUT = 5.0
 """[s] of wall time the end waits for reliable subscribers to acknowledge the last messages."""
 
@@ -98,11 +100,13 @@ class Replay:
         self.published = 0
 
     def wait_for(self, topic: str, stop) -> None:
-        """Until ``topic`` (replayed here) has a subscriber."""
+        """Until ``topic`` (replayed here) has a subscriber, and then DISCOVERY_SETTLE (the subscriber's side of the
+        match follows this side's; what is sent before it is not delivered)."""
         if topic not in self.publishers:
             raise ReplayError(f"--wait-for {topic}: not a replayed topic ({', '.join(self.topics)})")
         while self.publishers[topic].get_subscription_count() == 0 and not stop():
             time.sleep(0.02)
+        time.sleep(DISCOVERY_SETTLE)
 
     def play(self, stop) -> bool:
         """One pass through the recording; False when ``stop()`` ended it early."""
@@ -130,7 +134,7 @@ class Replay:
 
     def flush(self, timeout: float = FLUSH_TIMEOUT) -> None:
         """Wait until every reliable subscriber has acknowledged what was published (at most ``timeout`` [s])."""
-        for publisher in self.publishers.values():
+        for publisher in [*self.publishers.values(), *([self.clock] if self.clock else [])]:
             publisher.wait_for_all_acked(Duration(nanoseconds=nanoseconds(timeout)))
 
     def _publish_clock(self, log_time: int) -> None:
