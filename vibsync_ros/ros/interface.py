@@ -19,6 +19,7 @@ from .. import messages
 from ..messages import IMU_COVARIANCE, ROTOR_NAMES, ActiveFaults, with_faults, wrap_position
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
+from .stepper import RunFigures
 
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
@@ -150,21 +151,6 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
                                                                  analysis_error), faults)
     values = messages.synchronization_values(status, setpoint, analysis_error, faults)
     return _status(name, _LEVEL_BYTES[level], message, hardware_id, values)
-
-
-@dataclass(frozen=True)
-class RunFigures:
-    """What the simulation status reports: model time, pace, overruns, commands, halt."""
-
-    sim_time: float            # model time since start or reset [s]
-    target_rtf: float          # real_time_factor [1], 0 = as fast as possible
-    achieved_rtf: float        # over the last RTF window of wall time [1]
-    overruns: int              # since start
-    new_overruns: int          # in the last diagnostic period
-    lost_time: float           # simulated time the overruns dropped, since start [s]
-    commands: int              # commands applied, since start
-    rejected_commands: int     # commands rejected (each logged with its reason), since start
-    halted: str = ""           # why the model is halted ('' while running)
 
 
 def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:

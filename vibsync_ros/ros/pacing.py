@@ -7,7 +7,7 @@ more than ``max_lag`` of wall time behind, the excess is dropped (never run as a
 counted as an overrun, and the simulated time lost is summed in ``lost_time``. Free run
 (r = 0): a fixed chunk of steps each call.
 
-TwinClock: the time of every header stamp and of /clock (README "Time base"). At r = 1 it
+TwinClock: the time of every header stamp and of /clock (docs/ros_interface.md, "Time base"). At r = 1 it
 is the wall clock (ROS time) at which the step was due, so that stamps agree with every
 other node's clock however much simulated time overruns drop; at r != 1 it is simulated
 time, counted from 0 when the twin starts at r != 1 and from the last stamp when r leaves 1,
@@ -95,3 +95,10 @@ class TwinClock:
             return False
         self.latest_clock = time_now
         return True
+
+
+def stamp_time(clock: TwinClock, pacer: StepPacer, step: int, wall_offset: float) -> float:
+    """The twin clock at ``step`` [s]: at factor 1 the ROS wall time at which the step was due (its steady-clock
+    due time plus ``wall_offset``, the wall clock less the steady clock [s]), else simulated time."""
+    wall = wall_offset + pacer.wall_time(step) if clock.real_time else 0.0
+    return clock.at(step, wall)
