@@ -39,12 +39,9 @@ PYTHON_DEPENDENCIES = {
     "matplotlib": ("python3-matplotlib", "matplotlib"),
     "rerun": (None, "rerun-sdk"),
     "distributed": (None, "distributed"),   # vibsync-sweep --scheduler (extra cluster), pip only
-<<<<<<< HEAD
     "mcap": (None, "mcap"),                 # MCAP recording and replay (extra record), pip only
     "mcap_ros2": (None, "mcap-ros2-support"),
-=======
     "pytest": (None, "pytest"),   # only the test kit's plugin, which pytest itself loads (test extra, <test_depend>)
->>>>>>> main
 }
 # ROS packages imported only by the launch file (not on PyPI: the ros extra cannot bring them).
 LAUNCH_ONLY = {"launch", "launch_ros"}

@@ -6,8 +6,6 @@ direction), z up along the rotor axes. Small body rotations (phi, theta, Psi) ab
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
