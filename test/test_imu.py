@@ -31,9 +31,10 @@ def running(parameters, path="fast", dt=DT, seconds=1.0):
 
 @pytest.mark.parametrize("path", ["fast", "reference"])
 def test_the_default_sensor_reads_the_model_bit_for_bit(parameters, path):
-    """Noise-free by default, at 100 Hz: the readings equal Sample.imu_* after each 10 steps of 1 ms, exactly."""
+    """Noise-free by default, at the state rate (here every 10 steps of 1 ms): the readings equal Sample.imu_* at
+    those samples, exactly."""
     sensed, sampled = running(parameters, path, seconds=0.2), running(parameters, path, seconds=0.2)
-    sensor = ImuSensor(ImuParameters(), DT)
+    sensor = ImuSensor(ImuParameters(), DT, output_steps=10)
     for n in (10, 30, 7, 13):   # calls that do not end on a sample: the sensor keeps its own period
         samples = sensor.advance(sensed, n)
         truth, done = [], 0
@@ -65,13 +66,14 @@ def test_rate_is_independent_of_the_output_rate_and_bounded_by_the_step():
     assert ImuSensor(ImuParameters(rate=2000.0), 5e-4).steps_per_sample == 1
     assert ImuSensor(ImuParameters(rate=1000.0), 1e-4).steps_per_sample == 10
     assert ImuSensor(ImuParameters(rate=300.0), 1e-3).rate == pytest.approx(1000.0 / 3)   # rounded to whole steps
+    assert ImuSensor(ImuParameters(), 1e-3, output_steps=20).rate == pytest.approx(50.0)  # 0: the output rate
     with pytest.raises(ParameterError, match=r"imu.rate = 2000 Hz is out of range: allowed \(0, 1000\] Hz"):
         ImuSensor(ImuParameters(rate=2000.0), 1e-3)
 
 
 def noise(parameters: ImuParameters, n: int, truth: float = 0.0) -> tuple:
     """(sensor, accelerometer, gyroscope readings, kept) of n samples of a constant truth."""
-    sensor = ImuSensor(parameters, 1.0 / parameters.rate)
+    sensor = ImuSensor(parameters, 1.0 / parameters.rate if parameters.rate else 0.01)
     zeros = np.full((n, 3), truth)
     return (sensor, *sensor.measure(zeros, zeros))
 
@@ -154,7 +156,7 @@ def test_parameters_are_validated_by_name(parameters):
     assert from_dict(data).imu == ImuParameters(rate=2000.0, accel_bias=(0.1, 0.0, 0.0))
     for bad, message in (({"accel_bias": [0.1, 0.0]}, r"imu.accel_bias = \[0.1, 0.0\]: expected 3 values \(x, y, z\)"),
                          ({"accel_noise_density": -1.0}, r"imu.accel_noise_density = -1.0 is out of range"),
-                         ({"rate": 0.0}, r"imu.rate = 0.0 is out of range: allowed \(0, 10000\] Hz"),
+                         ({"rate": -1.0}, r"imu.rate = -1.0 is out of range: allowed \[0, 10000\] Hz"),
                          ({"gyro_bias": [0.0, math.nan, 0.0]}, r"imu.gyro_bias\[2\] = nan is out of range"),
                          ({"sample_rate": 10.0}, r"unknown parameter\(s\) imu.sample_rate")):
         data["imu"] = bad

@@ -309,7 +309,7 @@ def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserv
     every stretch of steps."""
     simulation = scenario.create_simulation()
     imu_observers = tuple(imu_observers)
-    sensor = ImuSensor(scenario.parameters.imu, scenario.dt) if imu_observers else None
+    sensor = ImuSensor(scenario.parameters.imu, scenario.dt, scenario.decimation) if imu_observers else None
     estimator = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
     summary = RunSummary(scenario)
     targets = (summary, *observers)

@@ -15,7 +15,8 @@ independent of any output rate) and turns them into readings, per sample and axi
 
 The orientation is the model's, without error (the quaternion a fusion filter would estimate). Noise and
 dropouts come from two streams of numpy's PCG64 seeded with ``seed``: the same seed gives the same readings
-however the steps are cut into calls. The defaults are an ideal sensor (no noise, bias, clipping or rounding).
+however the steps are cut into calls. The defaults are an ideal sensor (no noise, bias, clipping or rounding)
+at the rate of the state samples.
 """
 from __future__ import annotations
 
@@ -45,9 +46,11 @@ class ImuSamples:
 class ImuSensor:
     """Samples a ConveyorSimulation's IMU at point P at its own rate and adds the sensor's errors (module docstring)."""
 
-    def __init__(self, parameters: ImuParameters, dt: float):
+    def __init__(self, parameters: ImuParameters, dt: float, output_steps: int = 1):
+        """``output_steps``: model steps between two state samples, the sensor's period when ``parameters.rate``
+        is 0."""
         self.parameters = parameters
-        self.steps_per_sample = sample_period_steps(parameters.rate, dt)
+        self.steps_per_sample = sample_period_steps(parameters.rate, dt) if parameters.rate > 0.0 else output_steps
         self.rate = 1.0 / (self.steps_per_sample * dt)
         """The rate the sensor runs at: ``parameters.rate`` rounded to whole model steps [Hz]."""
         self.accel_sigma = parameters.accel_noise_density * math.sqrt(0.5 * self.rate)

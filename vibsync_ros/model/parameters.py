@@ -239,12 +239,13 @@ class ImuParameters:
     deviation density sqrt(rate / 2) (the density is one-sided, as data sheets give it, over the band up to
     the Nyquist frequency rate / 2), clipped to +-range (full scale), rounded to a multiple of the resolution
     (one LSB; 0: not rounded). A sample is lost with dropout_probability. The defaults are an ideal sensor at
-    100 Hz (the state topics' default rate): no noise, no bias, a full scale no conveyor reaches, no rounding;
-    its readings are the model's specific force and angular velocity bit for bit.
+    the state topics' rate: no noise, no bias, a full scale no conveyor reaches, no rounding; its readings are
+    the model's specific force and angular velocity bit for bit, with the state samples.
     """
 
-    rate: float = _param("Hz", 0.0, 10000.0, "sample rate; its period is rounded to whole model steps (at most "
-                         "1 / dt: a 2 kHz IMU needs dt <= 0.5 ms)", low_open=True, default=100.0)
+    rate: float = _param("Hz", 0.0, 10000.0, "sample rate; 0: the rate of the state topics (publish_rate, "
+                         "vibsync-sim's output rate); its period is rounded to whole model steps (at most 1 / dt: a "
+                         "2 kHz IMU needs dt <= 0.5 ms)", default=0.0)
     accel_noise_density: float = _param("m/s^2/sqrt(Hz)", 0.0, 10.0, "white-noise density of the accelerometer "
                                         "(one-sided)", default=0.0)
     gyro_noise_density: float = _param("rad/s/sqrt(Hz)", 0.0, 10.0, "white-noise density of the gyroscope "
