@@ -180,3 +180,43 @@ def test_the_shipped_definitions_are_jazzys():
         pytest.skip("no ROS 2 message packages installed")
     for type_name in (*messages.TOPIC_TYPES.values(), messages.CLOCK_TYPE):
         assert complete_definition(type_name) == complete_definition(type_name, share)
+
+
+@pytest.mark.parametrize("imu, per_state", [([], 1),
+                                            (["-p", "imu.rate:=1000.0", "-p", "imu.accel_noise_density:=0.01"], 10)])
+def test_the_twin_records_what_it_publishes_and_receives(tmp_path, imu, per_state):
+    """conveyor_twin with record:=FILE (real entry point, real DDS): the state topics, trough/imu at the IMU's rate
+    (by default with the state samples, stamp for stamp), /diagnostics, and the commands it received."""
+    pytest.importorskip("rclpy")
+    from ros_probe import Probe, RosProcess, unique_domain_id
+
+    domain, path = unique_domain_id(), tmp_path / "twin.mcap"
+    probe = Probe(domain)
+    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node",
+                      ["-p", "rerun:=off", "-p", f"record:={path}", "-p", "real_time_factor:=5.0", *imu], domain,
+                      tmp_path)
+    try:
+        probe.spin_until(lambda: probe.messages["rotor_states"], 60.0, "the twin's first state")
+        probe.wait_for_subscribers("speed_setpoint")
+        probe.publish("speed_setpoint", 120.0)
+        probe.spin_until(lambda: any(s.get("setpoint_rad_s") == "120" for s in probe.statuses(
+            "/conveyor_twin: synchronization")), 30.0, "the setpoint in the twin's status")
+    finally:
+        code, _ = twin.stop()
+        probe.close()
+    assert code == 0, twin.log()[-2000:]
+    topics = {}
+    with open(path, "rb") as handle:
+        reader = mcap_reader.make_reader(handle, decoder_factories=[mcap_ros2_decoder.DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            topics.setdefault(channel.topic, []).append((message.log_time, decoded))
+    assert set(topics) >= {"/rotor_states", "/phase_difference", "/trough/accel", "/trough/imu", "/diagnostics",
+                           "/speed_setpoint"}
+    assert [m.data for _, m in topics["/speed_setpoint"]] == [120.0]
+    states = [seconds(m.header.stamp) for _, m in topics["/rotor_states"]]
+    imu_stamps = [seconds(m.header.stamp) for _, m in topics["/trough/imu"]]
+    assert states == [log for log, _ in topics["/rotor_states"]]                 # logged at the stamp
+    assert abs(len(imu_stamps) - per_state * len(states)) <= per_state
+    if per_state == 1:
+        assert imu_stamps == states
+    assert imu_stamps == sorted(imu_stamps)

@@ -5,13 +5,17 @@ the calls); it publishes and formats, and never steps or changes the model.
 """
 from __future__ import annotations
 
+import threading
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
+from ..messages import nanoseconds
 from ..model import analysis
 from ..model.simulation import ConveyorSimulation, Sample
 from . import interface as ri
@@ -22,7 +26,7 @@ class TwinOutputs:
     """The twin's publishers (created on ``node``) and its Rerun logger ``rerun`` (or None)."""
 
     def __init__(self, node: Node, sample: Sample, *, trough_frame_id: str, imu_frame_id: str, margin_warn: float,
-                 transition_warn_distance: float, rerun=None):
+                 transition_warn_distance: float, rerun=None, record: str = ""):
         name = node.get_fully_qualified_name()
         self.logger = node.get_logger()
         self.hardware_id = f"vibsync_ros twin {name}"
@@ -40,6 +44,9 @@ class TwinOutputs:
         self.pub_imu = node.create_publisher(Imu, "trough/imu", ri.STATE_QOS)
         self.pub_diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", ri.STATE_QOS)
         self.pub_clock = node.create_publisher(Clock, "/clock", ri.CLOCK_QOS)
+        self.imu_stamp = ri.stamp(0.0)
+        self.recording = Recording(record, (self.pub_rotors, self.pub_alpha, self.pub_accel, self.pub_imu,
+                                            self.pub_diagnostics)) if record else None
 
     def use_settings(self, names: dict) -> None:
         """Accepted values of the output settings among the parameters ``names``."""
@@ -51,27 +58,28 @@ class TwinOutputs:
         if self.rerun is not None:
             self.rerun.log(sample, status)
         stamp = ri.stamp(time, self.stamp)
-        rotors, alpha, accel, imu = self.state_messages.serialize(sample, stamp)
-        if sample.finite:
-            self.pub_rotors.publish(rotors)
-            self.pub_alpha.publish(alpha)
-            self.pub_accel.publish(accel)
-            self.pub_imu.publish(imu)
-        else:
-            self._publish_finite(sample, rotors, alpha, accel, imu)
-
-    def _publish_finite(self, sample, rotors: bytes, alpha: bytes, accel: bytes, imu: bytes) -> None:
-        """Publish only the (serialized) messages whose inputs are finite; log the others."""
+        rotors, alpha, accel, _ = self.state_messages.serialize(sample, stamp)   # trough/imu: ``imu``
         for publisher, message, inputs in (
                 (self.pub_rotors, rotors, (sample.phi, sample.omega, sample.m_el)),
                 (self.pub_alpha, alpha, (sample.alpha,)),
-                (self.pub_accel, accel, (sample.body_acceleration,)),
-                (self.pub_imu, imu, (sample.imu_orientation, sample.imu_angular_velocity, sample.imu_specific_force))):
-            if ri.finite(*inputs):
-                publisher.publish(message)
-            else:
-                self.logger.error(f"not publishing {publisher.topic_name}: non-finite model output",
-                                  throttle_duration_sec=1.0)
+                (self.pub_accel, accel, (sample.body_acceleration,))):
+            self._publish(publisher, message, time, sample.finite or ri.finite(*inputs))
+
+    def imu(self, time: float, specific_force, angular_velocity, orientation) -> None:
+        """trough/imu: one reading of the IMU (model/imu.py) stamped ``time`` [s] (only a finite one)."""
+        message = self.state_messages.imu.fill(ri.stamp(time, self.imu_stamp), orientation.tolist(),
+                                               angular_velocity.tolist(), specific_force.tolist())
+        self._publish(self.pub_imu, message, time, ri.finite(specific_force, angular_velocity, orientation))
+
+    def _publish(self, publisher, message: bytes, time: float, finite: bool) -> None:
+        """Publish (and record) a serialized message whose inputs are finite; log the others."""
+        if not finite:
+            self.logger.error(f"not publishing {publisher.topic_name}: non-finite model output",
+                              throttle_duration_sec=1.0)
+            return
+        publisher.publish(message)
+        if self.recording is not None:
+            self.recording.write(publisher.topic_name, time, message)
 
     def clock(self, time: float) -> None:
         """/clock at ``time`` [s]."""
@@ -88,6 +96,13 @@ class TwinOutputs:
         array = DiagnosticArray(status=statuses)
         array.header.stamp = ri.stamp(time)
         self.pub_diagnostics.publish(array)
+        if self.recording is not None:
+            self.recording.write(self.pub_diagnostics.topic_name, time, serialize_message(array))
+
+    def record_input(self, topic: str, type_name: str, message, time: float) -> None:
+        """A command the twin received on ``topic`` (fully qualified, of ``type_name``), at twin time [s]."""
+        if self.recording is not None:
+            self.recording.write(topic, time, serialize_message(message), type_name)
 
     def event(self, text: str, level: str) -> None:
         """A line in the live view's text log."""
@@ -95,10 +110,41 @@ class TwinOutputs:
             self.rerun.event(text, level=level)
 
     def close(self) -> None:
-        """Release the Rerun sink (never blocks long: the logger owns that)."""
+        """Release the Rerun sink (never blocks long: the logger owns that) and finish the recording."""
         if self.rerun is not None:
             self.rerun.close()
             self.rerun = None
+        if self.recording is not None:
+            self.recording.close()
+
+
+class Recording:
+    """The twin's ``record`` file (mcap_recording.McapRecorder): what it publishes and the commands it receives,
+    from two threads (the stepping thread, the executor's), stamped on the twin clock."""
+
+    def __init__(self, path: str, publishers):
+        from ..mcap_recording import McapRecorder  # extra 'record'
+
+        self.recorder = McapRecorder(path)
+        self.lock = threading.Lock()
+        for publisher in publishers:
+            self.recorder.channel(publisher.topic_name, _type_name(publisher.msg_type))
+
+    def write(self, topic: str, time: float, data: bytes, type_name: str = "") -> None:
+        with self.lock:
+            if type_name:
+                self.recorder.channel(topic, type_name)
+            self.recorder.write(topic, nanoseconds(time), data)
+
+    def close(self) -> None:
+        with self.lock:
+            self.recorder.close()
+
+
+def _type_name(message_type) -> str:
+    """'pkg/msg/Type' of an rclpy message class."""
+    package = message_type.__module__.split(".")[0]
+    return f"{package}/msg/{message_type.__name__}"
 
 
 class MaintenanceMargin:

@@ -106,6 +106,8 @@ SETTINGS: tuple[Setting, ...] = (
             0.0, 1e4, runtime=True),
     Setting("trough_frame_id", "trough", "frame_id of trough/accel: axes of C x y z (parallel to the fixed frame)"),
     Setting("imu_frame_id", "trough_imu", "frame_id of trough/imu: body axes at point P"),
+    Setting("record", "", "MCAP file to record what the twin publishes and the commands it receives to (ROS 2 "
+            "MCAP, stamped on the twin clock; docs/recording.md; needs the 'record' extra); empty: no recording"),
     Setting("rerun", "auto", "Rerun live view: off, auto, spawn, connect[:URL], save:PATH.rrd, serve "
             "(rerun:=off arrives as the YAML boolean false, which means off)", dynamic=True),
 )

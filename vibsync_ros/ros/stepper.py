@@ -7,6 +7,7 @@ estimator with it and hands both to its outputs (commands -> model -> estimator 
 outputs object is duck-typed (outputs.TwinOutputs over ROS; a fake in test/test_stepper.py):
 
     state(sample, status, time)        the state topics at a publish boundary, stamped ``time`` [s]
+    imu(time, specific_force, angular_velocity, orientation)   one IMU reading (with an ``imu`` sensor)
     clock(time)                        /clock
     diagnostics(time, status, figures, sim, analysis_error)   /diagnostics
     use_settings(names)                accepted parameter values, by name
@@ -193,8 +194,10 @@ class Stepper:
     def __init__(self, sim, estimator, outputs, logger, *, steps_per_publish: int, real_time_factor: float,
                  diagnostic_period: float, publish_clock: bool, initial_rotor_angles: tuple[float, float],
                  analysis_error: str = "", fatal: tuple[type, ...] = (), alive: Callable[[], bool] = lambda: True,
-                 monotonic: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time):
+                 monotonic: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time,
+                 imu=None):
         self.sim, self.estimator, self.outputs, self.logger = sim, estimator, outputs, logger
+        self.imu = imu  # model.imu.ImuSensor: the model steps through it and its readings go to outputs.imu
         self.steps_per_publish = steps_per_publish
         self.publish_clock = publish_clock
         self.initial_rotor_angles = tuple(initial_rotor_angles)
@@ -322,18 +325,33 @@ class Stepper:
 
     def _advance(self, steps: int) -> None:
         """Take ``steps`` steps (not past a publish boundary); the outputs at the boundary and on /clock."""
+        first, readings = self.step_count, None
         try:
-            self.sim.step(steps)
+            if self.imu is None:
+                self.sim.step(steps)
+            else:
+                readings = self.imu.advance(self.sim, steps)
         except Exception as error:  # noqa: BLE001 - FloatingPointError when it diverges; anything else alike
             self._halt(f"{error}" if isinstance(error, FloatingPointError) else f"{type(error).__name__}: {error}")
             return
         self.step_count += steps
+        if readings is not None:
+            self._publish_imu(first, readings)
         if self.step_count % self.steps_per_publish == 0:
             self._publish_boundary()
         if self.publish_clock and self.clock.in_use:
             now = self.stamp_time()
             if self.clock.clock_message_due(now):
                 self.outputs.clock(now)
+
+    def _publish_imu(self, first: int, readings) -> None:
+        """The IMU's kept readings (imu.ImuSamples of the steps after step ``first``), each stamped at its step."""
+        for step, force, rate, orientation, kept in zip(readings.steps.tolist(), readings.specific_force,
+                                                        readings.angular_velocity, readings.orientation,
+                                                        readings.kept.tolist()):
+            if kept:
+                self.outputs.imu(stamp_time(self.clock, self.pacer, first + step, self.wall_offset), force, rate,
+                                 orientation)
 
     def _publish_boundary(self) -> None:
         """Sample the model, update the estimator, publish the state; /diagnostics when due or on a change."""

@@ -31,6 +31,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator
+from ..model.imu import ImuSensor
 from ..model.parameters import ParameterError
 from ..model.simulation import ConveyorSimulation, InputError
 from . import interface as ri
@@ -94,12 +95,13 @@ class ConveyorTwin(Node):
         self.outputs = TwinOutputs(self, sim.sample(), trough_frame_id=value("trough_frame_id"),
                                    imu_frame_id=value("imu_frame_id"), margin_warn=value("margin_warn"),
                                    transition_warn_distance=value("transition_warn_distance"),
-                                   rerun=_open_rerun(self, sim, rerun_sink(value("rerun"))))
+                                   rerun=_open_rerun(self, sim, rerun_sink(value("rerun"))), record=value("record"))
         self.stepper = Stepper(sim, estimator, self.outputs, self.get_logger(), steps_per_publish=steps_per_publish,
                                real_time_factor=value("real_time_factor"),
                                diagnostic_period=value("diagnostic_period"), publish_clock=value("publish_clock"),
                                initial_rotor_angles=tuple(value("initial_rotor_angles")),
-                               analysis_error=analysis_error, fatal=(RCLError,), alive=self.context.ok)
+                               analysis_error=analysis_error, fatal=(RCLError,), alive=self.context.ok,
+                               imu=ImuSensor(self.parameters.imu, dt, steps_per_publish))
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
         self._create_inputs(sim)
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -129,14 +131,18 @@ class ConveyorTwin(Node):
 
     def _create_inputs(self, sim: ConveyorSimulation) -> None:
         """Command subscriptions and the reset service: no model access here, the stepper applies them in order."""
-        command = self.stepper.inbox.command
-        loads = rotor_loads_command(sim)
-        self.create_subscription(Float64, "speed_setpoint",
-                                 lambda m: command("speed_setpoint", sim.set_speed_setpoint, m.data), ri.COMMAND_QOS)
-        self.create_subscription(Float64, "load_torque",
-                                 lambda m: command("load_torque", sim.set_loads, m.data), ri.COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, "load_torques",
-                                 lambda m: command("load_torques", loads, *m.data), ri.COMMAND_QOS)
+        inbox, loads = self.stepper.inbox, rotor_loads_command(sim)
+
+        def command(topic: str, type_name: str, message, apply, *arguments) -> None:
+            self.outputs.record_input(self.resolve_topic_name(topic), type_name, message, self.stepper.stamp_time())
+            inbox.command(topic, apply, *arguments)
+
+        self.create_subscription(Float64, "speed_setpoint", lambda m: command(
+            "speed_setpoint", "std_msgs/msg/Float64", m, sim.set_speed_setpoint, m.data), ri.COMMAND_QOS)
+        self.create_subscription(Float64, "load_torque", lambda m: command(
+            "load_torque", "std_msgs/msg/Float64", m, sim.set_loads, m.data), ri.COMMAND_QOS)
+        self.create_subscription(Float64MultiArray, "load_torques", lambda m: command(
+            "load_torques", "std_msgs/msg/Float64MultiArray", m, loads, *m.data), ri.COMMAND_QOS)
         self.create_service(Trigger, "reset", self._on_reset)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
