@@ -182,8 +182,9 @@ def test_the_shipped_definitions_are_jazzys():
         assert complete_definition(type_name) == complete_definition(type_name, share)
 
 
-@pytest.mark.parametrize("imu, per_state", [([], 1),
-                                            (["-p", "imu.rate:=1000.0", "-p", "imu.accel_noise_density:=0.01"], 10)])
+@pytest.mark.parametrize("imu, per_state", [
+    ([], 1),
+    pytest.param(["-p", "imu.rate:=1000.0", "-p", "imu.accel_noise_density:=0.01"], 10, marks=pytest.mark.slow)])
 def test_the_twin_records_what_it_publishes_and_receives(tmp_path, imu, per_state):
     """conveyor_twin with record:=FILE (real entry point, real DDS): the state topics, trough/imu at the IMU's rate
     (by default with the state samples, stamp for stamp), /diagnostics, and the commands it received."""

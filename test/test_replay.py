@@ -72,6 +72,7 @@ def changes(pairs):
     return found
 
 
+@pytest.mark.slow   # 40 s: a 30 s recording, replayed at 5x
 def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
     twin = json.loads((recording / "run.json").read_text())
     assert [twin["state_changes"][0]["from"]] + [c["to"] for c in twin["state_changes"]] == TWIN_STATES
