@@ -73,7 +73,7 @@ class StatusWatcher:
 
     def _on_diagnostics(self, array) -> None:
         for status in array.status:
-            if status.name == "sync_monitor: synchronization":
+            if status.name.lstrip("/") == "sync_monitor: synchronization":
                 self.latest = {kv.key: kv.value for kv in status.values}
 
     def spin_until(self, predicate, timeout: float) -> bool:

@@ -26,7 +26,7 @@ from vibsync_ros.ros.interface import SYNC_STATUS_NAME
 
 REAL_TIME_FACTOR = "6.0"
 """As in test_sync_monitor.py: faster, a Python reader on a loaded 2-core machine falls behind."""
-MONITOR = "sync_monitor: synchronization"
+MONITOR = "/sync_monitor: synchronization"
 TRIP, BACK = 20.0, 40.0
 """[s] of scenario time: motor 2 loses its supply and gets it back (both scenarios)."""
 SETTLE = 1.5
@@ -53,7 +53,8 @@ def doubles(name: str, values) -> Parameter:
 def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(conveyor_twin):
     """As ros2 param describe / set would: each fault parameter is a run-time array with its unit and range; bad
     values are refused with the parameter and the range; motor 2 off at 50 Hz makes the status WARN, naming the
-    fault and the maintenance margin (+1.57 N m, analysis.maintenance_margin); healthy again, the status says none.
+    fault and the static maintenance margin (+1.57 N m, analysis.maintenance_margin) beside the look-ahead's (pending
+    or made: docs/predictions.md); healthy again, the status says none.
     Driven with the test kit (docs/testing.md): its handle trips and restores the motor."""
     twin = conveyor_twin(real_time_factor=5.0)
     probe = twin.bench.probe
@@ -79,13 +80,14 @@ def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(conv
     tripped = twin.wait_for_status(lambda status: status["active_faults"] is not None, 30.0, "a fault")
     assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == WARN[0]
     assert tripped["state"] == "desired"
-    assert tripped["maintenance_margin_nm"] == pytest.approx(1.57, abs=0.05)
-    expected = (r"; fault: motor_supply\[2\] = false "
-                r"\(maintenance margin \+1\.5\d N m: the trough can keep it in step\)$")
+    assert tripped["static_maintenance_margin_nm"] == pytest.approx(1.57, abs=0.05)
+    expected = (r"; fault: motor_supply\[2\] = false \(rotor 2 (in step through the trough; look-ahead pending|"
+                r"kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead), "
+                r"static \+1\.5\d N m\)$")
     assert re.search(expected, tripped["message"]), tripped["message"]
     twin.restore(2)
     healthy = twin.wait_for_status(lambda status: status["active_faults"] is None, 30.0, "no fault")
-    assert healthy["maintenance_margin_nm"] is None and "fault" not in healthy["message"]
+    assert healthy["static_maintenance_margin_nm"] is None and "fault" not in healthy["message"]
 
 
 def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch):
@@ -158,8 +160,15 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
     assert {s["state"] for s in twin} == {"desired"}
     during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false"}
-    assert all(float(s["maintenance_margin_nm"]) > 1.0 for s in during)
-    assert all(s["message"].endswith("the trough can keep it in step)") for s in during)
+    # the look-ahead's margin (1.2 N m), or, in the first moments after the trip on a loaded machine, still pending
+    kept = [s for s in during if s["maintenance_margin_nm"] != "none"]
+    assert len(kept) > 0.8 * len(during), [s["message"] for s in during]
+    wrong = [s for s in kept if float(s["maintenance_margin_nm"]) <= 1.0 or not re.search(
+        r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead, "
+        r"static \+1\.5\d N m\)$", s["message"])]
+    wrong += [s for s in during if s not in kept and not re.search(r"look-ahead pending, static \+1\.5\d N m\)$",
+                                                                  s["message"])]
+    assert not wrong, wrong
     assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
 
 
@@ -181,7 +190,8 @@ def test_the_monitor_reports_the_change_when_the_tripped_vibrator_falls_out_of_s
     assert {s["state"] for s in twin} == {"unsynchronized"}
     during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false, bearing_loss[2] = 0.012 N m s/rad"}
-    assert all(float(s["maintenance_margin_nm"]) < 0.0 for s in during)
-    assert all(s["message"].endswith("the trough cannot keep it in step)") for s in during)
+    wrong = [s for s in during if s["maintenance_margin_nm"] != "none" or float(s["static_maintenance_margin_nm"]) >= 0
+             or not s["message"].endswith("(rotor 2 out of step: the trough does not keep it)")]
+    assert not wrong, wrong                                               # no margin while it slips (issue 18 §6)
     assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
     assert trips["codes"] == {"monitor": 0, "twin": 0}, trips["logs"]

@@ -135,7 +135,7 @@ def test_sync_monitor_keeps_up_with_a_2khz_imu_over_dds(noisy_recording):
     try:
         probe.spin_until(lambda: replay.poll() is not None, 120.0, "the end of the replay")
         assert replay.returncode == 0, replay.stdout.read()
-        probe.spin_until(lambda: [s for s in probe.statuses("sync_monitor: synchronization")
+        probe.spin_until(lambda: [s for s in probe.statuses("/sync_monitor: synchronization")
                                   if float(s.get("sensor_time_s", "0").replace("none", "0")) > 29.0], 30.0,
                          "the monitor's status at the end")
     finally:
@@ -144,7 +144,7 @@ def test_sync_monitor_keeps_up_with_a_2khz_imu_over_dds(noisy_recording):
         code, _ = monitor.stop()
         probe.close()
     assert code == 0, monitor.log()[-2000:]
-    last = probe.statuses("sync_monitor: synchronization")[-1]
+    last = probe.statuses("/sync_monitor: synchronization")[-1]
     assert last["state"] == "undesired"
     assert float(last["sample_rate_hz"]) == pytest.approx(2000.0)
     assert float(last["received_rate_hz"]) > 0.9 * 1900                         # 5 % dropped at the sensor

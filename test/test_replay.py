@@ -40,7 +40,7 @@ TWIN_STATES = ["starting", "desired", "unsynchronized", "undesired"]
 RATE = 5.0
 """Replay speed: 500 IMU messages per wall second, which sync_monitor keeps up with on a loaded machine."""
 MONITOR = "sync_monitor"
-STATUS = f"{MONITOR}: synchronization"
+STATUS = f"/{MONITOR}: synchronization"
 DIAGNOSTIC_PERIOD = 1.0
 """[s] of sensor time between the monitor's statuses (its default diagnostic_period): the last is within it of the
 end."""

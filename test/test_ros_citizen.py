@@ -462,6 +462,7 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
         stepper.inbox.request(refuse)
         stepper.inbox.request(fail)
         monkeypatch.setattr(stepper.sim, "step", lambda steps: 1 / 0)
+        monkeypatch.setattr(stepper.sim, "step_sampled", lambda *steps: 1 / 0)   # the IMU steps the model (imu.py)
         deadline = time.monotonic() + 10.0
         while not stepper.halted and time.monotonic() < deadline:
             time.sleep(0.01)

@@ -9,7 +9,6 @@ Frames (docs/model.md): x across the trough, y along it, z up; body rotations (p
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from .model.equations import PHI, PSI, THETA
 
@@ -32,6 +31,8 @@ IMU_COVARIANCE = 1e-12
 """Diagonal of the covariances of an ideal IMU: known and negligible (all-zero would mean unknown)."""
 OK, WARN, ERROR = 0, 1, 2
 """diagnostic_msgs/DiagnosticStatus levels (REP-107)."""
+HELD_STATES = ("desired", "undesired")
+"""The states in which the rotors are held in step."""
 MARGIN_WARN, TRANSITION_WARN_DISTANCE = 0.1, 5.0
 """The defaults of the twin's margin_warn [N m] and transition_warn_distance [rad/s] (synchronization_level)."""
 
@@ -153,32 +154,10 @@ def synchronization_level(status, margin_warn: float, transition_warn_distance: 
     return OK, "desired"
 
 
-@dataclass(frozen=True)
-class ActiveFaults:
-    """What the synchronization status says of the faults (issue 14): FaultParameters.active() and, with one
-    motor without supply, the maintenance margin of its rotor at the current speed [N m] (nan otherwise)."""
-
-    active: tuple[str, ...] = ()
-    maintenance_margin: float = math.nan
-
-
-NO_FAULTS = ActiveFaults()
-
-def with_faults(level: int, message: str, faults: ActiveFaults) -> tuple[int, str]:
-    """An active fault makes the status at least WARN, and the message names it (and the maintenance margin)."""
-    if not faults.active:
-        return level, message
-    text = f"{message}; fault: {', '.join(faults.active)}"
-    margin = faults.maintenance_margin
-    if math.isfinite(margin):
-        verdict = "can" if margin > 0.0 else "cannot"
-        text += f" (maintenance margin {margin:+.3g} N m: the trough {verdict} keep it in step)"
-    return max(level, WARN), text
-
-
-def synchronization_values(status, setpoint: float, analysis_error: str = "",
-                           faults: ActiveFaults = NO_FAULTS) -> dict[str, str]:
-    """The key/values of the synchronization status (strings, SI units, 'none' where there is no number)."""
+def synchronization_values(status, setpoint: float, analysis_error: str = "", extra: dict | None = None
+                           ) -> dict[str, str]:
+    """The key/values of the synchronization status (strings, SI units, 'none' where there is no number): the
+    estimator's, then ``extra`` (the twin's faults and look-ahead, ros/interface.py), then the time."""
     values = {
         "state": status.state,
         "predicted_state": status.predicted_state,
@@ -193,12 +172,10 @@ def synchronization_values(status, setpoint: float, analysis_error: str = "",
         "c_factor": number(status.c_factor),
         "machine_class": str(status.machine_class),
         "nearest_transition_rad_s": number(status.nearest_transition),
-        "held_state_stable": ("true" if status.held_stable else "false")
-        if status.state in ("desired", "undesired") else "none",
+        "held_state_stable": ("true" if status.held_stable else "false") if status.state in HELD_STATES else "none",
         "dynamic_margin_1_s": number(status.dynamic_margin),
         "slip_count": str(int(status.slip_count)),
-        "active_faults": ", ".join(faults.active) or "none",
-        "maintenance_margin_nm": number(faults.maintenance_margin),
+        **(extra or {}),
         "sim_time_s": number(status.t),
     }
     if analysis_error:

@@ -68,11 +68,14 @@ class SimRecording:
         self._previous_t = t
 
     def _synchronization(self, sample, status) -> dict:
-        faults = m.ActiveFaults(active=self.scenario.parameters_at(sample.t).faults.active())
-        level, message = m.with_faults(*m.synchronization_level(status, m.MARGIN_WARN, m.TRANSITION_WARN_DISTANCE),
-                                       faults)
-        return m.diagnostic_status(STATUS_NAME, level, message, self.hardware_id,
-                                   m.synchronization_values(status, sample.setpoint, faults=faults))
+        """The twin's level, message and values of the estimator; the active faults named (the twin's look-ahead
+        margins and forecast are not part of a recording)."""
+        faults = self.scenario.parameters_at(sample.t).faults.active()
+        level, message = m.synchronization_level(status, m.MARGIN_WARN, m.TRANSITION_WARN_DISTANCE)
+        if faults:
+            level, message = max(level, m.WARN), f"{message}; fault: {', '.join(faults)}"
+        values = m.synchronization_values(status, sample.setpoint, extra={"active_faults": ", ".join(faults) or "none"})
+        return m.diagnostic_status(STATUS_NAME, level, message, self.hardware_id, values)
 
     def on_imu(self, sensor: ImuSensor, before: float, readings: ImuSamples) -> None:
         """An IMU observer: one trough/imu message per sample the sensor kept, stamped at its time."""

@@ -195,8 +195,9 @@ class Stepper:
                  diagnostic_period: float, publish_clock: bool, initial_rotor_angles: tuple[float, float],
                  analysis_error: str = "", fatal: tuple[type, ...] = (), alive: Callable[[], bool] = lambda: True,
                  monotonic: Callable[[], float] = time.monotonic, wall_clock: Callable[[], float] = time.time,
-                 imu=None):
+                 foresight=None, imu=None):
         self.sim, self.estimator, self.outputs, self.logger = sim, estimator, outputs, logger
+        self.foresight = foresight  # foresight.Foresight (the look-ahead thread), offered a copy at each boundary
         self.imu = imu  # model.imu.ImuSensor: the model steps through it and its readings go to outputs.imu
         self.steps_per_publish = steps_per_publish
         self.publish_clock = publish_clock
@@ -362,6 +363,8 @@ class Stepper:
         except Exception as error:  # noqa: BLE001 - a model or estimator failure halts the twin, loudly
             self._halt(f"{type(error).__name__}: {error}")
             return
+        if self.foresight is not None:
+            self.foresight.offer(self.sim, self.estimator, self.status.state)
         now = self.stamp_time()
         self.outputs.state(sample, self.status, now)
         changed = self.status.state != previous
