@@ -217,7 +217,7 @@ def test_the_twin_records_what_it_publishes_and_receives(tmp_path, imu, per_stat
     states = [seconds(m.header.stamp) for _, m in topics["/rotor_states"]]
     imu_stamps = [seconds(m.header.stamp) for _, m in topics["/trough/imu"]]
     assert states == [log for log, _ in topics["/rotor_states"]]                 # logged at the stamp
-    assert abs(len(imu_stamps) - per_state * len(states)) <= per_state
+    assert abs(len(imu_stamps) - per_state * len(states)) <= per_state   # Ctrl-C may come between the two
     if per_state == 1:
-        assert imu_stamps == states
+        assert imu_stamps[:len(states)] == states
     assert imu_stamps == sorted(imu_stamps)
