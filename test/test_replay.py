@@ -79,6 +79,7 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
     offline, monitor = [], VibrationMonitor()
     for t, force, rate in recorded_imu(recording / "run.mcap"):
         monitor.add(t, force, rate)
+        last_sample = t
         offline.append((round(monitor.status.t, 6), monitor.status.state))
     expected = changes(offline)
     assert [state for _, state in expected] == TWIN_STATES
@@ -102,7 +103,7 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
                                      if s.get("sensor_time_s", "none") != "none"),
                          30.0, "the monitor's status at the recording's end")
         assert replay.wait(30.0) == 0, replay.stdout.read()
-        probe.spin_until(lambda: clock_times() and clock_times()[-1] > end - 0.011, 10.0, "the last /clock")
+        probe.spin_until(lambda: clock_times() and clock_times()[-1] > last_sample - 0.011, 10.0, "the last /clock")
     finally:
         if replay.poll() is None:
             replay.kill()
@@ -113,7 +114,7 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
                        if s.get("sensor_time_s", "none") != "none")
     assert replayed == expected, (replayed, expected)   # the same states, changing at the same sample
     clock = clock_times()
-    assert clock and clock == sorted(clock) and clock[-1] == pytest.approx(end, abs=0.011)   # /clock: at 100 Hz
+    assert clock and clock == sorted(clock) and clock[-1] == pytest.approx(last_sample, abs=0.011)   # /clock: at 100 Hz
     wall = probe.messages["/clock"][-1][0] - probe.messages["/clock"][0][0]
     assert wall > 0.8 * (clock[-1] - clock[0]) / RATE                           # the recording's timing, not faster
 
