@@ -22,6 +22,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from ..messages import MARGIN_WARN, TRANSITION_WARN_DISTANCE
 from ..model.parameters import (
     DEFAULT_PRESET,
     SECTIONS,
@@ -51,11 +52,11 @@ def model_descriptor(section: str, name: str) -> ParameterDescriptor:
     meta = describe(section, name)
     left = "(" if meta["low_open"] else "["
     allowed = "true or false" if meta["element"] is bool else f"{left}{meta['low']:g}, {meta['high']:g}]"
-    per_rotor = ", per rotor (1, 2), each" if meta["per_rotor"] else ","
-    description = f"{meta['doc']} [{meta['unit']}]{per_rotor} allowed {allowed}"
+    items = (", per rotor (1, 2), each" if meta["per_rotor"] else ", per axis (x, y, z), each") if meta["size"] else ","
+    description = f"{meta['doc']} [{meta['unit']}]{items} allowed {allowed}"
     descriptor = ParameterDescriptor(name=ros_name(section, name), description=description,
                                      read_only=not meta["runtime"])
-    if meta["per_rotor"]:  # ranges are for scalars: check_value checks each element
+    if meta["size"]:  # ranges are for scalars: check_value checks each element
         descriptor.type = (ParameterType.PARAMETER_BOOL_ARRAY if meta["element"] is bool
                            else ParameterType.PARAMETER_DOUBLE_ARRAY)
     elif meta["integer"]:
@@ -107,9 +108,9 @@ SETTINGS: tuple[Setting, ...] = (
             "(desired) does not excite the x resonance on the way up", runtime=True),
     Setting("point_p", [0.0, 0.0, 0.0], "point P of the virtual IMU relative to C, body axes (x, y, z) [m]"),
     Setting("gravity", [0.0, 0.0, -9.80665], "gravity in the world frame for the IMU's specific force [m/s^2]"),
-    Setting("margin_warn", 0.1, "WARN when the synchronization margin M_sync,max - |dM| falls below this [N m]",
+    Setting("margin_warn", MARGIN_WARN, "WARN when the synchronization margin M_sync,max - |dM| falls below this [N m]",
             0.0, 1e3, runtime=True),
-    Setting("transition_warn_distance", 5.0,
+    Setting("transition_warn_distance", TRANSITION_WARN_DISTANCE,
             "WARN when the predicted state changes within this distance of the current speed [rad/s]",
             0.0, 1e4, runtime=True),
     Setting("lookahead", True, "run the twin's model ahead from a copy of its state in a thread of its own: "
@@ -120,6 +121,8 @@ SETTINGS: tuple[Setting, ...] = (
             "are held [s] (at once after a change of the parameters or loads)", 0.1, 3600.0),
     Setting("trough_frame_id", "trough", "frame_id of trough/accel: axes of C x y z (parallel to the fixed frame)"),
     Setting("imu_frame_id", "trough_imu", "frame_id of trough/imu: body axes at point P"),
+    Setting("record", "", "MCAP file to record what the twin publishes and the commands it receives to (ROS 2 "
+            "MCAP, stamped on the twin clock; docs/recording.md; needs the 'record' extra); empty: no recording"),
     Setting("rerun", "auto", "Rerun live view: off, auto, spawn, connect[:URL], save:PATH.rrd, serve "
             "(rerun:=off arrives as the YAML boolean false, which means off)", dynamic=True),
 )
