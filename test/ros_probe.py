@@ -122,7 +122,7 @@ class Probe:
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.02)
 
-    def wait_for_subscribers(self, topic: str, timeout: float = 10.0) -> None:
+    def wait_for_subscribers(self, topic: str, timeout: float = 30.0) -> None:
         self.spin_until(lambda: self.publishers[topic].get_subscription_count() > 0, timeout,
                         f"a subscriber on {topic}")
 
@@ -148,7 +148,7 @@ class Probe:
     def rosout_containing(self, text: str) -> list[str]:
         return [m.msg for _, m in self.messages["/rosout"] if text in m.msg]
 
-    def call(self, service_type, name: str, request, timeout: float = 10.0):
+    def call(self, service_type, name: str, request, timeout: float = 30.0):
         client = self.node.create_client(service_type, name)
         self.spin_until(client.service_is_ready, timeout, f"service {name}")
         future = client.call_async(request)

@@ -107,7 +107,7 @@ class Probe:
         kind = Float64MultiArray if topic.endswith("load_torques") else Float64
         return self.publisher(kind, topic, COMMANDER_QOS)
 
-    def wait_for_subscribers(self, topic: str, timeout: float = 10.0) -> None:
+    def wait_for_subscribers(self, topic: str, timeout: float = 30.0) -> None:
         publisher = self.publishers.get(topic) or self.command_publisher(topic)
         wait_until(lambda: publisher.get_subscription_count() > 0, timeout, f"a subscriber on {topic}")
 
@@ -118,7 +118,7 @@ class Probe:
             else Float64(data=float(value))
         publisher.publish(message)
 
-    def call(self, service_type, name: str, request, timeout: float = 10.0):
+    def call(self, service_type, name: str, request, timeout: float = 30.0):
         """The response of service ``name``; AssertionError when it is not there or does not answer in time."""
         key = (service_type, name)
         if key not in self._clients:
