@@ -220,4 +220,6 @@ def test_the_twin_records_what_it_publishes_and_receives(tmp_path, imu, per_stat
     assert abs(len(imu_stamps) - per_state * len(states)) <= per_state   # Ctrl-C may come between the two
     if per_state == 1:
         assert imu_stamps[:len(states)] == states
+    variance = topics["/trough/imu"][0][1].linear_acceleration_covariance[0]
+    assert variance == (1e-12 if per_state == 1 else pytest.approx(0.01 ** 2 * 1000.0 / 2))   # sigma^2 = D^2 rate/2
     assert imu_stamps == sorted(imu_stamps)

@@ -134,3 +134,28 @@ def test_help_exits_0():
     result = subprocess.run([sys.executable, "-m", "vibsync_ros.ros.replay", "--help"], capture_output=True,
                             text=True, timeout=60)
     assert result.returncode == 0 and "--loop" in result.stdout and "/clock" in result.stdout
+
+
+def test_loop_starts_over_until_ctrl_c(recording):
+    """--loop: /clock goes back to the start after the end (a positive event), and SIGINT ends it with 0."""
+    import signal
+
+    from rosgraph_msgs.msg import Clock
+
+    domain = unique_domain_id()
+    probe = Probe(domain, topics={"/clock": Clock})
+    replay = subprocess.Popen(executable("vibsync-replay", "vibsync_ros.ros.replay")
+                              + [str(recording / "run.mcap"), "--rate", "30", "--topics", "/trough/imu", "--loop"],
+                              env=ros_environment(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        def went_back():
+            times = [m.clock.sec + 1e-9 * m.clock.nanosec for _, m in probe.messages["/clock"]]
+            return any(later < earlier - 20.0 for earlier, later in zip(times, times[1:]))
+
+        probe.spin_until(went_back, 60.0, "/clock starting over")
+        replay.send_signal(signal.SIGINT)
+        assert replay.wait(20.0) == 0, replay.stdout.read()
+    finally:
+        if replay.poll() is None:
+            replay.kill()
+        probe.close()

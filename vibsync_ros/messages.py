@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 from .model.equations import PHI, PSI, THETA
+from .model.imu import IDEAL_VARIANCE
 
 STATE_TOPICS = {
     "rotor_states": "sensor_msgs/msg/JointState",
@@ -27,7 +28,7 @@ TOPIC_TYPES = {**STATE_TOPICS, DIAGNOSTICS_TOPIC: DIAGNOSTICS_TYPE, **INPUT_TOPI
 """Every topic a recording of a twin holds (relative names resolve in the twin's namespace)."""
 
 ROTOR_NAMES = ("vibrator_1", "vibrator_2")
-IMU_COVARIANCE = 1e-12
+IMU_COVARIANCE = IDEAL_VARIANCE
 """Diagonal of the covariances of an ideal IMU: known and negligible (all-zero would mean unknown)."""
 OK, WARN, ERROR = 0, 1, 2
 """diagnostic_msgs/DiagnosticStatus levels (REP-107)."""

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from . import messages as m
 from .mcap_recording import McapRecorder
-from .model.imu import ImuSamples, ImuSensor
+from .model.imu import ImuSamples, ImuSensor, imu_variances
 
 DIAGNOSTIC_PERIOD = 1.0
 """[s] of simulated time between two /diagnostics messages (the twin's default diagnostic_period)."""
@@ -86,12 +86,7 @@ class SimRecording:
             if kept:
                 t = before + steps * dt
                 self._write("trough/imu", t, m.trough_imu(t, force, rate, orientation, IMU_FRAME_ID,
-                                                          *_variances(sensor)))
+                                                          *imu_variances(sensor)))
 
     def close(self) -> None:
         self.recorder.close()
-
-
-def _variances(sensor: ImuSensor) -> tuple[float, float]:
-    """The covariance diagonals of the sensor's readings: its variances, an ideal sensor's IMU_COVARIANCE."""
-    return (sensor.accel_variance or m.IMU_COVARIANCE, sensor.gyro_variance or m.IMU_COVARIANCE)

@@ -120,3 +120,12 @@ def sample_period_steps(rate: float, dt: float) -> int:
         raise ParameterError(f"imu.rate = {rate:g} Hz is out of range: allowed (0, {1.0 / dt:g}] Hz (at most one "
                              f"sample per model step dt = {dt:g} s; a faster IMU needs a smaller dt)")
     return max(1, round(1.0 / (rate * dt)))
+
+
+IDEAL_VARIANCE = 1e-12
+"""The covariance diagonal of an ideal sensor's readings: known and negligible (all-zero would mean unknown)."""
+
+
+def imu_variances(sensor: ImuSensor) -> tuple[float, float]:
+    """(accelerometer, gyroscope) variance of the readings, IDEAL_VARIANCE for an error-free one [SI^2]."""
+    return (sensor.accel_variance or IDEAL_VARIANCE, sensor.gyro_variance or IDEAL_VARIANCE)

@@ -26,7 +26,8 @@ class TwinOutputs:
     """The twin's publishers (created on ``node``) and its Rerun logger ``rerun`` (or None)."""
 
     def __init__(self, node: Node, sample: Sample, *, trough_frame_id: str, imu_frame_id: str, margin_warn: float,
-                 transition_warn_distance: float, rerun=None, foresight=None, record: str = ""):
+                 transition_warn_distance: float, rerun=None, foresight=None, record: str = "",
+                 imu_variances: tuple[float, float] = (ri.IMU_COVARIANCE, ri.IMU_COVARIANCE)):
         name = node.get_fully_qualified_name()
         self.logger = node.get_logger()
         self.hardware_id = f"vibsync_ros twin {name}"
@@ -38,7 +39,7 @@ class TwinOutputs:
         self.maintenance = analysis.MaintenanceTable()  # built at the first diagnostic with a motor off
         # The state messages, serialized once and refilled in place at every publication.
         self.stamp = ri.stamp(0.0)
-        self.state_messages = StateMessages(sample, trough_frame_id, imu_frame_id)
+        self.state_messages = StateMessages(sample, trough_frame_id, imu_frame_id, imu_variances)
         self.pub_rotors = node.create_publisher(JointState, "rotor_states", ri.STATE_QOS)
         self.pub_alpha = node.create_publisher(Float64, "phase_difference", ri.STATE_QOS)
         self.pub_accel = node.create_publisher(AccelStamped, "trough/accel", ri.STATE_QOS)

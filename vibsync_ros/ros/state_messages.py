@@ -90,16 +90,21 @@ class SerializedMessage:
 class StateMessages:
     """Serialized rotor_states, phase_difference, trough/accel and trough/imu of a twin (frames fixed)."""
 
-    def __init__(self, sample: Sample, trough_frame_id: str, imu_frame_id: str):
+    def __init__(self, sample: Sample, trough_frame_id: str, imu_frame_id: str,
+                 imu_variances: tuple[float, float] = (ri.IMU_COVARIANCE, ri.IMU_COVARIANCE)):
+        """``imu_variances``: the diagonals of trough/imu's linear_acceleration and angular_velocity covariances
+        (the sensor's variances, model/imu.py; an ideal sensor's IMU_COVARIANCE)."""
         zero = ri.stamp(0.0)
+        imu = ri.trough_imu(sample, zero, imu_frame_id)
+        for name, variance in zip(("linear_acceleration_covariance", "angular_velocity_covariance"), imu_variances):
+            setattr(imu, name, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance])
         self.rotors = SerializedMessage(ri.rotor_states(sample, zero), [array("position", 2), array("velocity", 2),
                                                                          array("effort", 2)])
         self.alpha = SerializedMessage(Float64(), [["data"]], stamped=False)
         self.accel = SerializedMessage(ri.trough_accel(sample, zero, trough_frame_id),
                                        [vector("accel.linear"), vector("accel.angular")])
-        self.imu = SerializedMessage(ri.trough_imu(sample, zero, imu_frame_id),
-                                     [vector("orientation", "xyzw"), vector("angular_velocity"),
-                                      vector("linear_acceleration")])
+        self.imu = SerializedMessage(imu, [vector("orientation", "xyzw"), vector("angular_velocity"),
+                                           vector("linear_acceleration")])
 
     def serialize(self, sample: Sample, time) -> tuple[bytes, bytes, bytes, bytes]:
         """(rotor_states, phase_difference, trough/accel, trough/imu) of ``sample`` stamped ``time`` (a Time)."""

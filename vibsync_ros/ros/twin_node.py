@@ -29,7 +29,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator
-from ..model.imu import ImuSensor
+from ..model.imu import ImuSensor, imu_variances
 from ..model.parameters import ParameterError
 from ..model.simulation import ConveyorSimulation, InputError
 from . import interface as ri
@@ -94,17 +94,18 @@ class ConveyorTwin(Node):
         estimator.reset()
         self.foresight = Foresight(forecast_horizon=value("forecast_horizon"), forecast_period=value("forecast_period"),
                                    trip_period=value("trip_lookahead_period")) if value("lookahead") else None
+        imu = ImuSensor(self.parameters.imu, dt, steps_per_publish)
         self.outputs = TwinOutputs(self, sim.sample(), trough_frame_id=value("trough_frame_id"),
                                    imu_frame_id=value("imu_frame_id"), margin_warn=value("margin_warn"),
                                    transition_warn_distance=value("transition_warn_distance"),
                                    rerun=_open_rerun(self, sim, rerun_sink(value("rerun"))), foresight=self.foresight,
-                                   record=value("record"))
+                                   record=value("record"), imu_variances=imu_variances(imu))
         self.stepper = Stepper(sim, estimator, self.outputs, self.get_logger(), steps_per_publish=steps_per_publish,
                                real_time_factor=value("real_time_factor"),
                                diagnostic_period=value("diagnostic_period"), publish_clock=value("publish_clock"),
                                initial_rotor_angles=tuple(value("initial_rotor_angles")),
                                analysis_error=analysis_error, fatal=(RCLError,), alive=self.context.ok,
-                               foresight=self.foresight, imu=ImuSensor(self.parameters.imu, dt, steps_per_publish))
+                               foresight=self.foresight, imu=imu)
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
         self._create_inputs(sim)
         self.add_on_set_parameters_callback(self._check_parameters)
