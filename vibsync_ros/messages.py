@@ -176,6 +176,8 @@ def synchronization_values(status, setpoint: float, analysis_error: str = "", ex
         "held_state_stable": ("true" if status.held_stable else "false") if status.state in HELD_STATES else "none",
         "dynamic_margin_1_s": number(status.dynamic_margin),
         "slip_count": str(int(status.slip_count)),
+        "motion": str(status.motion),
+        "alpha_swing_rad": number(status.alpha_swing),
         **(extra or {}),
         "sim_time_s": number(status.t),
     }

@@ -67,9 +67,9 @@ from .parameters import FaultParameters, ImuParameters, Parameters
 
 STATES = ("starting", "desired", "undesired", "unsynchronized")
 MOTIONS = ("starting", "held", "captured", "oscillating", "slipping")
-"""SyncStatus.motion (issue 18 §3): starting; held (a lock, alpha steady); captured (a lock whose orbit needs more
-than the rated torque M_n of each motor: its speed is held below a suspension resonance, the Sommerfeld effect);
-oscillating (alpha swings by SWING_LIMIT or more about its mean and has not slipped within MOTION_WINDOW);
+"""SyncStatus.motion (issue 18 §3): starting; held (a lock, alpha steady); captured (a lock whose orbit's load holds
+the speed more than drivability.CAPTURE_SLIP below the suspension-free speed: below a resonance, the Sommerfeld
+effect); oscillating (alpha swings by SWING_LIMIT or more about its mean and has not slipped within MOTION_WINDOW);
 slipping (a 2 pi slip within MOTION_WINDOW)."""
 
 STOPPED_SPEED = 5.0        # [rad/s] below: the rotors are (re)starting
@@ -81,7 +81,7 @@ DRIFT_RATE = 0.05          # [rad/s] |alpha_rate| above: a state the analysis do
 SLIP_HOLD = 1.0            # [s] unsynchronized for at least this long after a slip
 BAND_HYSTERESIS = 0.2      # [rad] around |alpha - pi| = pi/2 between desired and undesired
 STATE_HOLD = 0.2           # [s] debounce of state changes
-START_TIMEOUT = 5.0        # [s] above STOPPED_SPEED: start-up ends even if the speed still swings (a captured pair)
+START_TIMEOUT = 20.0       # [s] above STOPPED_SPEED: start-up ends even if the speed still swings (a captured pair)
 MOTION_WINDOW = 10.0       # [s] a slip within it: the pair is slipping
 SWING_TAU = 5.0            # [s] time constant of the swing's mean and decay
 SWING_LIMIT = 0.125        # [rad] swing amplitude from which a pair that does not slip is oscillating
@@ -165,8 +165,9 @@ class AnalysisTables:
     desired_margin: list            # -max Re lambda of the desired state's non-neutral roots [1/s] (stability.py)
     undesired_margin: list          # the same for the undesired state [1/s]
     rated_torque: float             # M_n (eq 4.4) [N m]
-    desired_holding: list = ()      # M_hold of each motor on the desired orbit on the fine grid [N m] (drivability)
-    undesired_holding: list = ()    # the same for the undesired orbit [N m]
+    desired_capture_slip: list = ()  # how far the desired orbit's load holds the speed below the suspension-free one,
+    #                                  (M_hold - b_r omega - M_load,common) / D on the fine grid [rad/s] (drivability)
+    undesired_capture_slip: list = ()  # the same for the undesired orbit [rad/s]
 
 
 def analysis_tables(parameters: Parameters) -> AnalysisTables:
@@ -182,15 +183,17 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
     stiffness = np.nan_to_num(branches.stiffness)
     coarse = np.linspace(0.0, 1.05 * omega_max, STABILITY_POINTS)
     coarse_stiffness = np.interp(coarse, grid, stiffness)
-    margins, dynamic = {}, {}
+    margins, dynamic, holding = {}, {}, {}
     for state, sign in (("desired", 1.0), ("undesired", -1.0)):
         roots = stability.synchronous_eigenvalues(parameters, coarse[1:], stability.STATES[state])
         roots = np.concatenate([roots[:1], roots])       # at rest as just above it
         margins[state] = -np.max(roots.real, axis=-1)
         growth = stability.dynamic_growth_rates(roots, sign * coarse_stiffness > 0)
         neutral = stability.NEUTRAL_TOLERANCE * np.maximum(1.0, coarse)      # a free body's modes: Re = 0
-        dynamic[state] = np.minimum(np.interp(grid, coarse, neutral - growth), _held_criterion(parameters, grid, state,
-                                                                                             sign * stiffness > 0))
+        averaged = np.interp(grid, coarse, neutral - growth)
+        held, holding[state] = _held_criterion(analysis_parameters(parameters), grid, state,
+                                               (sign * stiffness > 0) & (averaged > 0))
+        dynamic[state] = np.minimum(averaged, held)
     criteria = np.stack([stiffness, dynamic["desired"], dynamic["undesired"]])   # each changes sign somewhere
     criteria[:, 0] = criteria[:, 1]                      # at rest nothing synchronizes: as just above it
     states = stability.predicted_states(np.sign(criteria[0]), criteria[1] > 0, criteria[2] > 0)
@@ -204,21 +207,32 @@ def analysis_tables(parameters: Parameters) -> AnalysisTables:
         stability_step=float(coarse[1]),
         desired_margin=margins["desired"].tolist(), undesired_margin=margins["undesired"].tolist(),
         rated_torque=parameters.motor.rated_torque,
-        desired_holding=np.nan_to_num(drivability.holding_torque(parameters, grid, "desired"), nan=0.0).tolist(),
-        undesired_holding=np.nan_to_num(drivability.holding_torque(parameters, grid, "undesired"), nan=0.0).tolist())
+        desired_capture_slip=_capture_slip(parameters, grid, holding["desired"]),
+        undesired_capture_slip=_capture_slip(parameters, grid, holding["undesired"]))
 
 
-def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str, statically_stable: np.ndarray) -> np.ndarray:
-    """> 0 where the motors can hold ``state`` (drivability.drivable: M_k - M_hold at the breakdown point [N m])
+def _capture_slip(parameters: Parameters, grid: np.ndarray, holding: np.ndarray) -> list:
+    """The slip [rad/s] that the suspension's share of M_hold adds on the Kloss curve's light-load slope D."""
+    suspension = holding - parameters.motor.friction * grid - parameters.loads.m_load_common
+    with np.errstate(all="ignore"):
+        return np.nan_to_num(suspension / analysis.drive_slopes(parameters, grid)[0], nan=0.0).tolist()
+
+
+def _held_criterion(parameters: Parameters, grid: np.ndarray, state: str,
+                    stable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(criterion, M_hold [N m] at the breakdown point, 0 where not computable) of ``state`` on the grid; criterion
+    > 0 where the motors can hold ``state`` (drivability.drivable: M_k - M_hold at the breakdown point [N m])
     and no Floquet multiplier of its orbit grows (-stability.floquet_growth_table [1/s], computed where the state
-    is statically stable); the two signs are what the predicted state needs (issue 18 §1, §2)."""
+    is ``stable`` otherwise: statically and in the averaged model); the two signs are what the predicted state
+    needs (issue 18 §1, §2). ``parameters`` without the faults the tables do not read (``analysis_parameters``):
+    the Floquet check runs the full model."""
     top = grid + parameters.motor.breakdown_slip * parameters.omega_base
+    holding = drivability.holding_torque(parameters, grid, state, top)
     with np.errstate(invalid="ignore"):
-        reserve = drivability.breakdown_torque(parameters, top) - drivability.holding_torque(parameters, grid, state,
-                                                                                             top)
+        reserve = drivability.breakdown_torque(parameters, top) - holding
     reserve = np.where(np.isfinite(reserve), reserve, 1.0)      # at rest: as just above it (nothing is held)
-    floquet = stability.floquet_growth_table(parameters, grid, state, np.where(statically_stable, -1.0, 1.0))
-    return np.minimum(reserve, np.where(floquet > 0.0, -floquet, np.inf))
+    floquet = stability.floquet_growth_table(parameters, grid, state, np.where(stable & (reserve > 0), -1.0, 1.0))
+    return np.minimum(reserve, np.where(floquet > 0.0, -floquet, np.inf)), np.nan_to_num(holding, nan=0.0)
 
 
 FAULTS_OUTSIDE_THE_ANALYSIS = ("motor_supply", "bearing_loss", "rated_torque_factor", "rated_slip_factor")
@@ -323,7 +337,7 @@ class SynchronizationEstimator:
         self._predicted_states = tables.predicted_states
         self._stability_step = tables.stability_step
         self._margins = {"desired": tables.desired_margin, "undesired": tables.undesired_margin}
-        self._holding = {"desired": tables.desired_holding, "undesired": tables.undesired_holding}
+        self._capture_slip = {"desired": tables.desired_capture_slip, "undesired": tables.undesired_capture_slip}
         self.packed_tables = pack_tables(tables)
 
     def reset(self) -> None:
@@ -380,8 +394,8 @@ class SynchronizationEstimator:
             return "slipping"
         if state == "unsynchronized" or self.memory[M_SWING] >= SWING_LIMIT:
             return "oscillating"
-        holding = self._holding[state]
-        if len(holding) and _interpolate(holding, self.tables.grid_step, omega) > self.tables.rated_torque:
+        slip = self._capture_slip[state]
+        if len(slip) and _interpolate(slip, self.tables.grid_step, omega) > drivability.CAPTURE_SLIP:
             return "captured"
         return "held"
 
