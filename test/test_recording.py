@@ -223,3 +223,16 @@ def test_the_twin_records_what_it_publishes_and_receives(tmp_path, imu, per_stat
     variance = topics["/trough/imu"][0][1].linear_acceleration_covariance[0]
     assert variance == (1e-12 if per_state == 1 else pytest.approx(0.01 ** 2 * 1000.0 / 2))   # sigma^2 = D^2 rate/2
     assert imu_stamps == sorted(imu_stamps)
+
+
+def test_a_record_path_that_cannot_be_written_ends_the_twin_with_1_naming_it(tmp_path):
+    pytest.importorskip("rclpy")
+    import subprocess
+
+    from ros_probe import executable, ros_environment, unique_domain_id
+
+    path = tmp_path / "no_such_folder" / "twin.mcap"
+    result = subprocess.run(executable("conveyor_twin", "vibsync_ros.ros.twin_node")
+                            + ["--ros-args", "-p", "rerun:=off", "-p", f"record:={path}"],
+                            env=ros_environment(unique_domain_id()), capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1 and f"record = '{path}'" in result.stderr, result.stderr[-2000:]

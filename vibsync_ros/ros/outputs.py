@@ -17,6 +17,7 @@ from std_msgs.msg import Float64
 
 from ..messages import nanoseconds
 from ..model import analysis
+from ..model.parameters import ParameterError
 from ..model.simulation import ConveyorSimulation, Sample
 from . import interface as ri
 from .state_messages import StateMessages
@@ -134,9 +135,13 @@ class Recording:
     from two threads (the stepping thread, the executor's), stamped on the twin clock."""
 
     def __init__(self, path: str, publishers):
+        """ParameterError naming ``record`` when the file cannot be written or the mcap packages are missing."""
         from ..mcap_recording import McapRecorder  # extra 'record'
 
-        self.recorder = McapRecorder(path)
+        try:
+            self.recorder = McapRecorder(path)
+        except (ImportError, OSError) as error:
+            raise ParameterError(f"record = {path!r}: {error}") from None
         self.lock = threading.Lock()
         for publisher in publishers:
             self.recorder.channel(publisher.topic_name, _type_name(publisher.msg_type))
