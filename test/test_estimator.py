@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from vibsync_ros.model import analysis as an
-from vibsync_ros.model import stability
-from vibsync_ros.model.estimator import STATES, SynchronizationEstimator, SyncStatus
+from vibsync_ros.model import drivability, stability
+from vibsync_ros.model.estimator import MOTIONS, STATES, SynchronizationEstimator, SyncStatus
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, Sample
 
@@ -55,7 +55,7 @@ def test_interface(case_a):
     names = [f.name for f in dataclasses.fields(SyncStatus)]
     assert names == ["t", "state", "alpha", "alpha_rate", "phase_lag", "slip_count", "omega", "delta_m_load",
                      "m_sync_max", "margin", "c_factor", "machine_class", "predicted_state", "nearest_transition",
-                     "held_stable", "dynamic_margin"]
+                     "held_stable", "dynamic_margin", "motion", "alpha_swing"]
     with pytest.raises(ValueError, match="dt"):
         SynchronizationEstimator(case_a, 0.0)
 
@@ -198,9 +198,15 @@ def test_reset_and_set_parameters():
     estimator = SynchronizationEstimator(parameters, DT)
     status = _run(estimator, 2.0, lambda t: 0.1, omega_of_t=lambda t: 131.0)[-1]
     assert status.state == "undesired" and status.predicted_state == "undesired"
+    # the zero of G (eq 3.3) below, above it the undesired orbit needs more than the breakdown torque (issue 18)
     speeds = an.general_transition_speeds(parameters, parameters.omega_max, damping=True)
-    assert status.nearest_transition == pytest.approx(speeds[np.argmin(np.abs(speeds - status.omega))], abs=0.01)
-    assert status.nearest_transition == pytest.approx(128.102, abs=1.0)   # the zero of G (eq 3.3)
+    zero_of_g = speeds[np.argmin(np.abs(speeds - status.omega))]
+    assert zero_of_g == pytest.approx(128.102, abs=1.0)
+    assert status.nearest_transition == pytest.approx(132.8, abs=0.1)
+    assert drivability.drivable(parameters, 132.6, "undesired") and not drivability.drivable(parameters, 133.0,
+                                                                                              "undesired")
+    assert estimator.tables.transitions[estimator.tables.transitions.index(status.nearest_transition) - 1] == \
+        pytest.approx(zero_of_g, abs=0.05)
     assert status.held_stable and status.dynamic_margin > 0.0
     assert status.m_sync_max == pytest.approx(
         abs(float(an.general_sync_moment_amplitude(parameters, status.omega, True))), rel=1e-3)
@@ -273,3 +279,23 @@ def test_the_compiled_lookups_read_the_tables_as_the_status_does():
                                  np.asarray(estimator.tables.transitions)])
         compiled = [STATES[predicted_at(estimator.packed_tables, w)] for w in speeds]
         assert compiled == [estimator._predicted(w) for w in speeds], name
+
+
+def test_motion_where_the_state_is_no_clean_lock():
+    """Issue 18 §3: after a minute at a held speed no run is still starting, and the status says what the rotors
+    do: row 5b undesired at 96 rad/s (its orbit's load holds the speed ~2 rad/s below the free speed) is captured;
+    desired at 120 rad/s held; alpha swinging 0.4 rad about 0 without slipping oscillating; alpha turning slipping."""
+    parameters = load_preset("table1_5b_7c")
+    estimator = SynchronizationEstimator(parameters, DT)
+    swinging_speed = _run(estimator, 60.0, lambda t: 0.0, omega_of_t=lambda t: 96.0 + 3.0 * math.sin(6.0 * t))[-1]
+    assert swinging_speed.state == "undesired" and swinging_speed.motion == "captured"
+    estimator.reset()
+    assert _run(estimator, 20.0, lambda t: math.pi, omega_of_t=lambda t: 120.0)[-1].motion == "held"
+    estimator.reset()
+    oscillating = _run(estimator, 30.0, lambda t: 0.4 * math.sin(3.0 * t), omega_of_t=lambda t: 90.0)[-1]
+    assert oscillating.slip_count == 0 and oscillating.motion == "oscillating"
+    assert oscillating.alpha_swing == pytest.approx(0.4, abs=0.05)
+    estimator.reset()
+    slipping = _run(estimator, 30.0, lambda t: 2.0 * t, omega_of_t=lambda t: 120.0)[-1]
+    assert slipping.state == "unsynchronized" and slipping.motion == "slipping"
+    assert set(MOTIONS) == {"starting", "held", "captured", "oscillating", "slipping"}

@@ -1,11 +1,10 @@
 """The twin's four state messages kept serialized (CDR) and refilled in place at every publication.
 
-Publishing a message object makes rclpy convert it field by field (4-6 us per message here), after
-the Python code that filled it; publishing bytes skips both (about 1.3 us). So each message is
-serialized once from the builders of ros_interface.py, the byte offsets of its changing numbers
-(stamp, values) are found by writing sentinels into it, and a publication writes the sample's numbers
-there with struct and publishes a copy of the bytes (issue 13, "publish from prebuilt
-messages"). test_state_messages.py holds the bytes equal to serialize_message of the builders' messages.
+Publishing a message object makes rclpy convert it field by field, after the Python code that filled
+it; publishing bytes skips both. So each message is serialized once from the builders of interface.py,
+the byte offsets of its changing numbers (stamp, values) are found by writing sentinels into it, and a
+publication writes the sample's numbers there with struct and publishes a copy of the bytes.
+test_state_messages.py holds the bytes equal to serialize_message of the builders' messages.
 """
 from __future__ import annotations
 
@@ -91,16 +90,21 @@ class SerializedMessage:
 class StateMessages:
     """Serialized rotor_states, phase_difference, trough/accel and trough/imu of a twin (frames fixed)."""
 
-    def __init__(self, sample: Sample, trough_frame_id: str, imu_frame_id: str):
+    def __init__(self, sample: Sample, trough_frame_id: str, imu_frame_id: str,
+                 imu_variances: tuple[float, float] = (ri.IMU_COVARIANCE, ri.IMU_COVARIANCE)):
+        """``imu_variances``: the diagonals of trough/imu's linear_acceleration and angular_velocity covariances
+        (the sensor's variances, model/imu.py; an ideal sensor's IMU_COVARIANCE)."""
         zero = ri.stamp(0.0)
+        imu = ri.trough_imu(sample, zero, imu_frame_id)
+        for name, variance in zip(("linear_acceleration_covariance", "angular_velocity_covariance"), imu_variances):
+            setattr(imu, name, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance])
         self.rotors = SerializedMessage(ri.rotor_states(sample, zero), [array("position", 2), array("velocity", 2),
                                                                          array("effort", 2)])
         self.alpha = SerializedMessage(Float64(), [["data"]], stamped=False)
         self.accel = SerializedMessage(ri.trough_accel(sample, zero, trough_frame_id),
                                        [vector("accel.linear"), vector("accel.angular")])
-        self.imu = SerializedMessage(ri.trough_imu(sample, zero, imu_frame_id),
-                                     [vector("orientation", "xyzw"), vector("angular_velocity"),
-                                      vector("linear_acceleration")])
+        self.imu = SerializedMessage(imu, [vector("orientation", "xyzw"), vector("angular_velocity"),
+                                           vector("linear_acceleration")])
 
     def serialize(self, sample: Sample, time) -> tuple[bytes, bytes, bytes, bytes]:
         """(rotor_states, phase_difference, trough/accel, trough/imu) of ``sample`` stamped ``time`` (a Time)."""

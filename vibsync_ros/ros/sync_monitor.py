@@ -5,9 +5,14 @@
     sync_monitor --ros-args -p sensor_position:=[0.0,0.6,0.1]
 
 A thin adapter: every sensor_msgs/Imu sample (header stamp, linear_acceleration = specific force,
-angular_velocity, both in body axes) goes to model.vibration_monitor.VibrationMonitor; its status
-goes out on /diagnostics as ``<node>: synchronization`` every ``diagnostic_period`` of sensor time
-and at once on a change of state or level. Levels as the twin's synchronization status: ERROR
+angular_velocity, both in body axes) goes to model.vibration_monitor.VibrationMonitor (read from the CDR
+bytes, taken every POLL_PERIOD from a hidden reader node ``_<node>_imu_reader``: it keeps up with a 2 kHz IMU
+and costs less than the twin at 100 Hz, bench/bench_monitor_cpu.py); its status
+goes out on /diagnostics as ``<fully qualified node name>: synchronization`` (``/sync_monitor:
+synchronization``; under __ns:=/line1 ``/line1/sync_monitor: synchronization``, as the twin names its
+own) every ``diagnostic_period`` of sensor time and at once on a change of state or level. Values are
+text in the units their keys name, ``none`` for a quantity without a value (not yet measured, not
+finite); the rotor speed is ``omega_rad_s``, as in the twin's status. Levels as the twin's synchronization status: ERROR
 undesired or unsynchronized, WARN starting (or no samples, a window held for want of samples, a
 sample rate too low to trust), OK desired.
 The monitor knows nothing of the model; its parameters are the window, the sensor position and
@@ -18,31 +23,36 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import struct
 import sys
 import time
 
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 from ..model.parameters import ParameterError
 from ..model.vibration_monitor import MonitorSettings, VibrationMonitor, VibrationStatus
-from .parameters import Setting, setting_descriptor
+from . import interface as ri
+from .cli import parse_own_arguments, run_in_ros
+from .parameters import Setting, check_ranges, declare_settings, settings_help
 
-IMU_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                     durability=DurabilityPolicy.VOLATILE)
-"""Best effort (REP-2003 for sensor data) matches a reliable publisher (the twin) and a sensor-data one (most
-IMU drivers); the least-squares fit does not need every sample (a lost one thins the window). A reader on a
-busy machine loses whole seconds this way: against a reliable publisher, set the standard override
-``qos_overrides./trough/imu.subscription.reliability:=reliable`` (the topic as resolved, after remapping)."""
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+POLL_PERIOD = 0.05
+"""Wall time between two takes of the waiting IMU messages [s]. A callback per message would wake the executor
+100-2000 times a second, a few hundred microseconds of Python each: more than the analysis (bench_monitor_cpu.py);
+the state is judged every update_period (0.1 s) of sensor time anyway. The reader's depth (1000) holds 0.5 s
+of a 2 kHz IMU."""
+MAX_POLLED = 5000
+"""Most messages taken in one poll (then the executor serves the timers and services again)."""
 STALE_CHECK_PERIOD = 1.0
 """Wall time between checks for a silent IMU topic [s]."""
 
@@ -55,7 +65,8 @@ def monitor_settings() -> tuple[Setting, ...]:
     settings = []
     for f in dataclasses.fields(MonitorSettings):
         meta, vector = f.metadata, isinstance(f.default, tuple)
-        description = f"{meta['doc']} [{meta['unit']}], allowed [{meta['low']:g}, {meta['high']:g}]"
+        each = f", each in [{meta['low']:g}, {meta['high']:g}]" if vector else ""
+        description = f"{meta['doc']} [{meta['unit']}]{each}"
         settings.append(Setting(f.name, list(f.default) if vector else f.default, description,
                                 None if vector else meta["low"], None if vector else meta["high"], runtime=True))
     return tuple(settings)
@@ -68,7 +79,8 @@ NODE_SETTINGS: tuple[Setting, ...] = (
             0.1, 3600.0, runtime=True),
     Setting("hardware_id", "", "hardware_id of the status; empty: 'imu <topic> (<frame_id of the samples>)'"),
 )
-SETTINGS = monitor_settings() + NODE_SETTINGS
+MONITOR_SETTINGS = monitor_settings()
+SETTINGS = MONITOR_SETTINGS + NODE_SETTINGS
 
 
 class SyncMonitor(Node):
@@ -76,13 +88,12 @@ class SyncMonitor(Node):
 
     def __init__(self, **kwargs):
         super().__init__("sync_monitor", **kwargs)
-        for setting in SETTINGS:
-            self.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
+        declare_settings(self, NODE_SETTINGS)
+        declare_settings(self, MONITOR_SETTINGS)  # MonitorSettings checks their ranges (``_settings``)
         self.monitor = VibrationMonitor(self._settings({}))
-        self.status_name = f"{self.get_fully_qualified_name().lstrip('/')}: synchronization"
+        self.status_name = ri.status_name(self.get_fully_qualified_name(), ri.SYNCHRONIZATION_TASK)
         overrides = QoSOverridingOptions.with_default_policies()
-        self.subscription = self.create_subscription(Imu, "trough/imu", self._on_imu, IMU_QOS,
-                                                     qos_overriding_options=overrides)
+        self.subscription = self._imu_reader(overrides)
         self.topic = self.subscription.topic_name
         self.frame_id = ""
         self.publisher = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
@@ -93,6 +104,7 @@ class SyncMonitor(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_timer(STALE_CHECK_PERIOD, self._check_stale)
+        self.create_timer(POLL_PERIOD, self._poll)
         settings, reliability = self.monitor.settings, self.subscription.qos_profile.reliability.name.lower()
         self.get_logger().info(
             f"monitoring {self.topic} ({reliability}): window {settings.window:g} s, needs >= "
@@ -112,6 +124,7 @@ class SyncMonitor(Node):
     def _check_parameters(self, changes) -> SetParametersResult:
         values = {change.name: change.value for change in changes}
         try:
+            check_ranges(NODE_SETTINGS, values)
             self._settings(values)
         except ParameterError as error:
             self.get_logger().warning(f"rejected {error}")
@@ -122,12 +135,43 @@ class SyncMonitor(Node):
         self.monitor.set_settings(self._settings({}))
 
     # --- samples --------------------------------------------------------------------------------------------
-    def _on_imu(self, message: Imu) -> None:
+    def _imu_reader(self, overrides: QoSOverridingOptions):
+        """The IMU subscription, on a hidden node of its own that no executor waits on: ``_poll`` takes its
+        messages. The topic and QoS are resolved here first (remapping, namespace, the qos_overrides parameters)."""
+        resolved = self.create_subscription(Imu, "trough/imu", lambda message: None, ri.INPUT_QOS,
+                                            qos_overriding_options=overrides, raw=True)
+        topic, qos = resolved.topic_name, resolved.qos_profile
+        self.destroy_subscription(resolved)
+        self.reader = rclpy.create_node(f"_{self.get_name()}_imu_reader", namespace=self.get_namespace(),
+                                        context=self.context, use_global_arguments=False,
+                                        start_parameter_services=False, enable_rosout=False)
+        return self.reader.create_subscription(Imu, topic, lambda message: None, qos, raw=True)
+
+    def _poll(self) -> None:
+        """Every POLL_PERIOD: every message waiting in the reader, in order."""
+        handle = self.subscription.handle
+        for _ in range(MAX_POLLED):
+            with handle:
+                taken = handle.take_message(Imu, True)
+            if taken is None:
+                break
+            self._take(taken[0])
+
+    def destroy_node(self) -> None:
+        self.reader.destroy_node()
+        super().destroy_node()
+
+    def _take(self, serialized: bytes) -> None:
         self.last_sample_wall = time.monotonic()
-        self.frame_id = message.header.frame_id
-        a, w = message.linear_acceleration, message.angular_velocity
-        t = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
-        if not self.monitor.add(t, (a.x, a.y, a.z), (w.x, w.y, w.z)):
+        try:
+            sec, nanosec, frame_id, specific_force, angular_velocity = read_imu(serialized)
+        except (struct.error, UnicodeDecodeError):
+            self.monitor.samples_rejected += 1
+            self.get_logger().warning("rejected a malformed sensor_msgs/Imu message", throttle_duration_sec=5.0)
+            return
+        self.frame_id = frame_id
+        t = sec + 1e-9 * nanosec
+        if not self.monitor.add(t, specific_force, angular_velocity):
             self.get_logger().warning(f"rejected an IMU sample at t = {t:.9g} s (non-finite or out of order); "
                                       f"{self.monitor.samples_rejected} so far", throttle_duration_sec=5.0)
             return
@@ -139,7 +183,7 @@ class SyncMonitor(Node):
             self.next_diagnostic = t + self.value("diagnostic_period")
             self.reported, self.stale_reported = condition, False
             self._publish(diagnostic_status(status, self.status_name, self._hardware_id(),
-                                            self.monitor.settings.required_sample_rate), message.header.stamp)
+                                            self.monitor.settings.required_sample_rate), Time(sec=sec, nanosec=nanosec))
 
     def _check_stale(self) -> None:
         silent = time.monotonic() - self.last_sample_wall
@@ -161,6 +205,29 @@ class SyncMonitor(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = stamp
         self.publisher.publish(array)
+
+
+_IMU_HEAD = struct.Struct("<iII")           # header.stamp.sec, .nanosec, the length of header.frame_id (with NUL)
+_IMU_VECTOR = struct.Struct("<3d")
+_ANGULAR_VELOCITY, _LINEAR_ACCELERATION = 104, 200
+"""Offsets of angular_velocity and linear_acceleration after the orientation (4 doubles, 9 of covariance each)."""
+
+
+def read_imu(serialized: bytes) -> tuple[int, int, str, tuple, tuple]:
+    """(stamp sec, nanosec, frame_id, linear_acceleration, angular_velocity) of a CDR sensor_msgs/Imu (little
+    endian, as ROS 2 writes it): the stamp and the string at fixed places after the 4-byte encapsulation, the
+    doubles from the next multiple of 8 (CDR aligns relative to the end of the encapsulation). About 2 us, against
+    the 20-40 us of rclpy's deserialization into an Imu (its covariances become arrays); test_sync_monitor holds
+    it equal to that."""
+    if serialized[1:2] != b"\x01":   # not CDR little endian: rclpy's deserialization
+        message = deserialize_message(serialized, Imu)
+        a, w, stamp = message.linear_acceleration, message.angular_velocity, message.header.stamp
+        return stamp.sec, stamp.nanosec, message.header.frame_id, (a.x, a.y, a.z), (w.x, w.y, w.z)
+    sec, nanosec, length = _IMU_HEAD.unpack_from(serialized, 4)
+    frame_id = serialized[16:16 + length - 1].decode()
+    orientation = 4 + ((12 + length + 7) // 8) * 8
+    return (sec, nanosec, frame_id, _IMU_VECTOR.unpack_from(serialized, orientation + _LINEAR_ACCELERATION),
+            _IMU_VECTOR.unpack_from(serialized, orientation + _ANGULAR_VELOCITY))
 
 
 def _number(value: float, style: str = ".6g") -> str:
@@ -190,7 +257,7 @@ def diagnostic_status(status: VibrationStatus, name: str, hardware_id: str,
         "displacement_amplitude_m": _number(status.displacement),
         "rocking_amplitude_rad": _number(status.rocking),
         "frequency_hz": _number(status.frequency),
-        "rotor_speed_rad_s": _number(status.rotor_speed),
+        "omega_rad_s": _number(status.rotor_speed),
         "rotor_acceleration_rad_s2": _number(status.rotor_acceleration, ".3g"),
         "drift_rate_rad_s": _number(status.drift_rate, ".3g"),
         "signal_to_rest": _number(status.snr, ".3g"),
@@ -207,36 +274,24 @@ def diagnostic_status(status: VibrationStatus, name: str, hardware_id: str,
 
 def usage() -> argparse.ArgumentParser:
     """The --help text: what the monitor reads and publishes, and every parameter with its default."""
-    lines = [f"  {s.name} (default {s.default!r}): {s.description}" for s in SETTINGS]
     parser = argparse.ArgumentParser(
         prog="sync_monitor", formatter_class=argparse.RawDescriptionHelpFormatter,
         description=__doc__.replace("``", ""),
-        epilog="ROS parameters (-p NAME:=VALUE after --ros-args; doubles need a decimal point):\n" + "\n".join(lines))
+        epilog="ROS parameters (-p NAME:=VALUE after --ros-args; doubles need a decimal point):\n"
+               + settings_help(SETTINGS))
     return parser
 
 
 def main(args=None) -> int:
     """Entry point ``sync_monitor``: spin until SIGINT or SIGTERM (exit code 0); 1 on bad parameters."""
     argv = sys.argv if args is None else args
-    usage().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])   # --help prints and exits 0 here
-    rclpy.init(args=argv)   # rclpy's own handlers turn SIGINT and SIGTERM into a shutdown
-    try:
-        node = SyncMonitor()
-    except (ParameterError, ParameterException) as error:
-        print(f"sync_monitor: {error}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001 - a take cut off by the shutdown a signal started ("Unable to convert call
-        if rclpy.ok():  # argument", seen once under load while samples arrived): that is the end, not an error
-            raise
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    parse_own_arguments(usage(), argv)   # --help prints and exits 0 here
+
+    def spin(nodes: list) -> None:
+        nodes.append(SyncMonitor())
+        rclpy.spin(nodes[0])
+
+    return run_in_ros("sync_monitor", argv, spin, {ParameterError: 1, ParameterException: 1}, interrupted=0)
 
 
 if __name__ == "__main__":
