@@ -11,6 +11,7 @@ pytest.importorskip("matplotlib")
 import matplotlib.image  # noqa: E402
 
 from vibsync_ros import figures, plot_cli, sim_cli  # noqa: E402
+from vibsync_ros.display import phase_in_view  # noqa: E402
 from vibsync_ros.model import analysis  # noqa: E402
 from vibsync_ros.model.parameters import load_preset  # noqa: E402
 
@@ -28,8 +29,9 @@ def run_csv(tmp_path_factory) -> Path:
 def csv_columns(path: Path) -> dict[str, np.ndarray]:
     """The CSV read independently of figures.read_run."""
     with path.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    return {name: np.array([float(row[name]) for row in rows]) for name in ("t", "omega1", "alpha", "x_c", "y_c")}
+        rows = list(csv.DictReader(line for line in handle if not line.startswith("#")))
+    return {name: np.array([float(row[name]) for row in rows])
+            for name in ("t", "omega1", "alpha", "x_c", "y_c", "setpoint")}
 
 
 def png_shape(path: Path) -> tuple[int, int]:
@@ -85,9 +87,10 @@ def drawn_phase(ax):
     return x, y, keep
 
 
-def test_phase_is_drawn_in_0_to_2pi_without_jumps():
-    """The desired state alpha = pi jitters across the wrap of (-pi, pi] (a 'broken square wave' before);
-    drawn in [0, 2 pi) it is one line at pi, and a slip leaves a gap instead of a vertical line."""
+def test_phase_is_drawn_in_minus_half_pi_to_three_half_pi_without_jumps():
+    """The desired state alpha = pi jitters across the wrap of (-pi, pi] (a 'broken square wave' before), the
+    undesired alpha = 0 across that of [0, 2 pi) (two traces, at 0 and 2 pi); drawn in [-pi/2, 3 pi/2) each is
+    one line, and a slip leaves a gap instead of a vertical line."""
     t = np.linspace(0.0, 10.0, 1001)
     settle = np.pi * np.clip(5.0 - t, 0.0, 0.5) / 0.5                   # pi until 4.5 s, 0 from 5 s (a switch)
     alpha = settle + 0.01 * np.sin(40 * t) + np.where(t > 8.0, 2.5 * (t - 8.0), 0.0)   # ... then a slip
@@ -95,11 +98,12 @@ def test_phase_is_drawn_in_0_to_2pi_without_jumps():
     figure = figures.staircase_figure([("A", run)])
     x, y, keep = drawn_phase(figure.axes[0])
     np.testing.assert_array_equal(x[keep], t)
-    np.testing.assert_allclose(y[keep], np.mod(run["alpha"], 2 * np.pi))
+    np.testing.assert_allclose(y[keep], np.mod(run["alpha"] + np.pi / 2, 2 * np.pi) - np.pi / 2)
     segments = np.split(y, np.flatnonzero(np.isnan(y)))
     assert max(np.max(np.abs(np.diff(s[~np.isnan(s)])), initial=0.0) for s in segments) < 0.2   # no jump drawn
-    assert np.all((y[keep] >= 0.0) & (y[keep] < 2 * np.pi))
-    assert np.isnan(y[t.size // 2:]).sum() >= 3     # alpha = 0 jitters across the wrap; the slip crosses it
+    assert np.all((y[keep] >= -np.pi / 2) & (y[keep] < 1.5 * np.pi))
+    assert np.isnan(y[x <= 8.0]).sum() == 0         # neither alpha = pi nor alpha = 0 (from 5 s) wraps
+    assert np.isnan(y[x > 8.0]).sum() >= 1          # the slip crosses the wrap at 3 pi/2
 
 
 def test_ramp_lines_are_the_run_traces(run_csv, tmp_path):
@@ -107,12 +111,12 @@ def test_ramp_lines_are_the_run_traces(run_csv, tmp_path):
     expected = csv_columns(run_csv)
     figure = figures.ramp_figure(figures.read_run(run_csv), parameters)
     for ax, column, scale in zip([figure.axes[i] for i in (0, 2, 3)], ("omega1", "x_c", "y_c"), (1.0, 1e3, 1e3)):
-        (line,) = ax.lines
+        line = ax.lines[0]
         np.testing.assert_array_equal(line.get_xdata(), expected["t"])
         np.testing.assert_array_equal(line.get_ydata(), scale * expected[column])
     x, y, keep = drawn_phase(figure.axes[1])
     np.testing.assert_array_equal(x[keep], expected["t"])
-    np.testing.assert_array_equal(y[keep], np.mod(expected["alpha"], 2 * np.pi))
+    np.testing.assert_array_equal(y[keep], phase_in_view(expected["alpha"]))
     assert np.ptp(expected["omega1"]) > 10.0 and np.ptp(expected["y_c"]) > 1e-5   # a start-up, not zeros
     assert png_shape(figures.save_png(figure, tmp_path / "ramp.png")) == (WIDTH, HEIGHT)
 
@@ -146,7 +150,7 @@ def test_staircase_lines_are_alpha_per_run(run_csv, tmp_path):
     for ax in alpha_axes:
         x, y, keep = drawn_phase(ax)
         np.testing.assert_array_equal(x[keep], expected["t"])
-        np.testing.assert_array_equal(y[keep], np.mod(expected["alpha"], 2 * np.pi))
+        np.testing.assert_array_equal(y[keep], phase_in_view(expected["alpha"]))
     assert png_shape(figures.save_png(figure, tmp_path / "stairs.png")) == (WIDTH, HEIGHT)
 
 
@@ -181,3 +185,47 @@ def test_read_run_needs_the_columns(tmp_path):
     empty.write_text("")
     with pytest.raises(ValueError, match="empty file"):
         figures.read_run(empty)
+
+
+def test_ramp_draws_the_setpoint_and_explains_the_shading(run_csv):
+    expected = csv_columns(run_csv)
+    figure = figures.ramp_figure(figures.read_run(run_csv), load_preset("table1_5b_7c"))
+    setpoint = figure.axes[0].lines[1]
+    np.testing.assert_array_equal(setpoint.get_ydata(), expected["setpoint"])
+    labels = [text.get_text() for text in figure.axes[0].get_legend().get_texts()]
+    assert labels == ["undesired α = 0 predicted (sgn G < 0)", "ω1", "setpoint ω_s"]
+
+
+def test_staircase_marks_the_loss_of_synchronism_and_draws_m_sync_max():
+    t = np.linspace(0.0, 10.0, 101)
+    slips = np.where(t >= 6.0, 1, 0) + np.where(t >= 8.0, 1, 0)
+    run = {"t": t, "alpha": np.pi + 0 * t, "delta_m_load": 0.5 * t, "m_sync_max": 3.0 + 0 * t, "slip_count": slips}
+    figure = figures.staircase_figure([("A", run)])
+    alpha_axis, load_axis = figure.axes
+    assert [line.get_xdata()[0] for line in alpha_axis.lines if line.get_linestyle() == "-."] == [6.0]
+    assert [text.get_text() for text in alpha_axis.texts] == ["lost at 6.0 s at ΔM = 3 N m"]
+    np.testing.assert_array_equal(load_axis.lines[1].get_ydata(), run["m_sync_max"])
+    assert figures.loss_of_synchronism({**run, "slip_count": 0 * slips}) is None
+
+
+def test_the_csv_names_its_run_and_vibsync_plot_uses_it(run_csv, tmp_path, capsys):
+    provenance = figures.read_provenance(run_csv)
+    assert provenance["scenario"] == "fig7" and provenance["preset"] == "table1_5b_7c"
+    assert provenance["source"].endswith("fig7.yaml") and provenance["parameter_file"] is None
+    out = tmp_path / "ramp.png"
+    assert plot_cli.main(["ramp", str(run_csv), "-o", str(out)]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert plot_cli.main(["ramp", str(run_csv), "--preset", "table1_5a_7b_7d", "-o", str(out)]) == 0
+    assert ("was run with scenario fig7, preset table1_5b_7c; the bands are those of --preset table1_5a_7b_7d"
+            in capsys.readouterr().err)
+    bare = tmp_path / "bare.csv"
+    bare.write_text("".join(line for line in run_csv.open() if not line.startswith("#")))
+    assert plot_cli.main(["ramp", str(bare), "-o", str(out)]) == 0
+    assert "does not say its parameters; the bands are those of the default preset" in capsys.readouterr().err
+
+
+def test_map_presets_has_help(capsys):
+    with pytest.raises(SystemExit):
+        plot_cli.main(["map", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "--presets P [P ...] shipped presets, one panel each" in help_text and "table1_4" in help_text

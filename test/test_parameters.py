@@ -1,5 +1,6 @@
 """Parameter files: every preset loads, and bad files fail with a message naming key, value and range."""
 import math
+import re
 
 import pytest
 
@@ -125,3 +126,24 @@ def test_faults_round_trip_and_replace():
     assert P.check_value("faults", "bearing_loss", (0, 0.5)) == (0.0, 0.5)
     with pytest.raises(P.ParameterError, match=r"faults.rated_torque_factor\[1\] = 20.0 is out of range"):
         p.replace("faults", rated_torque_factor=(20.0, 1.0))
+
+
+def test_yaml_errors_name_the_file_and_line(tmp_path):
+    """A key error points at its line: a parameter file, a scenario's overrides and setpoint, malformed YAML."""
+    from vibsync_ros.scenario import load_scenario
+
+    params = tmp_path / "p.yaml"
+    params.write_text("inherits: table1_5b_7c\nconveyor:\n  m_k: 100.0\n  kx: 1.0\n")
+    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(params))}:4: unknown parameter\(s\) conveyor.kx"):
+        P.load_file(params)
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text("preset: table1_5b_7c\nduration: 1.0\noverrides:\n  conveyor:\n    kx: 1.0\n")
+    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(scenario))}:5: .*conveyor.kx"):
+        load_scenario(scenario)
+    scenario.write_text("preset: table1_5b_7c\nduration: 1.0\nsetpoint:\n  - {type: step, t: 0.0, omega_s: 10.0}\n"
+                        "  - {type: step, t: -1.0, omega_s: 20.0}\n")
+    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(scenario))}:5: setpoint\[1\].t = -1"):
+        load_scenario(scenario)
+    params.write_text("conveyor:\n  m_k: [1.0\n")
+    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(params))}:3: malformed YAML"):
+        P.load_file(params)

@@ -242,7 +242,8 @@ def test_missing_keys_are_named():
 def test_file_errors_name_the_file(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump({**MINIMAL, "setpoint": [{"type": "step", "t": -1, "omega_s": 1}]}))
-    with pytest.raises(ScenarioError, match=r"bad.yaml: setpoint\[0\].t = -1 is out of range: allowed \[0, 1e\+06\] s"):
+    with pytest.raises(ScenarioError, match=r"bad.yaml:\d+: setpoint\[0\].t = -1 is out of range: allowed "
+                                            r"\[0, 1e\+06\] s"):
         load_scenario(path)
     with pytest.raises(ScenarioError, match="does not exist"):
         load_scenario(tmp_path / "missing.yaml")

@@ -17,11 +17,16 @@ from vibsync_ros.csv_block import FLOAT, INTEGER, LABEL, format_rows
 from vibsync_ros.model import analysis
 from vibsync_ros.runner import RunSummary, run_scenario_per_sample
 from vibsync_ros.scenario import load_scenario
-from vibsync_ros.sim_cli import CSV_COLUMNS, csv_row, main
+from vibsync_ros.sim_cli import CSV_COLUMNS, csv_preamble, csv_row, main
 
 REQUIRED_COLUMNS = ("t", "omega1", "omega2", "phi1", "phi2", "alpha", "x_c", "y_c", "z_c", "psi", "theta", "phi",
                     "m_el1", "m_el2", "delta_m_load", "state")
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def data_lines(lines):
+    """The lines of a vibsync-sim CSV without its first line, the comment that names the run."""
+    return (line for line in lines if not line.startswith("#"))
 
 
 def short_scenario(tmp_path, **changes):
@@ -52,7 +57,7 @@ def test_csv_and_json_outputs(tmp_path, capsys):
     assert main([str(short_scenario(tmp_path)), "--csv", str(out_csv), "--json", str(out_json), "--quiet"]) == 0
     assert capsys.readouterr().out == ""
     with open(out_csv, newline="") as handle:
-        rows = list(csv.DictReader(handle))
+        rows = list(csv.DictReader(data_lines(handle)))
     assert set(REQUIRED_COLUMNS) <= set(rows[0])
     assert len(rows) == 300 // 20 + 1                           # t = 0 and every 20th step
     times = np.array([float(r["t"]) for r in rows])
@@ -172,6 +177,7 @@ def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(
 
     reference_csv = tmp_path / "per_sample.csv"
     with open(reference_csv, "w", newline="") as handle:
+        handle.write(csv_preamble(load_scenario(scenario_file)))
         writer = csv.writer(handle)
         writer.writerow(CSV_COLUMNS)
         summary = run_scenario_per_sample(load_scenario(scenario_file),
@@ -188,7 +194,7 @@ def test_the_compiled_path_writes_the_per_sample_paths_csv_and_json_bit_for_bit(
         assert [c["to"] for c in compiled["state_changes"]] == ["desired", "unsynchronized", "desired"]
         return
     with open(out_csv, newline="") as handle:    # the faults took effect where the program says, on both paths
-        m_el2 = {round(float(r["t"]), 3): float(r["m_el2"]) for r in csv.DictReader(handle)}
+        m_el2 = {round(float(r["t"]), 3): float(r["m_el2"]) for r in csv.DictReader(data_lines(handle))}
     assert m_el2[2.002] != 0.0 and all(m_el2[t] == 0.0 for t in m_el2 if 2.002 < t <= 6.006) and m_el2[6.013] != 0.0
     assert [(f["t"], f["kind"], f["rotor"]) for f in compiled["faults"]] == [
         (2.002, "motor_supply", 2), (3.01, "bearing_loss", 2), (3.01, "unbalance_factor", 1),
@@ -250,7 +256,7 @@ def test_ctrl_c_exits_130_and_leaves_a_complete_csv_and_a_json_marked_interrupte
     assert summary["interrupted"] is True and 0.0 < summary["final"]["t"] < 3000.0
     text = out_csv.read_text()
     assert text.endswith("\n")
-    last = list(csv.DictReader(io.StringIO(text)))[-1]
+    last = list(csv.DictReader(data_lines(io.StringIO(text))))[-1]
     assert float(last["t"]) == pytest.approx(summary["final"]["t"], abs=1e-9)
     assert int(last["slip_count"]) == summary["final"]["slip_count"]
 
@@ -258,7 +264,7 @@ def test_ctrl_c_exits_130_and_leaves_a_complete_csv_and_a_json_marked_interrupte
 @pytest.mark.parametrize("option, value, message", [
     ("--preset", "nope", "unknown preset 'nope'; available: fig9_a, "),
     ("--preset", "_common", "unknown preset '_common'; available: fig9_a, "),   # a part presets inherit
-    ("--params", "{dir}/bad_params.yaml", "{dir}/bad_params.yaml: conveyor.k_x = -5.0 is out of range"),
+    ("--params", "{dir}/bad_params.yaml", "{dir}/bad_params.yaml:2: conveyor.k_x = -5.0 is out of range"),
     ("--params", "{dir}/missing.yaml", "{dir}/missing.yaml: cannot read"),
 ])
 def test_preset_and_params_errors_name_their_own_source(tmp_path, capsys, option, value, message):
@@ -277,14 +283,14 @@ def test_json_has_the_steady_amplitudes_of_eq_2_15(tmp_path):
     amplitudes = json.loads(out_json.read_text())["amplitudes"]
     assert (amplitudes["from_t"], amplitudes["to_t"]) == (28.0, 30.0)        # the last 2 s of the run
     with open(out_csv, newline="") as handle:
-        rows = [r for r in csv.DictReader(handle) if float(r["t"]) >= 28.0]
+        rows = [r for r in csv.DictReader(data_lines(handle)) if float(r["t"]) >= 28.0]
     omega = np.mean([0.5 * (float(r["omega1"]) + float(r["omega2"])) for r in rows])
     alpha = float(np.angle(np.mean([np.exp(1j * float(r["alpha"])) for r in rows])))
     expected = np.abs(analysis.steady_state_amplitudes(load_scenario("fig4").parameters, omega, alpha, damping=True))
     for name, value in zip(("x_c", "y_c", "psi"), expected):
         assert amplitudes[name] == pytest.approx(value, rel=2e-3)            # 0.712 mm, 1.864 mm, 1.355 mrad
     with open(out_csv, newline="") as handle:
-        y_c = [float(r["y_c"]) for r in csv.DictReader(handle)]
+        y_c = [float(r["y_c"]) for r in csv.DictReader(data_lines(handle))]
     assert 0.5 * (max(y_c) - min(y_c)) > 3 * amplitudes["y_c"]              # the start-up through the resonances
 
 
@@ -347,3 +353,18 @@ def test_start_up_without_scipy_and_numba_blas_still_compiles():
                           timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split("\n")[:2] == ["False", "[2.0, 2.0, 2.0] True"]   # np.dot brought BLAS in
+
+
+def test_csv_and_json_name_the_scenario_and_its_parameters(tmp_path):
+    scenario_file = short_scenario(tmp_path)
+    out_csv, out_json = tmp_path / "run.csv", tmp_path / "run.json"
+    assert main([str(scenario_file), "--preset", "table1_4", "--csv", str(out_csv), "--json", str(out_json),
+                 "--quiet"]) == 0
+    first = out_csv.read_text().splitlines()[0]
+    assert first.startswith("# ")
+    named = json.loads(first[2:])["vibsync-sim"]
+    summary = json.loads(out_json.read_text())
+    for provenance in (named, summary):
+        assert (provenance["scenario"], provenance["preset"], provenance["parameter_file"]) == (
+            scenario_file.stem, "table1_4", None)
+        assert provenance["source"] == str(scenario_file)

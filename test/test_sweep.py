@@ -104,3 +104,29 @@ def test_fault_fields_and_fault_step_times_are_sweep_keys(tmp_path):
     with pytest.raises(StudyError,
                        match=r"run 0 \(faults.bearing_loss = 0.1\): .*faults.bearing_loss = 0.1: expected 2"):
         parse_study({"scenario": "fig4", "samples": [{"faults.bearing_loss": 0.1}]})
+
+
+def test_ctrl_c_keeps_the_rows_of_the_finished_runs(tmp_path):
+    """Each row is written as its run finishes: after Ctrl-C the CSV holds those runs, and the exit code is 130."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    study_file, out = tmp_path / "long.yaml", tmp_path / "long.csv"
+    study_file.write_text(yaml.safe_dump({"scenario": "fig4", "axes": [
+        {"key": "duration", "values": [20.0]}, {"key": "conveyor.k_x", "linspace": [1.6e5, 8.4e5, 2000]}]}))
+    sweep = subprocess.Popen([sys.executable, "-m", "vibsync_ros.sweep", str(study_file), "--csv", str(out),
+                              "--workers", "2"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120.0
+    while not (out.exists() and out.read_text().count("\n") >= 3):      # the header and two finished runs
+        assert sweep.poll() is None and time.monotonic() < deadline, "no rows were written"
+        time.sleep(0.05)
+    os.kill(sweep.pid, signal.SIGINT)
+    _, stderr = sweep.communicate(timeout=120.0)
+    assert sweep.returncode == 130, stderr
+    rows = list(csv.DictReader(io.StringIO(out.read_text())))
+    assert 2 <= len(rows) < 2000 and all(row["state"] for row in rows)
+    assert [int(row["run"]) for row in rows] == list(range(len(rows)))
+    assert f"the {len(rows)} finished run(s) are in {out}" in stderr and "Traceback" not in stderr

@@ -7,6 +7,7 @@ writes it. Runs come from the CSV that ``vibsync-sim --csv`` writes (``read_run`
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 from typing import Sequence
@@ -14,9 +15,11 @@ from typing import Sequence
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (after the backend choice)
+import matplotlib.patches  # noqa: E402  (after the backend choice)
+import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .display import PHASE_VIEW, phase_in_view  # noqa: E402
 from .model import analysis, stability  # noqa: E402
 from .model.parameters import Parameters  # noqa: E402
 
@@ -25,6 +28,7 @@ FIGURE_SIZE = (1000, 700)        # [px] width, height of every figure
 RUN_COLUMNS = ("t", "omega1", "omega2", "alpha", "x_c", "y_c")
 """Columns ``read_run`` needs (of vibsync-sim's CSV: t [s], omega [rad/s], alpha [rad], x_c, y_c [m])."""
 UNDESIRED_COLOR = "#f4b6b6"
+UNDESIRED_LINE = "#c03030"
 UNSTABLE_COLOR = "#fdd9a0"      # map: sgn G > 0, yet the desired state is dynamically unstable
 TWO_PI = 2.0 * math.pi
 
@@ -114,7 +118,7 @@ def read_run(path: str | Path) -> dict[str, np.ndarray]:
     """The numeric columns of a ``vibsync-sim --csv`` file (``state`` as strings), by name."""
     path = Path(path)
     with path.open(newline="") as handle:
-        reader = csv.reader(handle)
+        reader = csv.reader(line for line in handle if not line.startswith("#"))
         header = next(reader, None)
         rows = list(reader)
     if header is None:
@@ -128,6 +132,18 @@ def read_run(path: str | Path) -> dict[str, np.ndarray]:
     columns = dict(zip(header, zip(*rows)))
     run = {name: np.array(values, dtype=object if name == "state" else float) for name, values in columns.items()}
     return run
+
+
+def read_provenance(path: str | Path) -> dict | None:
+    """What the CSV's first line says of its run (sim_cli.csv_preamble): scenario, preset, ...; None without it."""
+    with Path(path).open() as handle:
+        first = handle.readline()
+    if not first.startswith("# "):
+        return None
+    try:
+        return json.loads(first[2:]).get("vibsync-sim")
+    except (ValueError, AttributeError):
+        return None
 
 
 BAND_SMOOTHING = 0.5  # [s] the bands follow the running mean of the speed over this window (no flicker)
@@ -150,32 +166,33 @@ def undesired_intervals(parameters: Parameters, t: np.ndarray, omega: np.ndarray
 
 
 def phase_line(t: np.ndarray, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(t, alpha in [0, 2 pi)) with a NaN (a gap in the drawn line) wherever it wraps.
+    """(t, alpha in [-pi/2, 3 pi/2)) with a NaN (a gap in the drawn line) wherever it wraps.
 
-    In [0, 2 pi) the desired state alpha = pi lies in the middle and never wraps; the undesired
-    alpha = 0 sits on both edges and a slip crosses from one edge to the other, drawn as a gap
-    instead of a vertical line.
+    In [-pi/2, 3 pi/2) (display.phase_in_view) both locked states lie inside, the undesired
+    alpha = 0 and the desired alpha = pi, and neither wraps; a slip crosses from one edge to
+    the other at 3 pi/2, drawn as a gap instead of a vertical line.
     """
-    wrapped = np.mod(alpha, TWO_PI)
+    wrapped = phase_in_view(alpha)
     jumps = np.flatnonzero(np.abs(np.diff(wrapped)) > math.pi) + 1
     return np.insert(t, jumps, t[jumps]), np.insert(wrapped, jumps, np.nan)
 
 
 def _phase_axis(ax) -> None:
-    ax.set_ylim(-0.35, TWO_PI + 0.35)
-    ax.set_yticks([0, math.pi / 2, math.pi, 1.5 * math.pi, TWO_PI], ["0", "π/2", "π", "3π/2", "2π"])
+    ax.set_ylim(PHASE_VIEW[0] - 0.2, PHASE_VIEW[1] + 0.2)
+    ax.set_yticks([-math.pi / 2, 0, math.pi / 2, math.pi, 1.5 * math.pi], ["−π/2", "0", "π/2", "π", "3π/2"])
     ax.axhline(math.pi, color="gray", linewidth=0.8, linestyle="--")
+    ax.axhline(0.0, color=UNDESIRED_LINE, linewidth=0.8, linestyle=":")
 
 
 def ramp_figure(run: dict[str, np.ndarray], parameters: Parameters, title: str = ""):
-    """omega1, alpha, x_C, y_C over time (like Fig. 7), the predicted undesired bands shaded.
+    """omega1 (and the setpoint), alpha, x_C, y_C over time (like Fig. 7), the predicted undesired bands shaded.
 
     The bands: sgn G < 0 at the rotors' mean speed, averaged over BAND_SMOOTHING seconds.
     """
     figure, axes = new_figure(4)
     t = run["t"]
     mean_speed = running_mean(t, 0.5 * (run["omega1"] + run["omega2"]), BAND_SMOOTHING)
-    traces = [("ω1 [rad/s]", (t, run["omega1"])), ("α [rad], desired π", phase_line(t, run["alpha"])),
+    traces = [("ω1 [rad/s]", (t, run["omega1"])), ("α [rad]", phase_line(t, run["alpha"])),
               ("x_C [mm]", (t, 1e3 * run["x_c"])), ("y_C [mm]", (t, 1e3 * run["y_c"]))]
     bands = undesired_intervals(parameters, t, mean_speed)
     for ax, (label, (x, y)) in zip(axes, traces):
@@ -184,18 +201,33 @@ def ramp_figure(run: dict[str, np.ndarray], parameters: Parameters, title: str =
         ax.plot(x, y, color="tab:blue", linewidth=0.8)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    if "setpoint" in run:
+        axes[0].plot(t, run["setpoint"], color="dimgray", linewidth=0.8, linestyle="--", label="setpoint ω_s")
     _phase_axis(axes[1])
+    handles = [matplotlib.patches.Patch(color=UNDESIRED_COLOR, label="undesired α = 0 predicted (sgn G < 0)"),
+               *axes[0].get_lines()]
+    handles[1].set_label("ω1")
+    axes[0].legend(handles=handles, loc="lower left", fontsize=8, framealpha=0.9)
     axes[-1].set_xlabel("t [s]")
-    figure.suptitle((title + ": " if title else "") + "shaded: undesired state (α = 0 ≡ 2π) predicted by sgn G at "
-                    "the run's speed")
+    figure.suptitle((title + ": " if title else "") + "speed ramp; shaded where sgn G predicts the undesired state "
+                    "at the run's speed; desired α = π dashed")
     figure.tight_layout()
     return figure
 
 
 # --- Fig. 9: the load staircase -------------------------------------------------------------
 
+def loss_of_synchronism(run: dict[str, np.ndarray]) -> int | None:
+    """Index of the row where synchronism is lost: the first slip (full turn of alpha) of a run; None without."""
+    if "slip_count" not in run:
+        return None
+    slipped = np.flatnonzero(run["slip_count"] > run["slip_count"][0])
+    return int(slipped[0]) if slipped.size else None
+
+
 def staircase_figure(runs: Sequence[tuple[str, dict[str, np.ndarray]]]):
-    """alpha over time for each run (like Fig. 9, cases A-E), one panel each, with dM on a twin axis."""
+    """alpha over time for each run (like Fig. 9, cases A-E), one panel each, with dM and M_sync,max on a twin
+    axis and a marker where synchronism is lost (the first slip)."""
     figure, axes = new_figure(len(runs))
     for ax, (label, run) in zip(axes, runs):
         ax.plot(*phase_line(run["t"], run["alpha"]), color="tab:blue", linewidth=0.8, label="α")
@@ -205,9 +237,20 @@ def staircase_figure(runs: Sequence[tuple[str, dict[str, np.ndarray]]]):
         if "delta_m_load" in run:
             load_axis = ax.twinx()
             load_axis.plot(run["t"], run["delta_m_load"], color="tab:red", linewidth=0.8)
-            load_axis.set_ylabel("ΔM [N m]", color="tab:red", fontsize=8)
+            if "m_sync_max" in run:
+                load_axis.plot(run["t"], run["m_sync_max"], color="tab:red", linewidth=0.8, linestyle="--")
+            load_axis.set_ylabel("ΔM, M_sync,max [N m]", color="tab:red", fontsize=8)
+        lost = loss_of_synchronism(run)
+        if lost is not None:
+            t_lost = run["t"][lost]
+            ax.axvline(t_lost, color="black", linewidth=1.0, linestyle="-.")
+            load = f" at ΔM = {run['delta_m_load'][lost]:.3g} N m" if "delta_m_load" in run else ""
+            ax.annotate(f"lost at {t_lost:.1f} s{load}", (t_lost, PHASE_VIEW[1]), xytext=(-4, -2),
+                        textcoords="offset points", ha="right", va="top", fontsize=8,
+                        bbox=dict(boxstyle="round,pad=0.15", facecolor="white", edgecolor="none"))
     axes[-1].set_xlabel("t [s]")
-    figure.suptitle("Load staircase: phase difference α in [0, 2π) (blue; desired π dashed) under the differential "
-                    "load ΔM (red, eq 4.5)", fontsize=10)
+    figure.suptitle("Load staircase: phase difference α (blue; desired π dashed, undesired 0 dotted) under the "
+                    "differential load ΔM (red, eq 4.5)\nagainst M_sync,max (red dashed, eq 4.2); dash-dot: "
+                    "synchronism lost (first slip)", fontsize=10)
     figure.tight_layout()
     return figure

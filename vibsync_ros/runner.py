@@ -126,8 +126,7 @@ class RunSummary:
     def as_dict(self) -> dict:
         final, scenario = self.final, self.scenario
         return {
-            "scenario": scenario.name,
-            "source": str(scenario.source) if scenario.source else None,
+            **scenario.provenance(),
             "duration": scenario.duration, "dt": scenario.dt, "decimation": scenario.decimation,
             "final": {"t": round(float(final["t"]), 9), "omega1": float(final["omega1"]),
                       "omega2": float(final["omega2"]), "alpha": float(final["alpha"]), "state": final["state"],

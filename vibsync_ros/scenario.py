@@ -54,6 +54,7 @@ its time (every ``decimation`` steps), from the next model step on, the state ke
 from __future__ import annotations
 
 import bisect
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -76,6 +77,7 @@ from .model.parameters import (
     from_dict,
     load_file,
     load_preset,
+    located,
     to_dict,
 )
 from .model.simulation import DEFAULT_DT, LOAD_LIMIT, ConveyorSimulation
@@ -213,6 +215,15 @@ class Scenario:
     point_p: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
     description: str = ""
     source: Path | None = field(default=None, compare=False)
+    preset: str | None = field(default=None, compare=False)           # the shipped preset of the parameters,
+    parameter_file: str | None = field(default=None, compare=False)   # or their file; overrides on top
+    overrides: dict = field(default_factory=dict, compare=False)
+
+    def provenance(self) -> dict:
+        """Where the run comes from, for its CSV and JSON: scenario name and file, preset or parameter file,
+        overrides (``parameters_from`` makes the parameters again from it)."""
+        return {"scenario": self.name, "source": str(self.source) if self.source else None, "preset": self.preset,
+                "parameter_file": self.parameter_file, "overrides": self.overrides}
 
     def setpoint_at(self, t: float) -> float:
         """Inverter setpoint at time t as synchronous speed [rad/s]."""
@@ -288,9 +299,20 @@ def load_scenario(name_or_path: str | Path, *, preset: str | None = None,
     path = _scenario_path(name_or_path)
     data = _read_yaml(path)
     try:
-        return parse_scenario(data, name=path.stem, base_dir=path.parent, parameters=given, source=path)
+        scenario = parse_scenario(data, name=path.stem, base_dir=path.parent, parameters=given, source=path)
     except ScenarioError as error:
-        raise ScenarioError(f"{path}: {error}") from None
+        raise located(path, ScenarioError(f"{path}: {error}")) from None
+    if given is None:
+        return scenario
+    return dataclasses.replace(scenario, preset=preset,
+                               parameter_file=str(Path(parameter_file).resolve()) if parameter_file else None)
+
+
+def parameters_from(provenance: dict) -> Parameters:
+    """The parameters that ``Scenario.provenance()`` names: its preset or parameter file, then its overrides."""
+    data = {key: provenance[key] for key in ("preset", "parameter_file") if provenance.get(key)}
+    data["overrides"] = provenance.get("overrides") or {}
+    return _parameters(data, Path.cwd(), None)
 
 
 def _scenario_path(name_or_path: str | Path) -> Path:
@@ -314,6 +336,7 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
     if not isinstance(data, Mapping):
         raise ScenarioError("expected a mapping at the top level")
     _check_keys(data, "", _TOP_KEYS, required=("duration",))
+    own_parameters = parameters is None          # the file's preset or parameter_file, not those given
     parameters = _parameters(data, base_dir or Path.cwd(), parameters)
     duration = _CHECKS["duration"](data["duration"], "duration")
     omega_max = parameters.omega_max
@@ -327,7 +350,10 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
         faults=_fault_program(data.get("faults", []), parameters),
         point_p=_point(data.get("point_p", [0.0, 0.0, 0.0])),
         description=_text(data.get("description", ""), "description"),
-        source=source)
+        source=source, preset=data.get("preset") if own_parameters else None,
+        parameter_file=(str(((base_dir or Path.cwd()) / data["parameter_file"]).resolve())
+                        if own_parameters and "parameter_file" in data else None),
+        overrides=copy.deepcopy(dict(data.get("overrides") or {})))
 
 
 def _parameters(data: Mapping, base_dir: Path, given: Parameters | None) -> Parameters:

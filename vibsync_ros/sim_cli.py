@@ -40,6 +40,12 @@ def csv_row(sample, status) -> list:
     return [_fmt(v) for v in numbers] + [status.state] + [_fmt(v) for v in tail] + [int(status.slip_count)]
 
 
+def csv_preamble(scenario) -> str:
+    """The CSV's first line: ``# `` and the run's provenance as JSON (scenario, its file, preset or parameter
+    file, overrides), which ``vibsync-plot`` reads; CSV readers skip it as a comment (pandas: comment="#")."""
+    return "# " + json.dumps({"vibsync-sim": scenario.provenance()}) + "\n"
+
+
 def _fmt(value: float) -> str:
     return f"{float(value):.10g}"
 
@@ -138,6 +144,7 @@ def _run_with_outputs(scenario, args) -> dict:
         if args.csv:
             handle = open(args.csv, "w", newline="")
             closers.append(handle.close)
+            handle.write(csv_preamble(scenario))
             csv.writer(handle).writerow(CSV_COLUMNS)
         if progress:
             closers.append(progress.close)

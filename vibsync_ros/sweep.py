@@ -32,6 +32,7 @@ Dask cluster (``--scheduler ADDRESS``, extra ``cluster``); the rows do not depen
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import itertools
 import os
@@ -40,7 +41,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 from .model import stability
 from .model.parameters import SECTIONS, ParameterError, _read_yaml, config_dir
@@ -279,7 +280,13 @@ def run_point(run: Run) -> dict:
 
 def run_study(study: Study, workers: int | None = None, scheduler: str | None = None,
               progress: Callable[[int, int], None] = lambda done, total: None) -> list[dict]:
-    """Rows (varied values, then RESULT_COLUMNS) of every run, in the study's order.
+    """Rows (varied values, then RESULT_COLUMNS) of every run, in the study's order (``iter_study`` as a list)."""
+    return list(iter_study(study, workers, scheduler, progress))
+
+
+def iter_study(study: Study, workers: int | None = None, scheduler: str | None = None,
+               progress: Callable[[int, int], None] = lambda done, total: None) -> Iterator[dict]:
+    """The rows of ``run_study``, each as soon as its run and those before it have finished.
 
     ``scheduler``: the address of a Dask scheduler (tcp://host:8786); else ``workers`` local
     processes (default: all cores; 1: in this process).
@@ -291,11 +298,9 @@ def run_study(study: Study, workers: int | None = None, scheduler: str | None = 
         results = map(run_point, runs)
     else:
         results = _on_processes(workers or os.cpu_count(), runs)
-    rows = []
-    for run, result in zip(runs, results):
-        rows.append({"run": run.index, **dict(run.values), **result})
-        progress(len(rows), len(runs))
-    return rows
+    for done, (run, result) in enumerate(zip(runs, results), start=1):
+        yield {"run": run.index, **dict(run.values), **result}
+        progress(done, len(runs))
 
 
 def _on_processes(workers: int, runs: list[Run]) -> Iterable[dict]:
@@ -312,8 +317,18 @@ def _on_processes(workers: int, runs: list[Run]) -> Iterable[dict]:
 
     first = parse_scenario(runs[0].scenario, base_dir=Path(runs[0].base_dir))
     run_scenario(first.replace(duration=first.dt))
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_ignore_ctrl_c)
+    try:
         yield from pool.map(run_point, runs)
+    finally:        # Ctrl-C in the parent: the runs not started are cancelled, those running end on their own
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ignore_ctrl_c() -> None:
+    """A worker leaves Ctrl-C to the parent (which keeps the rows so far) instead of dying with a traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _on_dask(address: str, runs: list[Run]) -> Iterable[dict]:
@@ -327,17 +342,27 @@ def _on_dask(address: str, runs: list[Run]) -> Iterable[dict]:
             yield future.result()
 
 
+def csv_columns(study: Study) -> tuple[str, ...]:
+    """The header of the study's CSV."""
+    return ("run", *study.columns, *RESULT_COLUMNS)
+
+
+def csv_line(study: Study, row: dict) -> str:
+    """One run's CSV line (numbers to 10 significant digits, as vibsync-sim), with its line end."""
+    return _csv_line([_cell(row[column]) for column in csv_columns(study)])
+
+
 def csv_text(study: Study, rows: list[dict]) -> str:
-    """The study's CSV: a header, then one line per run (numbers to 10 significant digits, as vibsync-sim)."""
+    """The study's CSV: a header, then one line per run."""
+    return _csv_line(csv_columns(study)) + "".join(csv_line(study, row) for row in rows)
+
+
+def _csv_line(cells) -> str:
     import csv
     import io
 
-    columns = ("run", *study.columns, *RESULT_COLUMNS)
     out = io.StringIO()
-    writer = csv.writer(out)
-    writer.writerow(columns)
-    for row in rows:
-        writer.writerow([_cell(row[column]) for column in columns])
+    csv.writer(out).writerow(cells)
     return out.getvalue()
 
 
@@ -374,28 +399,33 @@ def main(argv: list[str] | None = None) -> int:
     if args.workers is not None and args.workers < 1:
         print(f"vibsync-sweep: error: --workers {args.workers} is out of range: allowed >= 1", file=sys.stderr)
         return 2
+    written = 0
     try:
         try:
             study = load_study(args.study)
             where = f"Dask scheduler {args.scheduler}" if args.scheduler else \
                 f"{args.workers or os.cpu_count()} local process(es)"
             show = _progress(args.quiet)
+            out = args.csv.open("w", newline="") if args.csv else sys.stdout
             started = time.perf_counter()
-            rows = run_study(study, args.workers, args.scheduler, show)
-            text = csv_text(study, rows)
-            if args.csv:
-                args.csv.write_text(text)
+            with contextlib.ExitStack() as closing:
+                if args.csv:
+                    closing.enter_context(out)
+                out.write(_csv_line(csv_columns(study)))
+                for row in iter_study(study, args.workers, args.scheduler, show):
+                    out.write(csv_line(study, row))      # a row as its run finishes: Ctrl-C keeps those done
+                    out.flush()
+                    written += 1
         except (ParameterError, OSError) as error:
             print(f"vibsync-sweep: error: {error}", file=sys.stderr)
             return 2
     except KeyboardInterrupt:
-        print("vibsync-sweep: interrupted", file=sys.stderr)
+        kept = f"; the {written} finished run(s) are in {args.csv or 'the output'}" if written else ""
+        print(f"vibsync-sweep: interrupted{kept}", file=sys.stderr)
         return 130
-    if not args.csv:
-        sys.stdout.write(text)
     if not args.quiet:
         wall = time.perf_counter() - started
-        print(f"{study.name}: {len(rows)} runs in {wall:.3g} s ({60 * len(rows) / wall:.3g} runs per minute) "
+        print(f"{study.name}: {written} runs in {wall:.3g} s ({60 * written / wall:.3g} runs per minute) "
               f"on {where}" + (f" -> {args.csv}" if args.csv else ""), file=sys.stderr)
     return 0
 

@@ -24,6 +24,8 @@ import math
 import numpy as np
 from numba.extending import register_jitable
 
+from .jit import numba
+
 
 @register_jitable
 def rotation_matrix(psi: float, theta: float, phi: float) -> np.ndarray:
@@ -158,3 +160,22 @@ def quaternion(psi: float, theta: float, phi: float) -> np.ndarray:
     q[2] = c_phi * c_theta * s_psi - s_phi * s_theta * c_psi
     q[3] = c_phi * c_theta * c_psi + s_phi * s_theta * s_psi
     return q
+
+
+def body_point_positions(r: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """World positions r_C + R r (eq 2.2) of the body point r (body axes, relative to C) for many poses [m].
+
+    body: one row (x_C, y_C, z_C, Psi, theta, phi) per pose; the result has one row (x, y, z) each,
+    what ``body_point`` gives as its first three values.
+    """
+    out = np.empty((len(body), 3))
+    _positions(np.asarray(r, dtype=float), np.ascontiguousarray(body, dtype=float), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _positions(r, body, out):
+    for k in range(body.shape[0]):
+        R = rotation_matrix(body[k, 3], body[k, 4], body[k, 5])
+        for i in range(3):
+            out[k, i] = body[k, i] + R[i, 0] * r[0] + R[i, 1] * r[1] + R[i, 2] * r[2]

@@ -309,14 +309,22 @@ def _build_section(section: str, values: Mapping[str, Any]):
     names = [f.name for f in fields]
     unknown = sorted(set(values) - set(names))
     if unknown:
-        raise ParameterError(f"unknown parameter(s) {', '.join(section + '.' + u for u in unknown)}; "
-                             f"known in '{section}': {', '.join(names)}")
+        raise ParameterError(f"unknown parameter(s) {', '.join(section + '.' + u for u in unknown)}"
+                             f"{did_you_mean(unknown[0], names, section)}; known in '{section}': {', '.join(names)}")
     missing = [f.name for f in fields if f.name not in values and f.default is dataclasses.MISSING]
     if missing:
         raise ParameterError(f"missing parameter(s) {', '.join(section + '.' + m for m in missing)}")
     instance = cls(**{n: check_value(section, n, values[n]) for n in names if n in values})
     _check_consistency(section, instance)
     return instance
+
+
+def did_you_mean(name: str, known, prefix: str = "") -> str:
+    """" (did you mean SECTION.NAME?)" for the known name closest to a mistyped one, or "" if none is close."""
+    import difflib
+
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    return f" (did you mean {prefix + '.' if prefix else ''}{close[0]}?)" if close else ""
 
 
 def _check_consistency(section: str, instance) -> None:
@@ -406,12 +414,63 @@ def _read_yaml(path: Path) -> dict:
     try:
         data = yaml.load(path.read_text(), Loader=_Loader)
     except yaml.YAMLError as error:
-        raise ParameterError(f"{path}: malformed YAML: {error}") from None
+        mark = getattr(error, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
+        raise ParameterError(f"{where}: malformed YAML: {error}") from None
     except OSError as error:
         raise ParameterError(f"{path}: cannot read: {error.strerror}") from None
     if not isinstance(data, dict):
         raise ParameterError(f"{path}: expected a mapping at the top level")
     return data
+
+
+_KEY_PATH = re.compile(r"[A-Za-z_]\w*(?:\[\d+\])*(?:\.[A-Za-z_]\w*(?:\[\d+\])*)*")
+
+
+def key_lines(text: str) -> dict[str, int]:
+    """The line (from 1) of every key in a YAML document, by its path: ``conveyor.k_x``, ``setpoint[0].omega_s``."""
+    lines: dict[str, int] = {}
+
+    def walk(node, prefix: str) -> None:
+        if isinstance(node, yaml.MappingNode):
+            for key, value in node.value:
+                if isinstance(key, yaml.ScalarNode):
+                    path = f"{prefix}.{key.value}" if prefix else str(key.value)
+                    lines.setdefault(path, key.start_mark.line + 1)
+                    walk(value, path)
+        elif isinstance(node, yaml.SequenceNode):
+            for index, item in enumerate(node.value):
+                lines.setdefault(f"{prefix}[{index}]", item.start_mark.line + 1)
+                walk(item, f"{prefix}[{index}]")
+
+    try:
+        walk(yaml.compose(text, Loader=_Loader), "")
+    except yaml.YAMLError:
+        pass
+    return lines
+
+
+def located(path: Path, error: ParameterError) -> ParameterError:
+    """``error`` ("PATH: message") as "PATH:LINE: message", LINE that of the first key the message names.
+
+    A key named in the message matches the file's key of the same path or one that ends with it
+    (``conveyor.kx`` is ``overrides.conveyor.kx`` in a scenario). Unchanged where none matches.
+    """
+    message = str(error)
+    prefix = f"{path}: "
+    if not message.startswith(prefix):
+        return error
+    try:
+        lines = key_lines(Path(path).read_text())
+    except OSError:
+        return error
+    rest = message[len(prefix):]
+    candidates = sorted(_KEY_PATH.findall(rest), key=lambda key: -key.count("."))   # the most specific first
+    for candidate in candidates:
+        found = [line for key, line in lines.items() if key == candidate or key.endswith("." + candidate)]
+        if found:
+            return type(error)(f"{path}:{min(found)}: {rest}")
+    return error
 
 
 def _merge(base: dict, override: Mapping) -> dict:
@@ -447,8 +506,11 @@ def _preset_path(name: str, folder: Path) -> Path:
 
 
 def load_file(path: str | Path) -> Parameters:
-    """Parameters from a YAML file (it may inherit a shipped preset by name)."""
-    return from_dict(_resolve(Path(path)), source=str(path))
+    """Parameters from a YAML file (it may inherit a shipped preset by name); an error names the file and line."""
+    try:
+        return from_dict(_resolve(Path(path)), source=str(path))
+    except ParameterError as error:
+        raise located(Path(path), error) from None
 
 
 def load_preset(name: str) -> Parameters:
