@@ -5,6 +5,7 @@ blueprint; the sinks must never block on a missing or silent viewer.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -18,7 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vibsync_ros import live_view_text as text
 from vibsync_ros import rerun_logger as rl
+from vibsync_ros.display import phase_in_view
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, wrap_angle
 
@@ -106,7 +109,7 @@ def test_recording_has_the_entity_paths(run):
     expected = {"/" + p for p in [*rl.SAMPLE_PLOTS, *rl.STATUS_PLOTS, *rl.AMPLITUDE_PLOTS]} | {
         "/scene", "/scene/trough", "/scene/trough/body", "/scene/trough/rotors/axes", "/scene/trough/rotors/masses",
         "/scene/trough/rotors/cranks", "/scene/trough/force", "/scene/trough/labels", "/scene/trail", "/events",
-        "/status"}
+        "/events_recent", "/status"}
     assert expected <= entities
 
 
@@ -115,11 +118,11 @@ def test_time_series_equal_the_simulated_values(run):
     t = nanoseconds([s.t for s in samples])
     expected = {
         "/plots/speed": [[s.omega[0], s.omega[1], s.setpoint, s.omega_s] for s in samples],
-        "/plots/phase/alpha": [[s.alpha % (2 * math.pi)] for s in samples],
+        "/plots/phase/alpha": [[phase_in_view(s.alpha)] for s in samples],
         "/plots/phase/desired": [[math.pi] for s in samples],
-        "/plots/raw/x": [[1e3 * s.body[0]] for s in samples],       # [mm]
-        "/plots/raw/y": [[1e3 * s.body[1]] for s in samples],
-        "/plots/raw/psi": [[1e3 * s.body[3]] for s in samples],     # [mrad]
+        "/plots/phase/undesired": [[0.0] for s in samples],
+        "/plots/raw/xy": [[1e3 * s.body[0], 1e3 * s.body[1]] for s in samples],       # [mm]
+        "/plots/raw/psi": [[1e3 * s.body[3]] for s in samples],                        # [mrad]
         "/plots/torque": [[s.m_el[0], s.m_el[1]] for s in samples],
     }
     for entity, values in expected.items():
@@ -138,16 +141,26 @@ def test_status_series_equal_the_estimator_values(run):
     np.testing.assert_array_equal(np.array(logged), [[abs(s.delta_m_load), s.m_sync_max] for s in statuses])
 
 
-def test_alpha_is_drawn_in_0_to_2pi_so_the_desired_state_never_wraps():
-    """alpha just either side of pi (the desired state, wrapped to (-pi, pi]) stays next to pi."""
-    def row(alpha):
-        sample = type("S", (), dict(t=0.0, omega=(0.0, 0.0), setpoint=0.0, omega_s=0.0, alpha=alpha,
-                                    body=np.zeros(6), m_el=(0.0, 0.0), phi=(0.0, alpha)))
-        return rl._sample_row(sample)[5]
-    assert row(math.pi) == pytest.approx(math.pi)
-    assert row(-math.pi + 1e-3) == pytest.approx(math.pi + 1e-3)
-    assert row(math.pi - 1e-3) == pytest.approx(math.pi - 1e-3)
-    assert row(0.0) == 0.0 and row(-1e-3) == pytest.approx(2 * math.pi - 1e-3)   # the undesired state: its edges
+def test_alpha_is_drawn_in_minus_half_pi_to_three_half_pi_so_neither_locked_state_wraps():
+    """alpha just either side of pi (the desired state) and of 0 (the undesired) stays next to it."""
+    assert phase_in_view(math.pi) == pytest.approx(math.pi)
+    assert phase_in_view(-math.pi + 1e-3) == pytest.approx(math.pi + 1e-3)
+    assert phase_in_view(math.pi - 1e-3) == pytest.approx(math.pi - 1e-3)
+    assert phase_in_view(0.0) == 0.0 and phase_in_view(-1e-3) == pytest.approx(-1e-3)
+    assert phase_in_view(1.5 * math.pi) == pytest.approx(-0.5 * math.pi)          # a slip wraps between them
+
+
+def test_alpha_is_coloured_by_the_state(run):
+    _, samples, statuses, path = run
+    _, colors = temporal_rows(path, "/plots/phase/alpha", "SeriesPoints:colors")
+    expected = [rl.STATE_COLORS[status.state] for status in statuses]
+    assert [rgba(c[0])[:3] for c in colors] == expected
+    _, outline = temporal_rows(path, "/scene/trough/body", "Boxes3D:colors")
+    assert rgba(outline[-1][0])[:3] == rl.STATE_COLORS["desired"]
+
+
+def rgba(packed: int) -> tuple:
+    return tuple((int(packed) >> shift) & 0xFF for shift in (24, 16, 8, 0))
 
 
 def sinusoids(amplitudes, omega, rate, seconds, offset=0.0):
@@ -188,11 +201,11 @@ def test_events_log_state_change_slip_and_rejected_input(run):
     _, levels = temporal_rows(path, "/events", "TextLog:level")
     texts, levels = [x[0] for x in texts], [x[0] for x in levels]
     speed_150, speed_300 = np.mean(samples[150].omega), np.mean(samples[300].omega)
-    assert texts[0] == (f"starting → desired at {speed_150:.1f} rad/s (predicted: desired); ΔM -0.15 N m, "
+    assert texts[0] == (f"starting → desired at {speed_150:.1f} rad/s; ΔM -0.15 N m, "
                         "M_sync,max 0.65 N m") and levels[0] == "INFO"
     assert times[0] == nanoseconds(samples[150].t)
-    assert texts[1] == (f"slip 1 at {speed_300:.1f} rad/s: ΔM -0.30 N m against M_sync,max 0.80 N m "
-                        "(margin +0.50)") and levels[1] == "WARN"
+    assert texts[1] == (f"slip 1 at {speed_300:.1f} rad/s: ΔM -0.30 N m against M_sync,max 0.80 N m"
+                        ) and levels[1] == "WARN"
     assert times[1] == nanoseconds(samples[300].t)
     assert texts[2] == "rejected input: speed_setpoint = -1 rad/s" and levels[2] == "WARN"
     assert times[2] == nanoseconds(samples[-1].t)
@@ -200,19 +213,15 @@ def test_events_log_state_change_slip_and_rejected_input(run):
 
 
 def scene_frames(samples, rate: float = 30.0) -> list:
-    """Indices of the samples the logger draws: the first, then the first at or after each 1/rate s."""
-    frames, next_t, period = [], None, 1.0 / rate
-    for k, sample in enumerate(samples):
-        if next_t is None or sample.t >= next_t:
-            frames.append(k)
-            next_t = sample.t + period if next_t is None or next_t + period <= sample.t else next_t + period
-    return frames
+    """Indices of the samples the logger draws: the first in each 1/rate s slot of model time."""
+    slots = [math.floor(sample.t * rate + 1e-9) for sample in samples]
+    return [k for k, slot in enumerate(slots) if k == 0 or slot > slots[k - 1]]
 
 
 def test_trough_pose_is_the_scaled_body_motion(run):
     _, samples, _, path = run
     frames = scene_frames(samples)
-    assert len(frames) == 12                                   # 0.4 s at 30 Hz
+    assert len(frames) == 13                                   # 0.001-0.4 s: slots 0 to 12 at 30 Hz
     times, translations = temporal_rows(path, "/scene/trough", "Transform3D:translation")
     _, quaternions = temporal_rows(path, "/scene/trough", "Transform3D:quaternion")
     np.testing.assert_array_equal(times, nanoseconds([samples[k].t for k in frames]))
@@ -254,12 +263,16 @@ def test_exciting_force_and_trail(run):
     np.testing.assert_allclose(np.array(vectors)[:, 0], 1e-4 * rl.exciting_force(phi, omega, c.m_w * c.e),
                                rtol=1e-6, atol=1e-6)
     _, strips = temporal_rows(path, "/scene/trail", "LineStrips3D:strips")
-    last = np.array(strips[-1][0])
     p = np.array(POINT_P)
-    t_frame = samples[frames[-1]].t
-    duration = rl.SceneOptions().trail_duration
-    in_trail = [s.point_position for s in samples if t_frame - duration <= s.t <= t_frame]
-    np.testing.assert_allclose(last, p + 50.0 * (np.array(in_trail) - p), rtol=1e-6, atol=1e-6)
+    options = rl.SceneOptions()
+    for k, strip in zip(frames, strips):
+        t_frame, now = samples[k].t, samples[k].point_position
+        in_trail = np.array([s.point_position for s in samples if t_frame - options.trail_duration <= s.t <= t_frame])
+        drawn = np.array(strip[0])[-len(in_trail):]                    # a shorter trail repeats its first point
+        reach = 50.0 * np.max(np.linalg.norm(in_trail - now, axis=1))
+        scale = 50.0 * min(1.0, options.trail_reach / reach) if reach > 0 else 50.0
+        np.testing.assert_allclose(drawn, p + 50.0 * (now - p) + scale * (in_trail - now), rtol=1e-5, atol=1e-6)
+        assert np.max(np.linalg.norm(drawn - drawn[-1], axis=1)) <= options.trail_reach + 1e-6   # it stays near P
 
 
 def test_exciting_force_directions():
@@ -276,9 +289,8 @@ def test_exciting_force_directions():
 
 
 def test_blueprint_is_sent_with_the_recording(run):
-    """Every plot is a view with a fixed y range from plot_ranges (nothing auto-scales to noise)."""
-    parameters, _, _, path = run
-    reader = RrdReader(path)
+    """Every plot is a view; only alpha's y range is fixed (PHASE_RANGE), the others follow the data shown."""
+    reader = RrdReader(run[3])
     (blueprint,) = reader.blueprints()
     views, ranges = {}, {}
     for chunk in reader.stream(store=blueprint).to_chunks():
@@ -287,44 +299,74 @@ def test_blueprint_is_sent_with_the_recording(run):
         if "ViewBlueprint:space_origin" in batch.schema.names:
             origin = batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]
             views[view] = (origin, batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0])
-        if "ScalarAxis:range" in batch.schema.names:
+        if "ScalarAxis:range" in batch.schema.names and batch.column("ScalarAxis:range").to_pylist()[0]:
             ranges[view] = tuple(batch.column("ScalarAxis:range").to_pylist()[0][0])
     plots = ["plots/speed", "plots/phase", "plots/sync", "plots/torque",
-             *[f"plots/{kind}/{q}" for kind in ("amplitude", "raw") for q in ("x", "y", "psi")]]
+             *[f"plots/{kind}/{q}" for kind in ("amplitude", "raw") for q in ("xy", "psi")]]
     assert sorted(views.values()) == sorted([("scene", "3D"), ("status", "TextDocument"), ("events", "TextLog"),
+                                             ("events_recent", "TextDocument"),
                                              *[(p, "TimeSeries") for p in plots]])
-    expected = rl.plot_ranges(parameters)
     drawn = {views[view][0]: axis for view, axis in ranges.items()}
-    assert drawn.keys() == expected.keys()
-    for origin, axis in drawn.items():
-        assert axis == pytest.approx(expected[origin]), origin
+    assert drawn == {"plots/phase": pytest.approx(rl.PHASE_RANGE)}
+    assert rl.PHASE_RANGE[0] < -math.pi / 2 and rl.PHASE_RANGE[1] > 1.5 * math.pi     # no trace on a border
 
 
-def test_plot_ranges_hold_the_steady_amplitudes_of_eq_2_15():
-    """Row 5b/7c at 50 Hz: desired |A_y| = 2.03 mm; undesired |A_x| = 3.10 mm, |A_Psi| = 14.2 mrad (eq 2.15)."""
-    ranges = rl.plot_ranges(load_preset("table1_5b_7c"))
-    assert ranges["plots/amplitude/y"][1] == 3.0 and ranges["plots/amplitude/x"][1] == 10.0
-    assert ranges["plots/amplitude/psi"][1] == 50.0 and ranges["plots/raw/psi"] == (-50.0, 50.0)
-    assert ranges["plots/phase"][0] < 0.0 and ranges["plots/phase"][1] > 2 * math.pi   # no line on the border
-    assert ranges["plots/sync"][1] == 5.0                                              # M_sync,max 3.48 N m (eq 4.2)
-
-
-@pytest.mark.parametrize("value, ceiling",
-                         [(0.7, 0.8), (1.0, 1.0), (1.01, 1.5), (2.84, 3.0), (9.3, 10.0), (42.5, 50.0)])
-def test_nice_ceiling(value, ceiling):
-    assert rl.nice_ceiling(value) == pytest.approx(ceiling)
-
-
-def test_status_table_says_state_speed_lag_load_and_margin(run):
+def test_status_panel_says_state_speeds_load_and_margin(run):
     _, samples, statuses, path = run
     times, texts = temporal_rows(path, "/status", "TextDocument:text")
     assert len(texts) >= 1 and times[-1] == nanoseconds(samples[-1].t)
-    last = texts[-1][0]
-    status = statuses[-1]
-    assert last.startswith("**State: desired** (predicted at this speed: desired)")
-    for number in (f"{status.omega:.1f} rad/s", f"{math.degrees(status.phase_lag):+.1f}°", "-0.40 N m",
-                   f"{status.m_sync_max:.2f} N m", f"{status.margin:+.2f} N m", "0.50 conveyor", "| 1 |"):
+    last, status = texts[-1][0], statuses[-1]
+    assert last.startswith("#### DESIRED: α = π: the forces add along the trough\npredicted at this speed: "
+                           "**desired**, next change at — · t = 0.4 s")
+    for number in (f"{samples[-1].omega[0]:.1f} rad/s | {samples[-1].omega[1]:.1f} rad/s", "-0.40 N m",
+                   f"{status.m_sync_max:.2f} N m", f"{status.margin:+.2f} N m",
+                   f"{math.degrees(status.phase_lag):+.1f} °", "| 1 |", "No fault active.",
+                   "c = M_sync,max / M_n = 0.50 at this speed: meets the conveyor class (Table 2: sifters at least "
+                   "1.5, feeders at least 1, conveyors at least 0.5)"):
         assert number in last
+
+
+PANEL = text.PanelValues(t=95.0, segment=1, omega1=153.1, omega2=159.6, setpoint=157.1, state="unsynchronized",
+                         predicted_state="desired", phase_lag=1.2, delta_m_load=0.7, m_sync_max=0.59, margin=-0.11,
+                         slip_count=6, c_factor=0.59, machine_class="conveyor", nearest_transition=35.6)
+
+
+def test_the_panel_shows_margin_and_lag_only_in_the_desired_state_and_faults_with_their_margin():
+    unsynchronized = text.status_markdown(PANEL)
+    assert "| 153.1 rad/s | 159.6 rad/s | 157.1 rad/s | +0.70 N m | 0.59 N m | — | — | 6 |" in unsynchronized
+    assert "(margin and δ: only while the desired state is held)" in unsynchronized
+    tripped = text.status_markdown(dataclasses.replace(PANEL, state="desired", faults=("motor_supply[2] = false",),
+                                                       maintenance_margin=1.59, segment=2))
+    assert "**FAULT: motor_supply[2] = false** · maintenance margin +1.59 N m: the tripped rotor is kept in step " \
+           "through the trough" in tripped
+    assert "+0.11" not in tripped and "segment 2 (after a reset)" in tripped and "-0.11" not in unsynchronized
+    assert text.fault_text((), math.nan) == "faults cleared: both motors supplied, no fault active"
+    assert text.fault_text(("motor_supply[2] = false",), -0.3).endswith("maintenance margin -0.30 N m: the "
+                                                                        "tripped rotor runs down")
+
+
+def test_every_text_has_only_glyphs_the_viewer_draws():
+    """A glyph missing from the viewer's font makes Rerun 0.41's viewer panic (seen: U+2716)."""
+    texts = [text.status_markdown(dataclasses.replace(PANEL, state=state, faults=faults, maintenance_margin=1.0))
+             for state in ("starting", "desired", "undesired", "unsynchronized")
+             for faults in ((), ("motor_supply[2] = false", "bearing_loss[1] = 0.05"))]
+    texts += [text.state_change_text("desired", "unsynchronized", 150.0, 0.5, 0.6), text.slip_text(1, 9, 1, 2, 3),
+              text.fault_text(("motor_supply[2] = false",), 1.0), text.fault_text((), 0.0),
+              text.recent_markdown([(1.0, "WARN", "x"), (2.0, "INFO", "y")])]
+    texts += [label for plots in (rl.SAMPLE_PLOTS, rl.STATUS_PLOTS, rl.AMPLITUDE_PLOTS)
+              for plot in plots.values() for label, _ in plot.lines]
+    assert set("".join(texts)) <= text.VIEWER_CHARACTERS, set("".join(texts)) - text.VIEWER_CHARACTERS
+
+
+def test_the_recent_events_panel_holds_no_event_after_its_time(run):
+    _, samples, _, path = run
+    event_times, _ = temporal_rows(path, "/events", "TextLog:text")
+    times, documents = temporal_rows(path, "/events_recent", "TextDocument:text")
+    assert len(documents) == len(event_times) == 3
+    for time_ns, (document,) in zip(times, documents):
+        listed = [float(line.split("`")[1].split()[0]) for line in document.splitlines()]
+        assert listed == sorted(listed, reverse=True)                      # newest first
+        assert max(listed) * 1e9 <= time_ns + 1 and len(listed) == int(np.sum(event_times <= time_ns))
 
 
 @pytest.mark.parametrize("sink, parsed", [
@@ -473,7 +515,7 @@ class CollectingRecording(StuckRecording):
         self.sent = []
 
     def send_columns(self, path, indexes, columns):
-        self.sent.append((path, np.asarray(indexes[0].times)))
+        self.sent.append((path, np.asarray(indexes[0].times).astype(np.int64)))
 
     def set_time(self, *args, **kwargs):
         pass
@@ -491,21 +533,24 @@ def test_a_reset_starts_the_plots_and_trail_afresh(parameters):
             logger.log(simulation.sample(), None)
     logger.close()
     sent = [(path, times) for path, times in recording.sent if len(times)]
-    assert {"plots/speed", "plots/amplitude/y", "scene/trail"} <= {path for path, _ in sent}
+    assert {"plots/speed", "plots/amplitude/xy", "scene/trail"} <= {path for path, _ in sent}
     for path, times in sent:
         assert np.all(np.diff(times.astype(np.int64)) > 0), path
-    assert sum(path == "plots/speed" for path, _ in sent) == 4      # 0.7 s twice: two batches each
+    speed = [times.astype(np.int64) for path, times in sent if path == "plots/speed"]
+    assert len(speed) == 4                                           # 0.7 s twice: two batches each
+    # the second segment starts SEGMENT_GAP after the first ends, on the same timeline: kept apart
+    assert speed[2][0] == pytest.approx(speed[1][-1] + 1e9 * (rl.SEGMENT_GAP + 0.01), abs=2)
+    events = [times[0] for path, times in sent if path == "events"]
+    assert events == [pytest.approx(speed[2][0] - 1e7, abs=2)]      # the reset's event, at the segment's start
 
 
 def test_scene_rate_holds_at_a_coarse_sample_rate():
-    """At 100 samples/s the 3D frames still come at 30 per second on average (not 25)."""
-    times, next_t = np.arange(1, 1201) * 0.01, -math.inf
-    drawn = 0
-    for t in times:
-        if t >= next_t:
-            drawn += 1
-            next_t = rl._next_frame_time(next_t, t, 1.0 / 30.0)
-    assert drawn == 360
+    """At 100 samples/s the 3D frames still come at 30 per second (not 25), over blocks split anywhere."""
+    times, last_slot, drawn = np.arange(1, 1201) * 0.01, -math.inf, 0
+    for block in np.array_split(times, 17):
+        frames, last_slot = rl.frame_indices(block, 30.0, last_slot)
+        drawn += len(frames)
+    assert drawn == 361                                 # the slots of 0.01 ... 12.00 s: 0 to 360
 
 
 @pytest.fixture
@@ -619,3 +664,31 @@ def test_a_recording_keeps_every_sample_of_a_fast_run(parameters, tmp_path, monk
     logger.close()
     logged, _ = temporal_rows(path, "/plots/speed", "Scalars:scalars")
     assert np.array_equal(np.unique(logged), nanoseconds(times))
+
+
+def test_vibsync_sim_records_its_rows_with_the_fault_in_status_and_events(tmp_path):
+    """vibsync-sim --rerun hands the compiled path's rows to the logger: the recording holds the CSV's
+    values, the fault as an event with its maintenance margin, and a Status panel that names it."""
+    import csv
+
+    from vibsync_ros import sim_cli
+
+    path, out_csv = tmp_path / "trip.rrd", tmp_path / "trip.csv"
+    assert sim_cli.main(["motor_trip", "--duration", "22", "--rerun", str(path), "--csv", str(out_csv),
+                         "--quiet"]) == 0
+    with out_csv.open() as handle:
+        rows = list(csv.DictReader(line for line in handle if not line.startswith("#")))
+    times, speeds = temporal_rows(path, "/plots/speed", "Scalars:scalars")
+    np.testing.assert_array_equal(times, nanoseconds([float(r["t"]) for r in rows]))
+    np.testing.assert_allclose(np.array(speeds), [[float(r[c]) for c in ("omega1", "omega2", "setpoint", "omega_s")]
+                                                  for r in rows], rtol=1e-9)
+    event_times, events = temporal_rows(path, "/events", "TextLog:text")
+    fault = [(t, e[0]) for t, e in zip(event_times, events) if e[0].startswith("fault:")]
+    assert len(fault) == 1 and fault[0][0] == nanoseconds(20.0)
+    assert "motor_supply[2] = false · maintenance margin +1.5" in fault[0][1]
+    panel_times, panels = temporal_rows(path, "/status", "TextDocument:text")
+    assert np.all(np.diff(panel_times) <= nanoseconds(0.5) + 1)                 # every half second of the run
+    after = [p[0] for t, p in zip(panel_times, panels) if t > nanoseconds(20.0)]
+    before = [p[0] for t, p in zip(panel_times, panels) if t < nanoseconds(20.0)]
+    assert after and all("**FAULT: motor_supply[2] = false**" in p for p in after)
+    assert all("No fault active." in p for p in before) and "#### DESIRED" in after[-1]

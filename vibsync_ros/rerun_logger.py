@@ -1,15 +1,18 @@
-"""Live view of the running twin in Rerun (rerun-sdk 0.41): 3D scene, time series, event log.
+"""Live view of the running twin in Rerun (rerun-sdk 0.41): 3D scene, time series, status, events.
 
 One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the global ``rr.log``);
 rerun is imported only inside ``RerunLogger.open``, so the package runs without rerun-sdk.
 
-Cost: ``log()`` only appends (sample, status) to a list. Every ``batch_period`` of simulated
-time a sender thread turns them into one ``send_columns`` call per entity; the 3D scene is
-decimated to ``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py measures it).
+Cost: ``log()`` only appends (sample, status) to a list, ``log_rows()`` queues a block of the
+compiled path's rows as it is. A sender thread turns each batch (``batch_period`` of simulated
+time) into a live_view.Block of arrays and sends one ``send_columns`` per entity; the 3D scene
+is decimated to ``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py and
+bench/bench_sim_rerun.py measure it).
 
-Use (node, ``vibsync-sim --rerun``): ``logger = RerunLogger.open(sink, parameters, point_p)``
-(None: off), then ``logger.log(sample, status)`` per output sample, ``logger.event(text, level)``
-for rejected inputs, ``logger.close()`` at the end.
+Use (node): ``logger = RerunLogger.open(sink, parameters, point_p)`` (None: off), then
+``logger.log(sample, status)`` per output sample, ``logger.event(text, level)`` for rejected
+inputs, ``logger.set_faults(active, maintenance_margin)`` when the faults change, ``logger.close()``.
+vibsync-sim --rerun: ``logger.log_rows(rows, status)`` per block of rows (batch.ROW_FIELDS).
 
 Sinks (``parse_sink``): ``off``, ``auto`` (spawn a viewer when a display and the ``rerun``
 executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PATH.rrd``,
@@ -17,13 +20,13 @@ executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PA
 viewer's TCP port first (rerun's ``connect_grpc`` waits 5 s for a missing viewer), and
 ``close()`` bounds the final flush.
 
-What an engineer watching the conveyor sees (``build_blueprint``): the trough from above with
-both vibrators and the exciting force, a status table (state, speed, phase lag, load against
-the synchronizing moment) and the event log on the left; on the right the rotor speeds, the
-phase difference alpha in [0, 2 pi) (the desired alpha = pi in the middle, so it never wraps
-there), the vibration as first-harmonic amplitudes per revolution of x_C, y_C, Psi (the raw
-traces one tab away), the load against M_sync,max and the motor torques. Every plot has a
-fixed range from the parameters (``plot_ranges``), so nothing auto-scales to numerical noise.
+What an engineer watching the conveyor sees (``build_blueprint``, docs/live_view.md): on the left
+the trough from above (its outline in the state's colour) with both vibrators, the exciting force
+and the path of P, the Status panel (state, both speeds, load against M_sync,max, margin, faults
+with the maintenance margin, c of Table 2) and the events up to the time shown; on the right the
+rotor speeds, alpha in [-pi/2, 3 pi/2) coloured by state (desired pi and undesired 0 both inside),
+the vibration as first-harmonic amplitudes per revolution (raw traces one tab away), the load
+against M_sync,max and the motor torques. The y ranges follow the data (alpha's is fixed).
 
 Frame (parameters.py, docs/model.md): x transverse, y along the trough, z up along the rotor
 axes; rotor 1 at (+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10); the eccentric
@@ -39,64 +42,40 @@ import shutil
 import socket
 import sys
 import threading
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
-import numpy as np
-
+from .display import PHASE_VIEW
+from .live_view import (  # noqa: F401  (the names the live view's users and tests read here)
+    AMPLITUDE_PLOTS,
+    EVENTS,
+    RECENT,
+    SAMPLE_PLOTS,
+    SCENE,
+    SEGMENT_GAP,
+    STATE_COLORS,
+    STATUS,
+    STATUS_PLOTS,
+    TIMELINE,
+    LiveView,
+    RevolutionAmplitudes,
+    block_of_records,
+    block_of_rows,
+    exciting_force,
+    frame_indices,
+)
 from .model.parameters import ParameterError, Parameters
 
 LOG = logging.getLogger(__name__)
 
 APPLICATION_ID = "vibsync_ros"
-TIMELINE = "sim_time"
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 SINK_FORMS = "off, auto, spawn, connect, connect:URL, save:PATH.rrd, serve, serve:PORT"
 CONNECT_PROBE_TIMEOUT = 0.25   # [s] TCP probe of a viewer before connect_grpc
 CLOSE_TIMEOUT = 1.0            # [s] bound on the final flush / disconnect of a gRPC sink
 MAX_PENDING = 200              # batches and events waiting for the sender thread; more are dropped (viewer
                                # sinks) or waited for (save: a recording is complete)
-
-TWO_PI = 2.0 * math.pi
-MILLI = 1e3                    # m -> mm, rad -> mrad in the plots
-BLUE, ORANGE, GREY, GREEN, RED = (31, 119, 180), (255, 127, 14), (127, 127, 127), (44, 160, 44), (214, 39, 40)
-STEEL = (70, 110, 160)        # the trough's outline
-LABEL_COLORS = [BLUE, (220, 105, 0), (90, 135, 190), (90, 135, 190)]   # contrast >= 3:1 on light and dark
-
-
-@dataclass(frozen=True)
-class Plot:
-    """One time-series entity: its lines (legend label, RGB), drawn as lines or as points."""
-
-    lines: tuple
-    points: bool = False
-
-
-# Time series: one entity per plot, one scalar per line. Their order is the order of the values
-# in the rows that feed them (_sample_row, _status_row, RevolutionAmplitudes).
-SAMPLE_PLOTS = {
-    "plots/speed": Plot((("ω1", BLUE), ("ω2", ORANGE), ("setpoint", GREY), ("inverter ω_s", GREEN))),
-    "plots/phase/alpha": Plot((("α", RED),), points=True),     # points: a slip wraps without a vertical line
-    "plots/phase/desired": Plot((("π: desired", GREY),)),
-    "plots/raw/x": Plot((("x_C", BLUE),)),
-    "plots/raw/y": Plot((("y_C", ORANGE),)),
-    "plots/raw/psi": Plot((("Ψ", GREEN),)),
-    "plots/torque": Plot((("M_el1", BLUE), ("M_el2", ORANGE))),
-}
-STATUS_PLOTS = {
-    "plots/sync": Plot((("|ΔM|", RED), ("M_sync,max", BLUE))),     # the margin is the gap between them
-}
-AMPLITUDE_PLOTS = {
-    "plots/amplitude/x": Plot((("x_C", BLUE),)),
-    "plots/amplitude/y": Plot((("y_C", ORANGE),)),
-    "plots/amplitude/psi": Plot((("Ψ", GREEN),)),
-}
-SCENE = "scene"
-TROUGH = "scene/trough"
-EVENTS = "events"
-STATUS = "status"
 LEVELS = {"debug": "DEBUG", "info": "INFO", "warn": "WARN", "warning": "WARN", "error": "ERROR"}
 
 
@@ -113,13 +92,14 @@ class SceneOptions:
     force_scale: float = 1e-4                 # arrow length per newton of exciting force [m/N]
     scene_rate: float = 30.0                  # 3D frames per simulated second [Hz]
     trail_duration: float = 0.2               # length of the trail of P (five periods at 25 Hz) [s]
+    trail_reach: float = 0.15                 # the drawn trail of P is shortened to reach at most this far [m]
     batch_period: float = 0.5                 # simulated time between send_columns batches [s]
     plot_window: float = 30.0                 # time shown by the plots [s]
     raw_window: float = 1.0                   # time shown by the raw vibration traces (25 periods at 25 Hz) [s]
 
     def __post_init__(self):
         for name in ("displacement_scale", "rotation_scale", "rotor_scale", "force_scale", "scene_rate",
-                     "trail_duration", "batch_period", "plot_window", "raw_window"):
+                     "trail_duration", "trail_reach", "batch_period", "plot_window", "raw_window"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ParameterError(f"rerun logger option {name} = {value!r}: expected a positive number")
@@ -167,10 +147,10 @@ def viewer_listening(url: str, timeout: float = CONNECT_PROBE_TIMEOUT) -> bool:
 class RerunLogger:
     """Buffers samples of the twin; a sender thread ships them to one Rerun sink in columnar batches.
 
-    The caller's thread only appends (sample, status) to a list (about a microsecond); reading
-    the values, the 3D frames, the state-change events, the columns and ``send_columns`` all run
-    on the sender thread, so neither a slow viewer nor a batch ever stalls the node's step loop.
-    Samples and statuses are immutable (frozen dataclasses with their own arrays).
+    The caller's thread only appends (sample, status) to a list (about a microsecond) or queues a
+    block of rows; reading the values, the 3D frames, the events, the columns and ``send_columns``
+    all run on the sender thread (live_view.LiveView), so neither a slow viewer nor a batch ever
+    stalls the node's step loop. Samples, statuses and rows handed over are not changed afterwards.
     """
 
     def __init__(self, recording, rr, parameters: Parameters, point_p, options: SceneOptions,
@@ -178,19 +158,14 @@ class RerunLogger:
         """Use ``RerunLogger.open``; this takes an already connected recording stream."""
         self.recording, self._rr, self.options, self.description = recording, rr, options, description
         self._lossless = lossless              # a file: wait for it; a viewer: drop rather than wait
-        self._geometry = _Geometry(parameters, point_p, options)
+        self._point_p = point_p
+        self._view = LiveView(rr, recording, parameters, point_p, options)
         self._lock = threading.Lock()          # caller side: _records, _batch_start, _last_t, _closed
         self._records: list[tuple] = []
         self._batch_start: float | None = None
         self._last_t = 0.0
         self._closed = False
         self._dropped = 0
-        self._trail: deque = deque()            # sender side: (t, point P) of the last trail_duration,
-        self._next_scene_t = -math.inf          # the next 3D frame's time, the last state and slip count,
-        self._last_state: str | None = None     # the amplitude windows
-        self._last_slips: int | None = None
-        self._amplitudes = RevolutionAmplitudes()
-        self._sent_until = -math.inf
         self._log_static()
         self._queue: queue.Queue = queue.Queue(maxsize=MAX_PENDING)
         self._sender = threading.Thread(target=self._run_sender, daemon=True, name="rerun-sender")
@@ -241,6 +216,17 @@ class RerunLogger:
             elif t - self._batch_start >= self.options.batch_period:
                 self._queue_batch()
 
+    def log_rows(self, rows, predict) -> None:
+        """Queue a block of the compiled path's rows (batch.ROW_FIELDS, time ascending) as one batch, with the
+        run's estimator's ``prediction`` (omega -> predicted state, nearest transition) for the Status panel,
+        which is drawn every ``batch_period`` of the rows."""
+        with self._lock:
+            if self._closed or not len(rows):
+                return
+            self._queue_batch()
+            self._last_t = float(rows[-1, 0])
+            self._enqueue(("rows", rows, predict))
+
     def event(self, text: str, level: str = "info") -> None:
         """A line in the text log (state changes, losses of synchronism, rejected inputs)."""
         rr_level = LEVELS.get(str(level).lower())
@@ -248,7 +234,18 @@ class RerunLogger:
             raise ValueError(f"event level {level!r} is not valid: allowed {', '.join(LEVELS)}")
         with self._lock:
             if not self._closed:
+                self._queue_batch()
                 self._enqueue(("event", self._last_t, str(text), rr_level))
+
+    def set_faults(self, active, maintenance_margin: float = math.nan, t: float | None = None) -> None:
+        """The faults in effect (FaultParameters.active()) from model time t (default: the last sample's) and,
+        with one motor without supply, the analysis' maintenance margin [N m]: shown in the Status panel,
+        an event when they change."""
+        with self._lock:
+            if not self._closed:
+                self._queue_batch()
+                self._enqueue(("faults", self._last_t if t is None else float(t), tuple(active),
+                               float(maintenance_margin)))
 
     def flush(self, timeout: float = 10.0) -> bool:
         """Send what is buffered now; True once the sender has handed it to rerun (within ``timeout`` s)."""
@@ -316,376 +313,76 @@ class RerunLogger:
                 LOG.warning("rerun: sending failed: %s", error)
 
     def _send(self, item: tuple) -> None:
-        if item[0] == "event":
-            self._send_event(*item[1:])
+        kind = item[0]
+        if kind == "event":
+            self._view.event(*item[1:])
+        elif kind == "faults":
+            self._view.set_faults(*item[1:])
+        elif kind == "rows":
+            self._view.send_block(block_of_rows(item[1], item[2], self._point_p))
         else:
-            self._send_batch(item[1])
-
-    def _send_event(self, t: float, text: str, level: str) -> None:
-        rr = self._rr
-        self.recording.send_columns(EVENTS, indexes=[_time_column(rr, np.array([t]))],
-                                    columns=rr.TextLog.columns(text=[text], level=[level]))
-
-    def _send_batch(self, records: list) -> None:
-        rr, rec = self._rr, self.recording
-        if records and float(records[0][0].t) < self._sent_until:
-            self._restart()                     # time went back (a reset): no trail or window across it
-        samples, status_rows, scene_rows = [], [], []
-        period = 1.0 / self.options.scene_rate
-        status = None
-        for sample, status in records:
-            t = float(sample.t)
-            samples.append(_sample_row(sample))
-            self._remember_point(t, sample.point_position)
-            if status is not None:
-                status_rows.append(_status_row(t, status))
-                self._note_status(t, status)
-            if t >= self._next_scene_t:
-                scene_rows.append(self._geometry.scene_row(sample, self._trail))
-                self._next_scene_t = _next_frame_time(self._next_scene_t, t, period)
-        if not samples:
-            return
-        rows = np.asarray(samples)
-        self._sent_until = rows[-1, 0]
-        _send_plots(rr, rec, rows[:, 0], rows[:, 1:], SAMPLE_PLOTS)
-        times, amplitudes = self._amplitudes.add(rows[:, 0], rows[:, -1], rows[:, RAW_COLUMNS])
-        if len(times):
-            _send_plots(rr, rec, times, amplitudes, AMPLITUDE_PLOTS)
-        if status_rows:
-            status_array = np.asarray(status_rows)
-            _send_plots(rr, rec, status_array[:, 0], status_array[:, 1:], STATUS_PLOTS)
-        if status is not None:
-            rec.set_time(TIMELINE, duration=float(records[-1][0].t))
-            rec.log(STATUS, rr.TextDocument(status_table(records[-1][0], status), media_type="text/markdown"))
-        if scene_rows:
-            self._geometry.send_scene(rr, rec, scene_rows)
-
-    def _restart(self) -> None:
-        self._trail.clear()
-        self._next_scene_t = -math.inf
-        self._amplitudes = RevolutionAmplitudes()
-
-    def _remember_point(self, t: float, position: np.ndarray) -> None:
-        trail = self._trail
-        trail.append((t, position))
-        while trail[0][0] < t - self.options.trail_duration:
-            trail.popleft()
-
-    def _note_status(self, t: float, status) -> None:
-        """Events for a change of the estimator's state and for each new slip (loss of synchronism),
-        with the speed, the load and the synchronizing moment at that moment."""
-        state, slips = str(getattr(status.state, "value", status.state)), int(status.slip_count)
-        if state != self._last_state:
-            if self._last_state is not None:
-                self._send_event(t, f"{self._last_state} → {state} at {status.omega:.1f} rad/s (predicted: "
-                                    f"{status.predicted_state}); ΔM {status.delta_m_load:+.2f} N m, M_sync,max "
-                                    f"{_number(status.m_sync_max):.2f} N m", "INFO")
-            self._last_state = state
-        if self._last_slips is not None and slips > self._last_slips:
-            self._send_event(t, f"slip {slips} at {status.omega:.1f} rad/s: ΔM {status.delta_m_load:+.2f} N m against "
-                                f"M_sync,max {_number(status.m_sync_max):.2f} N m "
-                                f"(margin {_number(status.margin):+.2f})",
-                             "WARN")
-        self._last_slips = slips
+            self._view.send_block(block_of_records(item[1]))
 
     def _log_static(self) -> None:
         rr, rec = self._rr, self.recording
         for path, plot in {**SAMPLE_PLOTS, **STATUS_PLOTS, **AMPLITUDE_PLOTS}.items():
             names, colors = [label for label, _ in plot.lines], [color for _, color in plot.lines]
-            style = (rr.SeriesPoints(names=names, colors=colors, marker_sizes=[1.5] * len(names)) if plot.points
+            # alpha's points take their colour per sample (the state's): a static colour would shadow it
+            style = (rr.SeriesPoints(names=names, marker_sizes=[1.5] * len(names)) if plot.points
                      else rr.SeriesLines(names=names, colors=colors, widths=[1.5] * len(names)))
             rec.log(path, style, static=True)
-        self._geometry.log_static(rr, rec)
+        self._view.geometry.log_static(rr, rec)
 
 
-def _next_frame_time(previous: float, t: float, period: float) -> float:
-    """When the next 3D frame is due: on the frame grid (scene_rate on average at any sample
-    rate), or one period after ``t`` after a gap or at the start."""
-    following = previous + period
-    return following if following > t else t + period
-
-
-def _number(value) -> float:
-    """A status field as float; NaN where the estimator has no value yet (None)."""
-    return math.nan if value is None else float(value)
-
-
-RAW_COLUMNS = [7, 8, 9]   # x_C [mm], y_C [mm], Psi [mrad] in a _sample_row
-
-
-def _sample_row(sample) -> tuple:
-    """(t, the SAMPLE_PLOTS values in order, unwrapped phi1) of one sample [s; rad/s, rad, mm, mrad, N m; rad]."""
-    body = sample.body
-    return (sample.t, sample.omega[0], sample.omega[1], sample.setpoint, sample.omega_s,
-            sample.alpha % TWO_PI, math.pi, MILLI * body[0], MILLI * body[1], MILLI * body[3],
-            sample.m_el[0], sample.m_el[1], sample.phi[0])
-
-
-def _status_row(t: float, status) -> tuple:
-    """(t, then the STATUS_PLOTS values in order) [N m]: |dM| against M_sync,max (eq 4.2)."""
-    return (t, abs(float(status.delta_m_load)), _number(status.m_sync_max))
-
-
-def status_table(sample, status) -> str:
-    """The status panel (markdown): state, speed, phase lag, load against M_sync,max, Table 2 class."""
-    transition = status.nearest_transition
-    nearest = "none" if transition is None or not math.isfinite(transition) else f"{transition:.1f} rad/s"
-    return (f"**State: {status.state}** (predicted at this speed: {status.predicted_state}), t = {sample.t:.1f} s\n\n"
-            "| ω | setpoint ω_s | δ = α − π | ΔM | M_sync,max | margin | c, Table 2 | slips | next change |\n"
-            "|---|---|---|---|---|---|---|---|---|\n"
-            f"| {status.omega:.1f} rad/s | {sample.setpoint:.1f} rad/s | {math.degrees(status.phase_lag):+.1f}° "
-            f"| {status.delta_m_load:+.2f} N m | {_number(status.m_sync_max):.2f} N m "
-            f"| {_number(status.margin):+.2f} N m "
-            f"| {_number(status.c_factor):.2f} {status.machine_class} | {status.slip_count} | {nearest} |\n")
-
-
-class RevolutionAmplitudes:
-    """First-harmonic amplitudes of the body coordinates over each revolution of rotor 1.
-
-    The body vibrates at the rotor speed, so over one revolution q(t) = c + a cos(phi1) + b sin(phi1);
-    a least-squares fit on the samples of that revolution gives the amplitude hypot(a, b), exact for
-    a steady vibration at any sampling of at least ``min_samples`` per window (100 Hz gives 4 per
-    revolution at 25 Hz, where the raw trace aliases). A window closes at the first revolution
-    boundary after ``min_samples`` samples, or after ``max_window`` seconds (rotors at rest);
-    its amplitude is stamped with its last sample's time. Samples of an unfinished window wait
-    for the next batch.
-    """
-
-    def __init__(self, min_samples: int = 4, max_window: float = 0.5):
-        self.min_samples, self.max_window = min_samples, max_window
-        self._pending = (np.empty(0), np.empty(0), np.empty((0, 0)))
-
-    def add(self, t: np.ndarray, phi1: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Append samples (t ascending, phi1 unwrapped [rad], values: one column per coordinate);
-        (end times, amplitudes per column) of the windows completed so far."""
-        if len(self._pending[0]):
-            t, phi1, values = (np.concatenate([old, new]) for old, new in zip(self._pending, (t, phi1, values)))
-        ends = self._window_ends(t, phi1)
-        first = ends[-1] if ends else 0
-        self._pending = (t[first:], phi1[first:], values[first:])
-        if not ends:
-            return np.empty(0), np.empty((0, values.shape[1]))
-        starts = [0] + ends[:-1]
-        design = np.column_stack([np.ones(first), np.cos(phi1[:first]), np.sin(phi1[:first])])
-        normal = np.add.reduceat(design[:, :, None] * design[:, None, :], starts, axis=0)
-        right = np.add.reduceat(design[:, :, None] * values[:first, None, :], starts, axis=0)
-        coefficients = np.linalg.pinv(normal, rcond=1e-9) @ right          # windows x (c, a, b) x columns
-        return t[np.array(ends) - 1], np.hypot(coefficients[:, 1], coefficients[:, 2])
-
-    def _window_ends(self, t: np.ndarray, phi1: np.ndarray) -> list[int]:
-        """Indices one past the end of each complete window."""
-        boundaries = list(np.flatnonzero(np.diff(np.floor(phi1 / TWO_PI))) + 1) + [len(t)]
-        ends, start = [], 0
-        for boundary in boundaries:
-            while (cut := max(int(np.searchsorted(t, t[start] + self.max_window)),
-                              start + self.min_samples)) < boundary:
-                ends.append(cut)                 # no revolution within max_window
-                start = cut
-            if boundary < len(t) and boundary - start >= self.min_samples:
-                ends.append(boundary)
-                start = boundary
-        return ends
-
-
-def _time_column(rr, times: np.ndarray):
-    """The sim_time index, rounded to whole nanoseconds (rerun truncates t * 1e9 itself)."""
-    nanoseconds = np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)
-    return rr.TimeColumn(TIMELINE, duration=nanoseconds.astype("timedelta64[ns]"))
-
-
-def _send_plots(rr, recording, times: np.ndarray, values: np.ndarray, plots: dict) -> None:
-    """One send_columns per plot entity; ``values`` holds the plots' lines side by side."""
-    index = [_time_column(rr, times)]
-    first = 0
-    for path, plot in plots.items():
-        width = len(plot.lines)
-        block = values[:, first:first + width]
-        first += width
-        recording.send_columns(path, indexes=index,
-                               columns=rr.Scalars.columns(scalars=block.ravel()).partition([width] * len(block)))
-
-
-class _Geometry:
-    """The drawn trough, rotors, exciting force and trail of P (eqs 2.1, 2.3)."""
-
-    def __init__(self, parameters: Parameters, point_p, options: SceneOptions):
-        c = parameters.conveyor
-        self.options = options
-        self.point_p = np.asarray(point_p, dtype=float).reshape(3)
-        self.axes = np.array([[c.zeta10, c.xi10, c.eta10], [-c.zeta10, c.xi10, c.eta10]])
-        self.unbalance = c.m_w * c.e        # [kg m] of one vibrator
-        self.drawn_radius = c.e * options.rotor_scale
-
-    def scene_row(self, sample, trail: deque) -> tuple:
-        """What one 3D frame needs: t, body coordinates, rotor angles and speeds, trail of P."""
-        trail_points = np.array([position for _, position in trail])
-        scale = self.options.displacement_scale
-        drawn_trail = self.point_p + scale * (trail_points - self.point_p)
-        return (sample.t, sample.body.copy(), sample.phi.copy(), sample.omega.copy(), drawn_trail)
-
-    def send_scene(self, rr, recording, rows: list) -> None:
-        times = np.array([row[0] for row in rows])
-        body = np.array([row[1] for row in rows])
-        phi = np.array([row[2] for row in rows])
-        omega = np.array([row[3] for row in rows])
-        index = [_time_column(rr, times)]
-        options = self.options
-        recording.send_columns(TROUGH, indexes=index, columns=rr.Transform3D.columns(
-            translation=options.displacement_scale * body[:, :3],
-            quaternion=_quaternions(options.rotation_scale * body[:, [5, 4, 3]])))
-        masses = self.mass_positions(phi)
-        recording.send_columns(f"{TROUGH}/rotors/masses", indexes=index, columns=rr.Points3D.columns(
-            positions=masses.reshape(-1, 3)).partition([2] * len(rows)))
-        cranks = np.stack([np.broadcast_to(self.axes, masses.shape), masses], axis=2)   # frames x 2 x 2 x 3
-        recording.send_columns(f"{TROUGH}/rotors/cranks", indexes=index, columns=rr.LineStrips3D.columns(
-            strips=list(cranks.reshape(-1, 2, 3))).partition([2] * len(rows)))
-        origin = self.axes.mean(axis=0)
-        recording.send_columns(f"{TROUGH}/force", indexes=index, columns=rr.Arrows3D.columns(
-            vectors=self.options.force_scale * exciting_force(phi, omega, self.unbalance),
-            origins=np.tile(origin, (len(rows), 1))))
-        recording.send_columns(f"{SCENE}/trail", indexes=index, columns=rr.LineStrips3D.columns(
-            strips=[row[4] for row in rows]).partition([1] * len(rows)))
-
-    def mass_positions(self, phi: np.ndarray) -> np.ndarray:
-        """Drawn eccentric masses (frames x 2 x 3): (e cos phi1, +e sin phi1), (e cos phi2, -e sin phi2)."""
-        r = self.drawn_radius
-        offsets = np.stack([np.stack([r * np.cos(phi[:, 0]), r * np.sin(phi[:, 0])], axis=-1),
-                            np.stack([r * np.cos(phi[:, 1]), -r * np.sin(phi[:, 1])], axis=-1)], axis=1)
-        positions = np.broadcast_to(self.axes, (len(phi), 2, 3)).copy()
-        positions[:, :, :2] += offsets
-        return positions
-
-    def log_static(self, rr, recording) -> None:
-        """The parts that do not change: the trough's outline, rotor circles, styles, labels.
-
-        Colours are mid-tones that read on the viewer's light and dark themes; the labels sit at
-        fixed places beside what they name (on the moving masses or the arrow they would overlap).
-        """
-        recording.log(SCENE, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        half = 0.5 * np.asarray(self.options.trough_size, dtype=float)
-        recording.log(f"{TROUGH}/body", rr.Boxes3D(half_sizes=[half], colors=[STEEL], fill_mode="MajorWireframe",
-                                                   radii=[0.003]), static=True)
-        angles = np.linspace(0.0, 2.0 * math.pi, 49)
-        circle = np.stack([self.drawn_radius * np.cos(angles), self.drawn_radius * np.sin(angles),
-                           np.zeros_like(angles)], axis=-1)
-        axis_segment = np.array([[0.0, 0.0, -0.06], [0.0, 0.0, 0.06]])
-        strips = [a + circle for a in self.axes] + [a + axis_segment for a in self.axes]
-        recording.log(f"{TROUGH}/rotors/axes", rr.LineStrips3D(strips, colors=[GREY], radii=[0.002]), static=True)
-        recording.log(f"{TROUGH}/rotors/masses", rr.Points3D.from_fields(radii=[0.025], colors=[BLUE, ORANGE]),
-                      static=True)
-        recording.log(f"{TROUGH}/rotors/cranks", rr.LineStrips3D.from_fields(radii=[0.005], colors=[BLUE, ORANGE]),
-                      static=True)
-        recording.log(f"{TROUGH}/force", rr.Arrows3D.from_fields(colors=[RED], radii=[0.008]), static=True)
-        recording.log(f"{SCENE}/trail", rr.LineStrips3D.from_fields(colors=[GREEN], radii=[0.004]), static=True)
-        below = (0.0, -self.drawn_radius - 0.05, 0.0)       # toward the viewer, clear of the circles
-        labels = {"vibrator 1": self.axes[0] + below, "vibrator 2": self.axes[1] + below,
-                  "trough": (half[0], -half[1], half[2]), "y: along the trough": (0.0, half[1], half[2])}
-        recording.log(f"{TROUGH}/labels", rr.Points3D(list(labels.values()), labels=list(labels), radii=[0.004],
-                                                       colors=LABEL_COLORS, show_labels=True),
-                      static=True)
-
-
-def exciting_force(phi: np.ndarray, omega: np.ndarray, unbalance: float) -> np.ndarray:
-    """Resultant centrifugal force of both vibrators in body axes (frames x 3) [N].
-
-    F = m_w e [omega1^2 (cos phi1, sin phi1) + omega2^2 (cos phi2, -sin phi2)] (eq 2.1 positions);
-    alpha = pi gives a force along y only, alpha = 0 along x (docs/model.md).
-    """
-    w2 = omega ** 2
-    fx = unbalance * (w2[:, 0] * np.cos(phi[:, 0]) + w2[:, 1] * np.cos(phi[:, 1]))
-    fy = unbalance * (w2[:, 0] * np.sin(phi[:, 0]) - w2[:, 1] * np.sin(phi[:, 1]))
-    return np.stack([fx, fy, np.zeros_like(fx)], axis=-1)
-
-
-def _quaternions(rotation_vectors: np.ndarray) -> np.ndarray:
-    """Unit quaternions (x, y, z, w) of rotation vectors (frames x 3, about x, y, z) [rad]."""
-    angle = np.linalg.norm(rotation_vectors, axis=1)
-    # sin(a/2)/a -> 1/2 as a -> 0
-    factor = np.where(angle > 1e-12, np.sin(0.5 * angle) / np.where(angle > 1e-12, angle, 1.0), 0.5)
-    return np.column_stack([rotation_vectors * factor[:, None], np.cos(0.5 * angle)])
-
-
-def nice_ceiling(value: float) -> float:
-    """The smallest of 1, 1.5, 2, 2.5, 3, 4, 5, 6, 8 times a power of ten that is >= ``value`` (> 0)."""
-    decade = 10.0 ** math.floor(math.log10(value))
-    return next(step * decade for step in (1, 1.5, 2, 2.5, 3, 4, 5, 6, 8, 10) if step * decade >= value * (1 - 1e-12))
-
-
-def plot_ranges(parameters: Parameters) -> dict[str, tuple[float, float]]:
-    """Fixed y ranges of the plots, from the parameters (padded: no line lies on a border).
-
-    Vibration: y_C from the desired state alpha = pi, x_C and Psi from the undesired alpha = 0
-    (eq 2.15 in general motion at the base speed; 1.4 and 3 times, for the lag under load and the
-    speeds below). Speed to 1.05 omega_max, torque to 1.1 M_k, the synchronizing moment to
-    1.3 M_sync,max (eq 4.2 at the base speed) or 1.5 M_n, whichever is larger.
-    """
-    from .model import analysis
-
-    omega = parameters.omega_base
-    desired = np.abs(analysis.general_steady_state(parameters, omega, math.pi, damping=True)) * MILLI
-    undesired = np.abs(analysis.general_steady_state(parameters, omega, 0.0, damping=True)) * MILLI
-    top_x = nice_ceiling(max(3.0 * undesired[0], 0.1))
-    top_y = nice_ceiling(max(1.4 * desired[1], 0.1))
-    top_psi = nice_ceiling(max(3.0 * undesired[3], 0.1))
-    top_speed = 1.05 * parameters.omega_max
-    top_torque = nice_ceiling(1.1 * parameters.motor.breakdown_torque)
-    top_sync = nice_ceiling(max(1.3 * float(analysis.general_sync_moment_amplitude(parameters, omega, damping=True)),
-                                1.5 * parameters.motor.rated_torque))
-    pad = 0.04
-    return {
-        "plots/speed": (-pad * top_speed, top_speed),
-        "plots/phase": (-0.35, TWO_PI + 0.35),
-        "plots/amplitude/x": (-pad * top_x, top_x), "plots/raw/x": (-top_x, top_x),
-        "plots/amplitude/y": (-pad * top_y, top_y), "plots/raw/y": (-top_y, top_y),
-        "plots/amplitude/psi": (-pad * top_psi, top_psi), "plots/raw/psi": (-top_psi, top_psi),
-        "plots/sync": (-pad * top_sync, top_sync),
-        "plots/torque": (-top_torque, top_torque),
-    }
+PHASE_RANGE = (PHASE_VIEW[0] - 0.3, PHASE_VIEW[1] + 0.3)
+"""[rad] the alpha plot's fixed y range: PHASE_VIEW with room, so no trace lies on a border."""
 
 
 def build_blueprint(options: SceneOptions, parameters: Parameters):
-    """The viewer layout: the trough, the status table and the events on the left, the plots on the right."""
+    """The viewer layout: the trough, the status and the recent events on the left, the plots on the right."""
     import rerun.blueprint as rrb
-
-    ranges = plot_ranges(parameters)
 
     def window(seconds):
         return rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds),
                                     end=rrb.TimeRangeBoundary.cursor_relative())
 
-    def plot(origin, name, seconds=options.plot_window):
-        # No legend box (it would hide data): the view's name says which colour is which.
+    def plot(origin, name, seconds=options.plot_window, y_range=None):
+        # No legend box (it would hide data): the view's name says which colour is which. The y range
+        # follows the data shown unless given.
         return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=window(seconds),
-                                  axis_y=rrb.ScalarAxis(range=ranges[origin], zoom_lock=False),
+                                  axis_y=rrb.ScalarAxis(range=y_range, zoom_lock=False),
                                   plot_legend=rrb.PlotLegend(visible=False))
 
     def vibration(kind, seconds, title):
-        return rrb.Horizontal(plot(f"plots/{kind}/x", f"x_C [mm]{title}", seconds),
-                              plot(f"plots/{kind}/y", f"y_C [mm]{title}", seconds),
-                              plot(f"plots/{kind}/psi", f"Ψ [mrad]{title}", seconds),
-                              name=("Vibration: amplitude per revolution" if kind == "amplitude"
-                                    else f"Vibration: raw traces (last {seconds:g} s)"))
+        return rrb.Vertical(plot(f"plots/{kind}/xy", f"x_C blue, y_C orange [mm]{title}", seconds),
+                            plot(f"plots/{kind}/psi", f"Ψ purple [mrad]{title}", seconds),
+                            name=("Vibration: amplitude per revolution" if kind == "amplitude"
+                                  else f"Vibration: raw traces (last {seconds:g} s)"))
 
     scene = rrb.Spatial3DView(
-        origin=SCENE, name=f"Trough (motion ×{options.displacement_scale:g}, rotation ×{options.rotation_scale:g}): "
-                           "vibrators 1 blue, 2 orange, exciting force red, path of P green",
+        origin=SCENE, name=f"Trough (motion ×{options.displacement_scale:g}, rotation ×{options.rotation_scale:g}; "
+                           "outline: state colour): vibrators 1 blue, 2 orange, force red, path of P green",
         eye_controls=rrb.EyeControls3D(position=(0.45, -1.05, 1.0), look_target=(0.0, -0.05, -0.05),
                                        eye_up=(0.0, 0.0, 1.0)),
         line_grid=rrb.LineGrid3D(visible=False))
-    events = rrb.TextLogView(origin=EVENTS, name="Events", columns=rrb.archetypes.TextLogColumns(
-        text_log_columns=[rrb.encodings.TextLogColumn(kind, visible=kind != "EntityPath")
-                          for kind in ("EntityPath", "LogLevel", "Body")]))
+    events = rrb.Tabs(
+        rrb.TextDocumentView(origin=RECENT, name="Events up to the time shown (newest first)"),
+        rrb.TextLogView(origin=EVENTS, name="Event log (whole recording)", columns=rrb.archetypes.TextLogColumns(
+            text_log_columns=[rrb.encodings.TextLogColumn(kind, visible=kind != "EntityPath")
+                              for kind in ("EntityPath", "LogLevel", "Body")])))
+    phase = plot("plots/phase", "α = φ2 − φ1 [rad] by state: green desired (π), amber undesired (0), red slipping",
+                 y_range=PHASE_RANGE)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(scene, rrb.TextDocumentView(origin=STATUS, name="Status"), events, row_shares=[4.5, 1.5, 2]),
+            rrb.Vertical(scene, rrb.TextDocumentView(origin=STATUS, name="Status"), events, row_shares=[3.6, 2.4, 2]),
             rrb.Vertical(
                 plot("plots/speed", "Rotor speeds [rad/s]: ω1 blue, ω2 orange, setpoint grey, inverter ω_s green"),
-                plot("plots/phase",
-                     "Phase difference α = φ2 − φ1 in [0, 2π) [rad]: desired π (grey), undesired 0 = 2π"),
+                phase,
                 rrb.Tabs(vibration("amplitude", options.plot_window, " amplitude"),
                          vibration("raw", options.raw_window, "")),
-                rrb.Tabs(plot("plots/sync", "Load |ΔM| (red) against M_sync,max (blue) [N m]: the gap is the margin"),
-                         plot("plots/torque", "Motor torques [N m]: M_el1 blue, M_el2 orange"))),
+                rrb.Tabs(plot("plots/sync", "Load |ΔM| red against M_sync,max blue [N m]: the gap is the margin"),
+                         plot("plots/torque", "Motor torques [N m]: M_el1 blue, M_el2 orange")),
+                row_shares=[1, 1, 1.6, 1]),
             column_shares=[1.1, 1]),
         collapse_panels=True)
 

@@ -67,6 +67,7 @@ class RunSummary:
         self.interrupted = False            # the run was stopped before its end
         self._window = collections.deque(maxlen=math.ceil(AMPLITUDE_WINDOW / scenario.output_interval) + 1)
         self.faults = FaultLog()
+        self.estimator = None               # the run's SynchronizationEstimator (its predictions), once it runs
 
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
@@ -191,12 +192,14 @@ def locked_switches(summary: dict, after: float = 0.0) -> list[tuple[float, str,
 
 
 def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = (),
-                 stop: Callable[[], bool] = lambda: False) -> RunSummary:
+                 stop: Callable[[], bool] = lambda: False, summary: "RunSummary | None" = None) -> RunSummary:
     """Run ``scenario`` on the compiled path; every block of rows goes to the summary and the observers.
 
     The run ends early, its summary marked ``interrupted``, when ``stop()`` is true after a block.
+    ``summary``: a RunSummary of ``scenario`` to fill (observers may read its faults and its
+    ``estimator``'s predictions).
     """
-    summary = RunSummary(scenario)
+    summary = RunSummary(scenario) if summary is None else summary
     blocks = _blocks(scenario, summary)
     started = time.perf_counter()
     for rows, last_status in blocks:
@@ -223,6 +226,7 @@ def _blocks(scenario: Scenario, summary: "RunSummary") -> Iterator[tuple[np.ndar
     simulation = scenario.create_simulation()
     synchronization = SynchronizationEstimator(scenario.parameters, scenario.output_interval,
                                                _analysis_tables(analysis_parameters(scenario.parameters)))
+    summary.estimator = synchronization
     steps = _steps_before_each_output(scenario)
     fault_times = np.array([step.t for step in scenario.faults.steps])
 

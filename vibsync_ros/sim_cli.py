@@ -2,8 +2,8 @@
 
 The run (runner.py) goes in compiled blocks of output samples: the model stepped by
 ``decimation`` steps with the scenario's setpoint, loads and faults, sampled, the synchronization
-estimator updated; the CSV is written a block at a time. With ``--rerun`` it goes one sample
-at a time (the Rerun logger takes a Sample and a SyncStatus each). The options are parsed
+estimator updated; the CSV is written a block at a time, and with ``--rerun`` the Rerun logger
+takes the same rows. The options are parsed
 before the model is imported, so that ``--help`` and option errors come at once. On a
 terminal a progress line shows how far the run is. Ctrl-C ends the run after the current
 block: the CSV keeps the rows so far and the JSON summary, marked ``interrupted``, describes them.
@@ -149,22 +149,16 @@ def _run_with_outputs(scenario, args) -> dict:
         if progress:
             closers.append(progress.close)
         with _ctrl_c_stops_the_run() as stop:
-            if args.rerun:  # one Sample and SyncStatus per output sample
+            summary = runner.RunSummary(scenario)
+            if args.csv:
+                observers.append(lambda rows: handle.write(csv_text(rows)))
+            if args.rerun:
                 logger = _open_rerun(args.rerun, scenario)
                 closers.append(logger.close)
-                if args.csv:
-                    writer = csv.writer(handle)
-                    observers.append(lambda sample, status: writer.writerow(csv_row(sample, status)))
-                observers.append(logger.log)
-                if progress:
-                    observers.append(lambda sample, status: progress.show(sample.t))
-                summary = runner.run_scenario_per_sample(scenario, observers, stop)
-            else:
-                if args.csv:
-                    observers.append(lambda rows: handle.write(csv_text(rows)))
-                if progress:
-                    observers.append(lambda rows: progress.show(rows[-1, ROW.t]))
-                summary = runner.run_scenario(scenario, observers, stop)
+                observers.append(rerun_observer(logger, summary))
+            if progress:
+                observers.append(lambda rows: progress.show(rows[-1, ROW.t]))
+            summary = runner.run_scenario(scenario, observers, stop, summary)
     finally:
         for close in reversed(closers):
             close()
@@ -221,6 +215,21 @@ class Progress:
         if self._width:
             self.stream.write("\r" + " " * self._width + "\r")
             self.stream.flush()
+
+
+def rerun_observer(logger, summary):
+    """Hands each block of rows to the Rerun logger, with the faults that took effect before it."""
+    shown = []
+
+    def observe(rows) -> None:
+        for record in summary.faults.records[len(shown):]:
+            prediction = record["prediction"]
+            margin = prediction["margin"] if prediction["kind"] == "maintenance" else float("nan")
+            logger.set_faults(record["active"], margin, t=record["t"])
+            shown.append(record)
+        logger.log_rows(rows, summary.estimator.prediction)
+
+    return observe
 
 
 def _open_rerun(path: Path, scenario):

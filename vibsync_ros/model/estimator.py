@@ -334,6 +334,11 @@ class SynchronizationEstimator:
             predicted_state=self._predicted(omega), nearest_transition=self._nearest_transition(omega),
             **self._held_stability(STATES[int(state)], omega))
 
+    def prediction(self, omega: float) -> tuple[str, float]:
+        """(the state predicted at the mean rotor speed omega [rad/s], the speed nearest to omega where the
+        prediction changes [rad/s], nan if none): SyncStatus.predicted_state and .nearest_transition."""
+        return self._predicted(omega), self._nearest_transition(omega)
+
     def _predicted(self, omega: float) -> str:
         return self._predicted_states[bisect.bisect_left(self._transitions, abs(omega))]
 
