@@ -670,12 +670,14 @@ def test_vibsync_sim_records_its_rows_with_the_fault_in_status_and_events(tmp_pa
     """vibsync-sim --rerun hands the compiled path's rows to the logger: the recording holds the CSV's
     values, the fault as an event with its maintenance margin, and a Status panel that names it."""
     import csv
+    import json
 
     from vibsync_ros import sim_cli
 
-    path, out_csv = tmp_path / "trip.rrd", tmp_path / "trip.csv"
+    path, out_csv, out_json = tmp_path / "trip.rrd", tmp_path / "trip.csv", tmp_path / "trip.json"
     assert sim_cli.main(["motor_trip", "--duration", "22", "--rerun", str(path), "--csv", str(out_csv),
-                         "--quiet"]) == 0
+                         "--json", str(out_json), "--quiet"]) == 0
+    margin = json.loads(out_json.read_text())["faults"][0]["prediction"]["margin"]
     with out_csv.open() as handle:
         rows = list(csv.DictReader(line for line in handle if not line.startswith("#")))
     times, speeds = temporal_rows(path, "/plots/speed", "Scalars:scalars")
@@ -685,7 +687,7 @@ def test_vibsync_sim_records_its_rows_with_the_fault_in_status_and_events(tmp_pa
     event_times, events = temporal_rows(path, "/events", "TextLog:text")
     fault = [(t, e[0]) for t, e in zip(event_times, events) if e[0].startswith("fault:")]
     assert len(fault) == 1 and fault[0][0] == nanoseconds(20.0)
-    assert "motor_supply[2] = false · maintenance margin +1.5" in fault[0][1]
+    assert f"motor_supply[2] = false · maintenance margin {margin:+.2f} N m" in fault[0][1] and margin > 0
     panel_times, panels = temporal_rows(path, "/status", "TextDocument:text")
     assert np.all(np.diff(panel_times) <= nanoseconds(0.5) + 1)                 # every half second of the run
     after = [p[0] for t, p in zip(panel_times, panels) if t > nanoseconds(20.0)]

@@ -1,33 +1,18 @@
-"""Live view of the running twin in Rerun (rerun-sdk 0.41): 3D scene, time series, status, events.
+"""Live view of the running twin in Rerun (rerun-sdk 0.41): 3D scene, time series, status, events (docs/live_view.md).
 
-One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the global ``rr.log``);
-rerun is imported only inside ``RerunLogger.open``, so the package runs without rerun-sdk.
+Contract: ``RerunLogger.open(sink, parameters, point_p)`` gives a logger, or None for the sink ``off``
+(``parse_sink``: off, auto, spawn, connect[:URL], save:PATH.rrd, serve[:PORT]); then
+``log(sample, status)`` per output sample (the node) or ``log_rows(rows, prediction)`` per block of
+the compiled path's rows (vibsync-sim), ``event(text, level)`` for rejected inputs and resets,
+``set_faults(active, maintenance_margin)`` when the faults change, ``close()`` at the end. The
+caller's thread only appends to a list or queues a block and never blocks; a sender thread turns
+each batch into a live_view.Block of arrays and sends one ``send_columns`` call per entity, the 3D
+scene decimated to ``scene_rate`` frames per simulated second. A missing or silent viewer never
+blocks: ``connect`` probes the TCP port first, a full queue drops batches (warned once), ``close()``
+bounds the final flush. One explicit ``rr.RecordingStream("vibsync_ros")`` per logger (never the
+global ``rr.log``); rerun is imported only inside ``open``, so the package runs without rerun-sdk.
 
-Cost: ``log()`` only appends (sample, status) to a list, ``log_rows()`` queues a block of the
-compiled path's rows as it is. A sender thread turns each batch (``batch_period`` of simulated
-time) into a live_view.Block of arrays and sends one ``send_columns`` per entity; the 3D scene
-is decimated to ``scene_rate`` frames per simulated second (bench/bench_rerun_logger.py and
-bench/bench_sim_rerun.py measure it).
-
-Use (node): ``logger = RerunLogger.open(sink, parameters, point_p)`` (None: off), then
-``logger.log(sample, status)`` per output sample, ``logger.event(text, level)`` for rejected
-inputs, ``logger.set_faults(active, maintenance_margin)`` when the faults change, ``logger.close()``.
-vibsync-sim --rerun: ``logger.log_rows(rows, status)`` per block of rows (batch.ROW_FIELDS).
-
-Sinks (``parse_sink``): ``off``, ``auto`` (spawn a viewer when a display and the ``rerun``
-executable exist, else off), ``spawn``, ``connect`` / ``connect:URL``, ``save:PATH.rrd``,
-``serve`` / ``serve:PORT``. A viewer that is not there never blocks: ``connect`` probes the
-viewer's TCP port first (rerun's ``connect_grpc`` waits 5 s for a missing viewer), and
-``close()`` bounds the final flush.
-
-What an engineer watching the conveyor sees (``build_blueprint``, docs/live_view.md): on the left
-the trough from above (its outline in the state's colour) with both vibrators, the exciting force
-and the path of P, the Status panel (state, both speeds, load against M_sync,max, margin, faults
-with the maintenance margin, c of Table 2) and the events up to the time shown; on the right the
-rotor speeds, alpha in [-pi/2, 3 pi/2) coloured by state (desired pi and undesired 0 both inside),
-the vibration as first-harmonic amplitudes per revolution (raw traces one tab away), the load
-against M_sync,max and the motor torques. The y ranges follow the data (alpha's is fixed).
-
+``build_blueprint`` lays out the view (what it shows: live_view.py, docs/live_view.md).
 Frame (parameters.py, docs/model.md): x transverse, y along the trough, z up along the rotor
 axes; rotor 1 at (+zeta10, xi10, eta10), rotor 2 at (-zeta10, xi10, eta10); the eccentric
 masses at (e cos phi1, +e sin phi1) and (e cos phi2, -e sin phi2) about their axes.
