@@ -13,6 +13,7 @@ import pytest
 from ros_probe import (
     ERROR,
     OK,
+    REPO,
     WARN,
     Probe,
     RosProcess,
@@ -191,6 +192,8 @@ def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rt
         code, seconds = twin.stop(signum)
     assert code == 0, twin.process.log()
     assert seconds < 2.0
+    stopped = [line for line in twin.process.log().splitlines() if "stopped at t = " in line]
+    assert len(stopped) == 1 and "s of model time" in stopped[0] and " overruns" in stopped[0]
 
 
 # --- the pure parts of the adapter (no DDS) ------------------------------------------------------
@@ -285,3 +288,46 @@ def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_p
                          unique_domain_id(), tmp_path)
     assert process.process.wait(60.0) == 1
     assert reason in process.log()
+
+
+@pytest.mark.parametrize("arguments, reason", [
+    (["--params-file", "SCENARIO"], "is not a ROS 2 parameter file (expected 'conveyor_twin:' or '/**:' with "
+                                    "'ros__parameters:' under it); a scenario is played with scenario_player"),
+    (["--params-file", "PRESET"], "a preset or parameter file is given with -p parameter_file:="),
+    (["--params-file", "MISSING"], "MISSING: no such file"),
+], ids=["scenario", "preset", "missing"])
+def test_a_wrong_params_file_ends_the_twin_with_one_line_and_exit_code_1(tmp_path, arguments, reason):
+    """A shipped preset, a scenario or a missing file as --params-file: one line naming the fix, no traceback."""
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("preset: table1_4\nduration: 1.0\n")
+    files = {"SCENARIO": str(scenario), "PRESET": str(REPO / "config" / "presets" / "table1_4.yaml"),
+             "MISSING": str(tmp_path / "MISSING")}
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", [files.get(a, a) for a in arguments],
+                         unique_domain_id(), tmp_path)
+    assert process.process.wait(60.0) == 1
+    log = process.log().strip()
+    assert reason.replace("MISSING", files["MISSING"]) in log and len(log.splitlines()) == 1, log
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("override, reason", [
+    ("conveyor.kx:=1.0", "not a parameter of conveyor_twin: conveyor.kx (did you mean conveyor.k_x?)"),
+    ("real_time_factor:=0", "expecting type 'DOUBLE': real_time_factor; write 0.0 (a double needs a decimal point)"),
+], ids=["typo", "integer"])
+def test_a_typed_mistake_ends_the_twin_with_the_fix_and_exit_code_1(tmp_path, override, reason):
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", override],
+                         unique_domain_id(), tmp_path)
+    assert process.process.wait(60.0) == 1
+    assert reason in process.log() and "Traceback" not in process.log()
+
+
+@pytest.mark.slow
+def test_hz_typed_as_rad_s_is_warned_naming_both(tmp_path):
+    twin = Twin(tmp_path, ["-p", "inverter.omega_setpoint:=50.0"])
+    try:
+        twin.probe.spin_until(lambda: twin.probe.messages["rotor_states"], 30.0, "the first rotor state")
+    finally:
+        code, _ = twin.stop(signal.SIGINT)
+    assert code == 0
+    assert ("inverter.omega_setpoint = 50 rad/s is 15.9 Hz; if 50 Hz was meant, that is 157.08 rad/s "
+            "(omega_s = 2 pi f / p, p = 2): write -p inverter.omega_setpoint:=157.08") in twin.process.log()

@@ -252,3 +252,25 @@ def test_file_errors_name_the_file(tmp_path):
     (tmp_path / "broken.yaml").write_text("duration: [1\n")
     with pytest.raises(ParameterError, match="malformed YAML"):
         load_scenario(tmp_path / "broken.yaml")
+
+
+def test_hz_typed_as_rad_s_is_warned_naming_both(tmp_path, capsys):
+    """omega_s: 50 meant as 50 Hz runs at 8 Hz: the scenario says so, and frequency_hz is taken everywhere."""
+    from vibsync_ros import sim_cli
+
+    typed = parse_scenario({**MINIMAL, "setpoint": [{"type": "step", "t": 0.0, "omega_s": 50.0}],
+                            "initial": {"omega_s": 60.0}})
+    assert typed.warnings == (
+        "initial.omega_s = 60 rad/s is 19.1 Hz; if 60 Hz was meant, that is 188.5 rad/s (omega_s = 2 pi f / p, "
+        "p = 2): give frequency_hz 60 instead",
+        "setpoint[0].omega_s = 50 rad/s is 15.9 Hz; if 50 Hz was meant, that is 157.08 rad/s (omega_s = 2 pi f / p, "
+        "p = 2): give frequency_hz 50 instead")
+    meant = parse_scenario({**MINIMAL, "initial": {"frequency_hz": 50.0}, "setpoint": [
+        {"type": "step", "t": 0.0, "frequency_hz": 50.0}, {"type": "ramp", "t0": 1.0, "t1": 2.0, "omega_s": 80.0}]})
+    assert meant.warnings == () and meant.initial.omega_s == pytest.approx(math.pi * 50.0)
+    path = tmp_path / "hz.yaml"
+    path.write_text(yaml.safe_dump({**MINIMAL, "duration": 0.01, "setpoint": [{"type": "step", "t": 0.0,
+                                                                                "omega_s": 50.0}]}))
+    assert sim_cli.main([str(path)]) == 0
+    assert "vibsync-sim: warning: setpoint[0].omega_s = 50 rad/s is 15.9 Hz; if 50 Hz was meant" in \
+        capsys.readouterr().err

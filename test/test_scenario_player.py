@@ -132,3 +132,16 @@ def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times
     assert 1.45 <= off[0] - reset <= 1.9 and 0.7 <= off[-1] - off[0] <= 1.3, (reset, off[0], off[-1])
     window = (stamp >= off[0]) & (stamp <= off[-1])
     assert np.all(effort2[window] == 0.0) and np.all(effort1[window] != 0.0)
+
+
+def test_a_scenario_for_another_preset_says_the_command_to_type():
+    """The mismatch message names the conveyor_twin command line: the preset, then what the preset lacks."""
+    from vibsync_ros.ros.scenario_player import restart_command
+    from vibsync_ros.scenario import load_scenario
+
+    scenario = load_scenario("fig4")                                  # preset table1_4
+    conflicts = {"conveyor.k_x": (8.4e5, 1.65e5), "motor.pole_pairs": (2, 2)}
+    assert restart_command(scenario, conflicts) == "conveyor_twin --ros-args -p preset:=table1_4"
+    conflicts["conveyor.k_y"] = (6.2e4, 1.0e4)                          # not the preset's: an override
+    assert restart_command(scenario, conflicts) == (
+        "conveyor_twin --ros-args -p preset:=table1_4 -p conveyor.k_y:=10000.0")

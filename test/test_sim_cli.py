@@ -134,7 +134,7 @@ def test_summary_records_state_changes_and_the_loss_of_synchronism():
         (80.0, "undesired", "desired"), (85.0, "desired", "unsynchronized"), (90.0, "unsynchronized", "desired"),
         (95.0, "desired", "unsynchronized")]
     assert result["state_changes"][0]["omega"] == 151.0
-    assert result["synchronism_lost"] == {"t": 85.0, "delta_m_load": 0.6, "omega": 151.0}
+    assert result["synchronism_lost"] == {"t": 85.0, "delta_m_load": 0.6, "omega": 151.0, "cause": {"kind": "load"}}
     assert result["real_time_factor"] == pytest.approx(95.0 / 2.0)
 
 

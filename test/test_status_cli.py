@@ -117,3 +117,13 @@ def test_status_and_message_text():
     array = DiagnosticArray(status=[status("a", "b")])
     assert "status:\n- level: 1\n  name: a\n  message: starting\n  hardware_id: b\n  values:\n  - key: state\n" \
            "    value: starting\n" in status_cli.message_text(array)
+
+
+def test_readouts_are_rounded_and_keys_that_look_alike_are_explained():
+    assert [status_cli.readout(v) for v in ("1.56516e-13", "156.981", "3.54321", "0.0123456", "464", "none",
+                                            "desired", "-2.5e-11")] == [
+        "0", "157.0", "3.543", "0.01235", "464", "none", "desired", "0"]
+    text = status_cli.status_text(DiagnosticStatus(name="t: synchronization", message="desired", values=[
+        KeyValue(key="m_sync_max_nm", value="3.54321"), KeyValue(key="c_factor", value="3.54321")]))
+    assert "  m_sync_max_nm  3.543\n  c_factor       3.543  (M_sync,max / M_n (eq 4.4, Table 2): the value of " \
+           "m_sync_max_nm where M_n = 1 N m)" in text

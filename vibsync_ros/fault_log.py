@@ -25,7 +25,8 @@ rotor speed "omega"), labelled static: it assumes the rotor reaches the held orb
 trip need not (docs/predictions.md). Kind "none" (with the reason) when the pair is not held in a
 state at the step, or both motors are off. ``followed`` covers the time to the next step or the
 end: the state then, the slips (full turns of alpha) and the first one's time, when each rotor
-fell below half its speed at the step (ran down), its lowest speed, and the state changes.
+fell below half its speed at the step (ran down), the slips until the first did (after that alpha
+turns with the running rotor: those are no slips of a pair), its lowest speed, and the state changes.
 """
 from __future__ import annotations
 
@@ -109,6 +110,7 @@ class _Following:
         self.lowest = self.start.copy()
         self.out_of_step_t: float | None = None
         self.ran_down_t: list[float | None] = [None, None]
+        self.slips_until_ran_down: int | None = None
         for record in records:
             record["followed"] = {}
 
@@ -125,6 +127,8 @@ class _Following:
                 down = np.flatnonzero(speeds[:, rotor] < RAN_DOWN_FRACTION * self.start[rotor])
                 if down.size:
                     self.ran_down_t[rotor] = round(float(t[down[0]]), 9)
+                    if self.slips_until_ran_down is None:
+                        self.slips_until_ran_down = int(slip_count[down[0]]) - self.slips
 
     def close(self, t: float, last: dict) -> None:
         """The step's ``followed`` up to t [s], with ``last`` the pair then (as FaultLog.add's ``at``)."""
@@ -132,6 +136,7 @@ class _Following:
         followed = {"until": round(float(t), 9), "state": last["state"],
                     "in_step": slips == 0 and last["state"] in HELD_STATES, "slips": slips,
                     "out_of_step_t": self.out_of_step_t, "ran_down_t": list(self.ran_down_t),
+                    "slips_until_ran_down": self.slips_until_ran_down,
                     "lowest_omega": self.lowest.tolist(),
                     "end": {"omega1": float(last["omega1"]), "omega2": float(last["omega2"]),
                             "alpha": float(last["alpha"])}}

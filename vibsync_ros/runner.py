@@ -130,6 +130,7 @@ class RunSummary:
 
     def as_dict(self) -> dict:
         final, scenario = self.final, self.scenario
+        faults = self.faults.as_list(final, self.state_changes)
         return {
             **scenario.provenance(),
             "duration": scenario.duration, "dt": scenario.dt, "decimation": scenario.decimation,
@@ -140,12 +141,25 @@ class RunSummary:
                       "m_sync_max": float(final["m_sync_max"]), "margin": float(final["margin"])},
             "amplitudes": steady_amplitudes(np.array(self._window)),
             "state_changes": self.state_changes,
-            "synchronism_lost": self.synchronism_lost,
-            "faults": self.faults.as_list(final, self.state_changes),
+            "synchronism_lost": _with_cause(self.synchronism_lost, faults),
+            "faults": faults,
             "interrupted": self.interrupted,
             "wall_time_s": self.wall_time,
             "real_time_factor": final["t"] / self.wall_time if self.wall_time > 0 else math.inf,
         }
+
+
+def _with_cause(lost: dict | None, faults: list[dict]) -> dict | None:
+    """The loss of synchronism with its ``cause``: the last fault step at or before it ("fault", its changes
+    and time), else the load ("load": the differential load dM exceeded M_sync,max, eq 4.2)."""
+    if lost is None:
+        return None
+    before = [record for record in faults if record["t"] <= lost["t"]]
+    if not before:
+        return {**lost, "cause": {"kind": "load"}}
+    t = before[-1]["t"]
+    changes = [f"{r['kind']}[{r['rotor']}] = {str(r['value']).lower()}" for r in before if r["t"] == t]
+    return {**lost, "cause": {"kind": "fault", "t": t, "changes": changes}}
 
 
 def as_given(value: float) -> float:

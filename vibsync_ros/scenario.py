@@ -22,7 +22,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .model.drive import frequency_to_omega_s
+from .model.drive import frequency_to_omega_s, hz_typed_as_rad_s
 from .model.equations import N_DOF, PHI1, PHI2
 from .model.parameters import (
     DEFAULT_PRESET,
@@ -179,6 +179,7 @@ class Scenario:
     preset: str | None = field(default=None, compare=False)           # the shipped preset of the parameters,
     parameter_file: str | None = field(default=None, compare=False)   # or their file; overrides on top
     overrides: dict = field(default_factory=dict, compare=False)
+    warnings: tuple = field(default=(), compare=False)             # what looks mistyped (drive.hz_typed_as_rad_s)
 
     def provenance(self) -> dict:
         """Where the run comes from, for its CSV and JSON: scenario name and file, preset or parameter file,
@@ -301,13 +302,13 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
     own_parameters = parameters is None          # the file's preset or parameter_file, not those given
     parameters = _parameters(data, base_dir or Path.cwd(), parameters)
     duration = _CHECKS["duration"](data["duration"], "duration")
-    omega_max = parameters.omega_max
+    warnings: list[str] = []
     return Scenario(
         name=name, parameters=parameters, duration=duration,
         dt=_CHECKS["dt"](data.get("dt", DEFAULT_DT), "dt"),
         decimation=_CHECKS["decimation"](data.get("decimation", DEFAULT_DECIMATION), "decimation"),
-        initial=_initial(data.get("initial", {}), omega_max),
-        setpoint=_setpoint_program(data.get("setpoint", []), parameters),
+        initial=_initial(data.get("initial", {}), parameters, warnings),
+        setpoint=_setpoint_program(data.get("setpoint", []), parameters, warnings),
         **_load_programs(data.get("loads", {}), parameters, duration),
         faults=_fault_program(data.get("faults", []), parameters),
         point_p=_point(data.get("point_p", [0.0, 0.0, 0.0])),
@@ -315,7 +316,7 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
         source=source, preset=data.get("preset") if own_parameters else None,
         parameter_file=(str(((base_dir or Path.cwd()) / data["parameter_file"]).resolve())
                         if own_parameters and "parameter_file" in data else None),
-        overrides=copy.deepcopy(dict(data.get("overrides") or {})))
+        overrides=copy.deepcopy(dict(data.get("overrides") or {})), warnings=tuple(warnings))
 
 
 def _parameters(data: Mapping, base_dir: Path, given: Parameters | None) -> Parameters:
@@ -351,13 +352,16 @@ def _base_parameters(data: Mapping, base_dir: Path) -> Parameters:
     raise ScenarioError(f"missing key 'preset' or 'parameter_file' (e.g. preset: {DEFAULT_PRESET})")
 
 
-def _initial(data: Any, omega_max: float) -> InitialState:
+def _initial(data: Any, parameters: Parameters, warnings: list) -> InitialState:
     if not isinstance(data, Mapping):
-        raise ScenarioError("initial: expected a mapping with phi1, phi2, omega1, omega2, omega_s")
-    _check_keys(data, "initial", ("phi1", "phi2", "omega1", "omega2", "omega_s"))
+        raise ScenarioError("initial: expected a mapping with phi1, phi2, omega1, omega2, omega_s or frequency_hz")
+    _check_keys(data, "initial", ("phi1", "phi2", "omega1", "omega2", "omega_s", "frequency_hz"))
     ranges = dict(phi1=(ANGLE_RANGE, "rad"), phi2=(ANGLE_RANGE, "rad"), omega1=(ROTOR_SPEED_RANGE, "rad/s"),
-                  omega2=(ROTOR_SPEED_RANGE, "rad/s"), omega_s=((0.0, omega_max), "rad/s"))
-    return InitialState(**{key: _number(value, f"initial.{key}", *ranges[key]) for key, value in data.items()})
+                  omega2=(ROTOR_SPEED_RANGE, "rad/s"))
+    values = {key: _number(value, f"initial.{key}", *ranges[key]) for key, value in data.items() if key in ranges}
+    if "omega_s" in data or "frequency_hz" in data:
+        values["omega_s"] = _speed(data, "initial", parameters, warnings)
+    return InitialState(**values)
 
 
 def _point(data: Any) -> tuple[float, float, float]:
@@ -366,18 +370,26 @@ def _point(data: Any) -> tuple[float, float, float]:
     return tuple(_number(v, f"point_p[{i}]", POINT_RANGE, "m") for i, v in enumerate(data))
 
 
-def _setpoint_program(data: Any, parameters: Parameters) -> Program:
-    pole_pairs, f_max = parameters.motor.pole_pairs, parameters.inverter.max_frequency
-    omega_range = ((0.0, parameters.omega_max), "rad/s")
+def _speed(entry: Mapping, path: str, parameters: Parameters, warnings: list) -> float:
+    """A synchronous speed [rad/s] given as exactly one of ``omega_s`` [rad/s] or ``frequency_hz`` [Hz]; a speed
+    that looks like Hz typed as rad/s adds a warning (drive.hz_typed_as_rad_s)."""
+    given = [key for key in ("omega_s", "frequency_hz") if key in entry]
+    if len(given) != 1:
+        raise ScenarioError(f"{path}: give exactly one of 'omega_s' [rad/s] or 'frequency_hz' [Hz]")
+    if given[0] == "frequency_hz":
+        frequency = _number(entry["frequency_hz"], f"{path}.frequency_hz", (0.0, parameters.inverter.max_frequency),
+                            "Hz")
+        return frequency_to_omega_s(frequency, parameters.motor.pole_pairs)
+    omega_s = _number(entry["omega_s"], f"{path}.omega_s", (0.0, parameters.omega_max), "rad/s")
+    warning = hz_typed_as_rad_s(omega_s, parameters, f"{path}.omega_s")
+    if warning:
+        warnings.append(f"{warning}: give frequency_hz {omega_s:g} instead")
+    return omega_s
 
+
+def _setpoint_program(data: Any, parameters: Parameters, warnings: list) -> Program:
     def target(entry: Mapping, path: str) -> float:
-        given = [key for key in ("omega_s", "frequency_hz") if key in entry]
-        if len(given) != 1:
-            raise ScenarioError(f"{path}: give exactly one of 'omega_s' [rad/s] or 'frequency_hz' [Hz]")
-        if given[0] == "frequency_hz":
-            return frequency_to_omega_s(_number(entry["frequency_hz"], f"{path}.frequency_hz", (0.0, f_max), "Hz"),
-                                        pole_pairs)
-        return _number(entry["omega_s"], f"{path}.omega_s", *omega_range)
+        return _speed(entry, path, parameters, warnings)
 
     segments = _segments(data, "setpoint", target, ("step", "ramp"), ("omega_s", "frequency_hz"))
     return Program(parameters.inverter.omega_setpoint, segments)

@@ -118,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             scenario = load_scenario(args.scenario, preset=args.preset, parameter_file=args.params)
             scenario = scenario.replace(duration=args.duration, dt=args.dt, decimation=args.decimation)
+            for warning in () if args.quiet else scenario.warnings:
+                print(f"vibsync-sim: warning: {warning}", file=sys.stderr)
             summary = _run_with_outputs(scenario, args)
         except (ParameterError, InputError, OSError, UsageError) as error:
             print(f"vibsync-sim: error: {error}", file=sys.stderr)
@@ -252,24 +254,51 @@ def _print_summary(summary: dict) -> None:
           f"({summary['real_time_factor']:.3g}x real time)")
     print(f"final: omega1 = {final['omega1']:.5g} rad/s, omega2 = {final['omega2']:.5g} rad/s, "
           f"alpha = {final['alpha']:.4f} rad, state {final['state']}")
-    for change in summary["state_changes"]:
-        print(f"  t = {change['t']:9.3f} s  omega = {change['omega']:8.3f} rad/s  {change['from']} -> {change['to']}")
-    for fault in summary["faults"]:
-        prediction, followed = fault["prediction"], fault["followed"]
-        margin = (f"{prediction['kind']} margin {prediction['margin']:+.3f} N m after a sudden change, "
-                  f"{prediction['expected']} expected; static {_signed(prediction['static_margin'])} N m"
-                  if prediction["kind"] != "none" else "no prediction")
-        outcome = [f"{followed['state']}, " + ("in step" if followed["in_step"] else f"{followed['slips']} slips")]
-        outcome += [f"rotor {i} ran down at {t:g} s" for i, t in enumerate(followed["ran_down_t"], 1) if t is not None]
-        print(f"  t = {fault['t']:9.3f} s  fault {fault['kind']}[{fault['rotor']}] = {str(fault['value']).lower()} "
-              f"({margin}); until {followed['until']:g} s: {', '.join(outcome)}")
+    for _, line in sorted(summary_events(summary), key=lambda event: event[0]):
+        print(line)
     lost = summary["synchronism_lost"]
     if lost:
-        print(f"synchronism lost at t = {lost['t']:.3f} s with delta_m_load = {lost['delta_m_load']:.4g} N m")
+        cause = lost.get("cause", {"kind": "load"})
+        because = (f"after the fault {', '.join(cause['changes'])} at t = {cause['t']:.3f} s"
+                   if cause["kind"] == "fault" else "the load exceeded M_sync,max")
+        print(f"synchronism lost at t = {lost['t']:.3f} s: {because} (delta_m_load = {lost['delta_m_load']:.4g} N m)")
 
 
-def _signed(value: float | None) -> str:
-    return "none" if value is None else f"{value:+.3f}"
+def summary_events(summary: dict) -> list[tuple[float, str]]:
+    """(t, line) of every state change and fault step of a summary; the changes of one fault step in one line."""
+    events = [(change["t"], f"  t = {change['t']:9.3f} s  omega = {change['omega']:8.3f} rad/s  "
+                            f"{change['from']} -> {change['to']}") for change in summary["state_changes"]]
+    steps: dict[float, list[dict]] = {}
+    for fault in summary["faults"]:
+        steps.setdefault(fault["t"], []).append(fault)
+    for t, faults in steps.items():
+        changes = ", ".join(f"{f['kind']}[{f['rotor']}] = {str(f['value']).lower()}" for f in faults)
+        events.append((t, f"  t = {t:9.3f} s  fault {changes} ({_prediction_text(faults[0]['prediction'])}); "
+                          f"{_followed_text(faults[0]['followed'])}"))
+    return events
+
+
+def _prediction_text(prediction: dict) -> str:
+    if prediction["kind"] == "none":
+        return "no prediction"
+    return f"{prediction['kind']} margin {prediction['margin']:+.3f} N m, {prediction['expected']} expected"
+
+
+def _followed_text(followed: dict) -> str:
+    """What followed a fault step: the state, in step or out of step, which rotor ran down."""
+    outcome = [followed["state"]]
+    if followed["in_step"]:
+        outcome.append("in step")
+    elif followed["out_of_step_t"] is not None:
+        outcome.append(f"out of step at {followed['out_of_step_t']:g} s")
+    for rotor, t in enumerate(followed["ran_down_t"], 1):
+        if t is not None:
+            slips = followed.get("slips_until_ran_down")
+            before = f" after {slips} slip(s); then alpha turns with the running rotor" if slips is not None else ""
+            outcome.append(f"rotor {rotor} ran down at {t:g} s{before}")
+    if not followed["in_step"] and not any(t is not None for t in followed["ran_down_t"]):
+        outcome.append(f"{followed['slips']} slips")
+    return f"until {followed['until']:g} s: {', '.join(outcome)}"
 
 
 if __name__ == "__main__":

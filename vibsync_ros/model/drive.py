@@ -43,6 +43,26 @@ def frequency_to_omega_s(frequency: float, pole_pairs: int) -> float:
     return 2.0 * math.pi * frequency / pole_pairs
 
 
+MAINS_FREQUENCIES = (50.0, 60.0)
+"""[Hz] the numbers most often typed where a speed in rad/s is meant."""
+
+
+def hz_typed_as_rad_s(omega_s: float, parameters, where: str) -> str | None:
+    """A warning when a synchronous speed [rad/s] is the number of a frequency [Hz] (the inverter's base or highest
+    frequency, or a mains frequency) that as a frequency gives another legal speed: "omega_s: 50" meant as 50 Hz
+    runs at 16 Hz. None when it does not look so. ``where`` names the field, ``parameters`` are the model's; the
+    caller adds how to give a frequency there."""
+    pole_pairs = parameters.motor.pole_pairs
+    frequencies = {parameters.inverter.base_frequency, parameters.inverter.max_frequency, *MAINS_FREQUENCIES}
+    if not any(abs(omega_s - f) < 1e-9 for f in frequencies):
+        return None
+    as_hz = frequency_to_omega_s(omega_s, pole_pairs)
+    if not (omega_s < 0.75 * as_hz <= parameters.omega_max):
+        return None
+    return (f"{where} = {omega_s:g} rad/s is {omega_s * pole_pairs / (2.0 * math.pi):.3g} Hz; if {omega_s:g} Hz was "
+            f"meant, that is {as_hz:.5g} rad/s (omega_s = 2 pi f / p, p = {pole_pairs})")
+
+
 def sliding_direction(omega: float) -> float:
     """+1 or -1 while a rotor turns forward or backward relative to the trough [rad/s], 0 at standstill."""
     return 1.0 if omega > 0.0 else (-1.0 if omega < 0.0 else 0.0)

@@ -198,9 +198,11 @@ def with_faults(level: bytes, message: str, faults: ActiveFaults) -> tuple[bytes
 
 def synchronization_status(status, setpoint: float, hardware_id: str, margin_warn: float,
                            transition_warn_distance: float, name: str = SYNC_STATUS_NAME,
-                           analysis_error: str = "", faults: ActiveFaults = ActiveFaults()) -> DiagnosticStatus:
+                           analysis_error: str = "", faults: ActiveFaults = ActiveFaults(),
+                           rotor_speeds=(math.nan, math.nan)) -> DiagnosticStatus:
     """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus; without the analysis
-    (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``)."""
+    (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``); each
+    rotor's speed beside their filtered mean (they differ when a motor trips or the pair slips)."""
     level, message = with_faults(*synchronization_level(status, margin_warn, transition_warn_distance,
                                                         analysis_error), faults)
     values = {
@@ -210,6 +212,8 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
         "alpha_rate_rad_s": _number(status.alpha_rate),
         "phase_lag_deg": _number(math.degrees(status.phase_lag)),
         "omega_rad_s": _number(status.omega),
+        "omega1_rad_s": _number(rotor_speeds[0]),
+        "omega2_rad_s": _number(rotor_speeds[1]),
         "setpoint_rad_s": _number(setpoint),
         "delta_m_load_nm": _number(status.delta_m_load),
         "m_sync_max_nm": _number(status.m_sync_max),

@@ -82,9 +82,12 @@ class TwinOutputs:
         after a reset until the first sample) and '<node>: simulation' from ``figures`` (stepper.RunFigures)."""
         statuses = [ri.simulation_status(figures, self.hardware_id, self.status_names[1])]
         if status is not None:
+            faults = self.maintenance.faults(sim)
             statuses.insert(0, ri.synchronization_status(
                 status, sim.setpoint, self.hardware_id, self.margin_warn, self.transition_warn_distance,
-                self.status_names[0], analysis_error, self.maintenance.faults(sim)))
+                self.status_names[0], analysis_error, faults, tuple(float(w) for w in sim.rotor_speeds)))
+            if self.rerun is not None:       # the live view's Status panel: faults and the maintenance margin
+                self.rerun.set_faults(faults.active, faults.maintenance_margin)
         array = DiagnosticArray(status=statuses)
         array.header.stamp = ri.stamp(time)
         self.pub_diagnostics.publish(array)

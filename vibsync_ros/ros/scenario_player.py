@@ -25,11 +25,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ..model.parameters import ParameterError, describe, to_dict
+from ..model.parameters import ParameterError, describe, load_file, load_preset, to_dict
 from ..scenario import FAULT_FIELDS, Scenario, load_scenario, scenario_names
 from .cli import parse_own_arguments, run_in_ros
 from .interface import CLOCK_QOS, COMMANDER_QOS
-from .parameters import MODEL_NAMES, ros_name
+from .parameters import MODEL_LOOKUP, MODEL_NAMES, ros_name
 
 # name -> (default, description): the player's ROS parameters, declared and listed by --help from here.
 PARAMETERS = {
@@ -149,7 +149,7 @@ class ScenarioPlayer(Node):
         wanted = to_dict(self.scenario.parameters)
         wanted["inverter"]["omega_setpoint"] = self.scenario.setpoint_at(0.0)
         wanted["loads"]["delta_m_load"], wanted["loads"]["m_load_common"] = self.scenario.loads_at(0.0)
-        changes, conflicts = [], []
+        changes, conflicts = [], {}
         for section, name in MODEL_NAMES:
             key, value = ros_name(section, name), wanted[section][name]
             if _same(twin_values[key], value):
@@ -157,10 +157,11 @@ class ScenarioPlayer(Node):
             if describe(section, name)["runtime"]:
                 changes.append(Parameter(key, value=value))
             else:
-                conflicts.append(f"{key} = {twin_values[key]!r} (scenario: {value!r})")
+                conflicts[key] = (twin_values[key], value)
         if conflicts:
+            differ = "; ".join(f"{key} = {twin!r} (scenario: {value!r})" for key, (twin, value) in conflicts.items())
             raise TwinMismatch(f"the twin's read-only parameters differ from scenario '{self.scenario.name}': "
-                               f"{'; '.join(conflicts)}; start the twin with its preset")
+                               f"{differ}; start the twin with them: {restart_command(self.scenario, conflicts)}")
         initial = self.scenario.initial
         if initial.omega1 or initial.omega2 or initial.omega_s:
             self.get_logger().warning("the twin starts with its rotors at rest: the scenario's initial "
@@ -270,6 +271,32 @@ class ScenarioPlayer(Node):
         if not result.successful:
             self.refused = f"the twin refused the fault step at t = {t:.2f} s: {result.reason}"
             self.get_logger().error(self.refused)
+
+
+def restart_command(scenario, conflicts: dict) -> str:
+    """The conveyor_twin command line that starts the twin with the scenario's read-only parameters: its preset
+    (or parameter file), then each value in ``conflicts`` ({ROS name: (twin's, scenario's)}) the preset lacks."""
+    arguments, base = [], None
+    if scenario.preset:
+        arguments.append(f"preset:={scenario.preset}")
+        base = to_dict(load_preset(scenario.preset))
+    elif scenario.parameter_file:
+        arguments.append(f"parameter_file:={scenario.parameter_file}")
+        base = to_dict(load_file(scenario.parameter_file))
+    for key, (_, value) in conflicts.items():
+        section, name = MODEL_LOOKUP[key]
+        if base is None or not _same(base[section][name], value):
+            arguments.append(f"{key}:={_ros_value(value)}")
+    return "conveyor_twin --ros-args " + " ".join(f"-p {argument}" for argument in arguments)
+
+
+def _ros_value(value) -> str:
+    """A value as -p NAME:=VALUE takes it: doubles with a decimal point, booleans and lists as YAML."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_ros_value(v) for v in value) + "]"
+    return repr(value)
 
 
 def _same(twin_value, value) -> bool:

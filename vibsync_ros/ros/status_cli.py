@@ -19,6 +19,7 @@ Exit codes: 0 done (snapshot printed, --count messages printed); 1 nothing from 
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 import time
@@ -98,13 +99,35 @@ def twin_statuses(array: DiagnosticArray, twin_name: str) -> list[DiagnosticStat
             if twin_name in re.split(r"[\s:]+", f"{status.name} {status.hardware_id}")]
 
 
+KEY_NOTES = {"c_factor": "M_sync,max / M_n (eq 4.4, Table 2): the value of m_sync_max_nm where M_n = 1 N m",
+             "omega_rad_s": "mean of both rotors, low-passed",
+             "maintenance_margin_nm": "a motor without supply: > 0 the trough keeps its rotor in step"}
+"""What a reader needs beside a value to tell it from its neighbour."""
+
+
 def status_text(status: DiagnosticStatus) -> str:
-    """One status: '<name> [LEVEL] message', then its key: value lines."""
+    """One status: '<name> [LEVEL] message', then its key: value lines, numbers rounded (``readout``)."""
     level = LEVELS.get(status.level, repr(status.level))
     lines = [f"{status.name} [{level}] {status.message}"]
     width = max((len(kv.key) for kv in status.values), default=0)
-    lines += [f"  {kv.key:{width}s}  {kv.value}" for kv in status.values]
+    for kv in status.values:
+        note = f"  ({KEY_NOTES[kv.key]})" if kv.key in KEY_NOTES and kv.value != "none" else ""
+        lines.append(f"  {kv.key:{width}s}  {readout(kv.value)}{note}")
     return "\n".join(lines)
+
+
+def readout(value: str) -> str:
+    """A diagnostic value as a person reads it: a number to 4 significant digits (one decimal from 100 on),
+    a number within 1e-9 of zero as 0 (the noise of a steady state); any other text as it is."""
+    try:
+        number = float(value)
+    except ValueError:
+        return value
+    if not math.isfinite(number) or value.strip().lstrip("-").isdigit():
+        return value
+    if abs(number) < 1e-9:
+        return "0"
+    return f"{number:.1f}" if abs(number) >= 100.0 else f"{number:.4g}"
 
 
 def message_text(message, indent: str = "") -> str:

@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
+from pathlib import Path
 from typing import NoReturn
 
 import rclpy
+import yaml
 from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
@@ -30,8 +33,9 @@ from rclpy.utilities import remove_ros_args
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ..model.drive import frequency_to_omega_s, hz_typed_as_rad_s
 from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator
-from ..model.parameters import ParameterError
+from ..model.parameters import ParameterError, did_you_mean
 from ..model.simulation import ConveyorSimulation, InputError
 from . import interface as ri
 from .outputs import TwinOutputs
@@ -124,8 +128,17 @@ class ConveyorTwin(Node):
         if changed:
             self.get_logger().info(f"overridden by -p / --params-file: {'; '.join(changed)}")
         unknown = sorted(name for name in self._parameter_overrides if not self.has_parameter(name))
-        if unknown:
-            self.get_logger().warning(f"ignored, not a parameter of conveyor_twin: {', '.join(unknown)}")
+        if unknown:   # a typo would run the twin on the preset's value: refuse to start (exit 1)
+            named = ", ".join(name + did_you_mean(name, self._parameters) for name in unknown)
+            raise ParameterError(f"not a parameter of conveyor_twin: {named} (conveyor_twin --help lists them)")
+        self._warn_hz("inverter.omega_setpoint", self.parameters.inverter.omega_setpoint)
+
+    def _warn_hz(self, name: str, omega_s: float) -> None:
+        """WARN where a speed [rad/s] looks like a frequency [Hz] typed in its place (drive.hz_typed_as_rad_s)."""
+        warning = hz_typed_as_rad_s(omega_s, self.parameters, name)
+        if warning:
+            as_hz = frequency_to_omega_s(omega_s, self.parameters.motor.pole_pairs)
+            self.get_logger().warning(f"{warning}: write -p {name}:={as_hz:.6g}")
 
     def _create_inputs(self, sim: ConveyorSimulation) -> None:
         """Command subscriptions and the reset service: no model access here, the stepper applies them in order."""
@@ -175,12 +188,25 @@ class ConveyorTwin(Node):
         self.stepper.inbox.request(self.stepper.use_parameters, self.parameters if model else None, names)
         shown = ", ".join(f"{name} = {_shown(value)!r}" for name, value in names.items())
         self.get_logger().info(f"parameters set: {shown}")
+        if "inverter.omega_setpoint" in names:
+            self._warn_hz("inverter.omega_setpoint", names["inverter.omega_setpoint"])
 
     def close(self) -> None:
-        """Stop the threads and release the Rerun sink (never blocks long: the logger owns that)."""
+        """Stop the threads and release the Rerun sink (never blocks long: the logger owns that); one line
+        says where the twin stopped."""
         self.stepper.close()
         self.tables_builder.close()
         self.outputs.close()
+        self.get_logger().info(stop_summary(self.stepper))
+
+
+def stop_summary(stepper: Stepper) -> str:
+    """One line at the stop: model time, state and slips, commands and overruns since the start."""
+    status, sim, inbox = stepper.status, stepper.sim, stepper.inbox
+    state = f"{status.state}, {status.slip_count} slips" if status is not None else "no status yet"
+    return (f"stopped at t = {sim.t:.2f} s of model time ({stepper.step_count * sim.dt:.2f} s since start): {state}; "
+            f"omega1 {sim.rotor_speeds[0]:.1f} rad/s, omega2 {sim.rotor_speeds[1]:.1f} rad/s; {inbox.commands} "
+            f"commands ({inbox.rejected_commands} rejected), {stepper.pacer.overruns} overruns")
 
 
 def _shown(value):
@@ -250,7 +276,13 @@ def main(args=None) -> NoReturn:
     machine and over 2 s on a loaded one, and there is nothing left for it to do.
     """
     argv = sys.argv if args is None else args
-    _command_line().parse_args(remove_ros_args(argv)[1:])  # exits here on --help (0) or a bad argument (2)
+    try:
+        check_params_files(argv)
+        ros_free = remove_ros_args(argv)
+    except (ParameterError, RCLError) as error:      # rcl's own text carries a C source location: not for users
+        print(f"conveyor_twin: {str(error).split(', at /')[0]}", file=sys.stderr)
+        os._exit(1)
+    _command_line().parse_args(ros_free[1:])  # exits here on --help (0) or a bad argument (2)
     rclpy.init(args=argv)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
@@ -268,7 +300,7 @@ def main(args=None) -> NoReturn:
             print(f"conveyor_twin: {error}", file=sys.stderr)
             code = 1
     except (ParameterError, ParameterException, InputError) as error:
-        print(f"conveyor_twin: {error}", file=sys.stderr)
+        print(f"conveyor_twin: {error}{_integer_hint(error)}", file=sys.stderr)
         code = 1
     except Exception as error:  # noqa: BLE001 - one line, not a traceback, for any other start-up failure
         print(f"conveyor_twin: cannot start: {type(error).__name__}: {error}", file=sys.stderr)
@@ -284,6 +316,33 @@ def main(args=None) -> NoReturn:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+def check_params_files(argv: list[str]) -> None:
+    """Each ``--params-file FILE`` among the ROS arguments exists and is a ROS 2 parameter file (a node name,
+    then ``ros__parameters``); else ParameterError, one line naming the fix (a preset or parameter file goes in
+    with -p parameter_file:=FILE, a scenario is played by scenario_player)."""
+    files = [argv[i + 1] for i, argument in enumerate(argv[:-1]) if argument == "--params-file"]
+    for name in files:
+        path = Path(name)
+        if not path.is_file():
+            raise ParameterError(f"--params-file {name}: no such file")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as error:
+            raise ParameterError(f"--params-file {name}: not readable as YAML: {error}") from None
+        if not (isinstance(data, dict) and data and all(isinstance(v, dict) and "ros__parameters" in v
+                                                        for v in data.values())):
+            use = (f"a scenario is played with scenario_player {name}" if isinstance(data, dict) and "duration" in data
+                   else f"a preset or parameter file is given with -p parameter_file:={name}")
+            raise ParameterError(f"--params-file {name} is not a ROS 2 parameter file (expected 'conveyor_twin:' or "
+                                 f"'/**:' with 'ros__parameters:' under it); {use}")
+
+
+def _integer_hint(error: Exception) -> str:
+    """'; write 0.0' where rclpy refused an integer for a double parameter (-p real_time_factor:=0)."""
+    found = re.search(r"to '(-?\d+)' of type 'INTEGER', expecting type 'DOUBLE'", str(error))
+    return f"; write {found.group(1)}.0 (a double needs a decimal point)" if found else ""
 
 
 def _spin_once(executor: SingleThreadedExecutor, node: ConveyorTwin) -> None:
