@@ -22,13 +22,15 @@ from rcl_interfaces.srv import DescribeParameters
 from rclpy.parameter import Parameter as RclpyParameter  # after ros_probe, which skips where rclpy is missing
 from ros_probe import WARN, Probe, RosProcess, Twin, twin_in_process, unique_domain_id, wait_for_a_build
 
+from vibsync_ros.model import analysis
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
+from vibsync_ros.scenario import load_scenario
 
 REAL_TIME_FACTOR = "6.0"
 """As in test_sync_monitor.py: faster, a Python reader on a loaded 2-core machine falls behind."""
 MONITOR = "sync_monitor: synchronization"
-TRIP, BACK = 20.0, 40.0
-"""[s] of scenario time: motor 2 loses its supply and gets it back (both scenarios)."""
+TRIP = 20.0
+"""[s] of scenario time: motor 2 loses its supply (both scenarios; it gets it back at 40 s)."""
 SETTLE = 1.5
 """[s] of twin time after a fault step before its effects are judged (the player's input arrives ~0.1-0.7 s late,
 the monitor reports a new state after its window and state_hold)."""
@@ -130,6 +132,27 @@ def _between(statuses: list[dict], start: float, end: float) -> list[dict]:
     return [s for s in statuses if start <= s["stamp"] <= end]
 
 
+def _fault_windows(statuses: list[dict], reset: float) -> tuple[list[dict], list[dict], float]:
+    """The twin's statuses of the scenario started at stamp ``reset``, split where its first fault step shows:
+    (from SETTLE after the first status with the fault to the first without it again, from SETTLE after that
+    to the end; the stamp of the first status with the fault). Anchored on what the twin reports, not on the
+    scenario's clock: the player applies a step when its own pace reaches it, later on a loaded machine."""
+    segment, last = [], -math.inf
+    for status in sorted((s for s in statuses if s["stamp"] >= reset - 1e-6), key=lambda s: s["stamp"]):
+        t = float(status["sim_time_s"])
+        if t < last:                                    # the next reset: another scenario
+            break
+        last = t
+        segment.append(status)
+    seen = [(s["sim_time_s"], s["active_faults"]) for s in segment]
+    trip = next((s["stamp"] for s in segment if s["active_faults"] != "none"), None)
+    assert trip is not None, seen
+    back = next((s["stamp"] for s in segment if s["stamp"] > trip and s["active_faults"] == "none"), None)
+    assert back is not None, seen
+    return ([s for s in segment if trip + SETTLE <= s["stamp"] < back],
+            [s for s in segment if s["stamp"] >= back + SETTLE], trip)
+
+
 @pytest.fixture(scope="module")
 def trips(tmp_path_factory):
     """Twin and monitor started once; motor_trip, then motor_trip_overload played. Statuses and reset times."""
@@ -164,32 +187,47 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
     assert len(judged) > 40 and {s["state"] for s in judged} == {"desired"}, [s["state"] for s in judged]
     twin = _between(trips["twin"], reset + 10.0, reset + 60.0)
     assert {s["state"] for s in twin} == {"desired"}
-    during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
+    during, after, _ = _fault_windows(trips["twin"], reset)
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false"}
+    assert_margin_is_the_analysis(during, "motor_trip")
     assert all(float(s["maintenance_margin_nm"]) > 1.0 for s in during)
-    assert all(s["message"].endswith("the trough can keep it in step)") for s in during)
-    assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
+    assert {s["active_faults"] for s in after} == {"none"}
+
+
+def assert_margin_is_the_analysis(statuses: list[dict], scenario: str) -> None:
+    """Each reported maintenance margin is analysis.MaintenanceTable's at the rotor speeds reported with it,
+    and the message's verdict is its sign."""
+    parameters, table = load_scenario(scenario).parameters_at(TRIP + SETTLE), analysis.MaintenanceTable()
+    assert statuses
+    for s in statuses:
+        speeds = (float(s["omega1_rad_s"]), float(s["omega2_rad_s"]))
+        reported = float(s["maintenance_margin_nm"])
+        assert reported == pytest.approx(table.margin(parameters, speeds, (0.0, 0.0)), abs=2e-3), s
+        verdict = "can" if reported > 0.0 else "cannot"
+        assert s["message"].endswith(f"the trough {verdict} keep it in step)"), s
 
 
 @pytest.mark.slow
 def test_the_monitor_reports_the_change_when_the_tripped_vibrator_falls_out_of_step(trips):
     reset, code, log = trips["runs"]["motor_trip_overload"]
     assert code == 0, log
-    before = _between(trips["monitor"], reset + 10.0, reset + TRIP)
+    during, back, trip = _fault_windows(trips["twin"], reset)
+    before = _between(trips["monitor"], reset + 10.0, trip)
     assert {s["state"] for s in before} == {"desired"}
-    changed, twin_changed = (next(s["stamp"] for s in _between(trips[source], reset + TRIP, reset + 60.0)
+    changed, twin_changed = (next(s["stamp"] for s in _between(trips[source], trip, reset + 60.0)
                                   if s["state"] != "desired") for source in ("monitor", "twin"))
-    print(f"\nmotor_trip_overload: the monitor leaves desired {changed - reset - TRIP:.2f} s after the trip "
-          f"(the twin's state: {twin_changed - reset - TRIP:.2f} s); states after it: "
+    print(f"\nmotor_trip_overload: the monitor leaves desired {changed - trip:.2f} s after the twin reports the "
+          f"trip (the twin's state: {twin_changed - trip:.2f} s); states after it: "
           f"{sorted({s['state'] for s in _between(trips['monitor'], changed, reset + 60.0)})}")
-    after = _between(trips["monitor"], reset + TRIP + SETTLE + 1.0, reset + 60.0)
+    after = _between(trips["monitor"], trip + SETTLE + 1.0, reset + 60.0)
     assert len(after) > 30 and "desired" not in {s["state"] for s in after}, [s["state"] for s in after]
     assert "unsynchronized" in {s["state"] for s in after}
-    twin = _between(trips["twin"], reset + TRIP + SETTLE, reset + 60.0)
-    assert {s["state"] for s in twin} == {"unsynchronized"}
-    during = _between(twin, reset + TRIP + SETTLE, reset + BACK)
+    assert {s["state"] for s in during + back} == {"unsynchronized"}
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false, bearing_loss[2] = 0.012 N m s/rad"}
-    assert all(float(s["maintenance_margin_nm"]) < 0.0 for s in during)
-    assert all(s["message"].endswith("the trough cannot keep it in step)") for s in during)
-    assert {s["active_faults"] for s in _between(twin, reset + BACK + SETTLE, reset + 60.0)} == {"none"}
+    assert_margin_is_the_analysis(during, "motor_trip_overload")
+    # rotor 2 hangs from 20.65 s; rotor 1 alone runs near its 157 rad/s, where the trough cannot keep rotor 2
+    # in step (the margin is positive only below ~152 rad/s, which rotor 1 passes while rotor 2 slips)
+    alone = [s for s in during if float(s["omega1_rad_s"]) > 153.0]
+    assert len(alone) > len(during) / 2 and all(float(s["maintenance_margin_nm"]) < 0.0 for s in alone)
+    assert {s["active_faults"] for s in back} == {"none"}
     assert trips["codes"] == {"monitor": 0, "twin": 0}, trips["logs"]

@@ -373,3 +373,17 @@ def test_csv_and_json_name_the_scenario_and_its_parameters(tmp_path):
         assert (provenance["scenario"], provenance["preset"], provenance["parameter_file"]) == (
             scenario_file.stem, "table1_4", None)
         assert provenance["source"] == str(scenario_file)
+
+
+def test_the_summary_puts_faults_in_time_order_and_names_the_fault_as_the_cause(capsys):
+    """motor_trip_overload: the trip at 20 s comes before the state change it causes (20.35 s); the loss of
+    synchronism names the fault; the slips are counted until rotor 2 stands."""
+    assert main(["motor_trip_overload", "--duration", "25"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    events = [line for line in lines if line.startswith("  t = ")]
+    times = [float(line.split()[2]) for line in events]
+    assert times == sorted(times) and "fault motor_supply[2] = false, bearing_loss[2] = 0.012" in events[1]
+    assert "desired -> unsynchronized" in events[2]
+    assert lines[-1].startswith("synchronism lost at t = 20.350 s: after the fault motor_supply[2] = false, "
+                                "bearing_loss[2] = 0.012 at t = 20.000 s")
+    assert "rotor 2 ran down at 20.65 s after 3 slip(s); then alpha turns with the running rotor" in events[1]
