@@ -10,17 +10,28 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import types
 from pathlib import Path
 
 import pytest
 
 from vibsync_ros.ros.testing.domains import lease_domain, parse_range
+from vibsync_ros.ros.testing.processes import RosProcess
 from vibsync_ros.ros.testing.values import ros_argument, typed
 from vibsync_ros.testing import Bench, wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "test_my_monitor.py"
 DOCS = REPO / "docs" / "testing.md"
+SHORT_SCENARIO = """\
+preset: table1_7a_7e
+duration: 2.0
+setpoint:
+  - {type: step, t: 0.0, omega_s: 100.0}
+loads:
+  delta_m_load:
+    - {type: step, t: 0.5, value: 0.1}
+"""
 ROS_PACKAGES = ("rclpy", "std_msgs", "sensor_msgs", "diagnostic_msgs", "rcl_interfaces", "std_srvs")
 
 
@@ -104,23 +115,22 @@ def test_the_handle_drives_the_real_twin(tmp_path):
                                    params={"diagnostic_period": 0.2})
         assert twin.node_name == "/kit/conveyor_twin" and "running" in twin.log
 
-        def status_with(key, predicate):
-            return lambda: (s := twin.diagnostics()) is not None and predicate(s[key]) and s
+        def says(key, expected):
+            return lambda values: values[key] == (pytest.approx(expected) if isinstance(expected, float) else expected)
         twin.set_speed(hz=25.0)
-        wait_until(status_with("setpoint_rad_s", lambda v: v == pytest.approx(2 * math.pi * 25 / 2, abs=1e-3)),
-                   30, "setpoint 25 Hz")
+        twin.wait_for_status(says("setpoint_rad_s", 2 * math.pi * 25 / 2), 30, "setpoint 25 Hz")
         twin.set_speed(rad_s=70)
-        wait_until(status_with("setpoint_rad_s", lambda v: v == pytest.approx(70.0)), 30, "setpoint 70 rad/s")
+        twin.wait_for_status(says("setpoint_rad_s", 70.0), 30, "setpoint 70 rad/s")
         twin.set_loads(delta_m_load=0.1)
-        wait_until(status_with("delta_m_load_nm", lambda v: v == pytest.approx(0.1)), 30, "dM = 0.1 N m")
+        twin.wait_for_status(says("delta_m_load_nm", 0.1), 30, "dM = 0.1 N m")
         twin.set_loads(loads=(0.3, 0.1))
-        wait_until(status_with("delta_m_load_nm", lambda v: v == pytest.approx(0.2)), 30, "dM = 0.2 N m")
+        twin.wait_for_status(says("delta_m_load_nm", 0.2), 30, "dM = 0.2 N m")
         twin.set_parameters({"loads.delta_m_load": 0})   # an int for a double parameter
-        wait_until(status_with("delta_m_load_nm", lambda v: v == 0.0), 30, "dM = 0")
+        twin.wait_for_status(says("delta_m_load_nm", 0.0), 30, "dM = 0")
         twin.trip(2)
-        wait_until(status_with("active_faults", lambda v: v == "motor_supply[2] = false"), 30, "rotor 2 tripped")
+        twin.wait_for_status(says("active_faults", "motor_supply[2] = false"), 30, "rotor 2 tripped")
         twin.restore(2)
-        wait_until(status_with("active_faults", lambda v: v is None), 30, "rotor 2 restored")
+        twin.wait_for_status(says("active_faults", None), 30, "rotor 2 restored")
         with pytest.raises(AssertionError, match="refused loads.delta_m_load: .*out of range"):
             twin.set_parameters({"loads.delta_m_load": 5000.0})
         before = twin.diagnostics()["sim_time_s"]
@@ -129,6 +139,9 @@ def test_the_handle_drives_the_real_twin(tmp_path):
         assert twin.diagnostics()["sim_time_s"] < before
         state = twin.wait_for_state("desired", timeout=60)
         assert state["slip_count"] == 0 and isinstance(state["omega_rad_s"], float)
+        (tmp_path / "short.yaml").write_text(SHORT_SCENARIO)
+        assert "scenario 'short' done at t = 2 s" in twin.play(tmp_path / "short.yaml")
+        assert (twin.diagnostics()["setpoint_rad_s"], twin.diagnostics()["delta_m_load_nm"]) == (100.0, 0.1)
 
 
 @pytest.mark.slow
@@ -163,3 +176,68 @@ def test_the_docs_show_the_example_as_it_is():
     example = [line.split("  #")[0].rstrip() for line in EXAMPLE.read_text().splitlines()]
     missing = [line for line in shown.splitlines() if line.strip() and line.split("  #")[0].rstrip() not in example]
     assert missing == []
+
+
+def test_wait_for_state_sees_a_state_held_between_two_looks():
+    """The newest status at the call counts; after it every status does, not only the newest at each look."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+    from vibsync_ros.ros.testing.bench import NodeHandle
+
+    name = "/line1/conveyor_twin: synchronization"
+
+    def record(when, state):
+        return when, when / 10, DiagnosticStatus(name=name, values=[KeyValue(key="state", value=state)])
+    records = [record(1.0, "starting"), record(2.0, "desired")]
+
+    class Process:
+        """Running; two statuses arrive between the call and its first look."""
+        arrivals = [record(3.0, "unsynchronized"), record(4.0, "undesired")]
+
+        @property
+        def running(self):
+            records.extend(self.arrivals)
+            self.arrivals = []
+            return True
+
+        def tail(self):
+            return ""
+    probe = types.SimpleNamespace(statuses_by_name={name: records},
+                                  newest_status=lambda _, since: records[-1][1:])
+    bench = types.SimpleNamespace(probe=probe)
+    handle = NodeHandle(bench, Process(), "/line1", "conveyor_twin")
+    with pytest.raises(AssertionError, match="to say state 'starting'.*\n.*last: 'undesired'"):
+        handle.wait_for_state("starting", timeout=0.0)   # only before the newest at the call: not seen
+    del records[2:]
+    Process.arrivals = [record(3.0, "unsynchronized"), record(4.0, "undesired")]
+    handle = NodeHandle(bench, Process(), "/line1", "conveyor_twin")
+    assert handle.wait_for_state("unsynchronized", timeout=0.0)["stamp"] == 0.3
+    assert handle.wait_for_state("undesired", timeout=0.0)["stamp"] == 0.4
+
+
+FAKE_NODE = '''\
+import signal, sys, time
+print("Traceback (most recent call last):" if "traceback" in sys.argv else "running", flush=True)
+if "stubborn" in sys.argv:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    print("ignoring SIGINT", flush=True)
+try:
+    time.sleep(60)
+except KeyboardInterrupt:
+    sys.exit(0)
+'''
+
+
+@pytest.mark.parametrize("argument, problem", [("plain", ""), ("traceback", "printed a traceback"),
+                                               ("stubborn", "did not end within 0.5 s of SIGINT (killed)")])
+def test_the_teardown_reports_a_traceback_or_a_node_that_will_not_stop(tmp_path, argument, problem):
+    (tmp_path / "fake_node.py").write_text(FAKE_NODE)
+    node = RosProcess("fake_node_without_script", "fake_node", domain_id=0, log_dir=tmp_path, args=[argument])
+    wait_until(lambda: "running" in node.log() or "Traceback" in node.log(), 30, "the fake node's start")
+    if argument == "stubborn":
+        wait_until(lambda: "ignoring SIGINT" in node.log(), 30, "the fake node to ignore SIGINT")
+    node.stop(timeout=0.5 if argument == "stubborn" else 10.0)
+    found = node.problem()
+    assert (problem in found if problem else found == ""), found
+    if problem:
+        assert "--- last lines of" in found
