@@ -316,7 +316,7 @@ def test_status_panel_says_state_speeds_load_and_margin(run):
     times, texts = temporal_rows(path, "/status", "TextDocument:text")
     assert len(texts) >= 1 and times[-1] == nanoseconds(samples[-1].t)
     last, status = texts[-1][0], statuses[-1]
-    assert last.startswith("#### DESIRED: α = π: the forces add along the trough\npredicted at this speed: "
+    assert last.startswith("**DESIRED**: α = π: the forces add along the trough\n\npredicted at this speed: "
                            "**desired**, next change at — · t = 0.4 s")
     for number in (f"{samples[-1].omega[0]:.1f} rad/s | {samples[-1].omega[1]:.1f} rad/s", "-0.40 N m",
                    f"{status.m_sync_max:.2f} N m", f"{status.margin:+.2f} N m",
@@ -352,7 +352,7 @@ def test_every_text_has_only_glyphs_the_viewer_draws():
              for faults in ((), ("motor_supply[2] = false", "bearing_loss[1] = 0.05"))]
     texts += [text.state_change_text("desired", "unsynchronized", 150.0, 0.5, 0.6), text.slip_text(1, 9, 1, 2, 3),
               text.fault_text(("motor_supply[2] = false",), 1.0), text.fault_text((), 0.0),
-              text.recent_markdown([(1.0, "WARN", "x"), (2.0, "INFO", "y")])]
+              text.recent_markdown([(1.0, 1, "WARN", "x"), (2.0, 2, "INFO", "y")])]
     texts += [label for plots in (rl.SAMPLE_PLOTS, rl.STATUS_PLOTS, rl.AMPLITUDE_PLOTS)
               for plot in plots.values() for label, _ in plot.lines]
     assert set("".join(texts)) <= text.VIEWER_CHARACTERS, set("".join(texts)) - text.VIEWER_CHARACTERS
@@ -693,4 +693,4 @@ def test_vibsync_sim_records_its_rows_with_the_fault_in_status_and_events(tmp_pa
     after = [p[0] for t, p in zip(panel_times, panels) if t > nanoseconds(20.0)]
     before = [p[0] for t, p in zip(panel_times, panels) if t < nanoseconds(20.0)]
     assert after and all("**FAULT: motor_supply[2] = false**" in p for p in after)
-    assert all("No fault active." in p for p in before) and "#### DESIRED" in after[-1]
+    assert all("No fault active." in p for p in before) and "**DESIRED**" in after[-1]

@@ -212,7 +212,7 @@ class LiveView:
         rr, t = self.rr, t + self.offset
         self.recording.send_columns(EVENTS, indexes=[time_column(rr, np.array([t]))],
                                     columns=rr.TextLog.columns(text=[line], level=[level]))
-        self.recent.append((t, level, line))
+        self.recent.append((t - self.offset, self.segment, level, line))
         self.recording.set_time(TIMELINE, duration=t)
         self.recording.log(RECENT, rr.TextDocument(text.recent_markdown(self.recent), media_type="text/markdown"))
 

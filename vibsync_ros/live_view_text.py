@@ -58,7 +58,7 @@ def status_markdown(v: PanelValues) -> str:
     """The Status panel (markdown)."""
     held = v.state == "desired"
     segment = f" · segment {v.segment} (after a reset)" if v.segment > 1 else ""
-    lines = [f"#### {v.state.upper()}: {STATE_MEANINGS.get(v.state, '')}",
+    lines = [f"**{v.state.upper()}**: {STATE_MEANINGS.get(v.state, '')}", "",
              f"predicted at this speed: **{v.predicted_state}**, next change at "
              f"{number(v.nearest_transition, '.1f', 'rad/s')} · t = {v.t:.1f} s{segment}", "",
              "| ω1 | ω2 | setpoint ω_s | load ΔM | M_sync,max (eq 4.2) | margin | phase lag δ | slips |",
@@ -111,8 +111,13 @@ def fault_text(active: tuple, maintenance_margin: float) -> str:
 
 
 def recent_markdown(events) -> str:
-    """The recent-events panel: (t, level, text) newest first."""
+    """The recent-events panel: (model t, segment, level, text) newest first; the segment named after a reset."""
     if not events:
         return "No events yet.\n"
-    return "\n".join(f"- `{t:8.2f} s` {'**' + level + '**' if level != 'INFO' else level}: {text}"
-                     for t, level, text in reversed(events)) + "\n"
+    last_segment = events[-1][1]
+
+    def line(t, segment, level, text):
+        where = f" (segment {segment})" if segment != last_segment or segment > 1 else ""
+        return f"- `{t:8.2f} s`{where} {'**' + level + '**' if level != 'INFO' else level}: {text}"
+
+    return "\n".join(line(*event) for event in reversed(events)) + "\n"

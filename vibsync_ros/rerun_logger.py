@@ -339,10 +339,10 @@ def build_blueprint(options: SceneOptions, parameters: Parameters):
                                   plot_legend=rrb.PlotLegend(visible=False))
 
     def vibration(kind, seconds, title):
-        return rrb.Vertical(plot(f"plots/{kind}/xy", f"x_C blue, y_C orange [mm]{title}", seconds),
-                            plot(f"plots/{kind}/psi", f"Ψ purple [mrad]{title}", seconds),
-                            name=("Vibration: amplitude per revolution" if kind == "amplitude"
-                                  else f"Vibration: raw traces (last {seconds:g} s)"))
+        return rrb.Horizontal(plot(f"plots/{kind}/xy", f"x_C blue, y_C orange [mm]{title}", seconds),
+                              plot(f"plots/{kind}/psi", f"Ψ purple [mrad]{title}", seconds),
+                              name=("Vibration: amplitude per revolution" if kind == "amplitude"
+                                    else f"Vibration: raw traces (last {seconds:g} s)"))
 
     scene = rrb.Spatial3DView(
         origin=SCENE, name=f"Trough (motion ×{options.displacement_scale:g}, rotation ×{options.rotation_scale:g}; "
@@ -359,7 +359,7 @@ def build_blueprint(options: SceneOptions, parameters: Parameters):
                  y_range=PHASE_RANGE)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(scene, rrb.TextDocumentView(origin=STATUS, name="Status"), events, row_shares=[3.6, 2.4, 2]),
+            rrb.Vertical(scene, rrb.TextDocumentView(origin=STATUS, name="Status"), events, row_shares=[3.3, 2.7, 2]),
             rrb.Vertical(
                 plot("plots/speed", "Rotor speeds [rad/s]: ω1 blue, ω2 orange, setpoint grey, inverter ω_s green"),
                 phase,
@@ -367,7 +367,7 @@ def build_blueprint(options: SceneOptions, parameters: Parameters):
                          vibration("raw", options.raw_window, "")),
                 rrb.Tabs(plot("plots/sync", "Load |ΔM| red against M_sync,max blue [N m]: the gap is the margin"),
                          plot("plots/torque", "Motor torques [N m]: M_el1 blue, M_el2 orange")),
-                row_shares=[1, 1, 1.6, 1]),
+                row_shares=[1, 1, 1.2, 1]),
             column_shares=[1.1, 1]),
         collapse_panels=True)
 

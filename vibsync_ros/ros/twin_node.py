@@ -197,7 +197,10 @@ class ConveyorTwin(Node):
         self.stepper.close()
         self.tables_builder.close()
         self.outputs.close()
-        self.get_logger().info(stop_summary(self.stepper))
+        if self.context.ok():
+            self.get_logger().info(stop_summary(self.stepper))
+        else:   # a signal shut the context down: the logger could not reach /rosout any more
+            print(f"conveyor_twin: {stop_summary(self.stepper)}", file=sys.stderr)
 
 
 def stop_summary(stepper: Stepper) -> str:
