@@ -239,7 +239,10 @@ def staircase_figure(runs: Sequence[tuple[str, dict[str, np.ndarray]]]):
             load_axis.plot(run["t"], run["delta_m_load"], color="tab:red", linewidth=0.8)
             if "m_sync_max" in run:
                 load_axis.plot(run["t"], run["m_sync_max"], color="tab:red", linewidth=0.8, linestyle="--")
-            load_axis.set_ylabel("ΔM, M_sync,max [N m]", color="tab:red", fontsize=8)
+                # the axis for the loads and the steady M_sync,max, not its peaks while the rotors run up
+                steady = np.nanpercentile(run["m_sync_max"], 90)
+                load_axis.set_ylim(0.0, 1.25 * max(float(np.max(np.abs(run["delta_m_load"]))), float(steady), 1e-3))
+            load_axis.set_ylabel("[N m]", color="tab:red", fontsize=8)
         lost = loss_of_synchronism(run)
         if lost is not None:
             t_lost = run["t"][lost]
