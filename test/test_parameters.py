@@ -134,7 +134,8 @@ def test_yaml_errors_name_the_file_and_line(tmp_path):
 
     params = tmp_path / "p.yaml"
     params.write_text("inherits: table1_5b_7c\nconveyor:\n  m_k: 100.0\n  kx: 1.0\n")
-    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(params))}:4: unknown parameter\(s\) conveyor.kx"):
+    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(params))}:4: unknown parameter\(s\) conveyor.kx "
+                                               r"\(did you mean conveyor.k_x\?\)"):
         P.load_file(params)
     scenario = tmp_path / "s.yaml"
     scenario.write_text("preset: table1_5b_7c\nduration: 1.0\noverrides:\n  conveyor:\n    kx: 1.0\n")
