@@ -28,7 +28,7 @@ from vibsync_ros.scenario import load_scenario
 
 REAL_TIME_FACTOR = "6.0"
 """As in test_sync_monitor.py: faster, a Python reader on a loaded 2-core machine falls behind."""
-MONITOR = "sync_monitor: synchronization"
+MONITOR = "/sync_monitor: synchronization"
 TRIP = 20.0
 """[s] of scenario time: motor 2 loses its supply (both scenarios; it gets it back at 40 s)."""
 SETTLE = 1.5
@@ -55,7 +55,8 @@ def doubles(name: str, values) -> Parameter:
 def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(conveyor_twin):
     """As ros2 param describe / set would: each fault parameter is a run-time array with its unit and range; bad
     values are refused with the parameter and the range; motor 2 off at 50 Hz makes the status WARN, naming the
-    fault and the maintenance margin (+1.57 N m, analysis.maintenance_margin); healthy again, the status says none.
+    fault and the static maintenance margin (+1.57 N m, analysis.maintenance_margin) beside the look-ahead's (pending
+    or made: docs/predictions.md); healthy again, the status says none.
     Driven with the test kit (docs/testing.md): its handle trips and restores the motor."""
     twin = conveyor_twin(real_time_factor=5.0)
     probe = twin.bench.probe
@@ -81,13 +82,14 @@ def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(conv
     tripped = twin.wait_for_status(lambda status: status["active_faults"] is not None, 30.0, "a fault")
     assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == WARN[0]
     assert tripped["state"] == "desired"
-    assert tripped["maintenance_margin_nm"] == pytest.approx(1.57, abs=0.05)
-    expected = (r"; fault: motor_supply\[2\] = false "
-                r"\(maintenance margin \+1\.5\d N m: the trough can keep it in step\)$")
+    assert tripped["static_maintenance_margin_nm"] == pytest.approx(1.57, abs=0.05)
+    expected = (r"; fault: motor_supply\[2\] = false \(rotor 2 (in step through the trough; look-ahead pending|"
+                r"kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead), "
+                r"static \+1\.5\d N m\)$")
     assert re.search(expected, tripped["message"]), tripped["message"]
     twin.restore(2)
     healthy = twin.wait_for_status(lambda status: status["active_faults"] is None, 30.0, "no fault")
-    assert healthy["maintenance_margin_nm"] is None and "fault" not in healthy["message"]
+    assert healthy["static_maintenance_margin_nm"] is None and "fault" not in healthy["message"]
 
 
 def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch):
@@ -179,24 +181,31 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
     assert len(judged) > 40 and {s["state"] for s in judged} == {"desired"}, [s["state"] for s in judged]
     twin = _between(trips["twin"], reset + 10.0, reset + 60.0)
     assert {s["state"] for s in twin} == {"desired"}
-    during, after, _ = _fault_windows(trips["twin"], reset)
+    during, back, _ = _fault_windows(trips["twin"], reset)
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false"}
-    assert_margin_is_the_analysis(during, "motor_trip")
-    assert all(float(s["maintenance_margin_nm"]) > 1.0 for s in during)
-    assert {s["active_faults"] for s in after} == {"none"}
+    assert_static_margin_is_the_analysis(during, "motor_trip")
+    # the look-ahead's margin (1.2 N m), or, in the first moments after the trip on a loaded machine, still pending
+    kept = [s for s in during if s["maintenance_margin_nm"] != "none"]
+    assert len(kept) > 0.8 * len(during), [s["message"] for s in during]
+    wrong = [s for s in kept if float(s["maintenance_margin_nm"]) <= 1.0 or not re.search(
+        r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead, "
+        r"static \+1\.5\d N m\)$", s["message"])]
+    wrong += [s for s in during if s not in kept and not re.search(r"look-ahead pending, static \+1\.5\d N m\)$",
+                                                                  s["message"])]
+    assert not wrong, wrong
+    assert {s["active_faults"] for s in back} == {"none"}
 
 
-def assert_margin_is_the_analysis(statuses: list[dict], scenario: str) -> None:
-    """Each reported maintenance margin is analysis.MaintenanceTable's at the rotor speeds reported with it,
-    and the message's verdict is its sign."""
+def assert_static_margin_is_the_analysis(statuses: list[dict], scenario: str) -> None:
+    """Each reported static maintenance margin is analysis.MaintenanceTable's at the rotor speeds reported with
+    it (omega1_rad_s, omega2_rad_s): load-independent, where a fixed window of time is not (rotor 1 dips below
+    152 rad/s, where the margin is positive, while rotor 2 slips)."""
     parameters, table = load_scenario(scenario).parameters_at(TRIP + SETTLE), analysis.MaintenanceTable()
     assert statuses
     for s in statuses:
         speeds = (float(s["omega1_rad_s"]), float(s["omega2_rad_s"]))
-        reported = float(s["maintenance_margin_nm"])
-        assert reported == pytest.approx(table.margin(parameters, speeds, (0.0, 0.0)), abs=2e-3), s
-        verdict = "can" if reported > 0.0 else "cannot"
-        assert s["message"].endswith(f"the trough {verdict} keep it in step)"), s
+        expected = table.margin(parameters, speeds, (0.0, 0.0))
+        assert float(s["static_maintenance_margin_nm"]) == pytest.approx(expected, abs=2e-3), s
 
 
 @pytest.mark.slow
@@ -216,10 +225,13 @@ def test_the_monitor_reports_the_change_when_the_tripped_vibrator_falls_out_of_s
     assert "unsynchronized" in {s["state"] for s in after}
     assert {s["state"] for s in during + back} == {"unsynchronized"}
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false, bearing_loss[2] = 0.012 N m s/rad"}
-    assert_margin_is_the_analysis(during, "motor_trip_overload")
+    wrong = [s for s in during if s["maintenance_margin_nm"] != "none"
+             or not s["message"].endswith("(rotor 2 out of step: the trough does not keep it)")]
+    assert not wrong, wrong                                               # no margin while it slips (issue 18 §6)
+    assert_static_margin_is_the_analysis(during, "motor_trip_overload")
     # rotor 2 hangs from 20.65 s; rotor 1 alone runs near its 157 rad/s, where the trough cannot keep rotor 2
-    # in step (the margin is positive only below ~152 rad/s, which rotor 1 passes while rotor 2 slips)
+    # in step (the static margin is positive only below ~152 rad/s, which rotor 1 passes while rotor 2 slips)
     alone = [s for s in during if float(s["omega1_rad_s"]) > 153.0]
-    assert len(alone) > len(during) / 2 and all(float(s["maintenance_margin_nm"]) < 0.0 for s in alone)
+    assert len(alone) > len(during) / 2 and all(float(s["static_maintenance_margin_nm"]) < 0.0 for s in alone)
     assert {s["active_faults"] for s in back} == {"none"}
     assert trips["codes"] == {"monitor": 0, "twin": 0}, trips["logs"]

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping
 
+import numpy as np
+
 from .model import stability
 from .model.parameters import SECTIONS, ParameterError, check_keys, config_dir, read_yaml
 
@@ -28,7 +30,9 @@ RESULT_COLUMNS = ("state", "predicted_state", "alpha", "omega", "phase_lag", "m_
                   "lost_t", "lost_delta_m_load", "dynamic_stability")
 """Columns of a run's result after its varied values [-, -, rad, rad/s, rad, N m, N m, -, s, N m, -]."""
 
-_STUDY_KEYS = ("description", "scenario", "axes", "samples")
+_STUDY_KEYS = ("description", "scenario", "axes", "samples", "compare")
+COMPARISONS = ("held",)
+"""Values of a study's ``compare`` key: "held" adds held_speeds.HELD_COLUMNS (a setpoint held from a start at it)."""
 _AXIS_KEYS = ("name", "key", "values", "linspace")
 _PARAMETER_SECTIONS = tuple(SECTIONS)
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
@@ -46,6 +50,7 @@ class Run:
     values: tuple[tuple[str, Any], ...]      # (column, value) in the study's order
     scenario: dict
     base_dir: str                            # where the scenario's relative paths start
+    compare: str = ""                        # "held": add held_speeds.HELD_COLUMNS
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,7 @@ class Study:
     columns: tuple[str, ...]                 # the varied columns
     runs: tuple[Run, ...]
     description: str = ""
+    compare: str = ""                        # see COMPARISONS
 
 
 def sweeps_dir() -> Path:
@@ -87,6 +93,9 @@ def parse_study(data: Mapping[str, Any], name: str = "study", base_dir: Path | N
         raise StudyError("missing key 'scenario' (a shipped scenario, a path or a scenario mapping)")
     if ("axes" in data) == ("samples" in data):
         raise StudyError("give 'axes' (every combination of their values) or 'samples' (a list of runs), one of them")
+    comparison = str(data.get("compare", ""))
+    if comparison and comparison not in COMPARISONS:
+        raise StudyError(f"compare = {comparison!r}: allowed {', '.join(COMPARISONS)}")
     scenario, scenario_dir = _base_scenario(data["scenario"], base_dir)
     columns, points = _grid(data["axes"]) if "axes" in data else _samples(data["samples"])
     runs = []
@@ -100,8 +109,10 @@ def parse_study(data: Mapping[str, Any], name: str = "study", base_dir: Path | N
             parse_scenario(mapping, name=f"{name}_{index}", base_dir=scenario_dir)
         except ParameterError as error:
             raise StudyError(f"{label}: {error}") from None
-        runs.append(Run(index, tuple((column, value) for column, value, _ in point), mapping, str(scenario_dir)))
-    return Study(name=name, columns=columns, runs=tuple(runs), description=str(data.get("description", "")))
+        runs.append(Run(index, tuple((column, value) for column, value, _ in point), mapping, str(scenario_dir),
+                        comparison))
+    return Study(name=name, columns=columns, runs=tuple(runs), description=str(data.get("description", "")),
+                 compare=comparison)
 
 
 def _base_scenario(given: Any, base_dir: Path) -> tuple[dict, Path]:
@@ -239,16 +250,21 @@ def run_point(run: Run) -> dict:
     from .scenario import parse_scenario
 
     scenario = parse_scenario(run.scenario, name=f"run_{run.index}", base_dir=Path(run.base_dir))
+    blocks = []
     try:
-        summary = run_scenario(scenario).as_dict()
+        summary = run_scenario(scenario, observers=[blocks.append] if run.compare else ()).as_dict()
     except FloatingPointError:
         return dict.fromkeys(RESULT_COLUMNS, None) | {"state": "diverged"}
+    extra = {}
+    if run.compare == "held":
+        from . import held_speeds
+        extra = held_speeds.compare(scenario, np.concatenate(blocks))
     final, lost = summary["final"], summary["synchronism_lost"]
     return {"state": final["state"], "predicted_state": final["predicted_state"], "alpha": final["alpha"],
             "omega": 0.5 * (final["omega1"] + final["omega2"]), "phase_lag": final["phase_lag"],
             "m_sync_max": final["m_sync_max"], "margin": final["margin"], "slip_count": final["slip_count"],
             "lost_t": lost["t"] if lost else None, "lost_delta_m_load": lost["delta_m_load"] if lost else None,
-            "dynamic_stability": dynamic_stability(scenario, summary)}
+            "dynamic_stability": dynamic_stability(scenario, summary)} | extra
 
 
 def run_study(study: Study, workers: int | None = None, scheduler: str | None = None,
@@ -317,7 +333,7 @@ def _on_dask(address: str, runs: list[Run]) -> Iterable[dict]:
 
 def csv_columns(study: Study) -> tuple[str, ...]:
     """The header of the study's CSV."""
-    return ("run", *study.columns, *RESULT_COLUMNS)
+    return ("run", *study.columns, *RESULT_COLUMNS, *(_held_columns() if study.compare else ()))
 
 
 def csv_line(study: Study, row: dict) -> str:
@@ -337,6 +353,12 @@ def _csv_line(cells) -> str:
     out = io.StringIO()
     csv.writer(out).writerow(cells)
     return out.getvalue()
+
+
+def _held_columns() -> tuple[str, ...]:
+    from .held_speeds import HELD_COLUMNS
+
+    return HELD_COLUMNS
 
 
 def _cell(value: Any) -> str:
@@ -374,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.workers is not None and args.workers < 1:
         print(f"vibsync-sweep: error: --workers {args.workers} is out of range: allowed >= 1", file=sys.stderr)
         return 2
-    written = 0
+    written = agreeing = 0
     try:
         try:
             study = load_study(args.study)
@@ -391,6 +413,7 @@ def main(argv: list[str] | None = None) -> int:
                     out.write(csv_line(study, row))      # a row as its run finishes: Ctrl-C keeps those done
                     out.flush()
                     written += 1
+                    agreeing += bool(row.get("agrees"))
         except (ParameterError, OSError) as error:
             print(f"vibsync-sweep: error: {error}", file=sys.stderr)
             return 2
@@ -402,6 +425,9 @@ def main(argv: list[str] | None = None) -> int:
         wall = time.perf_counter() - started
         print(f"{study.name}: {written} runs in {wall:.3g} s ({60 * written / wall:.3g} runs per minute) "
               f"on {where}" + (f" -> {args.csv}" if args.csv else ""), file=sys.stderr)
+        if study.compare:
+            print(f"{study.name}: the prediction agrees with the simulated outcome in {agreeing} of {written} "
+                  f"runs ({100 * agreeing / max(written, 1):.1f} %)", file=sys.stderr)
     return 0
 
 
