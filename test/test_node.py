@@ -193,7 +193,7 @@ def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rt
     assert code == 0, twin.process.log()
     assert seconds < 2.0
     stopped = [line for line in twin.process.log().splitlines() if "stopped at t = " in line]
-    assert len(stopped) == 1 and "s of model time" in stopped[0] and " overruns" in stopped[0]
+    assert len(stopped) == 1 and "s of model time" in stopped[0] and " overruns" in stopped[0], twin.process.tail()
 
 
 # --- the pure parts of the adapter (no DDS) ------------------------------------------------------

@@ -113,12 +113,14 @@ class ConveyorTwin(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._accept_parameters)
         self.tables_builder = TablesBuilder(self.stepper.deliver_tables)
-        self.stepper.start()  # last: set-up time is not time due
         self.get_logger().info(
             f"conveyor twin {self.get_fully_qualified_name()} running: dt = {dt:g} s, "
             f"real_time_factor = {value('real_time_factor'):g}, "
             f"publishing every {steps_per_publish * dt:g} s of simulated time, "
             f"/clock {'on' if value('publish_clock') else 'off'} while real_time_factor != 1")
+        # last: set-up time is not time due; and once the twin publishes, its node is made (a signal from
+        # here on reaches run_in_ros with the node to close)
+        self.stepper.start()
 
     def value(self, name: str):
         """The current value of parameter ``name``."""
@@ -206,10 +208,9 @@ class ConveyorTwin(Node):
         if self.foresight is not None:
             self.foresight.close()
         self.outputs.close()
-        if self.context.ok():
-            self.get_logger().info(stop_summary(self.stepper))
-        else:   # a signal shut the context down: the logger could not reach /rosout any more
-            print(f"conveyor_twin: {stop_summary(self.stepper)}", file=sys.stderr)
+        # on stderr from Python, flushed before the process ends (os._exit): a signal may have shut the context
+        # down (no /rosout), and rcutils' buffered console output would be lost
+        print(f"conveyor_twin: {stop_summary(self.stepper)}", file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:
         """``close``, then rclpy's own clean-up of the node."""
