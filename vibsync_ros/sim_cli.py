@@ -3,7 +3,8 @@
 The run (runner.py) goes in compiled blocks of output samples: the model stepped by
 ``decimation`` steps with the scenario's setpoint, loads and faults, sampled, the synchronization
 estimator updated; the CSV is written a block at a time, and with ``--rerun`` the Rerun logger
-takes the same rows. The options are parsed
+takes the same rows. With ``--mcap`` it goes one sample at a time (the recording takes a Sample,
+a SyncStatus and the IMU's readings each; the Rerun logger then too). The options are parsed
 before the model is imported, so that ``--help`` and option errors come at once. On a
 terminal a progress line shows how far the run is. Ctrl-C ends the run after the current
 block: the CSV keeps the rows so far and the JSON summary, marked ``interrupted``, describes them.
@@ -94,6 +95,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "wall time, real-time factor")
     parser.add_argument("--rerun", metavar="OUT.rrd", type=Path,
                         help="Rerun recording of the run (needs rerun-sdk)")
+    parser.add_argument("--mcap", metavar="OUT.mcap", type=Path,
+                        help="ROS 2 MCAP recording of the run as the twin publishes it (ros2 bag, Foxglove, "
+                             "vibsync-replay): state topics, trough/imu at the IMU's rate (parameters imu), "
+                             "/diagnostics, speed_setpoint and load_torques, stamped on simulated time; needs "
+                             "pip install 'vibsync_ros[record]' (docs/recording.md)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors (no progress line either)")
     return parser
 
@@ -154,16 +160,33 @@ def _run_with_outputs(scenario, args) -> dict:
         if progress:
             closers.append(progress.close)
         with _ctrl_c_stops_the_run() as stop:
-            summary = runner.RunSummary(scenario)
-            if args.csv:
-                observers.append(lambda rows: handle.write(csv_text(rows)))
-            if args.rerun:
-                logger = _open_rerun(args.rerun, scenario)
-                closers.append(logger.close)
-                observers.append(rerun_observer(logger, summary))
-            if progress:
-                observers.append(lambda rows: progress.show(rows[-1, ROW.t]))
-            summary = runner.run_scenario(scenario, observers, stop, summary)
+            if args.mcap:  # one Sample and SyncStatus per output sample, and the IMU's readings
+                imu_observers = []
+                if args.rerun:
+                    logger = _open_rerun(args.rerun, scenario)
+                    closers.append(logger.close)
+                    observers.append(logger.log)
+                recording = _open_mcap(args.mcap, scenario)
+                closers.append(recording.close)
+                observers.append(recording.on_sample)
+                imu_observers.append(recording.on_imu)
+                if args.csv:
+                    writer = csv.writer(handle)
+                    observers.insert(0, lambda sample, status: writer.writerow(csv_row(sample, status)))
+                if progress:
+                    observers.append(lambda sample, status: progress.show(sample.t))
+                summary = runner.run_scenario_per_sample(scenario, observers, stop, imu_observers)
+            else:          # compiled blocks of rows: the CSV, and the Rerun logger takes the same rows
+                summary = runner.RunSummary(scenario)
+                if args.csv:
+                    observers.append(lambda rows: handle.write(csv_text(rows)))
+                if args.rerun:
+                    logger = _open_rerun(args.rerun, scenario)
+                    closers.append(logger.close)
+                    observers.append(rerun_observer(logger, summary))
+                if progress:
+                    observers.append(lambda rows: progress.show(rows[-1, ROW.t]))
+                summary = runner.run_scenario(scenario, observers, stop, summary)
     finally:
         for close in reversed(closers):
             close()
@@ -246,6 +269,15 @@ def _open_rerun(path: Path, scenario):
     if logger is None:
         raise UsageError(f"--rerun {path}: the Rerun recording could not be opened (is rerun-sdk installed?)")
     return logger
+
+
+def _open_mcap(path: Path, scenario):
+    from .sim_recording import SimRecording
+
+    try:
+        return SimRecording(path, scenario)
+    except ImportError as error:
+        raise UsageError(str(error)) from None
 
 
 def _print_summary(summary: dict) -> None:
