@@ -13,6 +13,7 @@ initial state (``InitialState.apply``, through ConveyorSimulation.set_state) wit
 from __future__ import annotations
 
 import bisect
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -22,7 +23,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .model import analysis
-from .model.drive import frequency_to_omega_s
+from .model.drive import frequency_to_omega_s, hz_typed_as_rad_s
 from .model.equations import N_DOF, PHI1, PHI2
 from .model.parameters import (
     DEFAULT_PRESET,
@@ -36,6 +37,7 @@ from .model.parameters import (
     from_dict,
     load_file,
     load_preset,
+    located,
     read_yaml,
     to_dict,
 )
@@ -191,6 +193,16 @@ class Scenario:
     point_p: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
     description: str = ""
     source: Path | None = field(default=None, compare=False)
+    preset: str | None = field(default=None, compare=False)           # the shipped preset of the parameters,
+    parameter_file: str | None = field(default=None, compare=False)   # or their file; overrides on top
+    overrides: dict = field(default_factory=dict, compare=False)
+    warnings: tuple = field(default=(), compare=False)             # what looks mistyped (drive.hz_typed_as_rad_s)
+
+    def provenance(self) -> dict:
+        """Where the run comes from, for its CSV and JSON: scenario name and file, preset or parameter file,
+        overrides (``parameters_from`` makes the parameters again from it)."""
+        return {"scenario": self.name, "source": str(self.source) if self.source else None, "preset": self.preset,
+                "parameter_file": self.parameter_file, "overrides": self.overrides}
 
     def setpoint_at(self, t: float) -> float:
         """Inverter setpoint at time t as synchronous speed [rad/s]."""
@@ -266,9 +278,20 @@ def load_scenario(name_or_path: str | Path, *, preset: str | None = None,
     path = scenario_path(name_or_path)
     data = read_yaml(path)
     try:
-        return parse_scenario(data, name=path.stem, base_dir=path.parent, parameters=given, source=path)
+        scenario = parse_scenario(data, name=path.stem, base_dir=path.parent, parameters=given, source=path)
     except ScenarioError as error:
-        raise ScenarioError(f"{path}: {error}") from None
+        raise located(path, ScenarioError(f"{path}: {error}")) from None
+    if given is None:
+        return scenario
+    return dataclasses.replace(scenario, preset=preset,
+                               parameter_file=str(Path(parameter_file).resolve()) if parameter_file else None)
+
+
+def parameters_from(provenance: dict) -> Parameters:
+    """The parameters that ``Scenario.provenance()`` names: its preset or parameter file, then its overrides."""
+    data = {key: provenance[key] for key in ("preset", "parameter_file") if provenance.get(key)}
+    data["overrides"] = provenance.get("overrides") or {}
+    return _parameters(data, Path.cwd(), None)
 
 
 def scenario_path(name_or_path: str | Path) -> Path:
@@ -293,20 +316,24 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", base_dir: Pa
     if not isinstance(data, Mapping):
         raise ScenarioError("expected a mapping at the top level")
     _check_keys(data, "", _TOP_KEYS, required=("duration",))
+    own_parameters = parameters is None          # the file's preset or parameter_file, not those given
     parameters = _parameters(data, base_dir or Path.cwd(), parameters)
     duration = _CHECKS["duration"](data["duration"], "duration")
-    omega_max = parameters.omega_max
+    warnings: list[str] = []
     return Scenario(
         name=name, parameters=parameters, duration=duration,
         dt=_CHECKS["dt"](data.get("dt", DEFAULT_DT), "dt"),
         decimation=_CHECKS["decimation"](data.get("decimation", DEFAULT_DECIMATION), "decimation"),
-        initial=_initial(data.get("initial", {}), omega_max),
-        setpoint=_setpoint_program(data.get("setpoint", []), parameters),
+        initial=_initial(data.get("initial", {}), parameters, warnings),
+        setpoint=_setpoint_program(data.get("setpoint", []), parameters, warnings),
         **_load_programs(data.get("loads", {}), parameters, duration),
         faults=_fault_program(data.get("faults", []), parameters),
         point_p=_point(data.get("point_p", [0.0, 0.0, 0.0])),
         description=_text(data.get("description", ""), "description"),
-        source=source)
+        source=source, preset=data.get("preset") if own_parameters else None,
+        parameter_file=(str(((base_dir or Path.cwd()) / data["parameter_file"]).resolve())
+                        if own_parameters and "parameter_file" in data else None),
+        overrides=copy.deepcopy(dict(data.get("overrides") or {})), warnings=tuple(warnings))
 
 
 def _parameters(data: Mapping, base_dir: Path, given: Parameters | None) -> Parameters:
@@ -342,17 +369,20 @@ def _base_parameters(data: Mapping, base_dir: Path) -> Parameters:
     raise ScenarioError(f"missing key 'preset' or 'parameter_file' (e.g. preset: {DEFAULT_PRESET})")
 
 
-def _initial(data: Any, omega_max: float) -> InitialState:
+def _initial(data: Any, parameters: Parameters, warnings: list) -> InitialState:
     if not isinstance(data, Mapping):
-        raise ScenarioError("initial: expected a mapping with phi1, phi2, omega1, omega2, omega_s, body")
-    _check_keys(data, "initial", ("phi1", "phi2", "omega1", "omega2", "omega_s", "body"))
+        raise ScenarioError("initial: expected a mapping with phi1, phi2, omega1, omega2, omega_s or frequency_hz, "
+                            "body")
+    _check_keys(data, "initial", ("phi1", "phi2", "omega1", "omega2", "omega_s", "frequency_hz", "body"))
     body = data.get("body", "rest")
     if body not in INITIAL_BODY:
         raise ScenarioError(f"initial.body = {body!r}: expected one of {', '.join(INITIAL_BODY)}")
     ranges = dict(phi1=(ANGLE_RANGE, "rad"), phi2=(ANGLE_RANGE, "rad"), omega1=(ROTOR_SPEED_RANGE, "rad/s"),
-                  omega2=(ROTOR_SPEED_RANGE, "rad/s"), omega_s=((0.0, omega_max), "rad/s"))
-    return InitialState(body=body, **{key: _number(value, f"initial.{key}", *ranges[key])
-                                      for key, value in data.items() if key != "body"})
+                  omega2=(ROTOR_SPEED_RANGE, "rad/s"))
+    values = {key: _number(value, f"initial.{key}", *ranges[key]) for key, value in data.items() if key in ranges}
+    if "omega_s" in data or "frequency_hz" in data:
+        values["omega_s"] = _speed(data, "initial", parameters, warnings)
+    return InitialState(body=body, **values)
 
 
 def _point(data: Any) -> tuple[float, float, float]:
@@ -361,18 +391,26 @@ def _point(data: Any) -> tuple[float, float, float]:
     return tuple(_number(v, f"point_p[{i}]", POINT_RANGE, "m") for i, v in enumerate(data))
 
 
-def _setpoint_program(data: Any, parameters: Parameters) -> Program:
-    pole_pairs, f_max = parameters.motor.pole_pairs, parameters.inverter.max_frequency
-    omega_range = ((0.0, parameters.omega_max), "rad/s")
+def _speed(entry: Mapping, path: str, parameters: Parameters, warnings: list) -> float:
+    """A synchronous speed [rad/s] given as exactly one of ``omega_s`` [rad/s] or ``frequency_hz`` [Hz]; a speed
+    that looks like Hz typed as rad/s adds a warning (drive.hz_typed_as_rad_s)."""
+    given = [key for key in ("omega_s", "frequency_hz") if key in entry]
+    if len(given) != 1:
+        raise ScenarioError(f"{path}: give exactly one of 'omega_s' [rad/s] or 'frequency_hz' [Hz]")
+    if given[0] == "frequency_hz":
+        frequency = _number(entry["frequency_hz"], f"{path}.frequency_hz", (0.0, parameters.inverter.max_frequency),
+                            "Hz")
+        return frequency_to_omega_s(frequency, parameters.motor.pole_pairs)
+    omega_s = _number(entry["omega_s"], f"{path}.omega_s", (0.0, parameters.omega_max), "rad/s")
+    warning = hz_typed_as_rad_s(omega_s, parameters, f"{path}.omega_s")
+    if warning:
+        warnings.append(f"{warning}: give frequency_hz {omega_s:g} instead")
+    return omega_s
 
+
+def _setpoint_program(data: Any, parameters: Parameters, warnings: list) -> Program:
     def target(entry: Mapping, path: str) -> float:
-        given = [key for key in ("omega_s", "frequency_hz") if key in entry]
-        if len(given) != 1:
-            raise ScenarioError(f"{path}: give exactly one of 'omega_s' [rad/s] or 'frequency_hz' [Hz]")
-        if given[0] == "frequency_hz":
-            return frequency_to_omega_s(_number(entry["frequency_hz"], f"{path}.frequency_hz", (0.0, f_max), "Hz"),
-                                        pole_pairs)
-        return _number(entry["omega_s"], f"{path}.omega_s", *omega_range)
+        return _speed(entry, path, parameters, warnings)
 
     segments = _segments(data, "setpoint", target, ("step", "ramp"), ("omega_s", "frequency_hz"))
     return Program(parameters.inverter.omega_setpoint, segments)
