@@ -196,13 +196,16 @@ def test_a_simulation_given_a_compiler_steps_interpreted_until_it_is_done_then_c
     release = threading.Event()
     compiler = jit.Background(release.wait, "held compiler", compiled=(fast._state_derivative,))
     sims = [ConveyorSimulation(load_preset("table1_5b_7c"), compiler=given) for given in (compiler, None)]
+    imu = []
     for sim in sims:
         sim.set_speed_setpoint(120.0)
         sim.set_loads(0.3, 0.1)
         sim.step(300)
-    assert sims[0]._fast(fast.rk4_steps) is not fast.rk4_steps
+        imu.append(sim.step_sampled(50, 3, 10))     # the twin steps through its IMU (imu.py)
+    assert sims[0]._fast(fast.rk4_steps) is not fast.rk4_steps and not sims[0].compiled
+    np.testing.assert_allclose(imu[0], imu[1], rtol=1e-9, atol=1e-12)
     release.set()
-    assert compiler.done.wait(10.0) and sims[0]._fast(fast.rk4_steps) is fast.rk4_steps
+    assert compiler.done.wait(10.0) and sims[0]._fast(fast.rk4_steps) is fast.rk4_steps and sims[0].compiled
     for sim in sims:
         sim.step(300)
     samples = [sim.sample() for sim in sims]

@@ -13,6 +13,7 @@ import pytest
 from ros_probe import (
     ERROR,
     OK,
+    REPO,
     WARN,
     Probe,
     RosProcess,
@@ -25,6 +26,7 @@ from ros_probe import (
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from vibsync_ros.model.estimator import MOTIONS
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.ros.interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
 
@@ -35,12 +37,34 @@ GRAVITY = 9.80665
 
 
 @pytest.fixture(scope="module")
-def running_twin(tmp_path_factory):
-    """Case A, free run, started once for the synchronization and input tests."""
+def started_twin(tmp_path_factory):
+    """Case A, free run, started once for the synchronization and input tests (each uses it as ``running_twin``)."""
     twin = Twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"])
     yield twin
     code, _ = twin.stop()
     assert code == 0
+
+
+@pytest.fixture
+def running_twin(started_twin):
+    """The module's twin in one known state for every test, whatever ran before it: the parameters a test may
+    change back at the preset's values, then reset (rotors at rest, setpoint and loads from the parameters),
+    and the first status after the reset received."""
+    probe = started_twin.probe
+    assert probe.set_parameters(double("inverter.ramp_down", PRESET.inverter.ramp_down))[0].successful
+    received = len(probe.messages["/diagnostics"])
+    assert probe.reset().success
+
+    def reset_seen():
+        return any(status.name == SYNC_STATUS_NAME and float(value(status, "sim_time_s")) < 0.5
+                   for _, array in probe.messages["/diagnostics"][received:] for status in array.status)
+    probe.spin_until(reset_seen, 30.0, "the first status after the reset")
+    return started_twin
+
+
+def value(status, key: str) -> str:
+    """The value of ``key`` in a DiagnosticStatus."""
+    return next(kv.value for kv in status.values if kv.key == key)
 
 
 def ramp_slope(times, speeds, low, high) -> float:
@@ -111,9 +135,10 @@ def test_reaches_the_desired_state_and_the_diagnostic_says_ok(running_twin):
     assert ok["state"] == ok["predicted_state"] == "desired"
     assert float(ok["setpoint_rad_s"]) == pytest.approx(PRESET.inverter.omega_setpoint)
     assert float(ok["margin_nm"]) > 0.0
-    # alpha = pi: the desired, conveying state (docs/model.md); no load, so no phase lag.
-    alpha = probe.latest("phase_difference").data
-    assert abs(math.remainder(alpha - math.pi, 2 * math.pi)) < 0.2
+    # alpha = pi: the desired, conveying state (docs/model.md); no load, so no phase lag. The newest phase the
+    # probe has read may be older than the OK status (a free-running twin publishes fast): wait for one.
+    probe.spin_until(lambda: abs(math.remainder(probe.latest("phase_difference").data - math.pi, 2 * math.pi)) < 0.2,
+                     30.0, "alpha near pi")
     assert status["state"] == "desired"
     # The IMU at P = C reads the acceleration of C minus gravity, in body axes (rotations ~1e-4 rad).
     accel = {stamp_seconds(m): m.accel.linear for _, m in probe.messages["trough/accel"][-50:]}
@@ -161,7 +186,6 @@ def test_a_non_finite_setpoint_is_rejected_and_the_twin_carries_on(running_twin)
     probe.publish("speed_setpoint", 150.0)
     probe.spin_until(lambda: float(probe.statuses(SYNC_STATUS_NAME)[-1]["setpoint_rad_s"]) == 150.0, 30.0,
                      "the good setpoint")
-    probe.publish("speed_setpoint", PRESET.inverter.omega_setpoint)
     assert_all_finite(probe)
 
 
@@ -175,8 +199,6 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
     assert lost["level"] == ERROR
     assert float(lost["delta_m_load_nm"]) == pytest.approx(1.5 * m_sync_max)
     assert float(lost["margin_nm"]) < 0.0
-    probe.publish("load_torque", 0.0)
-    assert probe.reset().success
     assert_all_finite(probe)
 
 
@@ -191,6 +213,8 @@ def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rt
         code, seconds = twin.stop(signum)
     assert code == 0, twin.process.log()
     assert seconds < 2.0
+    stopped = [line for line in twin.process.log().splitlines() if "stopped at t = " in line]
+    assert len(stopped) == 1 and "s of model time" in stopped[0] and " overruns" in stopped[0], twin.process.tail()
 
 
 # --- the pure parts of the adapter (no DDS) ------------------------------------------------------
@@ -253,7 +277,8 @@ def test_synchronization_diagnostic_levels(values, level):
     keys = {kv.key: kv.value for kv in status.values}
     assert {"state", "predicted_state", "alpha_rad", "phase_lag_deg", "omega_rad_s", "setpoint_rad_s",
             "delta_m_load_nm", "m_sync_max_nm", "margin_nm", "c_factor", "machine_class",
-            "nearest_transition_rad_s", "slip_count"} <= keys.keys()
+            "nearest_transition_rad_s", "slip_count", "motion", "alpha_swing_rad"} <= keys.keys()
+    assert keys["motion"] in MOTIONS
     assert "nan" not in keys.values()
 
 
@@ -285,3 +310,46 @@ def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_p
                          unique_domain_id(), tmp_path)
     assert process.process.wait(60.0) == 1
     assert reason in process.log()
+
+
+@pytest.mark.parametrize("arguments, reason", [
+    (["--params-file", "SCENARIO"], "is not a ROS 2 parameter file (expected 'conveyor_twin:' or '/**:' with "
+                                    "'ros__parameters:' under it); a scenario is played with scenario_player"),
+    (["--params-file", "PRESET"], "a preset or parameter file is given with -p parameter_file:="),
+    (["--params-file", "MISSING"], "MISSING: no such file"),
+], ids=["scenario", "preset", "missing"])
+def test_a_wrong_params_file_ends_the_twin_with_one_line_and_exit_code_1(tmp_path, arguments, reason):
+    """A shipped preset, a scenario or a missing file as --params-file: one line naming the fix, no traceback."""
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("preset: table1_4\nduration: 1.0\n")
+    files = {"SCENARIO": str(scenario), "PRESET": str(REPO / "config" / "presets" / "table1_4.yaml"),
+             "MISSING": str(tmp_path / "MISSING")}
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", [files.get(a, a) for a in arguments],
+                         unique_domain_id(), tmp_path)
+    assert process.process.wait(60.0) == 1
+    log = process.log().strip()
+    assert reason.replace("MISSING", files["MISSING"]) in log and len(log.splitlines()) == 1, log
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("override, reason", [
+    ("conveyor.kx:=1.0", "not a parameter of conveyor_twin: conveyor.kx (did you mean conveyor.k_x?)"),
+    ("real_time_factor:=0", "expecting type 'DOUBLE': real_time_factor; write 0.0 (a double needs a decimal point)"),
+], ids=["typo", "integer"])
+def test_a_typed_mistake_ends_the_twin_with_the_fix_and_exit_code_1(tmp_path, override, reason):
+    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", override],
+                         unique_domain_id(), tmp_path)
+    assert process.process.wait(60.0) == 1
+    assert reason in process.log() and "Traceback" not in process.log()
+
+
+@pytest.mark.slow
+def test_hz_typed_as_rad_s_is_warned_naming_both(tmp_path):
+    twin = Twin(tmp_path, ["-p", "inverter.omega_setpoint:=50.0"])
+    try:
+        twin.probe.spin_until(lambda: twin.probe.messages["rotor_states"], 30.0, "the first rotor state")
+    finally:
+        code, _ = twin.stop(signal.SIGINT)
+    assert code == 0
+    assert ("inverter.omega_setpoint = 50 rad/s is 15.9 Hz; if 50 Hz was meant, that is 157.08 rad/s "
+            "(omega_s = 2 pi f / p, p = 2): write -p inverter.omega_setpoint:=157.08") in twin.process.log()

@@ -35,6 +35,7 @@ def compile_model() -> None:
     parameters = load_preset(DEFAULT_PRESET)
     simulation = ConveyorSimulation(parameters)          # the fast path, checked
     simulation.set_speed_setpoint(50.0)
+    simulation.step_sampled(4, 1, 2)                      # the twin's steps with its IMU (imu.py)
     estimator = SynchronizationEstimator(parameters, 0.01, tables=unknown_tables(parameters))
     estimator.update(simulation.sample())
     snapshot = lookahead.Snapshot.of(simulation, estimator=estimator)

@@ -23,6 +23,8 @@ from geometry_msgs.msg import AccelStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
+from .. import messages
+from ..messages import IMU_COVARIANCE, ROTOR_NAMES, wrap_position
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
 
@@ -59,9 +61,6 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
                        durability=DurabilityPolicy.VOLATILE)
 """/clock: only the newest time matters; rclpy's best-effort TimeSource subscription matches it."""
 
-ROTOR_NAMES = ("vibrator_1", "vibrator_2")
-IMU_COVARIANCE = 1e-12
-"""Diagonal of the IMU covariances: the twin is noise-free (known, negligible; all-zero would mean unknown)."""
 
 SYNCHRONIZATION_TASK, SIMULATION_TASK = "synchronization", "simulation"
 
@@ -84,11 +83,6 @@ def stamp(seconds: float, into: Time | None = None) -> Time:
         return Time(sec=seconds_part, nanosec=nanoseconds)
     into.sec, into.nanosec = seconds_part, nanoseconds
     return into
-
-
-def wrap_position(angle: float) -> float:
-    """Angle wrapped to [-pi, pi) (JointState position)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def finite(*values) -> bool:
@@ -157,9 +151,9 @@ def _new_imu(frame_id: str) -> Imu:
     return message
 
 
-def _number(value: float) -> str:
-    """Diagnostic value text of a number; 'none' for a non-finite one (never 'nan')."""
-    return f"{value:.6g}" if math.isfinite(value) else "none"
+_number = messages.number
+_LEVEL_BYTES = {messages.OK: DiagnosticStatus.OK, messages.WARN: DiagnosticStatus.WARN,
+                messages.ERROR: DiagnosticStatus.ERROR}
 
 
 HELD_STATES = ("desired", "undesired")
@@ -196,22 +190,8 @@ def synchronization_level(status, margin_warn: float, transition_warn_distance: 
 
 
 def _level_now(status, margin_warn: float, transition_warn_distance: float, analysis_error: str) -> tuple[bytes, str]:
-    if status.state in ("undesired", "unsynchronized"):
-        return DiagnosticStatus.ERROR, f"{status.state} state"
-    if status.state == "starting":
-        return DiagnosticStatus.WARN, "starting"
-    if analysis_error:
-        return DiagnosticStatus.WARN, f"desired; analysis not available: {analysis_error}"
-    if not math.isfinite(status.margin):
-        return DiagnosticStatus.WARN, "desired; the analysis gives no M_sync,max at this speed"
-    if status.margin < margin_warn:
-        return DiagnosticStatus.WARN, f"desired, low margin {status.margin:.3g} N m"
-    if status.predicted_state != status.state:
-        return DiagnosticStatus.WARN, f"desired, but {status.predicted_state} is predicted at this speed"
-    distance = abs(status.nearest_transition - status.omega)
-    if math.isfinite(distance) and distance < transition_warn_distance:
-        return DiagnosticStatus.WARN, f"desired, state change predicted at {status.nearest_transition:.4g} rad/s"
-    return DiagnosticStatus.OK, "desired"
+    level, message = messages.synchronization_level(status, margin_warn, transition_warn_distance, analysis_error)
+    return _LEVEL_BYTES[level], message
 
 
 @dataclass(frozen=True)
@@ -265,31 +245,19 @@ def _tripped_rotor(rotor: int, state: str, faults: ActiveFaults, outlooks: Outlo
 def synchronization_status(status, setpoint: float, hardware_id: str, margin_warn: float,
                            transition_warn_distance: float, name: str = SYNC_STATUS_NAME,
                            analysis_error: str = "", faults: ActiveFaults = ActiveFaults(),
-                           outlooks: Outlooks = Outlooks()) -> DiagnosticStatus:
+                           outlooks: Outlooks = Outlooks(),
+                           rotor_speeds=(math.nan, math.nan)) -> DiagnosticStatus:
     """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus; without the analysis
     (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``); the look-ahead's
-    trip margins and forecast (``outlooks``) given where the rotors are held."""
+    trip margins and forecast (``outlooks``) given where the rotors are held; each rotor's speed beside their
+    filtered mean (they differ when a motor trips or the pair slips)."""
     level, message = with_faults(*synchronization_level(status, margin_warn, transition_warn_distance,
                                                         analysis_error, outlooks.forecast),
                                  faults, status.state, outlooks)
     held = status.state in HELD_STATES
-    values = {
-        "state": status.state,
-        "predicted_state": status.predicted_state,
-        "alpha_rad": _number(status.alpha),
-        "alpha_rate_rad_s": _number(status.alpha_rate),
-        "phase_lag_deg": _number(math.degrees(status.phase_lag)),
-        "omega_rad_s": _number(status.omega),
-        "setpoint_rad_s": _number(setpoint),
-        "delta_m_load_nm": _number(status.delta_m_load),
-        "m_sync_max_nm": _number(status.m_sync_max),
-        "margin_nm": _number(status.margin),
-        "c_factor": _number(status.c_factor),
-        "machine_class": str(status.machine_class),
-        "nearest_transition_rad_s": _number(status.nearest_transition),
-        "held_state_stable": ("true" if status.held_stable else "false") if held else "none",
-        "dynamic_margin_1_s": _number(status.dynamic_margin),
-        "slip_count": str(int(status.slip_count)),
+    values = messages.synchronization_values(status, setpoint, analysis_error, {
+        "omega1_rad_s": _number(rotor_speeds[0]),
+        "omega2_rad_s": _number(rotor_speeds[1]),
         "active_faults": ", ".join(faults.active) or "none",
         "tripped_rotor": "none" if not faults.tripped else "in step" if held else "out of step",
         "maintenance_margin_nm": _number(maintenance_margin(status.state, faults, outlooks)),
@@ -297,10 +265,7 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
         **{f"trip_margin_{i}_nm": _number(margin if held else math.nan)
            for i, margin in enumerate(outlooks.trip_margins, start=1)},
         **_forecast_values(outlooks.forecast),
-        "sim_time_s": _number(status.t),
-    }
-    if analysis_error:
-        values.update(predicted_state="none", nearest_transition_rad_s="none")
+    })
     return _status(name, level, message, hardware_id, values)
 
 

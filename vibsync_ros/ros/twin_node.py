@@ -16,10 +16,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
+from pathlib import Path
 from typing import NoReturn
 
 import rclpy
+import yaml
 from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
@@ -29,8 +32,10 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..model import precompile
+from ..model.drive import frequency_to_omega_s, hz_typed_as_rad_s
 from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator
-from ..model.parameters import ParameterError
+from ..model.imu import ImuSensor, imu_variances
+from ..model.parameters import ParameterError, did_you_mean
 from ..model.simulation import ConveyorSimulation, InputError
 from . import interface as ri
 from .cli import parse_own_arguments, run_in_ros
@@ -96,27 +101,32 @@ class ConveyorTwin(Node):
         self.foresight = Foresight(forecast_horizon=value("forecast_horizon"), forecast_period=value("forecast_period"),
                                    trip_period=value("trip_lookahead_period"),
                                    compiled=compiler.done) if value("lookahead") else None
+        imu = ImuSensor(self.parameters.imu, dt, steps_per_publish)
         self.outputs = TwinOutputs(self, sim.sample(), trough_frame_id=value("trough_frame_id"),
                                    imu_frame_id=value("imu_frame_id"), margin_warn=value("margin_warn"),
                                    transition_warn_distance=value("transition_warn_distance"),
-                                   rerun=_open_rerun(self, sim, rerun_sink(value("rerun"))), foresight=self.foresight)
+                                   rerun=_open_rerun(self, sim, rerun_sink(value("rerun"))), foresight=self.foresight,
+                                   record=value("record"), imu_variances=imu_variances(imu))
         self.stepper = Stepper(sim, estimator, self.outputs, self.get_logger(), steps_per_publish=steps_per_publish,
                                real_time_factor=value("real_time_factor"),
                                diagnostic_period=value("diagnostic_period"), publish_clock=value("publish_clock"),
                                initial_rotor_angles=tuple(value("initial_rotor_angles")),
                                analysis_error=analysis_error, fatal=(RCLError,), alive=self.context.ok,
-                               foresight=self.foresight)
+                               foresight=self.foresight, imu=imu)
+        self.closed = False
         self.checked = (None, None)  # (changes, their Parameters) from the last check, for its acceptance
         self._create_inputs(sim)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._accept_parameters)
         self.tables_builder = TablesBuilder(self.stepper.deliver_tables)
-        self.stepper.start()  # last: set-up time is not time due
         self.get_logger().info(
             f"conveyor twin {self.get_fully_qualified_name()} running: dt = {dt:g} s, "
             f"real_time_factor = {value('real_time_factor'):g}, "
             f"publishing every {steps_per_publish * dt:g} s of simulated time, "
             f"/clock {'on' if value('publish_clock') else 'off'} while real_time_factor != 1")
+        # last: set-up time is not time due; and once the twin publishes, its node is made (a signal from
+        # here on reaches run_in_ros with the node to close)
+        self.stepper.start()
 
     def value(self, name: str):
         """The current value of parameter ``name``."""
@@ -130,19 +140,32 @@ class ConveyorTwin(Node):
         if changed:
             self.get_logger().info(f"overridden by -p / --params-file: {'; '.join(changed)}")
         unknown = sorted(name for name in self._parameter_overrides if not self.has_parameter(name))
-        if unknown:
-            self.get_logger().warning(f"ignored, not a parameter of conveyor_twin: {', '.join(unknown)}")
+        if unknown:   # a typo would run the twin on the preset's value: refuse to start (exit 1)
+            named = ", ".join(name + did_you_mean(name, self._parameters) for name in unknown)
+            raise ParameterError(f"not a parameter of conveyor_twin: {named} (conveyor_twin --help lists them)")
+        self._warn_hz("inverter.omega_setpoint", self.parameters.inverter.omega_setpoint)
+
+    def _warn_hz(self, name: str, omega_s: float) -> None:
+        """WARN where a speed [rad/s] looks like a frequency [Hz] typed in its place (drive.hz_typed_as_rad_s)."""
+        warning = hz_typed_as_rad_s(omega_s, self.parameters, name)
+        if warning:
+            as_hz = frequency_to_omega_s(omega_s, self.parameters.motor.pole_pairs)
+            self.get_logger().warning(f"{warning}: write -p {name}:={as_hz:.6g}")
 
     def _create_inputs(self, sim: ConveyorSimulation) -> None:
         """Command subscriptions and the reset service: no model access here, the stepper applies them in order."""
-        command = self.stepper.inbox.command
-        loads = rotor_loads_command(sim)
-        self.create_subscription(Float64, "speed_setpoint",
-                                 lambda m: command("speed_setpoint", sim.set_speed_setpoint, m.data), ri.INPUT_QOS)
-        self.create_subscription(Float64, "load_torque",
-                                 lambda m: command("load_torque", sim.set_loads, m.data), ri.INPUT_QOS)
-        self.create_subscription(Float64MultiArray, "load_torques",
-                                 lambda m: command("load_torques", loads, *m.data), ri.INPUT_QOS)
+        inbox, loads = self.stepper.inbox, rotor_loads_command(sim)
+
+        def command(topic: str, type_name: str, message, apply, *arguments) -> None:
+            self.outputs.record_input(self.resolve_topic_name(topic), type_name, message, self.stepper.stamp_time())
+            inbox.command(topic, apply, *arguments)
+
+        self.create_subscription(Float64, "speed_setpoint", lambda m: command(
+            "speed_setpoint", "std_msgs/msg/Float64", m, sim.set_speed_setpoint, m.data), ri.INPUT_QOS)
+        self.create_subscription(Float64, "load_torque", lambda m: command(
+            "load_torque", "std_msgs/msg/Float64", m, sim.set_loads, m.data), ri.INPUT_QOS)
+        self.create_subscription(Float64MultiArray, "load_torques", lambda m: command(
+            "load_torques", "std_msgs/msg/Float64MultiArray", m, loads, *m.data), ri.INPUT_QOS)
         self.create_service(Trigger, "reset", self._on_reset)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -181,19 +204,37 @@ class ConveyorTwin(Node):
         self.stepper.inbox.request(self.stepper.use_parameters, self.parameters if model else None, names)
         shown = ", ".join(f"{name} = {_shown(value)!r}" for name, value in names.items())
         self.get_logger().info(f"parameters set: {shown}")
+        if "inverter.omega_setpoint" in names:
+            self._warn_hz("inverter.omega_setpoint", names["inverter.omega_setpoint"])
 
     def close(self) -> None:
-        """Stop the threads and release the Rerun sink (never blocks long: the logger owns that); again: nothing."""
+        """Stop the threads and release the Rerun sink (never blocks long: the logger owns that); one line
+        says where the twin stopped. Again: nothing."""
+        if self.closed:
+            return
+        self.closed = True
         self.stepper.close()
         self.tables_builder.close()
         if self.foresight is not None:
             self.foresight.close()
         self.outputs.close()
+        # on stderr from Python, flushed before the process ends (os._exit): a signal may have shut the context
+        # down (no /rosout), and rcutils' buffered console output would be lost
+        print(f"conveyor_twin: {stop_summary(self.stepper)}", file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:
         """``close``, then rclpy's own clean-up of the node."""
         self.close()
         super().destroy_node()
+
+
+def stop_summary(stepper: Stepper) -> str:
+    """One line at the stop: model time, state and slips, commands and overruns since the start."""
+    status, sim, inbox = stepper.status, stepper.sim, stepper.inbox
+    state = f"{status.state}, {status.slip_count} slips" if status is not None else "no status yet"
+    return (f"stopped at t = {sim.t:.2f} s of model time ({stepper.step_count * sim.dt:.2f} s since start): {state}; "
+            f"omega1 {sim.rotor_speeds[0]:.1f} rad/s, omega2 {sim.rotor_speeds[1]:.1f} rad/s; {inbox.commands} "
+            f"commands ({inbox.rejected_commands} rejected), {stepper.pacer.overruns} overruns")
 
 
 def _shown(value):
@@ -259,6 +300,11 @@ def main(args=None) -> NoReturn:
     left to do.
     """
     argv = sys.argv if args is None else args
+    try:
+        check_params_files(argv)
+    except ParameterError as error:
+        print(f"conveyor_twin: {error}", file=sys.stderr)
+        os._exit(1)
     parse_own_arguments(_command_line(), argv)  # exits here on --help (0) or a bad argument (2)
     code = run_in_ros("conveyor_twin", argv, _spin, {ParameterError: 1, ParameterException: 1, InputError: 1},
                       interrupted=0)
@@ -267,10 +313,40 @@ def main(args=None) -> NoReturn:
     os._exit(code)
 
 
+def check_params_files(argv: list[str]) -> None:
+    """Each ``--params-file FILE`` among the ROS arguments exists and is a ROS 2 parameter file (a node name,
+    then ``ros__parameters``); else ParameterError, one line naming the fix (a preset or parameter file goes in
+    with -p parameter_file:=FILE, a scenario is played by scenario_player)."""
+    files = [argv[i + 1] for i, argument in enumerate(argv[:-1]) if argument == "--params-file"]
+    for name in files:
+        path = Path(name)
+        if not path.is_file():
+            raise ParameterError(f"--params-file {name}: no such file")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as error:
+            raise ParameterError(f"--params-file {name}: not readable as YAML: {error}") from None
+        if not (isinstance(data, dict) and data and all(isinstance(v, dict) and "ros__parameters" in v
+                                                        for v in data.values())):
+            use = (f"a scenario is played with scenario_player {name}" if isinstance(data, dict) and "duration" in data
+                   else f"a preset or parameter file is given with -p parameter_file:={name}")
+            raise ParameterError(f"--params-file {name} is not a ROS 2 parameter file (expected 'conveyor_twin:' or "
+                                 f"'/**:' with 'ros__parameters:' under it); {use}")
+
+
+def _integer_hint(error: Exception) -> str:
+    """'; write 0.0' where rclpy refused an integer for a double parameter (-p real_time_factor:=0)."""
+    found = re.search(r"to '(-?\d+)' of type 'INTEGER', expecting type 'DOUBLE'", str(error))
+    return f"; write {found.group(1)}.0 (a double needs a decimal point)" if found else ""
+
+
 def _spin(nodes: list) -> None:
     """Serve the twin until ROS shuts down; a callback that fails is logged and the twin serves on. The
     executor wakes every SIGNAL_POLL, so that Python runs the signal handlers promptly."""
-    node = ConveyorTwin()
+    try:
+        node = ConveyorTwin()
+    except ParameterException as error:     # rclpy's text, and what to type instead
+        raise ParameterError(f"{error}{_integer_hint(error)}") from None
     nodes.append(node)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
