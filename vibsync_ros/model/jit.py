@@ -65,12 +65,20 @@ class Background:
     ``compiled``, which ``warm_up`` compiles first (a call waits for them).
     """
 
-    def __init__(self, warm_up: Callable[[], None], name: str, compiled=()):
+    def __init__(self, warm_up: Callable[[], None], name: str, compiled=(), start: bool = True):
+        """``start`` False: the thread starts at ``start()``."""
         self.done = threading.Event()
         self.error: BaseException | None = None
+        self.looked = threading.Event()   # set by warm_up once it knows ``from_cache``
+        self.from_cache = False           # the machine code was in numba's cache: a call loads it at once
         self._compiled = compiled
         self._interpreted: dict[int, Callable] = {}
-        threading.Thread(target=self._run, args=(warm_up,), name=name, daemon=True).start()
+        self._thread = threading.Thread(target=self._run, args=(warm_up,), name=name, daemon=True)
+        if start:
+            self.start()
+
+    def start(self) -> None:
+        self._thread.start()
 
     def _run(self, warm_up: Callable[[], None]) -> None:
         try:
@@ -94,4 +102,18 @@ class Background:
         return dispatcher
 
 
-__all__ = ["Background", "interpreted", "numba"]
+active: Background | None = None
+"""This process's Background, if it started one (precompile.background)."""
+
+
+def current(dispatcher):
+    """``dispatcher``, or its interpreted source while ``active`` compiles (for compiled code called from Python
+    that no ``compiler`` argument reaches: stability's Floquet table at the twin's start); with the machine code
+    in the cache (``from_cache``) the dispatcher, which loads it on its first call."""
+    if active is None:
+        return dispatcher
+    active.looked.wait()
+    return dispatcher if active.from_cache else active.pick(dispatcher)
+
+
+__all__ = ["Background", "active", "current", "interpreted", "numba"]

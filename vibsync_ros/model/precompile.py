@@ -43,38 +43,26 @@ def compile_model() -> None:
     lookahead.trip_outlook(snapshot, rotor=1, horizon=0.05)
 
 
-_cached = threading.Event()
-"""Set by ``background`` once the closed form was compiled or loaded; then ``_from_cache`` says which."""
-_from_cache = False
-
-
-def current(dispatcher):
-    """``dispatcher``, or its interpreted source while ``background()`` compiles in this process (for code that
-    the twin calls from Python before it is compiled: stability's Floquet table at its start); with a warm
-    cache the dispatcher, which loads its code on its first call."""
-    if _background is None:
-        return dispatcher
-    _cached.wait()
-    return dispatcher if _from_cache else _background.pick(dispatcher)
-
-
 def background() -> jit.Background:
     """The model compiling while the caller runs its interpreted source (one per process)."""
     global _background
     if _background is None:
-        _background = jit.Background(_compile_aside, "vibsync_ros model compiler", compiled=(fast._state_derivative,))
+        _background = jit.Background(_compile_aside, "vibsync_ros model compiler", compiled=(fast._state_derivative,),
+                                     start=False)
+        jit.active = _background
+        _background.start()
     return _background
 
 
 def _compile_aside() -> None:
     work = fast.new_work()
-    global _from_cache
+    compiler = _background
     try:
         fast._state_derivative(work[0], 0.0, 0.0, pack(load_preset(DEFAULT_PRESET)), work[1])  # interpreted calls it
-        _from_cache = _in_cache(lookahead._slip_time)    # what compile_model compiles last
+        compiler.from_cache = _in_cache(lookahead._slip_time)    # what compile_model compiles last
     finally:
-        _cached.set()
-    if _from_cache:       # each compiled function loads its code on its first call, as without a compiler
+        compiler.looked.set()
+    if compiler.from_cache:   # each compiled function loads its code on its first call, as without a compiler
         return
     package_root = str(Path(__file__).resolve().parents[2])
     environment = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (package_root,

@@ -362,9 +362,9 @@ def floquet_growth(parameters: Parameters, omega: float, state: str = "desired")
 
 def _monodromy_growth(parameters: Parameters, omega: float, y0: np.ndarray, setpoint: float) -> float:
     """``floquet_growth`` from the orbit's state y0 at phi1 = 0 and the holding setpoint [1/s]."""
-    from . import fast, precompile
+    from . import fast, jit
 
-    rk4_steps = precompile.current(fast.rk4_steps)      # interpreted while the twin's first start compiles
+    rk4_steps = jit.current(fast.rk4_steps)             # interpreted while the twin's first start compiles
     if not (np.isfinite(y0).all() and math.isfinite(setpoint)):
         return math.nan
     packed, work = eq.pack(parameters), fast.new_work()
