@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger
 
 from ..model import precompile
 from ..model.drive import frequency_to_omega_s, hz_typed_as_rad_s
-from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator
+from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator, unknown_tables
 from ..model.imu import ImuSensor, imu_variances
 from ..model.parameters import ParameterError, did_you_mean
 from ..model.simulation import ConveyorSimulation, InputError
@@ -92,7 +92,10 @@ class ConveyorTwin(Node):
         sim = ConveyorSimulation(self.parameters, dt, value("point_p"), gravity=value("gravity"), compiler=compiler)
         reset_model(sim, tuple(value("initial_rotor_angles")))
         steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
-        tables, analysis_error = safe_analysis_tables(self.parameters)
+        compiler.looked.wait()              # the closed form compiled or loaded: is the rest in the cache?
+        first_start = not compiler.from_cache   # then the tables' Floquet runs wait for the compiled model
+        tables, analysis_error = (unknown_tables(self.parameters), "") if first_start else \
+            safe_analysis_tables(self.parameters)
         if analysis_error:
             report_analysis(self.get_logger(), analysis_error)
         estimator = SynchronizationEstimator(self.parameters, steps_per_publish * dt, tables=tables, compiler=compiler)
@@ -119,6 +122,9 @@ class ConveyorTwin(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._accept_parameters)
         self.tables_builder = TablesBuilder(self.stepper.deliver_tables)
+        if first_start:                     # stand-in tables until these are built (as after a parameter change)
+            self.stepper.tables_wanted = self.parameters
+            self.tables_builder.request(self.parameters)
         self.get_logger().info(
             f"conveyor twin {self.get_fully_qualified_name()} running: dt = {dt:g} s, "
             f"real_time_factor = {value('real_time_factor'):g}, "
