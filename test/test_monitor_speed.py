@@ -94,7 +94,8 @@ def test_the_monitor_reports_the_twins_states_from_a_noisy_2khz_imu(noisy_record
     import csv
 
     with open(noisy_recording / "run.csv") as handle:
-        rows = [(float(r["t"]), r["state"]) for r in csv.DictReader(handle)]
+        lines = (line for line in handle if not line.startswith("#"))           # the provenance line
+        rows = [(float(r["t"]), r["state"]) for r in csv.DictReader(lines)]
     twin_t, twin_state = np.array([t for t, _ in rows]), [s for _, s in rows]
     changes = [t for (t, s), (_, before) in zip(rows[1:], rows[:-1]) if s != before]
     monitor = VibrationMonitor()

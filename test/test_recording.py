@@ -46,7 +46,7 @@ def record(folder: Path, imu: str) -> tuple[list[dict], dict]:
     assert vibsync_sim([str(scenario), "--csv", str(folder / "run.csv"), "--mcap", str(folder / "run.mcap"),
                         "--quiet"]) == 0
     with open(folder / "run.csv") as handle:
-        rows = list(csv.DictReader(handle))
+        rows = list(csv.DictReader(line for line in handle if not line.startswith("#")))  # the provenance line
     topics: dict[str, list] = {}
     with open(folder / "run.mcap", "rb") as handle:
         reader = mcap_reader.make_reader(handle, decoder_factories=[mcap_ros2_decoder.DecoderFactory()])
