@@ -335,6 +335,8 @@ PANEL = text.PanelValues(t=95.0, segment=1, omega1=153.1, omega2=159.6, setpoint
 def test_the_panel_shows_margin_and_lag_only_in_the_desired_state_and_faults_with_their_margin():
     unsynchronized = text.status_markdown(PANEL)
     assert "| 153.1 rad/s | 159.6 rad/s | 157.1 rad/s | +0.70 N m | 0.59 N m | — | — | 6 |" in unsynchronized
+    with_hz = text.status_markdown(dataclasses.replace(PANEL, pole_pairs=2, setpoint=50.0))
+    assert "| 50.0 rad/s (15.9 Hz) |" in with_hz                            # Hz typed as rad/s shows
     assert "(margin and δ: only while the desired state is held)" in unsynchronized
     tripped = text.status_markdown(dataclasses.replace(PANEL, state="desired", faults=("motor_supply[2] = false",),
                                                        maintenance_margin=1.59, segment=2))

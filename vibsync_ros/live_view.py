@@ -166,6 +166,7 @@ class LiveView:
         self.rr, self.recording, self.options = rr, recording, options
         self.geometry = Geometry(parameters, point_p, options)
         self.rated_torque = parameters.motor.rated_torque       # M_n of c = M_sync,max / M_n (eq 4.4)
+        self.pole_pairs = parameters.motor.pole_pairs
         self.segment, self.offset = 1, 0.0
         self.model_until = self.sent_until = -math.inf
         self.faults, self.maintenance_margin = (), math.nan
@@ -261,7 +262,8 @@ class LiveView:
         """(model t, panel) of the Status panel: at the block's end from its status (records), or every
         batch_period of the rows and at their end, from the rows and the estimator's prediction."""
         motor_off = any(fault.startswith("motor_supply") for fault in self.faults)
-        common = dict(segment=self.segment, faults=self.faults, maintenance_margin=self.maintenance_margin)
+        common = dict(segment=self.segment, faults=self.faults, maintenance_margin=self.maintenance_margin,
+                      pole_pairs=self.pole_pairs)
         if block.status is not None:
             s, k = block.status, len(block.t) - 1
             return [(float(block.t[k]), text.PanelValues(

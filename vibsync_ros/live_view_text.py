@@ -45,6 +45,7 @@ class PanelValues:
     nearest_transition: float
     faults: tuple = ()              # FaultParameters.active() strings
     maintenance_margin: float = math.nan
+    pole_pairs: int = 0             # p of f = omega_s p / (2 pi): the setpoint in Hz beside rad/s (0: not shown)
 
 
 def number(value, form: str, unit: str = "") -> str:
@@ -64,7 +65,8 @@ def status_markdown(v: PanelValues) -> str:
              "| ω1 | ω2 | setpoint ω_s | load ΔM | M_sync,max (eq 4.2) | margin | phase lag δ | slips |",
              "|---|---|---|---|---|---|---|---|",
              f"| {number(v.omega1, '.1f', 'rad/s')} | {number(v.omega2, '.1f', 'rad/s')} "
-             f"| {number(v.setpoint, '.1f', 'rad/s')} | {number(v.delta_m_load, '+.2f', 'N m')} "
+             f"| {number(v.setpoint, '.1f', 'rad/s')}{_hz(v.setpoint, v.pole_pairs)} "
+             f"| {number(v.delta_m_load, '+.2f', 'N m')} "
              f"| {number(v.m_sync_max, '.2f', 'N m')} | {number(v.margin if held else None, '+.2f', 'N m')} "
              f"| {number(math.degrees(v.phase_lag) if held else None, '+.1f', '°')} | {v.slip_count} |", ""]
     if v.faults:
@@ -75,6 +77,13 @@ def status_markdown(v: PanelValues) -> str:
     if not held:
         lines += ["", "(margin and δ: only while the desired state is held)"]
     return "\n".join(lines) + "\n"
+
+
+def _hz(omega_s: float, pole_pairs: int) -> str:
+    """" (50.0 Hz)": the inverter frequency of a synchronous speed, so that Hz typed as rad/s shows."""
+    if not pole_pairs or not math.isfinite(omega_s):
+        return ""
+    return f" ({omega_s * pole_pairs / (2.0 * math.pi):.1f} Hz)"
 
 
 def _maintenance(margin: float) -> str:
