@@ -183,9 +183,12 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
     during, back, _ = _fault_windows(trips["twin"], reset)
     assert {s["active_faults"] for s in during} == {"motor_supply[2] = false"}
     assert_static_margin_is_the_analysis(during, "motor_trip")
-    # the look-ahead's margin (1.2 N m), or, in the first moments after the trip on a loaded machine, still pending
+    # the look-ahead's margin (1.2 N m), or, until it has delivered, pending: how many statuses come before it
+    # depends on the machine's load (at factor 6 on 2 loaded cores 0 and 7 of 18 were seen), not on the twin
     kept = [s for s in during if s["maintenance_margin_nm"] != "none"]
-    assert len(kept) > 0.8 * len(during), [s["message"] for s in during]
+    assert kept, [s["message"] for s in during]
+    delivered = during.index(kept[0])
+    assert all(s["maintenance_margin_nm"] != "none" for s in during[delivered:]), [s["message"] for s in during]
     wrong = [s for s in kept if float(s["maintenance_margin_nm"]) <= 1.0 or not re.search(
         r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead, "
         r"static \+1\.5\d N m\)$", s["message"])]
