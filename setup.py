@@ -83,6 +83,7 @@ setup(
             "vibsync-plot = vibsync_ros.plot_cli:main",
             "vibsync-status = vibsync_ros.ros.status_cli:main",
             "vibsync-replay = vibsync_ros.ros.replay:main",
+            "vibsync-fit = vibsync_ros.fit_cli:main",
         ],
         # The test kit's fixtures (conveyor_twin, sync_monitor) in every pytest run of this environment;
         # loading it imports nothing from ROS (docs/testing.md).
