@@ -61,6 +61,11 @@ def namespaced(namespace: str | None) -> str:
     return f"/{text}" if text else ""
 
 
+def namespace_remap(namespace: str) -> list[str]:
+    """The ROS arguments that put a node into ``namespace`` ('' for the root namespace: none)."""
+    return ["-r", f"__ns:={namespace}"] if namespace else []
+
+
 class NodeHandle:
     """A running node of the bench: its process, log, and its synchronization status on /diagnostics."""
 
@@ -83,11 +88,8 @@ class NodeHandle:
         return name if name.startswith("/") else f"{self.namespace}/{name}"
 
     def status_name(self, task: str = interface.SYNCHRONIZATION_TASK) -> str:
-        """``<fully qualified node name>: <task>``; the same without the leading slash while only that one is
-        seen (sync_monitor named its status so until issue 19 §5)."""
-        name = interface.status_name(self.node_name, task)
-        seen = self.bench.probe.statuses_by_name
-        return name[1:] if name not in seen and name[1:] in seen else name
+        """``<fully qualified node name>: <task>`` (interface.status_name, both nodes)."""
+        return interface.status_name(self.node_name, task)
 
     def diagnostics(self, task: str = interface.SYNCHRONIZATION_TASK) -> dict | None:
         """The newest status of ``task`` as a dict of typed values (values.status_values), None before the first."""
@@ -95,14 +97,32 @@ class NodeHandle:
         return None if newest is None else status_values(newest[1], newest[0])
 
     def wait_for_state(self, state: str, timeout: float = WAIT_TIMEOUT) -> dict:
-        """The synchronization status values (typed) once its ``state`` is ``state``; AssertionError with the
-        log's tail after ``timeout`` wall seconds or when the node ends."""
+        """The synchronization status values (typed) of the first status that says ``state`` (wait_for_status)."""
+        return self.wait_for_status(lambda values: values.get("state") == state, timeout, f"state {state!r}")
+
+    def wait_for_status(self, condition, timeout: float = WAIT_TIMEOUT, what: str = "the condition") -> dict:
+        """The values (typed) of the first synchronization status that meets ``condition(values)``: the newest one
+        at the call, else the first received after it (none is skipped, however briefly it holds). AssertionError
+        with the last state and the log's tail after ``timeout`` wall seconds, or when the node ends."""
+        records = self._records()
+        cursor = max(len(records) - 1, 0)
+
         def reached():
+            nonlocal records, cursor
             self._check_running()
-            status = self.diagnostics()
-            return status if status is not None and status.get("state") == state else None
-        return wait_until(reached, timeout, f"{self.status_name()!r} to say state {state!r} "
-                          f"(last: {self._last_state()})", details=self.process.tail)
+            if not records:   # no status yet: the probe's list of this name begins with the first
+                records = self._records()
+            for when, stamp, status in records[cursor:]:
+                cursor += 1
+                if when > self._since and condition(values := status_values(status, stamp)):
+                    return values
+            return None
+        return wait_until(reached, timeout, f"{self.status_name()!r} to say {what}",
+                          details=lambda: f"last: {self._last_state()}\n{self.process.tail()}")
+
+    def _records(self) -> list:
+        """[(wall time, stamp, DiagnosticStatus)] of the synchronization status, as the probe appends them."""
+        return self.bench.probe.statuses_by_name.get(self.status_name(), [])
 
     def _last_state(self) -> str:
         status = self.diagnostics()
@@ -195,7 +215,7 @@ class TwinHandle(NodeHandle):
         configures and resets the twin first). ``wait``: until it ends, AssertionError unless it ends with exit
         code 0; returns its log. Else returns its RosProcess at once (stopped at the bench's close)."""
         player = self.bench.start_process("scenario_player", "vibsync_ros.ros.scenario_player",
-                                          self._remap(), args=[str(scenario)])
+                                          namespace_remap(self.namespace), args=[str(scenario)])
         if not wait:
             return player
         wait_until(lambda: not player.running, timeout, f"scenario {scenario} to end", details=player.tail)
@@ -226,9 +246,6 @@ class TwinHandle(NodeHandle):
                                   details=self.process.tail)
         self._since = when - 1e-9
         return values
-
-    def _remap(self) -> list[str]:
-        return ["-r", f"__ns:={self.namespace}"] if self.namespace else []
 
 
 class MonitorHandle(NodeHandle):
@@ -282,7 +299,7 @@ class Bench:
         arguments = start_arguments("conveyor_twin", values, self._twin_defaults)
         probe = self.probe   # subscribed before the twin starts: its first statuses are not missed
         process = self.start_process("conveyor_twin", "vibsync_ros.ros.twin_node",
-                                     [*arguments, *(["-r", f"__ns:={namespace}"] if namespace else []), *ros_args])
+                                     [*arguments, *namespace_remap(namespace), *ros_args])
         twin = TwinHandle(self, process, namespace)
         twin._wait_started(interface.SIMULATION_TASK, start_timeout)
         for topic in ("speed_setpoint", "load_torque", "load_torques"):
@@ -294,8 +311,8 @@ class Bench:
         handle once it publishes its first status."""
         defaults = {setting.name: setting.default for setting in monitor_node.SETTINGS}
         arguments = start_arguments("sync_monitor", params, defaults)
-        remap = ["-r", f"__ns:={twin.namespace}"] if twin.namespace else []
-        process = self.start_process("sync_monitor", "vibsync_ros.ros.sync_monitor", [*arguments, *remap])
+        process = self.start_process("sync_monitor", "vibsync_ros.ros.sync_monitor",
+                                     [*arguments, *namespace_remap(twin.namespace)])
         monitor = MonitorHandle(self, process, twin)
         monitor._wait_started(interface.SYNCHRONIZATION_TASK, start_timeout)
         return monitor
