@@ -463,6 +463,7 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
         stepper.inbox.request(refuse)
         stepper.inbox.request(fail)
         monkeypatch.setattr(stepper.sim, "step", lambda steps: 1 / 0)
+        monkeypatch.setattr(stepper.sim, "step_sampled", lambda *steps: 1 / 0)   # the IMU steps the model (imu.py)
         wait_until(lambda: stepper.halted, 10.0, "the halt")
         assert "ZeroDivisionError" in stepper.halted and stepper.thread.is_alive()
         monkeypatch.undo()
