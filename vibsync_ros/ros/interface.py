@@ -245,15 +245,19 @@ def _tripped_rotor(rotor: int, state: str, faults: ActiveFaults, outlooks: Outlo
 def synchronization_status(status, setpoint: float, hardware_id: str, margin_warn: float,
                            transition_warn_distance: float, name: str = SYNC_STATUS_NAME,
                            analysis_error: str = "", faults: ActiveFaults = ActiveFaults(),
-                           outlooks: Outlooks = Outlooks()) -> DiagnosticStatus:
+                           outlooks: Outlooks = Outlooks(),
+                           rotor_speeds=(math.nan, math.nan)) -> DiagnosticStatus:
     """DiagnosticStatus '<node>: synchronization' from an estimator SyncStatus; without the analysis
     (``analysis_error``) its predictions read 'none'; active faults are named (``with_faults``); the look-ahead's
-    trip margins and forecast (``outlooks``) given where the rotors are held."""
+    trip margins and forecast (``outlooks``) given where the rotors are held; each rotor's speed beside their
+    filtered mean (they differ when a motor trips or the pair slips)."""
     level, message = with_faults(*synchronization_level(status, margin_warn, transition_warn_distance,
                                                         analysis_error, outlooks.forecast),
                                  faults, status.state, outlooks)
     held = status.state in HELD_STATES
     values = messages.synchronization_values(status, setpoint, analysis_error, {
+        "omega1_rad_s": _number(rotor_speeds[0]),
+        "omega2_rad_s": _number(rotor_speeds[1]),
         "active_faults": ", ".join(faults.active) or "none",
         "tripped_rotor": "none" if not faults.tripped else "in step" if held else "out of step",
         "maintenance_margin_nm": _number(maintenance_margin(status.state, faults, outlooks)),
