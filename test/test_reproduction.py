@@ -306,6 +306,8 @@ def test_docs_quote_the_fig7_and_fig8_switch_speeds():
     assert len(fig7) == 3 and len(changes) == 6
     assert not unquoted(paragraph("README.md", "The two rotors are coupled"), fig7)
     assert not unquoted(paragraph("README.md", "Its summary lists every state change"), changes)
+    start_up = run_shipped("fig7")[0]["state_changes"][0]
+    assert start_up["to"] == "desired" and f"from {start_up['t']:.1f} s" in paragraph("README.md", "Its summary lists")
     assert not unquoted(table_row("docs/reproduction.md", "| 7 |"), fig7)
     assert not unquoted(table_row("docs/reproduction.md", "| 8 |"), fig8)
 
