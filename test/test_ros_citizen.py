@@ -114,19 +114,32 @@ def test_at_factor_1_stamps_follow_the_wall_clock_through_an_overrun(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_first_start_after_an_install_compiles_before_the_clock_runs(tmp_path, monkeypatch):
-    """On an empty numba cache the estimator's state machine compiled in the first chunk of steps, after
-    "running": a first start at factor 1 began with an overrun of ~2 s of lost simulated time."""
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba_cache"))   # as after a fresh install
+def test_the_first_start_after_an_install_runs_while_numba_compiles(tmp_path, monkeypatch):
+    """On an empty numba cache (a fresh install) the twin runs before its fast path and estimator are compiled
+    (issue 22: it waited ~10 s for them), on their interpreted source, and goes on compiled when the code is in
+    the cache, at factor 1 losing no time from then on (the estimator once compiled in the first chunk: ~2 s
+    lost). While interpreted it needs ~5 times the CPU of the compiled path: a loaded machine may report
+    overruns then."""
+    cache = tmp_path / "numba_cache"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache))   # as after a fresh install
     twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "diagnostic_period:=0.2"])
+
+    def status_after(sim_time: float, what: str) -> dict:
+        return twin.probe.spin_until(
+            lambda: [s for s in twin.statuses("simulation") if float(s["sim_time_s"]) >= sim_time], 120.0,
+            f"a simulation status at {what}\n{twin.process.log()}")[0]
     try:
-        simulation = twin.probe.spin_until(
-            lambda: [s for s in twin.statuses("simulation") if float(s["sim_time_s"]) >= 1.0], 120.0,
-            f"a simulation status after 1 s\n{twin.process.log()}")[0]
+        assert status_after(1.0, "1 s")["model_code"].startswith("interpreted")
+        switched = twin.probe.spin_until(
+            lambda: [s for s in twin.statuses("simulation") if s["model_code"] == "compiled"], 600.0,
+            f"the twin on compiled code\n{twin.process.log()}")[0]
+        later = status_after(float(switched["sim_time_s"]) + 2.0, "2 s after the compile")
     finally:
         code, _ = twin.stop()
     assert code == 0
-    assert float(simulation["lost_time_s"]) < 0.5, simulation
+    assert float(later["lost_time_s"]) - float(switched["lost_time_s"]) < 0.5, (switched, later)
+    assert assert_all_finite(twin.probe) > 100     # state messages were published throughout
+    assert list(cache.rglob("fast.rk4_steps-*.nbi")) and list(cache.rglob("estimator.digest-*.nbi"))
 
 
 @pytest.mark.slow

@@ -50,7 +50,7 @@ Compiled: the state machine (``digest`` and the functions it calls) is numba cod
 float arrays, the estimator's memory (indices M_*) and the tables it reads (``pack_tables``),
 so that batch.py runs it inside its compiled loop and ``update`` costs one compiled call;
 the same source runs as plain Python with NUMBA_DISABLE_JIT=1 (test/test_estimator.py holds
-the two together).
+the two together), and interpreted while it compiles in the background (precompile.py).
 """
 from __future__ import annotations
 
@@ -61,7 +61,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import analysis, drivability, stability
+from . import analysis, drivability, jit, stability
 from .jit import numba
 from .parameters import FaultParameters, ImuParameters, Parameters
 
@@ -313,15 +313,18 @@ def pack_tables(tables: AnalysisTables) -> np.ndarray:
 class SynchronizationEstimator:
     """Step-by-step estimate of the vibrators' synchronization state (see the module docstring)."""
 
-    def __init__(self, parameters: Parameters, dt: float, tables: AnalysisTables | None = None):
+    def __init__(self, parameters: Parameters, dt: float, tables: AnalysisTables | None = None,
+                 compiler: jit.Background | None = None):
         """``tables``: ``analysis_tables(parameters)`` built beforehand (a study reuses them, the node builds them
-        off its stepping thread, or a stand-in); built here when None."""
+        off its stepping thread, or a stand-in); built here when None. ``compiler`` (precompile.background()):
+        do not wait for numba (~2 s on an empty cache): the state machine runs interpreted until it is done."""
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt = {dt!r} s is out of range: allowed (0, inf) s")
         self.dt = float(dt)
         self.memory = np.empty(MEMORY_SIZE)
         self.status_values = np.empty(len(STATUS_FIELDS))
         self.set_tables(tables if tables is not None else analysis_tables(parameters))
+        self._compiler = compiler
         self.reset()
 
     # --- configuration --------------------------------------------------------------
@@ -343,7 +346,7 @@ class SynchronizationEstimator:
     def reset(self) -> None:
         """Forget the history: the next sample starts a new run."""
         self._last: SyncStatus | None = None
-        _forget(self.memory)
+        self._compiled(_forget)(self.memory)
         self.memory[M_REJECTED] = 0.0
         self.status_values[:] = math.nan      # as _empty_status
         self.status_values[[S_STATE, S_SLIP_COUNT]] = STARTING, 0
@@ -360,9 +363,13 @@ class SynchronizationEstimator:
         if values is None:
             self.memory[M_REJECTED] += 1.0
             return self._last if self._last is not None else self._empty_status(sample)
-        digest(self.memory, self.packed_tables, *values, self.status_values)
+        self._compiled(digest)(self.memory, self.packed_tables, *values, self.status_values)
         self._last = self._status()
         return self._last
+
+    def _compiled(self, function):
+        """A function of the compiled state machine, or its interpreted source while it compiles in the background."""
+        return function if self._compiler is None else self._compiler.pick(function)
 
     @property
     def last_status(self) -> SyncStatus | None:

@@ -16,6 +16,10 @@ numba's cache does not notice a change in a *called* function's file (drive.py,
 closed_form.py, kinematics.py); ``check_against_reference`` compares one derivative, one RK4
 step and point P's outputs with the reference path, and ConveyorSimulation runs it whenever it
 builds a fast stepper, so stale compiled code that computes something else cannot go unnoticed.
+
+On an empty cache (the first start after an install) compiling takes ~10 s: the twin does not wait for it
+(precompile.py): until it is done, ``rk4_steps`` and ``outputs_into`` run as interpreted Python
+(jit.interpreted: the same statements) around the compiled closed form, which it compiles first.
 """
 from __future__ import annotations
 
@@ -300,3 +304,4 @@ def check_against_reference(p: np.ndarray, rtol: float = 1e-9) -> None:
             raise RuntimeError(f"the compiled fast path disagrees with the reference {name} (stale numba cache? "
                                "delete vibsync_ros/model/__pycache__/*.nb[ic]); max difference "
                                f"{np.abs(compiled - reference).max():.3g} of {scale:.3g}")
+

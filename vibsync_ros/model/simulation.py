@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import equations as eq
-from . import fast, kinematics
+from . import fast, jit, kinematics
 from .integrator import N_STATE, derivative, motor_torques, rk4_step
 from .parameters import ParameterError, Parameters
 
@@ -92,7 +92,9 @@ class ConveyorSimulation:
     """The full 8-DOF conveyor with its drive, stepped at a fixed dt."""
 
     def __init__(self, parameters: Parameters, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0),
-                 path: str = "fast", gravity=GRAVITY):
+                 path: str = "fast", gravity=GRAVITY, compiler: jit.Background | None = None):
+        """``compiler`` (fast path; precompile.background()): do not wait for numba (~10 s on an empty cache):
+        the fast path's source runs interpreted around the compiled closed form until it is done."""
         if not (math.isfinite(dt) and 1e-6 <= dt <= 1e-2):
             raise InputError(f"dt = {dt!r} s is out of range: allowed [1e-06, 0.01] s")
         if path not in PATHS:
@@ -103,9 +105,11 @@ class ConveyorSimulation:
         self.gravity = _finite_vector("gravity", gravity, 3, "m/s^2")
         self.set_parameters(parameters)
         self.reset()
+        self._compiler = compiler if path == "fast" else None
         if path == "fast":
             self._work = fast.new_work()
-            fast.check_against_reference(self.packed)
+            if self._compiler is None:
+                fast.check_against_reference(self.packed)
 
     # --- configuration --------------------------------------------------------------
     def set_parameters(self, parameters: Parameters) -> None:
@@ -192,7 +196,8 @@ class ConveyorSimulation:
         y, omega_s, p, dt = self.y, self.omega_s, self.packed, self.dt
         if self.path == "fast":
             y = y.copy()
-            omega_s, finite = fast.rk4_steps(y, omega_s, self.setpoint, self.rotor_loads, p, dt, int(n), self._work)
+            omega_s, finite = self._fast(fast.rk4_steps)(y, omega_s, self.setpoint, self.rotor_loads, p, dt, int(n),
+                                                          self._work)
         else:
             for _ in range(n):
                 y, omega_s = rk4_step(y, omega_s, self.setpoint, self.rotor_loads, p, dt)
@@ -217,14 +222,24 @@ class ConveyorSimulation:
             self.t = t + n * self.dt   # as one call of step
             return truth
         y = self.y.copy()
-        omega_s, finite, _ = fast.rk4_steps_sampled(y, self.omega_s, self.setpoint, self.rotor_loads, self.packed,
-                                                    self.dt, int(n), self._work, int(first), int(every),
-                                                    self.point_p, self.gravity, np.empty(fast.OUTPUT_SIZE), truth)
+        omega_s, finite, _ = self._fast(fast.rk4_steps_sampled)(
+            y, self.omega_s, self.setpoint, self.rotor_loads, self.packed, self.dt, int(n), self._work, int(first),
+            int(every), self.point_p, self.gravity, np.empty(fast.OUTPUT_SIZE), truth)
         if not finite:
             raise FloatingPointError(f"the model diverged at t = {self.t:.6g} s; state kept at the last finite step")
         self.y, self.omega_s = y, omega_s
         self.t += n * self.dt
         return truth
+
+    @property
+    def compiled(self) -> bool:
+        """Whether ``step`` and ``sample`` run compiled code (False while the fast path compiles in the background,
+        and on the reference path)."""
+        return self.path == "fast" and (self._compiler is None or self._compiler.done.is_set())
+
+    def _fast(self, function):
+        """A compiled function of the fast path, or its interpreted source while it compiles in the background."""
+        return function if self._compiler is None else self._compiler.pick(function)
 
     # --- outputs ------------------------------------------------------------------------
     def sample(self) -> Sample:
@@ -233,8 +248,8 @@ class ConveyorSimulation:
         q, u = state[:eq.N_DOF], state[eq.N_DOF:]
         if self.path == "fast":  # one compiled call (the node samples 100 times a second)
             out = np.empty(fast.OUTPUT_SIZE)
-            finite = fast.outputs_into(state, self.omega_s, self.rotor_loads, self.packed, self.point_p,
-                                       self.gravity, out)
+            finite = self._fast(fast.outputs_into)(state, self.omega_s, self.rotor_loads, self.packed, self.point_p,
+                                                   self.gravity, out)
             u_dot, point, m_el = out[eq.N_DOF:N_STATE], out[N_STATE:fast.OUTPUT_M_EL], out[fast.OUTPUT_M_EL:]
         else:
             y_dot = derivative(state, self.omega_s, self.rotor_loads, self.packed)

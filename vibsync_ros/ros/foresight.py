@@ -30,7 +30,10 @@ class Foresight:
     """Look-ahead requests from the stepping thread, computed in a worker thread (module docstring)."""
 
     def __init__(self, *, forecast_horizon: float = lookahead.FORECAST_HORIZON, forecast_period: float = 4.0,
-                 trip_period: float = 30.0, max_duty: float = MAX_DUTY):
+                 trip_period: float = 30.0, max_duty: float = MAX_DUTY, compiled: threading.Event | None = None):
+        """``compiled``: set once the compiled model is there (precompile.background().done); the first look-ahead
+        waits for it (it would compile in this process, beside the twin)."""
+        self.compiled = compiled
         self.forecast_horizon = forecast_horizon
         self.rest = 1.0 / max_duty - 1.0   # the worker's rest after a job, in units of the job's time
         self.forecast_period = forecast_period
@@ -97,6 +100,8 @@ class Foresight:
 
     # --- the worker thread ---------------------------------------------------------------------------
     def _run(self) -> None:
+        if self.compiled is not None:
+            self.compiled.wait()
         while True:
             with self.condition:
                 self.condition.wait_for(lambda: self.job is not None or self.closing)

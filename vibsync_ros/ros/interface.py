@@ -278,8 +278,10 @@ def _forecast_values(forecast) -> dict:
             "next_state": forecast.next_state or "none", "next_change_in_s": _number(forecast.change_in)}
 
 
-def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME) -> DiagnosticStatus:
-    """DiagnosticStatus '<node>: simulation': ERROR while halted (with the reason), WARN after overruns."""
+def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME,
+                      compiled: bool = True) -> DiagnosticStatus:
+    """DiagnosticStatus '<node>: simulation': ERROR while halted (with the reason), WARN after overruns;
+    ``compiled``: whether the model runs compiled code yet (ConveyorSimulation.compiled)."""
     if figures.halted:
         level, message = DiagnosticStatus.ERROR, figures.halted
     elif figures.new_overruns:
@@ -295,6 +297,7 @@ def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STA
         "lost_time_s": _number(figures.lost_time),
         "commands": str(figures.commands),
         "rejected_commands": str(figures.rejected_commands),
+        "model_code": "compiled" if compiled else "interpreted while numba compiles (first start after an install)",
     }
     return _status(name, level, message, hardware_id, values)
 

@@ -91,7 +91,7 @@ class TwinOutputs:
     def diagnostics(self, time: float, status, figures, sim: ConveyorSimulation, analysis_error: str) -> None:
         """/diagnostics stamped ``time`` [s]: '<node>: synchronization' from the estimator's ``status`` (none
         after a reset until the first sample) and '<node>: simulation' from ``figures`` (stepper.RunFigures)."""
-        statuses = [ri.simulation_status(figures, self.hardware_id, self.status_names[1])]
+        statuses = [ri.simulation_status(figures, self.hardware_id, self.status_names[1], sim.compiled)]
         if status is not None:
             faults = self._faults(sim)
             statuses.insert(0, ri.synchronization_status(

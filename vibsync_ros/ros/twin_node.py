@@ -31,6 +31,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ..model import precompile
 from ..model.drive import frequency_to_omega_s, hz_typed_as_rad_s
 from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator
 from ..model.imu import ImuSensor, imu_variances
@@ -87,17 +88,19 @@ class ConveyorTwin(Node):
         self._log_configuration(source, overrides(loaded, self.parameters))
         value = self.value
         dt = value("dt")
-        sim = ConveyorSimulation(self.parameters, dt, value("point_p"), gravity=value("gravity"))
+        compiler = precompile.background()  # the twin steps while numba compiles (~10 s after an install)
+        sim = ConveyorSimulation(self.parameters, dt, value("point_p"), gravity=value("gravity"), compiler=compiler)
         reset_model(sim, tuple(value("initial_rotor_angles")))
         steps_per_publish = max(1, round(1.0 / (value("publish_rate") * dt)))
         tables, analysis_error = safe_analysis_tables(self.parameters)
         if analysis_error:
             report_analysis(self.get_logger(), analysis_error)
-        estimator = SynchronizationEstimator(self.parameters, steps_per_publish * dt, tables=tables)
-        estimator.update(sim.sample())  # compiles its state machine now, not in the first chunk of steps
-        estimator.reset()
+        estimator = SynchronizationEstimator(self.parameters, steps_per_publish * dt, tables=tables, compiler=compiler)
+        estimator.update(sim.sample())  # waits for the closed form (compiled first, ~1 s on an empty numba cache)
+        estimator.reset()               # here, not in the first chunk of steps
         self.foresight = Foresight(forecast_horizon=value("forecast_horizon"), forecast_period=value("forecast_period"),
-                                   trip_period=value("trip_lookahead_period")) if value("lookahead") else None
+                                   trip_period=value("trip_lookahead_period"),
+                                   compiled=compiler.done) if value("lookahead") else None
         imu = ImuSensor(self.parameters.imu, dt, steps_per_publish)
         self.outputs = TwinOutputs(self, sim.sample(), trough_frame_id=value("trough_frame_id"),
                                    imu_frame_id=value("imu_frame_id"), margin_warn=value("margin_warn"),
