@@ -295,7 +295,7 @@ class Stepper:
         self.tick()
         wait = self._wait_for_next_publish()
         if wait > 0.0:
-            self.stopping.wait(wait)
+            time.sleep(wait)  # half the CPU of stopping.wait at 100 wake-ups a second; close() waits <= this
 
     def _wait_for_next_publish(self) -> float:
         """Wall time until the next publish boundary is due [s] (0 in free run), at most MAX_PACED_SLEEP."""
