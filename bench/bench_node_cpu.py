@@ -5,11 +5,13 @@ the floor: a bare rclpy node that publishes the same four messages at the same r
 
 Each round starts, one after the other on their own ROS domain (loopback only): the real entry point
 (python -m vibsync_ros.ros.twin_node, rerun off) and bench/bare_publisher.py with a timer and with a paced
-thread; each is measured alone, from 2 s after its first rotor_states message on, by its CPU time
-(user + system, all threads, /proc/<pid>/stat) over ``--seconds`` of wall time. An in-process
+thread; each is measured alone, from ``--warm-up`` (2 s) after its first rotor_states message on, by its CPU
+time (user + system, all threads, /proc/<pid>/stat) over ``--seconds`` of wall time. An in-process
 subscriber counts the rotor_states messages (100 Hz wanted) and the twin's simulated time per wall
-second. Interleaving the rounds spreads the machine's load over all three. Goal: node <= 1.3 x the
-floor, the cheaper of the two bare publishers, medians over the rounds.
+second. Interleaving the rounds spreads the machine's load over all three. Goal (issue 22): node <= 1.2 x
+the floor, the cheaper of the two bare publishers, medians over the rounds. The default window (2-12 s) holds
+the start-up's first sudden-trip look-ahead (foresight.py, ~0.16 s of CPU once held); ``--warm-up 10
+--seconds 30`` measures running on, one trip_lookahead_period (30 s) per window.
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ from pathlib import Path
 import benchlib
 
 TICKS = os.sysconf("SC_CLK_TCK")
-GOAL = 1.3
+GOAL = 1.2
 PROGRAMS = {
     "conveyor_twin node": [sys.executable, "-m", "vibsync_ros.ros.twin_node", "--ros-args",
                            "-p", "real_time_factor:=1.0",
@@ -110,14 +112,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="measurement window per program [s] (wall)")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the three programs")
+    parser.add_argument("--warm-up", type=float, default=2.0, help="wall time from the first message to the "
+                        "window [s]")
     args = parser.parse_args()
     print(f"machine: {benchlib.machine()}; load average {benchlib.load_average()} at the start")
     benchlib.require_fast_matches_reference()
     results = {name: [] for name in PROGRAMS}
     for round_ in range(args.rounds):
         for index, (name, command) in enumerate(PROGRAMS.items()):
-            results[name].append(measure(command, args.seconds, 100 + (os.getpid() + 3 * round_ + index) % 100))
-    print(f"load average {benchlib.load_average()} at the end; {args.rounds} rounds of {args.seconds:g} s each\n")
+            results[name].append(measure(command, args.seconds, 100 + (os.getpid() + 3 * round_ + index) % 100,
+                                               args.warm_up))
+    print(f"load average {benchlib.load_average()} at the end; {args.rounds} rounds of {args.seconds:g} s each, "
+          f"from {args.warm_up:g} s after the first message\n")
     print("| program | CPU [% of one core], median (min-max) | rotor_states [Hz] | stamp s per wall s |")
     print("|---|---|---|---|")
     medians = {}
