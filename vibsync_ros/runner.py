@@ -25,6 +25,7 @@ from .fault_log import FaultLog
 from .model import batch
 from .model.batch import ROW
 from .model.estimator import STATES, AnalysisTables, SynchronizationEstimator, analysis_parameters, analysis_tables
+from .model.imu import ImuSamples, ImuSensor
 from .model.lookahead import Snapshot
 from .model.parameters import Parameters
 from .model.simulation import Sample
@@ -40,6 +41,7 @@ _AMPLITUDE_COLUMNS = [getattr(ROW, name) for name in
 
 RowsObserver = Callable[[np.ndarray], None]
 SampleObserver = Callable[[Sample, object], None]
+ImuObserver = Callable[[ImuSensor, float, ImuSamples], None]
 
 
 class RunSummary:
@@ -72,7 +74,7 @@ class RunSummary:
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
         self.final = {"t": sample.t, "omega1": sample.omega[0], "omega2": sample.omega[1], "alpha": sample.alpha,
-                      "state": status.state, "predicted_state": status.predicted_state,
+                      "state": status.state, "predicted_state": status.predicted_state, "motion": status.motion,
                       "phase_lag": status.phase_lag, "slip_count": status.slip_count,
                       "delta_m_load": sample.delta_m_load, "m_sync_max": status.m_sync_max, "margin": status.margin,
                       "omega": status.omega}
@@ -98,6 +100,7 @@ class RunSummary:
         self.final = {"t": last[ROW.t], "omega1": last[ROW.omega1], "omega2": last[ROW.omega2],
                       "alpha": last[ROW.alpha], "state": STATES[int(last[ROW.state])],
                       "predicted_state": last_status.predicted_state if last_status else None,
+                      "motion": last_status.motion if last_status else None,
                       "phase_lag": last[ROW.phase_lag], "slip_count": last[ROW.slip_count],
                       "delta_m_load": last[ROW.delta_m_load], "m_sync_max": last[ROW.m_sync_max],
                       "margin": last[ROW.margin], "omega": last[ROW.omega]}
@@ -137,7 +140,8 @@ class RunSummary:
                       "omega2": float(final["omega2"]), "alpha": float(final["alpha"]), "state": final["state"],
                       "predicted_state": final["predicted_state"], "phase_lag": float(final["phase_lag"]),
                       "slip_count": int(final["slip_count"]), "delta_m_load": as_given(final["delta_m_load"]),
-                      "m_sync_max": float(final["m_sync_max"]), "margin": float(final["margin"])},
+                      "m_sync_max": float(final["m_sync_max"]), "margin": float(final["margin"]),
+                      "motion": final["motion"]},
             "amplitudes": steady_amplitudes(np.array(self._window)),
             "state_changes": self.state_changes,
             "synchronism_lost": self.synchronism_lost,
@@ -299,10 +303,15 @@ def rounded_to_nanoseconds(times: np.ndarray) -> np.ndarray:
 
 
 def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserver] = (),
-                            stop: Callable[[], bool] = lambda: False) -> RunSummary:
+                            stop: Callable[[], bool] = lambda: False,
+                            imu_observers: Iterable[ImuObserver] = ()) -> RunSummary:
     """Run ``scenario`` one output sample at a time; each Sample and SyncStatus goes to the observers (``stop``: as
-    above)."""
+    above). With ``imu_observers`` the model steps through an imu.ImuSensor of the scenario's imu parameters
+    (the same steps, bit for bit), and each observer gets (sensor, time before the steps [s], ImuSamples) of
+    every stretch of steps."""
     simulation = scenario.create_simulation()
+    imu_observers = tuple(imu_observers)
+    sensor = ImuSensor(scenario.parameters.imu, scenario.dt, scenario.decimation) if imu_observers else None
     estimator = SynchronizationEstimator(scenario.parameters, scenario.output_interval)
     summary = RunSummary(scenario)
     targets = (summary, *observers)
@@ -315,12 +324,21 @@ def run_scenario_per_sample(scenario: Scenario, observers: Iterable[SampleObserv
             observe(sample, status)
 
     emit()
+    if sensor is not None:
+        first = sensor.read(simulation)
+        for observe in imu_observers:
+            observe(sensor, simulation.t, first)
     steps_left = scenario.n_steps
     while steps_left > 0:
         chunk = min(scenario.decimation, steps_left)
         apply_faults(scenario, round(simulation.t, 9), simulation, estimator, summary)
         scenario.apply_inputs(simulation)
-        simulation.step(chunk)
+        if sensor is None:
+            simulation.step(chunk)
+        else:
+            before, readings = simulation.t, sensor.advance(simulation, chunk)
+            for observe in imu_observers:
+                observe(sensor, before, readings)
         steps_left -= chunk
         emit()
         if stop():
