@@ -61,6 +61,10 @@ class ImuSensor:
         self._sigma = np.repeat([self.accel_sigma, self.gyro_sigma], 3)
         self._range = np.repeat([parameters.accel_range, parameters.gyro_range], 3)
         self._resolution = np.repeat([parameters.accel_resolution, parameters.gyro_resolution], 3)
+        # Noise-free (and no -0.0 bias, which a zero noise term could flip to +0.0), lossless: the draws add exactly
+        # nothing, so they are skipped (readings bit for bit the same, half the cost of the default's 100 calls a s).
+        self._noisy = bool(self._sigma.any() or (np.signbit(self._bias) & (self._bias == 0.0)).any())
+        self._lossy = parameters.dropout_probability > 0.0
         self.reset()
 
     @property
@@ -103,14 +107,17 @@ class ImuSensor:
     def measure(self, specific_force: np.ndarray, angular_velocity: np.ndarray) -> tuple:
         """(accelerometer readings, gyroscope readings, kept) of true values (N x 3 each), consecutive samples."""
         true = np.concatenate([np.asarray(specific_force, float), np.asarray(angular_velocity, float)], axis=1)
-        reading = true + self._bias + self._noise.standard_normal(true.shape) * self._sigma
+        reading = true + self._bias
+        if self._noisy:
+            reading = reading + self._noise.standard_normal(true.shape) * self._sigma
         reading = np.clip(reading, -self._range, self._range)
         quantized = self._resolution > 0.0
         if quantized.any():
             step = self._resolution[quantized]
             top = np.floor(self._range[quantized] / step)   # the largest code within the full scale
             reading[:, quantized] = np.clip(np.rint(reading[:, quantized] / step), -top, top) * step
-        kept = self._dropouts.random(len(true)) >= self.parameters.dropout_probability
+        kept = self._dropouts.random(len(true)) >= self.parameters.dropout_probability if self._lossy else \
+            np.ones(len(true), bool)
         return reading[:, :3], reading[:, 3:], kept
 
 
