@@ -70,6 +70,7 @@ class RunSummary:
         self.interrupted = False            # the run was stopped before its end
         self._window = collections.deque(maxlen=math.ceil(AMPLITUDE_WINDOW / scenario.output_interval) + 1)
         self.faults = FaultLog()
+        self.estimator = None               # the run's SynchronizationEstimator (its predictions), once it runs
 
     def __call__(self, sample: Sample, status) -> None:
         self._observe(sample.t, status.state, status.omega, sample.delta_m_load, status.slip_count)
@@ -132,9 +133,9 @@ class RunSummary:
 
     def as_dict(self) -> dict:
         final, scenario = self.final, self.scenario
+        faults = self.faults.as_list(final, self.state_changes)
         return {
-            "scenario": scenario.name,
-            "source": str(scenario.source) if scenario.source else None,
+            **scenario.provenance(),
             "duration": scenario.duration, "dt": scenario.dt, "decimation": scenario.decimation,
             "final": {"t": round(float(final["t"]), 9), "omega1": float(final["omega1"]),
                       "omega2": float(final["omega2"]), "alpha": float(final["alpha"]), "state": final["state"],
@@ -144,12 +145,25 @@ class RunSummary:
                       "motion": final["motion"]},
             "amplitudes": steady_amplitudes(np.array(self._window)),
             "state_changes": self.state_changes,
-            "synchronism_lost": self.synchronism_lost,
-            "faults": self.faults.as_list(final, self.state_changes),
+            "synchronism_lost": _with_cause(self.synchronism_lost, faults),
+            "faults": faults,
             "interrupted": self.interrupted,
             "wall_time_s": self.wall_time,
             "real_time_factor": final["t"] / self.wall_time if self.wall_time > 0 else math.inf,
         }
+
+
+def _with_cause(lost: dict | None, faults: list[dict]) -> dict | None:
+    """The loss of synchronism with its ``cause``: the last fault step at or before it ("fault", its changes
+    and time), else the load ("load": the differential load dM exceeded M_sync,max, eq 4.2)."""
+    if lost is None:
+        return None
+    before = [record for record in faults if record["t"] <= lost["t"]]
+    if not before:
+        return {**lost, "cause": {"kind": "load"}}
+    t = before[-1]["t"]
+    changes = [f"{r['kind']}[{r['rotor']}] = {str(r['value']).lower()}" for r in before if r["t"] == t]
+    return {**lost, "cause": {"kind": "fault", "t": t, "changes": changes}}
 
 
 def as_given(value: float) -> float:
@@ -200,12 +214,14 @@ def locked_switches(summary: dict, after: float = 0.0) -> list[tuple[float, str,
 
 
 def run_scenario(scenario: Scenario, observers: Iterable[RowsObserver] = (),
-                 stop: Callable[[], bool] = lambda: False) -> RunSummary:
+                 stop: Callable[[], bool] = lambda: False, summary: "RunSummary | None" = None) -> RunSummary:
     """Run ``scenario`` on the compiled path; every block of rows goes to the summary and the observers.
 
     The run ends early, its summary marked ``interrupted``, when ``stop()`` is true after a block.
+    ``summary``: a RunSummary of ``scenario`` to fill (observers may read its faults and its
+    ``estimator``'s predictions).
     """
-    summary = RunSummary(scenario)
+    summary = RunSummary(scenario) if summary is None else summary
     blocks = _blocks(scenario, summary)
     started = time.perf_counter()
     for rows, last_status in blocks:
@@ -232,6 +248,7 @@ def _blocks(scenario: Scenario, summary: "RunSummary") -> Iterator[tuple[np.ndar
     simulation = scenario.create_simulation()
     synchronization = SynchronizationEstimator(scenario.parameters, scenario.output_interval,
                                                _analysis_tables(analysis_parameters(scenario.parameters)))
+    summary.estimator = synchronization
     steps = _steps_before_each_output(scenario)
     fault_times = np.array([step.t for step in scenario.faults.steps])
 
