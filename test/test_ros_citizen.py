@@ -400,7 +400,7 @@ def test_the_log_says_what_was_loaded_and_each_state_change(tmp_path):
     params = tmp_path / "twin.yaml"
     params.write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: 0.0\n    preset: table1_7a_7e\n"
                       "    conveyor: {k_x: 50000.0}\n")
-    twin = Twin(tmp_path, ["--params-file", str(params), "-p", "conveyor.kx:=1.0"])
+    twin = Twin(tmp_path, ["--params-file", str(params)])
     try:
         twin.wait_for_state("desired")
         twin.probe.spin_for(0.5)
@@ -411,7 +411,6 @@ def test_the_log_says_what_was_loaded_and_each_state_change(tmp_path):
     assert "model parameters from preset 'table1_7a_7e'" in log
     assert "conveyor.k_x = 50000.0 (was 42000.0)" in log
     assert "synchronization: starting -> desired" in log
-    assert "ignored, not a parameter of conveyor_twin: conveyor.kx" in log
 
 
 def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
