@@ -93,6 +93,7 @@ def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(tmp_path):
         a = imu.linear_acceleration
         assert (a.x, a.y, a.z) == pytest.approx((0.0, 0.0, GRAVITY), abs=1e-9)
         assert imu.orientation.w == pytest.approx(1.0)
+        probe.spin_until(lambda: probe.latest("rotor_states") is not None, 30.0, "the first rotor_states")
         assert probe.latest("rotor_states").name == ["vibrator_1", "vibrator_2"]
 
         probe.wait_for_subscribers("speed_setpoint")

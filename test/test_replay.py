@@ -93,6 +93,9 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
     monitor_process = RosProcess(MONITOR, "vibsync_ros.ros.sync_monitor",
                                  ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable"],
                                  domain, recording)
+    # the probe sees the monitor's /diagnostics publisher before any sample goes out (else its first statuses,
+    # starting and the first change, may go out before the two are matched)
+    probe.spin_until(lambda: probe.node.count_publishers("/diagnostics") > 0, 60.0, "the monitor's /diagnostics")
     replay = subprocess.Popen(executable("vibsync-replay", "vibsync_ros.ros.replay")
                               + [str(recording / "run.mcap"), "--rate", str(RATE), "--topics", "/trough/imu",
                                  "--wait-for", "/trough/imu"], env=ros_environment(domain), stdout=subprocess.PIPE,

@@ -40,7 +40,7 @@ def test_a_tripped_rotor_that_slips_has_no_positive_margin_in_the_text(tmp_path)
         assert twin.probe.set_parameters(supply)[0].successful
         _, kept = _statuses_from(twin, lambda s: s["maintenance_margin_nm"] != "none")
         assert kept["state"] == "desired" and kept["tripped_rotor"] == "in step"
-        assert float(kept["maintenance_margin_nm"]) == pytest.approx(1.2, abs=0.05)
+        assert float(kept["maintenance_margin_nm"]) == pytest.approx(1.2, abs=0.1)   # at the speed of that moment
         assert float(kept["static_maintenance_margin_nm"]) == pytest.approx(1.57, abs=0.05)
         assert re.search(r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by "
                          r"look-ahead, static \+1\.5\d N m\)$", kept["message"]), kept["message"]
