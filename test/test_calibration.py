@@ -203,3 +203,45 @@ def test_ctrl_c_stops_the_fit_with_130_and_writes_nothing(tmp_path):
     assert process.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert not (tmp_path / "fitted.yaml").exists()
+
+
+MCAP_SCENARIO = """\
+description: "calibration MCAP route: in operation at 50 Hz, 6 s there, a ramp down at 1.5 rad/s^2"
+preset: table1_5b_7c
+duration: 14.0
+dt: 0.001
+decimation: 2
+overrides:
+  imu: {rate: 500.0}
+initial: {phi1: 0.0, phi2: 3.14159, omega1: 157.08, omega2: 157.08, frequency_hz: 50.0, body: orbit}
+setpoint:
+  - {type: step, t: 0.0, frequency_hz: 50.0}
+  - {type: ramp, t0: 6.0, t1: 36.0, omega_s: 112.08}
+loads:
+  delta_m_load:
+    - {type: step, t: 0.0, value: 0.02}
+"""
+
+
+def test_a_twin_recorded_mcap_reads_as_the_run_it_recorded(tmp_path):
+    """vibsync-sim --mcap (the twin's /trough/imu and /speed_setpoint) through calibration.read: nothing is cut
+    from a run that starts in operation, the setpoint is the scenario's, and the IMU's window amplitudes are those
+    of the base machine simulated under the setpoint read (model/rundown.py) to 2 % in the channels that move."""
+    pytest.importorskip("mcap_ros2.reader")
+    from vibsync_ros.sim_cli import main as vibsync_sim
+
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text(MCAP_SCENARIO)
+    assert vibsync_sim([str(scenario), "--mcap", str(tmp_path / "run.mcap"), "--quiet"]) == 0
+    recording = cal.read(tmp_path / "run.mcap")
+    assert recording.t[-1] == pytest.approx(14.0, abs=0.01)
+    assert np.median(np.diff(recording.t)) == pytest.approx(1.0 / RATE)
+    expected = [load_scenario(scenario).setpoint_at(ti) for ti in recording.t]
+    assert np.allclose(recording.setpoint[1:-1], expected[1:-1], atol=0.05)
+    index = cal.windows(recording.t)
+    read = cal.harmonics(recording.t, recording.setpoint, recording.imu, index)
+    run = simulate_imu(load_preset(BASE), recording.t, recording.setpoint, delta_m_load=0.02)
+    model = cal.harmonics(recording.t, recording.setpoint, run.imu, index)
+    moving = read.amplitude.max(axis=0) > 0.1 * read.amplitude.max()
+    assert moving.sum() >= 1 and np.max(read.amplitude[:, moving]) > 1.0
+    assert np.allclose(read.amplitude[:, moving], model.amplitude[:, moving], rtol=0.02)
