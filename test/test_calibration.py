@@ -147,13 +147,20 @@ def test_an_unknown_fit_key_is_refused(tmp_path):
     assert result.returncode == 2 and "conveyor.kx" in result.stderr, result.stderr
 
 
+SEEDS = range(5)
+"""The hidden machines of the seed study (docs/calibration.md, 'How well it works')."""
+
+
 @pytest.mark.slow
-def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path):
-    """Seed 0's hidden machine (k_x +6.8 %, k_y -11.5 %, k_psi -24.2 %, damping x1.41 on x, e +7.1 %)."""
-    truth, base = hidden_machine(0), load_preset(BASE)
-    recording = write_recording(tmp_path / "rundown.csv", truth, 0)
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path, seed):
+    """A hidden machine (``hidden_machine(seed)``) from its noisy run-down: the identifiable stiffnesses within 1 %,
+    damping ratios within 15 %, e within 2 %, the rest reported and left at the base; the static transitions to
+    0.5 rad/s and the Fig. 7 ramp's sequence of states."""
+    truth, base = hidden_machine(seed), load_preset(BASE)
+    recording = write_recording(tmp_path / "rundown.csv", truth, seed)
     result = _fit_cli(recording, "--preset", BASE, "-o", tmp_path / "fitted.yaml", "--report", tmp_path / "r.json",
-                      "--plot", tmp_path / "fit.png")
+                      "--plot", tmp_path / "fit.png", timeout=1200)
     assert result.returncode == 0, result.stderr
     fitted = load_file(tmp_path / "fitted.yaml")
     import json
@@ -169,7 +176,7 @@ def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path):
             assert found == pytest.approx(true, rel=0.15), key
         else:
             assert found == pytest.approx(true, rel=0.02), key
-    assert {"conveyor.k_x", "conveyor.k_psi", "conveyor.e"} <= set(report["parameters"])
+    assert {"conveyor.k_x", "conveyor.k_y", "conveyor.k_psi", "conveyor.e"} <= set(report["parameters"])
     assert {"conveyor.k_z", "conveyor.k_theta", "conveyor.k_phi"} <= set(report["not_identifiable"])
     found = analysis.general_transition_speeds(fitted, damping=True)
     for speed in analysis.general_transition_speeds(truth, damping=True):
@@ -180,10 +187,10 @@ def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path):
 
 @pytest.mark.slow
 def test_a_fit_that_does_not_find_the_machine_says_so(tmp_path):
-    """Seed 1's hidden machine (k_psi +25 %, transitions at 137.5 and 152.3 rad/s): the fit ends in a local
-    minimum (residual rms ~0.4); vibsync-fit must not pass that off as fitted (exit 1, the reason named)."""
+    """Seed 1's hidden machine (k_y and k_psi +22 %) with only e fitted: no unbalance explains the recording
+    (residual rms above MAX_RESIDUAL_RMS); vibsync-fit must not pass that off as fitted (exit 1, the reason named)."""
     recording = write_recording(tmp_path / "rundown.csv", hidden_machine(1), 1)
-    result = _fit_cli(recording, "--preset", BASE, "-o", tmp_path / "fitted.yaml")
+    result = _fit_cli(recording, "--preset", BASE, "--fit", "conveyor.e", "-o", tmp_path / "fitted.yaml")
     assert result.returncode == 1, result.stderr
     assert "does not match the recording" in result.stderr and "local minimum" in result.stderr
     assert not (tmp_path / "fitted.yaml").exists()

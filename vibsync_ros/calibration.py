@@ -5,9 +5,10 @@ a sine fit at the rotor frequency in each window, the frequency found from the d
 same feature is computed from a model: from the linear steady state of analysis.general_steady_state
 (``steady_harmonics``, cheap, used to start) and from a simulation of the recorded setpoint series with
 the twin's compiled model (model/rundown.py, the final fit: it has the transient passage through
-resonance that a steady state lacks). ``fit`` minimises the log ratio of the two by least squares
-(scipy), with a robust loss so that windows where the recorded machine and the model sit in different
-synchronous states (the switch moment depends on round-off) do not steer the fit.
+resonance that a steady state lacks). ``fit`` minimises the log ratio of the two by least squares with
+robust losses, from two starts: the steady-state fit, and coordinate scans of the simulated run (``scan``:
+where the recorded machine and the model sit in different synchronous states the cost is a staircase that a
+local search does not cross). The better of the two ends is kept.
 """
 from __future__ import annotations
 
@@ -77,12 +78,11 @@ def harmonics(t: np.ndarray, setpoint: np.ndarray, imu: np.ndarray, index: np.nd
     """Per window of ``index``: the rotor frequency (the strongest first harmonic across the channels in ``span``
     of the mean setpoint, on ``points`` trial frequencies, with the setpoint's slope as chirp) and each channel's
     amplitude at it (a least-squares sine fit with an offset)."""
-    tau = t[index] - t[index].mean(axis=1, keepdims=True)                  # (w, L)
+    tau, slope = _window_clock(t, setpoint, index)
     signal = imu[index] - imu[index].mean(axis=1, keepdims=True)           # (w, L, 6)
     spread = signal.std(axis=(0, 1))
     weight = 1.0 / np.maximum(spread, 1e-6 * spread.max() + 1e-300)   # channels count alike in the search
     centre = setpoint[index].mean(axis=1)
-    slope = np.polyfit(np.arange(index.shape[1]), setpoint[index].T, 1)[0] / np.median(np.diff(t))
     grid = np.linspace(*span, points)
     power = np.stack([_power(tau, signal * weight, centre * g, slope) for g in grid], axis=1)   # (w, K)
     best = np.clip(np.argmax(power, axis=1), 1, grid.size - 2)
@@ -192,7 +192,9 @@ def identifiable(base: Parameters, keys: Sequence[str], measured: Harmonics, poi
 
 def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FIT, *, dt: float = DEFAULT_DT,
         delta_m_load: float = 0.01, progress: Callable[[str], None] = lambda text: None) -> FitResult:
-    """Fit ``keys`` of ``base`` to ``recording``: a steady-state fit to start, then the simulated run.
+    """Fit ``keys`` of ``base`` to ``recording``: a steady-state fit to start, then the simulated run, by a local
+    search from that start and by SCAN_CYCLES scans each with a local search (Cauchy loss) and a final one
+    (soft-l1); the end with the lower soft-l1 cost is returned.
 
     Values are fitted as log factors of the base values (stiffness and damping stay positive). The simulated
     run also fits the differential load dM of eq 4.5 [N m] (from ``delta_m_load``): it sets the phase lag, and
@@ -215,6 +217,7 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
     first = least_squares(steady_residual, np.zeros(len(kept)), loss="soft_l1", f_scale=0.1, x_scale=0.1)
     progress(f"steady-state fit: rms {_rms(first.fun):.3g} after {first.nfev} evaluations")
     count = [0]
+    tau, slope = _window_clock(recording.t, recording.setpoint, index)
 
     def simulated_residual(x):
         count[0] += 1
@@ -223,11 +226,21 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
                            delta_m_load=x[-1])
         if not run.finite:
             return np.full(int(moving.sum()) * len(index), 10.0)
-        model = harmonics(recording.t, recording.setpoint, run.imu, index)
-        return _log_ratio(model.amplitude, measured.amplitude, measured.floor)[:, moving].ravel()
+        signal = run.imu[index] - run.imu[index].mean(axis=1, keepdims=True)
+        amplitude, _ = _sine_fit(tau, signal, measured.omega, slope)
+        return _log_ratio(amplitude, measured.amplitude, measured.floor)[:, moving].ravel()
 
-    second = broyden_least_squares(simulated_residual, np.append(first.x, delta_m_load),
-                                   np.append(np.full(len(kept), 0.01), 0.002), progress=progress)
+    steps, x0 = np.append(np.full(len(kept), 0.01), 0.002), np.append(first.x, delta_m_load)
+    local = broyden_least_squares(simulated_residual, x0, steps, progress=progress)
+    progress(f"from the steady-state start: rms {_rms(local.fun):.3g}; scanning")
+    robust = x0
+    for cycle in range(SCAN_CYCLES):
+        robust = broyden_least_squares(simulated_residual, scan(simulated_residual, robust, kept), steps,
+                                       loss="cauchy", progress=progress).x
+        progress(f"scan {cycle + 1} of {SCAN_CYCLES} and its local search: {count[0]} simulations so far")
+    scanned = broyden_least_squares(simulated_residual, robust, steps, progress=progress)
+    progress(f"from the scans: rms {_rms(scanned.fun):.3g}")
+    second = min(local, scanned, key=lambda solution: _LOSSES["soft_l1"][0]((solution.fun / 0.1) ** 2).sum())
     values = start * np.exp(second.x[:-1])
     errors, correlations = _uncertainty(second, values)
     progress(f"simulated fit: rms {_rms(second.fun):.3g} after {count[0]} simulations, dM {second.x[-1]:.4f} N m")
@@ -237,6 +250,49 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
     return FitResult(fitted, tuple(kept), values, errors, correlations, tuple(dropped), _rms(second.fun),
                      count[0] + 1, float(second.x[-1]), measured,
                      harmonics(recording.t, recording.setpoint, run.imu, index), moving)
+
+
+_LOSSES = {"soft_l1": (lambda z: 2.0 * (np.sqrt(1.0 + z) - 1.0), lambda z: 1.0 / np.sqrt(1.0 + z)),
+           "cauchy": (np.log1p, lambda z: 1.0 / (1.0 + z))}
+"""rho(z) and its derivative rho'(z) of z = (r / f_scale)^2: the robust losses ``broyden_least_squares`` knows."""
+
+
+SCAN_FACTORS = {"damping": np.geomspace(0.4, 2.5, 9), "stiffness": np.linspace(0.7, 1.3, 25)}
+"""Factors of the base value tried per parameter by ``scan`` (a conveyor's joints vary by about +-20 % in
+stiffness and more in damping) [1]."""
+SCAN_CYCLES = 2
+"""Scans, each followed by a local search (Cauchy loss), before the final local search (soft-l1)."""
+
+
+def scan(residual: Callable[[np.ndarray], np.ndarray], x: np.ndarray, keys: Sequence[str], sweeps: int = 2,
+         f_scale: float = 0.1) -> np.ndarray:
+    """Coordinate scans of the Cauchy cost of ``residual`` over log factors ``x`` of ``keys`` (then dM, kept):
+    each damping ratio, then each stiffness tried at SCAN_FACTORS of its base value, the best point kept.
+
+    The simulated run's cost is a staircase where a parameter moves a state switch (the windows between the
+    recording's switch and the model's sit in different synchronous states): a local search does not cross
+    it, a scan does. The Cauchy loss counts a window in the other state as about one, whatever its ratio.
+    """
+    def cost(point):
+        return float(np.sum(_LOSSES["cauchy"][0]((residual(point) / f_scale) ** 2)))
+
+    best = cost(x)
+    kinds = ["stiffness" if ".k_" in key else "damping" if "damping" in key else None for key in keys]
+    for _ in range(sweeps):
+        for i in sorted(range(len(keys)), key=lambda i: list(SCAN_FACTORS).index(kinds[i]) if kinds[i] else 9):
+            for factor in SCAN_FACTORS.get(kinds[i], ()):
+                trial = x.copy()
+                trial[i] = math.log(factor)
+                value = cost(trial)
+                if value < best:
+                    best, x = value, trial
+    return x
+
+
+def _window_clock(t, setpoint, index):
+    """Per window of ``index``: sample times from its centre (w, L) [s] and the setpoint's slope (w,) [rad/s^2]."""
+    tau = t[index] - t[index].mean(axis=1, keepdims=True)
+    return tau, np.polyfit(np.arange(index.shape[1]), setpoint[index].T, 1)[0] / np.median(np.diff(t))
 
 
 class Solution(NamedTuple):
@@ -250,8 +306,8 @@ class Solution(NamedTuple):
 
 def broyden_least_squares(residual: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, steps: np.ndarray, *,
                           f_scale: float = 0.1, max_evaluations: int = 60, tolerance: float = 1e-3,
-                          progress: Callable[[str], None] = lambda text: None) -> Solution:
-    """Levenberg-Marquardt on a robust (soft-l1) cost whose residual is expensive: the Jacobian comes from
+                          loss: str = "soft_l1", progress: Callable[[str], None] = lambda text: None) -> Solution:
+    """Levenberg-Marquardt on a robust cost (``loss`` of _LOSSES) whose residual is expensive: the Jacobian comes from
     forward differences with ``steps`` and is then kept up to date by Broyden's rank-one update, so an
     iteration costs one evaluation (scipy.optimize.least_squares needs len(x) + 1 per iteration).
 
@@ -268,11 +324,11 @@ def broyden_least_squares(residual: Callable[[np.ndarray], np.ndarray], x0: np.n
         return np.stack([(residual(x + step * unit) - r) / step for step, unit in zip(steps, np.eye(x.size))], 1)
 
     def cost(values):
-        return float(np.sum(2.0 * (np.sqrt(1.0 + (values / f_scale) ** 2) - 1.0)))
+        return float(np.sum(_LOSSES[loss][0]((values / f_scale) ** 2)))
 
     jacobian, fresh, failures, damping = differenced(x, r), True, 0, 1e-3
     while count[0] < max_evaluations:
-        weight = np.sqrt(1.0 / np.sqrt(1.0 + (r / f_scale) ** 2))[:, None]      # soft-l1 as reweighted squares
+        weight = np.sqrt(_LOSSES[loss][1]((r / f_scale) ** 2))[:, None]      # the loss as reweighted squares
         a, g = (weight * jacobian).T @ (weight * jacobian), (weight * jacobian).T @ (weight[:, 0] * r)
         step = np.linalg.solve(a + damping * np.diag(np.diag(a) + 1e-12), -g)
         trial = residual(x + step)
