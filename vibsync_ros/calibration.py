@@ -226,9 +226,9 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
                            delta_m_load=x[-1])
         if not run.finite:
             return np.full(int(moving.sum()) * len(index), 10.0)
-        signal = run.imu[index] - run.imu[index].mean(axis=1, keepdims=True)
-        amplitude, _ = _sine_fit(tau, signal, measured.omega, slope)
-        return _log_ratio(amplitude, measured.amplitude, measured.floor)[:, moving].ravel()
+        signal = run.imu[:, moving][index]
+        amplitude, _ = _sine_fit(tau, signal - signal.mean(axis=1, keepdims=True), measured.omega, slope)
+        return _log_ratio(amplitude, measured.amplitude[:, moving], measured.floor[moving]).ravel()
 
     steps, x0 = np.append(np.full(len(kept), 0.01), 0.002), np.append(first.x, delta_m_load)
     local = broyden_least_squares(simulated_residual, x0, steps, progress=progress)
