@@ -152,13 +152,14 @@ SEEDS = range(5)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", SEEDS)
-def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path, seed):
-    """A hidden machine (``hidden_machine(seed)``) from its noisy run-down: the identifiable stiffnesses within 1 %,
+@pytest.mark.parametrize("seed, dt", [(seed, 1e-3) for seed in SEEDS] + [(0, 5e-4)])
+def test_the_fit_recovers_a_hidden_machine_from_a_noisy_rundown(tmp_path, seed, dt):
+    """A hidden machine (``hidden_machine(seed)``) from its noisy run-down, recorded by the model at step ``dt``
+    (the fit's steps 1 ms: at 0.5 ms the recording is another model's): the identifiable stiffnesses within 1 %,
     damping ratios within 15 %, e within 2 %, the rest reported and left at the base; the static transitions to
     0.5 rad/s and the Fig. 7 ramp's sequence of states."""
     truth, base = hidden_machine(seed), load_preset(BASE)
-    recording = write_recording(tmp_path / "rundown.csv", truth, seed)
+    recording = write_recording(tmp_path / "rundown.csv", truth, seed, dt=dt)
     result = _fit_cli(recording, "--preset", BASE, "-o", tmp_path / "fitted.yaml", "--report", tmp_path / "r.json",
                       "--plot", tmp_path / "fit.png", timeout=1200)
     assert result.returncode == 0, result.stderr

@@ -235,8 +235,8 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
     progress(f"from the steady-state start: rms {_rms(local.fun):.3g}; scanning")
     robust = x0
     for cycle in range(SCAN_CYCLES):
-        robust = broyden_least_squares(simulated_residual, scan(simulated_residual, robust, kept), steps,
-                                       loss="cauchy", progress=progress).x
+        robust = broyden_least_squares(simulated_residual, scan(simulated_residual, robust, kept, progress=progress),
+                                       steps, loss="cauchy", progress=progress).x
         progress(f"scan {cycle + 1} of {SCAN_CYCLES} and its local search: {count[0]} simulations so far")
     scanned = broyden_least_squares(simulated_residual, robust, steps, progress=progress)
     progress(f"from the scans: rms {_rms(scanned.fun):.3g}")
@@ -265,7 +265,7 @@ SCAN_CYCLES = 2
 
 
 def scan(residual: Callable[[np.ndarray], np.ndarray], x: np.ndarray, keys: Sequence[str], sweeps: int = 2,
-         f_scale: float = 0.1) -> np.ndarray:
+         f_scale: float = 0.1, progress: Callable[[str], None] = lambda text: None) -> np.ndarray:
     """Coordinate scans of the Cauchy cost of ``residual`` over log factors ``x`` of ``keys`` (then dM, kept):
     each damping ratio, then each stiffness tried at SCAN_FACTORS of its base value, the best point kept.
 
@@ -286,6 +286,8 @@ def scan(residual: Callable[[np.ndarray], np.ndarray], x: np.ndarray, keys: Sequ
                 value = cost(trial)
                 if value < best:
                     best, x = value, trial
+            if kinds[i]:
+                progress(f"  scanned {keys[i]}: x{math.exp(x[i]):.3f} of the base, Cauchy cost {best:.5g}")
     return x
 
 
