@@ -56,14 +56,16 @@ def held_outcome(parameters: Parameters, omega_s: float, alpha0: float, duration
     phase difference alpha0 [rad]: the averaged speed dynamics J_r omega' = M_el(omega, omega_s) - M_hold(omega)
     of the state the pair is in, walked on drivability's CAPTURE_STEP grid, while the phase deviation from its
     lock grows or decays at the lock's growth rate (``growth_tables``). A lock whose deviation reaches ESCAPE_PHASE is
-    lost: to the other lock where that is stable, else to slipping (unsynchronized, the largest M_hold over alpha);
-    slipping ends in a lock that is stable at the current speed. It ends where the torque balances in a state
-    that is held there, or after ``duration``."""
+    lost: to the other lock where that holds for the rest of ``duration`` at the speed it settles at
+    (``_lock_or_slip``), else to slipping (unsynchronized, the largest M_hold over alpha), which does not hold a
+    balance narrower than its rotors' ``slip_swing`` above a deficit (``_crossed_windows``) and ends in a lock
+    as the lost one does. It ends where the torque balances in a state that is held there, or after ``duration``."""
     spacing = drivability.CAPTURE_STEP
     speeds = np.arange(omega_s, max(omega_s - drivability.CAPTURE_SPAN, spacing), -spacing)
     surplus = {state: drivability.motor_torque(parameters, speeds, omega_s)
                - drivability.holding_torque(parameters, speeds, state, omega_s)
                for state in (*LOCKS, "unsynchronized")}
+    surplus["unsynchronized"] = _crossed_windows(parameters, speeds, surplus["unsynchronized"])
     grid, rates = growth_tables(parameters)
     growth = {lock: np.interp(speeds, grid, rates[lock]) for lock in LOCKS}
     inertia = analysis.general_model(parameters).rotor_inertia
@@ -71,8 +73,9 @@ def held_outcome(parameters: Parameters, omega_s: float, alpha0: float, duration
     state = min(LOCKS, key=distance.get)
     deviation, index, t, route = max(distance[state], PHASE_FLOOR), 0, 0.0, []
     while t < duration:
-        state, deviation = _lock_or_slip(state, deviation, {lock: growth[lock][index] for lock in LOCKS}, route,
-                                         speeds[index])
+        if state not in LOCKS or deviation >= ESCAPE_PHASE:
+            state, deviation = _lock_or_slip(state, {lock: growth[lock][_balance(surplus[lock], index)]
+                                                     for lock in LOCKS}, duration - t, route, speeds[index])
         torque = surplus[state][index]
         step = 1 if torque < 0.0 else -1
         settled = (torque >= 0.0) and (index == 0 or surplus[state][index - 1] < 0.0) or not (
@@ -93,12 +96,50 @@ def held_outcome(parameters: Parameters, omega_s: float, alpha0: float, duration
     return HeldOutcome(state, omega, bool(drivability.captured(parameters, omega_s, omega)), tuple(route))
 
 
-def _lock_or_slip(state: str, deviation: float, rates: dict, route: list, omega: float) -> tuple[str, float]:
-    """The state after a lock is lost (deviation >= ESCAPE_PHASE) or a slipping pair finds a stable lock."""
-    if state in LOCKS and deviation < ESCAPE_PHASE:
-        return state, deviation
-    stable = [lock for lock in LOCKS if rates[lock] <= 0.0 and lock != state]
-    new = min(stable, key=rates.get) if stable else "unsynchronized"
+def slip_swing(parameters: Parameters, omega) -> np.ndarray:
+    """Swing [rad/s] of each rotor's speed about the pair's mean while the pair slips at omega: the phase
+    difference falls from the unstable lock to the stable one through the synchronization potential, 2 M_sync,max
+    deep, with the pair's reduced inertia J_r / 2 for the difference, so |alpha'| reaches sqrt(8 M_sync,max / J_r)
+    and each rotor sqrt(2 M_sync,max / J_r) (analysis.general_sync_moment_amplitude, damped)."""
+    moment = np.abs(analysis.general_sync_moment_amplitude(parameters, omega, damping=True))
+    return np.sqrt(2.0 * moment / analysis.general_model(parameters).rotor_inertia)
+
+
+def _crossed_windows(parameters: Parameters, speeds: np.ndarray, surplus: np.ndarray) -> np.ndarray:
+    """The slipping pair's surplus torque with the balances it cannot hold made negative: a run of speeds with
+    surplus >= 0 above a deficit (a resonance below) narrower than the rotors' ``slip_swing`` at its top, which
+    carries a rotor through into the deficit, gets the deficit's largest shortfall (descending speed grid)."""
+    out = surplus.copy()
+    held_speeds = np.flatnonzero(surplus >= 0.0)
+    if held_speeds.size == 0:
+        return out
+    runs = np.split(held_speeds, np.flatnonzero(np.diff(held_speeds) > 1) + 1)
+    for run, below in zip(runs, [*runs[1:], [len(speeds)]]):
+        deficit = surplus[run[-1] + 1:below[0]]
+        if deficit.size and speeds[run[0]] - speeds[run[-1]] < slip_swing(parameters, speeds[run[0]]):
+            out[run] = np.min(deficit)      # crossed as fast as the pair falls through the deficit
+    return out
+
+
+def _balance(surplus: np.ndarray, index: int) -> int:
+    """Index of the torque balance a state moves to from ``index`` on the descending speed grid: up while the
+    surplus is >= 0, down while it is < 0 (the end of the grid where none is reached)."""
+    if surplus[index] >= 0.0:
+        while index > 0 and surplus[index - 1] >= 0.0:
+            index -= 1
+        return index
+    while index + 1 < len(surplus) and surplus[index] < 0.0:
+        index += 1
+    return index
+
+
+def _lock_or_slip(state: str, rates: dict, remaining: float, route: list, omega: float) -> tuple[str, float]:
+    """The state after a lock is lost or while the pair slips: the other lock (or, slipping, either) where the
+    pair would hold it for the ``remaining`` time [s], its growth rate ``rates`` at the speed it settles at there
+    (a deviation grows from ARRIVAL_PHASE to ESCAPE_PHASE no sooner), the least unstable first; else slipping."""
+    hold = math.log(ESCAPE_PHASE / ARRIVAL_PHASE)
+    held_locks = [lock for lock in LOCKS if lock != state and (rates[lock] <= 0.0 or hold / rates[lock] > remaining)]
+    new = min(held_locks, key=rates.get) if held_locks else "unsynchronized"
     if new != state:
         route.append((state, float(omega)))
     return new, ARRIVAL_PHASE
