@@ -173,6 +173,29 @@ def test_the_messages_are_the_twins(ideal):
     assert decoded("sensor_msgs/msg/Imu", Imu, imu) == ri.trough_imu(sample, time, "trough_imu")
 
 
+@pytest.mark.parametrize("type_name", sorted({*messages.TOPIC_TYPES.values(), messages.CLOCK_TYPE}))
+def test_each_section_is_named_as_its_fields_write_the_type(type_name):
+    """rosbag2's recorder names a used type's section as the .msg fields write it (``MSG: std_msgs/Header``),
+    and Foxglove resolves a field's type by that exact name: a field type without its section fails there."""
+    sections = complete_definition(type_name).split("=" * 80 + "\n")
+    named = {}
+    for section in sections[1:]:
+        header, _, text = section.partition("\n")
+        assert header.startswith("MSG: ") and "/msg/" not in header, header
+        named[header.removeprefix("MSG: ")] = text
+    packages = [type_name.split("/")[0]] + [name.split("/")[0] for name in named]
+    for package, text in zip(packages, [sections[0], *named.values()], strict=True):
+        for line in text.splitlines():
+            tokens = line.split("#", 1)[0].split()
+            if len(tokens) < 2 or "=" in tokens[1]:
+                continue
+            written = tokens[0].split("[")[0]
+            if written.islower() and "/" not in written:     # a primitive: bool, float64, string ...
+                continue
+            qualified = written if "/" in written else f"{package}/{written}"
+            assert qualified in named, f"{type_name}: field type {written} has no section {qualified}"
+
+
 def test_the_shipped_definitions_are_jazzys():
     """msg_definitions/ holds the .msg files of the installed ROS 2 message packages, unchanged."""
     share = Path(sys.prefix) / "share"   # where the ROS 2 wheels (and an apt install's prefix) put them

@@ -2,8 +2,9 @@
 
 What rosbag2's MCAP storage plugin (``ros2 bag info``/``play``) and Foxglove read: the header's profile
 "ros2"; per type a schema named by its resource name (``sensor_msgs/msg/Imu``) in encoding "ros2msg", holding
-its complete definition (the .msg text, then each type it uses after a line of 80 '=' and ``MSG: pkg/msg/Type``,
-rosbag2's docs/message_definition_encoding.md); per topic a channel with message encoding "cdr"; each message
+its complete definition (the .msg text, then each type it uses after a line of 80 '=' and ``MSG: pkg/Type``,
+the name as the fields write it, which is what rosbag2's recorder writes (local_message_definition_source.cpp)
+and what Foxglove's parser looks the fields' types up by); per topic a channel with message encoding "cdr"; each message
 logged and published at its stamp (simulated time [ns]); chunks compressed with zstd, with the summary and
 index records a reader seeks with. The .msg texts are Jazzy's, shipped in msg_definitions/.
 
@@ -57,7 +58,8 @@ def complete_definition(type_name: str, folder: Path = DEFINITIONS) -> str:
         order.append(current)
         pending[:0] = [t for t in field_types(current.split("/")[0], definition(current, folder)) if t not in order]
     parts = [definition(type_name, folder).rstrip("\n")]
-    parts += [f"{SEPARATOR}\nMSG: {t}\n{definition(t, folder).rstrip(chr(10))}" for t in order[1:]]
+    parts += [f"{SEPARATOR}\nMSG: {t.replace('/msg/', '/')}\n{definition(t, folder).rstrip(chr(10))}"
+              for t in order[1:]]
     return "\n".join(parts) + "\n"
 
 
