@@ -12,7 +12,6 @@ import os
 import signal
 import threading
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import pytest
@@ -22,17 +21,15 @@ os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_PYTHON_CHECK_FI
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import AccelStamped  # noqa: E402
-from rcl_interfaces.msg import Log, Parameter  # noqa: E402
-from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rcl_interfaces.msg import Log  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
-from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from vibsync_ros.ros.testing import processes  # noqa: E402
+from vibsync_ros.ros.testing import probe, processes  # noqa: E402
 from vibsync_ros.ros.testing.domains import lease_domain, user_domain_id  # noqa: E402
 from vibsync_ros.ros.testing.probe import assert_all_finite, double, stamp_seconds  # noqa: E402, F401
 from vibsync_ros.ros.testing.processes import executable  # noqa: E402, F401
@@ -77,8 +74,9 @@ class RosProcess(processes.RosProcess):
         super().__init__(name, module, ros_args, domain_id, log_dir, args=args, name_suffix=name_suffix, cwd=REPO)
 
 
-class Probe:
-    """An in-process node (own Context) on ``domain_id`` that records the twin's topics and sends commands."""
+class Probe(probe.Probe):
+    """The kit's Probe, spun by the test (``spin_until``, ``spin_for``, or its executor): by default on the twin's
+    state topics and /diagnostics, always on /rosout, on /clock when ``clock``."""
 
     TOPICS = {"rotor_states": JointState, "phase_difference": Float64, "trough/accel": AccelStamped,
               "trough/imu": Imu, "/diagnostics": DiagnosticArray}
@@ -86,86 +84,32 @@ class Probe:
     def __init__(self, domain_id: int, name: str = "probe", topics=None, clock: bool = False, qos=None):
         """``qos``: of the topic and /clock subscriptions (default reliable, depth 1000: every sample; a
         best-effort depth-1 one sees the newest sample only, however fast the twin publishes)."""
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.messages = defaultdict(list)
-        self.first_seen = {}
-        self.start = time.monotonic()
-        qos = qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for topic, kind in (topics or self.TOPICS).items():
-            self.node.create_subscription(kind, topic, self._recorder(topic), qos)
+        topics = dict(topics or self.TOPICS)
         if clock:
-            self.node.create_subscription(Clock, "/clock", self._recorder("/clock"), qos)
+            topics["/clock"] = Clock
+        super().__init__(domain_id, topics, name, qos, spin=False)
         self.node.create_subscription(Log, "/rosout", self._recorder("/rosout"), QoSProfile(depth=1000))
-        self.publishers = {
-            "speed_setpoint": self.node.create_publisher(Float64, "speed_setpoint", 10),
-            "load_torque": self.node.create_publisher(Float64, "load_torque", 10),
-            "load_torques": self.node.create_publisher(Float64MultiArray, "load_torques", 10),
-        }
-
-    def _recorder(self, topic: str):
-        def record(message):
-            self.first_seen.setdefault(topic, time.monotonic() - self.start)
-            self.messages[topic].append((time.monotonic(), message))
-        return record
 
     def spin_until(self, predicate, timeout: float, what: str = "condition"):
-        """Spin until ``predicate()`` is truthy (returns its value) or fail after ``timeout`` wall seconds
-        (the kit's wait_until, with an executor callback between two looks)."""
-        return wait_until(predicate, timeout, what, step=lambda: self.executor.spin_once(timeout_sec=0.05))
+        """Spin until ``predicate()`` is truthy (returns its value) or fail after ``timeout`` wall seconds."""
+        return self.wait(predicate, timeout, what)
 
     def spin_for(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.02)
 
-    def wait_for_subscribers(self, topic: str, timeout: float = 30.0) -> None:
-        self.spin_until(lambda: self.publishers[topic].get_subscription_count() > 0, timeout,
-                        f"a subscriber on {topic}")
-
-    def publish(self, topic: str, value) -> None:
-        message = Float64MultiArray(data=list(value)) if topic == "load_torques" else Float64(data=float(value))
-        self.publishers[topic].publish(message)
-
-    def latest(self, topic: str):
-        return self.messages[topic][-1][1] if self.messages[topic] else None
-
     def statuses(self, name: str) -> list[dict]:
         """Every received DiagnosticStatus called ``name`` as a dict of its values plus level/message/stamp."""
-        found = []
-        for _, array in self.messages["/diagnostics"]:
-            for status in array.status:
-                if status.name == name:
-                    values = {kv.key: kv.value for kv in status.values}
-                    values.update(level=status.level, message=status.message,
-                                  stamp=array.header.stamp.sec + 1e-9 * array.header.stamp.nanosec)
-                    found.append(values)
-        return found
+        return [{kv.key: kv.value for kv in status.values} | {"level": status.level, "message": status.message,
+                                                               "stamp": stamp}
+                for _, stamp, status in self.statuses_by_name.get(name, [])]
 
     def rosout_containing(self, text: str) -> list[str]:
         return [m.msg for _, m in self.messages["/rosout"] if text in m.msg]
 
-    def call(self, service_type, name: str, request, timeout: float = 30.0):
-        client = self.node.create_client(service_type, name)
-        self.spin_until(client.service_is_ready, timeout, f"service {name}")
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f"the reply of {name}")
-        return future.result()
-
-    def set_parameters(self, *parameters: Parameter, node: str = "/conveyor_twin"):
-        request = SetParameters.Request(parameters=list(parameters))
-        return self.call(SetParameters, f"{node}/set_parameters", request).results
-
     def reset(self):
         return self.call(Trigger, "reset", Trigger.Request())
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 class Twin:

@@ -17,7 +17,6 @@ import sys
 import time
 
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
@@ -136,9 +135,7 @@ class Fleet:
         topics = {f"/{ns}/{topic}": kind for ns in ("fuzz_a", "fuzz_b") for topic, kind in
                   (("rotor_states", JointState), ("phase_difference", Float64), ("trough/accel", AccelStamped),
                    ("trough/imu", Imu))}
-        self.probe = Probe(domain, topics=topics, qos=newest)
-        self.probe.node.create_subscription(DiagnosticArray, "/diagnostics", self.probe._recorder("/diagnostics"),
-                                            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        self.probe = Probe(domain, topics=topics, qos=newest)     # and /diagnostics, reliable
         common = ["-p", "diagnostic_period:=0.1", "-p", "preset:=table1_7a_7e"]
         self.twins = [Twin(tmp_path, ["-p", "real_time_factor:=0.0", *common], domain=domain, namespace="/fuzz_a",
                            probe=self.probe),

@@ -1,6 +1,8 @@
 """An in-process ROS node on its own Context and domain that records topics, publishes and calls services.
 
-It spins in a thread of its own, so that what it received is there whenever a test looks (``wait_until``).
+By default it spins in a thread of its own, so that what it received is there whenever a test looks
+(``wait_until``); with ``spin=False`` the caller spins it (``wait``, or its executor), as a test that adds
+nodes of its own to that executor does.
 """
 from __future__ import annotations
 
@@ -40,11 +42,12 @@ def double(name: str, value: float) -> Parameter:
 
 class Probe:
     """A node (own Context, ``domain_id``) that records ``topics`` ({name: message type}) and /diagnostics (by
-    status name), publishes commands and calls services; it spins in a thread of its own. ``qos``: of the topic
-    subscriptions (RECORD_QOS)."""
+    status name), publishes commands and calls services. ``qos``: of the topic subscriptions (RECORD_QOS; the
+    diagnostics are always recorded with RECORD_QOS: every status counts);
+    ``spin``: in a thread of its own (True) or by the caller (False: ``wait`` spins while it waits)."""
 
     def __init__(self, domain_id: int, topics: dict | None = None, name: str = "probe",
-                 qos: QoSProfile | None = None):
+                 qos: QoSProfile | None = None, spin: bool = True):
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")   # as the subprocesses
         self.domain_id = domain_id
         self.context = Context()
@@ -55,13 +58,22 @@ class Probe:
         self.statuses_by_name = defaultdict(list)   # name -> [(wall time, stamp [s], DiagnosticStatus)]
         topics = dict(topics or {})
         topics.setdefault("/diagnostics", DiagnosticArray)
-        self.messages = {topic: [] for topic in topics}   # topic -> [(wall time, message)]
+        self.messages = defaultdict(list)   # topic -> [(wall time, message)]
         for topic, kind in topics.items():
-            self.node.create_subscription(kind, topic, self._recorder(topic), qos or RECORD_QOS)
+            self.node.create_subscription(kind, topic, self._recorder(topic),
+                                          RECORD_QOS if topic.endswith("diagnostics") else qos or RECORD_QOS)
         self.publishers: dict[str, object] = {}
         self._clients: dict[tuple, object] = {}
-        self._spinner = threading.Thread(target=self._spin, name=f"probe_{name}_{domain_id}", daemon=True)
-        self._spinner.start()
+        self._spinner = None
+        if spin:
+            self._spinner = threading.Thread(target=self._spin, name=f"probe_{name}_{domain_id}", daemon=True)
+            self._spinner.start()
+
+    def wait(self, condition, timeout: float, what: str = "the condition"):
+        """``wait_until(condition, timeout, what)``; a probe spun by its caller takes one executor callback
+        between two looks."""
+        step = None if self._spinner else (lambda: self.executor.spin_once(timeout_sec=0.05))
+        return wait_until(condition, timeout, what, step=step)
 
     # --- receiving ------------------------------------------------------------------------------------
     def _spin(self) -> None:
@@ -109,7 +121,7 @@ class Probe:
 
     def wait_for_subscribers(self, topic: str, timeout: float = 30.0) -> None:
         publisher = self.publishers.get(topic) or self.command_publisher(topic)
-        wait_until(lambda: publisher.get_subscription_count() > 0, timeout, f"a subscriber on {topic}")
+        self.wait(lambda: publisher.get_subscription_count() > 0, timeout, f"a subscriber on {topic}")
 
     def publish(self, topic: str, value) -> None:
         """A command: a number on speed_setpoint / load_torque, a sequence on load_torques."""
@@ -124,9 +136,9 @@ class Probe:
         if key not in self._clients:
             self._clients[key] = self.node.create_client(service_type, name)
         client = self._clients[key]
-        wait_until(client.service_is_ready, timeout, f"service {name}")
+        self.wait(client.service_is_ready, timeout, f"service {name}")
         future = client.call_async(request)
-        wait_until(future.done, timeout, f"the reply of {name}")
+        self.wait(future.done, timeout, f"the reply of {name}")
         return future.result()
 
     def set_parameters(self, *parameters: Parameter, node: str = "/conveyor_twin"):
@@ -160,7 +172,8 @@ class Probe:
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=5.0)
-        self._spinner.join(timeout=5.0)
+        if self._spinner:
+            self._spinner.join(timeout=5.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
