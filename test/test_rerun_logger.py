@@ -338,14 +338,20 @@ def test_the_panel_shows_margin_and_lag_only_in_the_desired_state_and_faults_wit
     with_hz = text.status_markdown(dataclasses.replace(PANEL, pole_pairs=2, setpoint=50.0))
     assert "| 50.0 rad/s (15.9 Hz) |" in with_hz                            # Hz typed as rad/s shows
     assert "(margin and δ: only while the desired state is held)" in unsynchronized
-    tripped = text.status_markdown(dataclasses.replace(PANEL, state="desired", faults=("motor_supply[2] = false",),
-                                                       maintenance_margin=1.59, segment=2))
-    assert "**FAULT: motor_supply[2] = false** · maintenance margin +1.59 N m: the tripped rotor is kept in step " \
-           "through the trough" in tripped
+    trip = dict(faults=("motor_supply[2] = false",), maintenance_margin=1.19, static_maintenance_margin=1.57)
+    tripped = text.status_markdown(dataclasses.replace(PANEL, state="desired", segment=2, **trip))
+    assert "**FAULT: motor_supply[2] = false** · maintenance margin +1.19 N m by look-ahead (static +1.57 N m): " \
+           "the tripped rotor is kept in step through the trough" in tripped
     assert "+0.11" not in tripped and "segment 2 (after a reset)" in tripped and "-0.11" not in unsynchronized
+    pending = text.status_markdown(dataclasses.replace(PANEL, state="desired",
+                                                       **trip | {"maintenance_margin": math.nan}))
+    assert "· maintenance margin: look-ahead pending (static +1.57 N m)" in pending
+    slipping = text.status_markdown(dataclasses.replace(PANEL, **trip))     # unsynchronized: no margin, no "kept"
+    assert "the tripped rotor is out of step: the trough does not keep it" in slipping
+    assert "+1.19" not in slipping and "+1.57" not in slipping and "kept in step" not in slipping
     assert text.fault_text((), math.nan) == "faults cleared: both motors supplied, no fault active"
-    assert text.fault_text(("motor_supply[2] = false",), -0.3).endswith("maintenance margin -0.30 N m: the "
-                                                                        "tripped rotor runs down")
+    assert text.fault_text(("motor_supply[2] = false",), -0.3, 0.4).endswith(
+        "maintenance margin -0.30 N m by look-ahead (static +0.40 N m): the tripped rotor runs down")
 
 
 def test_every_text_has_only_glyphs_the_viewer_draws():
@@ -688,7 +694,7 @@ def test_vibsync_sim_records_its_rows_with_the_fault_in_status_and_events(tmp_pa
     event_times, events = temporal_rows(path, "/events", "TextLog:text")
     fault = [(t, e[0]) for t, e in zip(event_times, events) if e[0].startswith("fault:")]
     assert len(fault) == 1 and fault[0][0] == nanoseconds(20.0)
-    assert f"motor_supply[2] = false · maintenance margin {margin:+.2f} N m" in fault[0][1] and margin > 0
+    assert f"motor_supply[2] = false · maintenance margin {margin:+.2f} N m by look-ahead" in fault[0][1] and margin > 0
     panel_times, panels = temporal_rows(path, "/status", "TextDocument:text")
     assert np.all(np.diff(panel_times) <= nanoseconds(0.5) + 1)                 # every half second of the run
     after = [p[0] for t, p in zip(panel_times, panels) if t > nanoseconds(20.0)]

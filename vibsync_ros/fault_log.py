@@ -35,11 +35,11 @@ import math
 
 import numpy as np
 
+from .messages import HELD_STATES
 from .model import analysis, lookahead
 from .model import equations as eq
 from .model.parameters import FaultParameters, Parameters
 
-HELD_STATES = ("desired", "undesired")
 RAN_DOWN_FRACTION = 0.5
 """A rotor has run down when its speed falls below this fraction of its speed at the fault step."""
 TURNING_SPEED = 5.0

@@ -169,7 +169,7 @@ class LiveView:
         self.pole_pairs = parameters.motor.pole_pairs
         self.segment, self.offset = 1, 0.0
         self.model_until = self.sent_until = -math.inf
-        self.faults, self.maintenance_margin = (), math.nan
+        self.faults, self.maintenance_margin, self.static_maintenance_margin = (), math.nan, math.nan
         self.recent: deque = deque(maxlen=text.RECENT_EVENTS)
         self._restart()
 
@@ -217,11 +217,15 @@ class LiveView:
         self.recording.set_time(TIMELINE, duration=t)
         self.recording.log(RECENT, rr.TextDocument(text.recent_markdown(self.recent), media_type="text/markdown"))
 
-    def set_faults(self, t: float, active: tuple, maintenance_margin: float) -> None:
-        """The faults in effect from model time t and the analysis' maintenance margin [N m] (nan: none)."""
+    def set_faults(self, t: float, active: tuple, maintenance_margin: float, static_margin: float) -> None:
+        """The faults in effect from model time t, the look-ahead's maintenance margin and the analysis' static
+        one [N m] (nan: none)."""
         if tuple(active) != self.faults:
-            self.event(t, text.fault_text(tuple(active), maintenance_margin), "WARN" if active else "INFO")
-        self.faults, self.maintenance_margin = tuple(active), float(maintenance_margin)
+            state = "starting" if self.last_state is None else STATES[self.last_state]
+            self.event(t, text.fault_text(tuple(active), maintenance_margin, static_margin, state),
+                       "WARN" if active else "INFO")
+        self.faults = tuple(active)
+        self.maintenance_margin, self.static_maintenance_margin = float(maintenance_margin), float(static_margin)
 
     # --- internals --------------------------------------------------------------------------
     def _new_segment(self) -> None:
@@ -263,7 +267,7 @@ class LiveView:
         batch_period of the rows and at their end, from the rows and the estimator's prediction."""
         motor_off = any(fault.startswith("motor_supply") for fault in self.faults)
         common = dict(segment=self.segment, faults=self.faults, maintenance_margin=self.maintenance_margin,
-                      pole_pairs=self.pole_pairs)
+                      static_maintenance_margin=self.static_maintenance_margin, pole_pairs=self.pole_pairs)
         if block.status is not None:
             s, k = block.status, len(block.t) - 1
             return [(float(block.t[k]), text.PanelValues(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .messages import HELD_STATES
 from .model.analysis import C_FACTORS
 
 VIEWER_CHARACTERS = frozenset(map(chr, range(32, 127))) | set("\nαδπφωΔΨ→−–—·°×")
@@ -44,7 +45,8 @@ class PanelValues:
     machine_class: str
     nearest_transition: float
     faults: tuple = ()              # FaultParameters.active() strings
-    maintenance_margin: float = math.nan
+    maintenance_margin: float = math.nan        # the look-ahead's (nan: pending, or no tripped rotor in step)
+    static_maintenance_margin: float = math.nan  # the analysis' averaged figure
     pole_pairs: int = 0             # p of f = omega_s p / (2 pi): the setpoint in Hz beside rad/s (0: not shown)
 
 
@@ -70,7 +72,8 @@ def status_markdown(v: PanelValues) -> str:
              f"| {number(v.m_sync_max, '.2f', 'N m')} | {number(v.margin if held else None, '+.2f', 'N m')} "
              f"| {number(math.degrees(v.phase_lag) if held else None, '+.1f', '°')} | {v.slip_count} |", ""]
     if v.faults:
-        lines.append(f"**FAULT: {', '.join(v.faults)}**" + _maintenance(v.maintenance_margin))
+        lines.append(f"**FAULT: {', '.join(v.faults)}**"
+                     + _maintenance(v.maintenance_margin, v.static_maintenance_margin, v.state))
     else:
         lines.append("No fault active.")
     lines += ["", _c_line(v.c_factor, v.machine_class)]
@@ -86,12 +89,19 @@ def _hz(omega_s: float, pole_pairs: int) -> str:
     return f" ({omega_s * pole_pairs / (2.0 * math.pi):.1f} Hz)"
 
 
-def _maintenance(margin: float) -> str:
-    if not math.isfinite(margin):
+def _maintenance(margin: float, static: float, state: str) -> str:
+    """The tripped rotor's outlook: the look-ahead's margin (the extra resistance a sudden trip survives), the
+    static one labelled as such; none while the rotor is out of step (no text says the trough keeps it then)."""
+    if not (math.isfinite(margin) or math.isfinite(static)):
         return ""
+    if state not in HELD_STATES:
+        return " · the tripped rotor is out of step: the trough does not keep it"
+    static_text = f"static {static:+.2f} N m" if math.isfinite(static) else "no static margin"
+    if not math.isfinite(margin):
+        return f" · maintenance margin: look-ahead pending ({static_text})"
     verdict = "the tripped rotor is kept in step through the trough" if margin > 0 else \
         "the tripped rotor runs down"
-    return f" · maintenance margin {margin:+.2f} N m: {verdict}"
+    return f" · maintenance margin {margin:+.2f} N m by look-ahead ({static_text}): {verdict}"
 
 
 def _c_line(c: float, machine_class: str) -> str:
@@ -113,10 +123,11 @@ def slip_text(first: int, last: int, omega: float, delta_m_load: float, m_sync_m
             f"{number(m_sync_max, '.2f', 'N m')}")
 
 
-def fault_text(active: tuple, maintenance_margin: float) -> str:
+def fault_text(active: tuple, maintenance_margin: float, static_margin: float = math.nan,
+               state: str = "desired") -> str:
     if not active:
         return "faults cleared: both motors supplied, no fault active"
-    return f"fault: {', '.join(active)}" + _maintenance(maintenance_margin)
+    return f"fault: {', '.join(active)}" + _maintenance(maintenance_margin, static_margin, state)
 
 
 def recent_markdown(events) -> str:

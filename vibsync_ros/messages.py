@@ -125,9 +125,9 @@ def diagnostic_status(name: str, level: int, message: str, hardware_id: str, val
 
 # --- the synchronization status (issue 5) ------------------------------------------------------------------
 
-def number(value: float) -> str:
-    """Diagnostic value text of a number; 'none' for a non-finite one (never 'nan')."""
-    return f"{value:.6g}" if math.isfinite(value) else "none"
+def number(value: float, form: str = ".6g") -> str:
+    """Diagnostic value text of a number in ``form``; 'none' for a non-finite one (never 'nan')."""
+    return format(value, form) if math.isfinite(value) else "none"
 
 
 def synchronization_level(status, margin_warn: float, transition_warn_distance: float,

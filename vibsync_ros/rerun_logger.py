@@ -222,15 +222,16 @@ class RerunLogger:
                 self._queue_batch()
                 self._enqueue(("event", self._last_t, str(text), rr_level))
 
-    def set_faults(self, active, maintenance_margin: float = math.nan, t: float | None = None) -> None:
+    def set_faults(self, active, maintenance_margin: float = math.nan, t: float | None = None,
+                   static_margin: float = math.nan) -> None:
         """The faults in effect (FaultParameters.active()) from model time t (default: the last sample's) and,
-        with one motor without supply, the analysis' maintenance margin [N m]: shown in the Status panel,
-        an event when they change."""
+        with one motor without supply, its rotor's maintenance margin [N m] by look-ahead and the analysis'
+        static one: shown in the Status panel, an event when they change."""
         with self._lock:
             if not self._closed:
                 self._queue_batch()
                 self._enqueue(("faults", self._last_t if t is None else float(t), tuple(active),
-                               float(maintenance_margin)))
+                               float(maintenance_margin), float(static_margin)))
 
     def flush(self, timeout: float = 10.0) -> bool:
         """Send what is buffered now; True once the sender has handed it to rerun (within ``timeout`` s)."""

@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import csv
 import json
+import math
 import signal
 import sys
 import time
@@ -252,8 +253,11 @@ def rerun_observer(logger, summary):
     def observe(rows) -> None:
         for record in summary.faults.records[len(shown):]:
             prediction = record["prediction"]
-            margin = prediction["margin"] if prediction["kind"] == "maintenance" else float("nan")
-            logger.set_faults(record["active"], margin, t=record["t"])
+            maintenance = prediction["kind"] == "maintenance"
+            margin = prediction["margin"] if maintenance else math.nan
+            static = prediction["static_margin"] if maintenance and prediction["static_margin"] is not None \
+                else math.nan
+            logger.set_faults(record["active"], margin, t=record["t"], static_margin=static)
             shown.append(record)
         logger.log_rows(rows, summary.estimator.prediction)
 

@@ -24,7 +24,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Imu, JointState
 
 from .. import messages
-from ..messages import IMU_COVARIANCE, ROTOR_NAMES, wrap_position
+from ..messages import HELD_STATES, IMU_COVARIANCE, ROTOR_NAMES, number, wrap_position
 from ..model.equations import PHI, PSI, THETA
 from ..model.simulation import Sample
 
@@ -151,13 +151,8 @@ def _new_imu(frame_id: str) -> Imu:
     return message
 
 
-_number = messages.number
 _LEVEL_BYTES = {messages.OK: DiagnosticStatus.OK, messages.WARN: DiagnosticStatus.WARN,
                 messages.ERROR: DiagnosticStatus.ERROR}
-
-
-HELD_STATES = ("desired", "undesired")
-"""The states in which the rotors are held in step: only there is a margin a margin."""
 
 
 @dataclass(frozen=True)
@@ -256,17 +251,17 @@ def synchronization_status(status, setpoint: float, hardware_id: str, margin_war
                                  faults, status.state, outlooks)
     held = status.state in HELD_STATES
     values = messages.synchronization_values(status, setpoint, analysis_error, {
-        "omega1_rad_s": _number(rotor_speeds[0]),
-        "omega2_rad_s": _number(rotor_speeds[1]),
+        "omega1_rad_s": number(rotor_speeds[0]),
+        "omega2_rad_s": number(rotor_speeds[1]),
         "active_faults": ", ".join(faults.active) or "none",
         "tripped_rotor": "none" if not faults.tripped else "in step" if held else "out of step",
-        "maintenance_margin_nm": _number(maintenance_margin(status.state, faults, outlooks)),
-        "static_maintenance_margin_nm": _number(faults.static_margin),
-        **{f"trip_margin_{i}_nm": _number(margin if held else math.nan)
+        "maintenance_margin_nm": number(maintenance_margin(status.state, faults, outlooks)),
+        "static_maintenance_margin_nm": number(faults.static_margin),
+        **{f"trip_margin_{i}_nm": number(margin if held else math.nan)
            for i, margin in enumerate(outlooks.trip_margins, start=1)},
         **_forecast_values(outlooks.forecast),
     })
-    return _status(name, level, message, hardware_id, values)
+    return diagnostic(name, level, message, hardware_id, values)
 
 
 def _forecast_values(forecast) -> dict:
@@ -274,8 +269,8 @@ def _forecast_values(forecast) -> dict:
     if forecast is None:
         return {"forecast_state": "none", "forecast_horizon_s": "none", "next_state": "none",
                 "next_change_in_s": "none"}
-    return {"forecast_state": forecast.state, "forecast_horizon_s": _number(forecast.horizon),
-            "next_state": forecast.next_state or "none", "next_change_in_s": _number(forecast.change_in)}
+    return {"forecast_state": forecast.state, "forecast_horizon_s": number(forecast.horizon),
+            "next_state": forecast.next_state or "none", "next_change_in_s": number(forecast.change_in)}
 
 
 def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STATUS_NAME,
@@ -290,18 +285,19 @@ def simulation_status(figures: RunFigures, hardware_id: str, name: str = SIM_STA
     else:
         level, message = DiagnosticStatus.OK, "running"
     values = {
-        "sim_time_s": _number(figures.sim_time),
-        "real_time_factor_target": "as fast as possible" if figures.target_rtf == 0.0 else _number(figures.target_rtf),
-        "real_time_factor_achieved": _number(figures.achieved_rtf),
+        "sim_time_s": number(figures.sim_time),
+        "real_time_factor_target": "as fast as possible" if figures.target_rtf == 0.0 else number(figures.target_rtf),
+        "real_time_factor_achieved": number(figures.achieved_rtf),
         "overruns": str(figures.overruns),
-        "lost_time_s": _number(figures.lost_time),
+        "lost_time_s": number(figures.lost_time),
         "commands": str(figures.commands),
         "rejected_commands": str(figures.rejected_commands),
         "model_code": "compiled" if compiled else "interpreted while numba compiles (first start after an install)",
     }
-    return _status(name, level, message, hardware_id, values)
+    return diagnostic(name, level, message, hardware_id, values)
 
 
-def _status(name: str, level: bytes, message: str, hardware_id: str, values: dict) -> DiagnosticStatus:
+def diagnostic(name: str, level: bytes, message: str, hardware_id: str, values: dict) -> DiagnosticStatus:
+    """A DiagnosticStatus with ``values`` (key → text) as its KeyValue list, in their order."""
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=v) for k, v in values.items()])

@@ -94,13 +94,13 @@ class TwinOutputs:
         statuses = [ri.simulation_status(figures, self.hardware_id, self.status_names[1], sim.compiled)]
         if status is not None:
             faults = self._faults(sim)
+            outlooks = self.foresight.current(sim) if self.foresight is not None else ri.Outlooks()
             statuses.insert(0, ri.synchronization_status(
                 status, sim.setpoint, self.hardware_id, self.margin_warn, self.transition_warn_distance,
-                self.status_names[0], analysis_error, faults,
-                self.foresight.current(sim) if self.foresight is not None else ri.Outlooks(),
-                tuple(float(w) for w in sim.rotor_speeds)))
-            if self.rerun is not None:       # the live view's Status panel: faults and the static maintenance margin
-                self.rerun.set_faults(faults.active, faults.static_margin)
+                self.status_names[0], analysis_error, faults, outlooks, tuple(float(w) for w in sim.rotor_speeds)))
+            if self.rerun is not None:       # the live view's Status panel: the faults and the margins /diagnostics has
+                self.rerun.set_faults(faults.active, ri.maintenance_margin(status.state, faults, outlooks),
+                                      static_margin=faults.static_margin)
         array = DiagnosticArray(status=statuses)
         array.header.stamp = ri.stamp(time)
         self.pub_diagnostics.publish(array)

@@ -29,7 +29,7 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
@@ -38,6 +38,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
+from ..messages import number
 from ..model.parameters import ParameterError
 from ..model.vibration_monitor import MonitorSettings, VibrationMonitor, VibrationStatus
 from . import interface as ri
@@ -190,9 +191,8 @@ class SyncMonitor(Node):
         if silent < self.value("stale_timeout"):
             return
         text = f"no samples on {self.topic} for {silent:.1f} s"
-        status = DiagnosticStatus(level=DiagnosticStatus.WARN, name=self.status_name, hardware_id=self._hardware_id(),
-                                  message=text, values=[KeyValue(key="state", value="starting"),
-                                                        KeyValue(key="held", value="true")])
+        status = ri.diagnostic(self.status_name, DiagnosticStatus.WARN, text, self._hardware_id(),
+                               {"state": "starting", "held": "true"})
         if not self.stale_reported:
             self.get_logger().warning(text)
         self.stale_reported = True
@@ -230,11 +230,6 @@ def read_imu(serialized: bytes) -> tuple[int, int, str, tuple, tuple]:
             _IMU_VECTOR.unpack_from(serialized, orientation + _ANGULAR_VELOCITY))
 
 
-def _number(value: float, style: str = ".6g") -> str:
-    """Diagnostic value text of a number; 'none' for a non-finite one (never 'nan')."""
-    return format(value, style) if math.isfinite(value) else "none"
-
-
 def diagnostic_status(status: VibrationStatus, name: str, hardware_id: str,
                       required_sample_rate: float) -> DiagnosticStatus:
     """The /diagnostics status of a VibrationStatus (values as strings, SI units)."""
@@ -247,29 +242,28 @@ def diagnostic_status(status: VibrationStatus, name: str, hardware_id: str,
                     f"(3 samples per period at max_rotor_speed)")
     values = {
         "state": status.state,
-        "direction_rad": _number(status.direction, ".4f"),
-        "direction_deg": _number(math.degrees(status.direction), ".1f"),
-        "ellipticity": _number(status.ellipticity, ".3f"),
-        "amplitude_m_s2": _number(status.amplitude),
-        "amplitude_rate_1_s": _number(status.amplitude_rate, ".3g"),
-        "along_trough_amplitude_m_s2": _number(status.along_amplitude),
-        "across_trough_amplitude_m_s2": _number(status.across_amplitude),
-        "displacement_amplitude_m": _number(status.displacement),
-        "rocking_amplitude_rad": _number(status.rocking),
-        "frequency_hz": _number(status.frequency),
-        "omega_rad_s": _number(status.rotor_speed),
-        "rotor_acceleration_rad_s2": _number(status.rotor_acceleration, ".3g"),
-        "drift_rate_rad_s": _number(status.drift_rate, ".3g"),
-        "signal_to_rest": _number(status.snr, ".3g"),
-        "sample_rate_hz": _number(status.sample_rate, ".4g"),
-        "received_rate_hz": _number(status.received_rate, ".4g"),
-        "required_sample_rate_hz": _number(required_sample_rate, ".4g"),
+        "direction_rad": number(status.direction, ".4f"),
+        "direction_deg": number(math.degrees(status.direction), ".1f"),
+        "ellipticity": number(status.ellipticity, ".3f"),
+        "amplitude_m_s2": number(status.amplitude),
+        "amplitude_rate_1_s": number(status.amplitude_rate, ".3g"),
+        "along_trough_amplitude_m_s2": number(status.along_amplitude),
+        "across_trough_amplitude_m_s2": number(status.across_amplitude),
+        "displacement_amplitude_m": number(status.displacement),
+        "rocking_amplitude_rad": number(status.rocking),
+        "frequency_hz": number(status.frequency),
+        "omega_rad_s": number(status.rotor_speed),
+        "rotor_acceleration_rad_s2": number(status.rotor_acceleration, ".3g"),
+        "drift_rate_rad_s": number(status.drift_rate, ".3g"),
+        "signal_to_rest": number(status.snr, ".3g"),
+        "sample_rate_hz": number(status.sample_rate, ".4g"),
+        "received_rate_hz": number(status.received_rate, ".4g"),
+        "required_sample_rate_hz": number(required_sample_rate, ".4g"),
         "held": str(status.held).lower(),
         "samples_rejected": str(status.samples_rejected),
-        "sensor_time_s": _number(status.t, ".9g"),
+        "sensor_time_s": number(status.t, ".9g"),
     }
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
-                            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+    return ri.diagnostic(name, level, message, hardware_id, values)
 
 
 def usage() -> argparse.ArgumentParser:
