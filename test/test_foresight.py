@@ -19,6 +19,7 @@ from vibsync_ros.model.simulation import ConveyorSimulation  # noqa: E402
 from vibsync_ros.ros.foresight import MAX_DUTY, Foresight  # noqa: E402
 from vibsync_ros.ros.interface import ActiveFaults, Outlooks, synchronization_status  # noqa: E402
 from vibsync_ros.scenario import load_preset  # noqa: E402
+from vibsync_ros.testing import wait_until  # noqa: E402
 
 OMEGA_S = 157.08
 
@@ -122,6 +123,31 @@ def test_the_worker_computes_at_most_a_tenth_of_the_time_however_fast_it_is_aske
     finally:
         foresight.close()
     assert len(busy) >= 2 and sum(busy) / wall < 1.5 * MAX_DUTY, (busy, wall)
+
+
+def test_new_parameters_end_the_workers_rest_so_a_trip_gets_its_margin_at_once():
+    """After a job the worker rests 9x its time (MAX_DUTY); a trip (new parameters) offered meanwhile is computed
+    when the current job ends, not after the rest."""
+    sim, estimator = _held_twin()
+    foresight = Foresight(forecast_period=4.0, trip_period=30.0)
+    compute = foresight._compute
+
+    def slow(*job):                     # a job of more than 1.5 s: a rest of more than 13.5 s after it
+        time.sleep(1.5)
+        return compute(*job)
+
+    foresight._compute = slow
+    try:
+        foresight.offer(sim, estimator, "desired")
+        tripped = sim.parameters.replace("faults", motor_supply=(True, False))
+        sim.set_parameters(tripped)
+        started = time.monotonic()
+        wait_until(lambda: foresight.offer(sim, estimator, "desired") or foresight.current(sim) != Outlooks(),
+                   40.0, "the tripped rotor's outlook", poll=0.01)
+        assert time.monotonic() - started < 11.0        # two jobs (3 s and their look-aheads), no rest between
+        assert foresight.current(sim).trip_margins[1] == pytest.approx(1.2, abs=0.1)
+    finally:
+        foresight.close()
 
 
 def status_like(**values):

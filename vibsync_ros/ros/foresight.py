@@ -17,13 +17,15 @@ import math
 import threading
 import time
 
+from ..messages import HELD_STATES
 from ..model import lookahead
-from .interface import HELD_STATES, Outlooks
+from .interface import Outlooks
 
 MAX_DUTY = 0.1
 """Largest share of the wall time the worker computes: after a job it rests (1 / MAX_DUTY - 1) x the job's time
 before it takes the next, so that a twin run far faster than real time (where the periods of simulated time
-come by quickly) spends at most a tenth of a core on its look-ahead."""
+come by quickly) spends at most a tenth of a core on its look-ahead. New model parameters (a fault, a trip: rare,
+set one by one) end the rest: their outlook is what a plant asks for at that moment."""
 
 
 class Foresight:
@@ -47,6 +49,7 @@ class Foresight:
         self.idle = threading.Event()
         self.idle.set()
         self.closing = False
+        self.new_parameters = False   # set by the stepping thread: the rest ends
         self.condition = threading.Condition()
         self.thread = threading.Thread(target=self._run, name="conveyor_twin_lookahead", daemon=True)
         self.thread.start()
@@ -55,6 +58,10 @@ class Foresight:
     def offer(self, sim, estimator, state: str) -> None:
         """At a publish boundary: a copy of ``sim`` and ``estimator`` to the worker if a look-ahead is due."""
         key, held = (sim.parameters, tuple(sim.rotor_loads)), state in HELD_STATES
+        if self.key is not None and key[0] is not self.key[0] and not self.idle.is_set():
+            with self.condition:
+                self.new_parameters = True
+                self.condition.notify()
         if self.wanted(sim.t, key, held):
             self.request(lookahead.Snapshot.of(sim, estimator=estimator), key, held, sim.parameters.faults.motor_supply)
 
@@ -111,7 +118,9 @@ class Foresight:
             started = time.monotonic()
             self.latest = self._compute(*job)
             with self.condition:
-                self.condition.wait_for(lambda: self.closing, (time.monotonic() - started) * self.rest)
+                self.condition.wait_for(lambda: self.closing or self.new_parameters,
+                                        (time.monotonic() - started) * self.rest)
+                self.new_parameters = False
             self.idle.set()
 
     def _compute(self, snapshot: lookahead.Snapshot, key, rate: float, rotors: tuple | None) -> tuple:
