@@ -29,6 +29,12 @@ def samples():
     yield dataclasses.replace(sample, phi=np.array([np.pi, -7.5]), body=np.array([0.01, 0.02, 0.0, 0.4, -0.3, 0.2]))
 
 
+def imu_bytes(messages: StateMessages, sample, time) -> bytes:
+    """trough/imu as outputs.TwinOutputs.imu fills it, of the sample's true IMU values."""
+    return messages.imu.fill(time, sample.imu_orientation.tolist(), sample.imu_angular_velocity.tolist(),
+                             sample.imu_specific_force.tolist())
+
+
 @pytest.mark.parametrize("seconds", [0.0, 12.345678901, 1.7e9 + 0.000123])
 def test_the_serialized_messages_are_those_of_the_builders(seconds):
     time = ri.stamp(seconds)
@@ -37,11 +43,13 @@ def test_the_serialized_messages_are_those_of_the_builders(seconds):
     for sample in samples():
         expected = (ri.rotor_states(sample, time), Float64(data=float(sample.alpha)),
                     ri.trough_accel(sample, time, "trough"), ri.trough_imu(sample, time, "trough_imu"))
-        for serialized, message in zip(messages.serialize(sample, time), expected):
-            assert deserialize_message(serialized, type(message)) == message, type(message).__name__
-            assert len(serialized) == len(serialize_message(message))
+        serialized = (*messages.serialize(sample, time), imu_bytes(messages, sample, time))
+        assert len(serialized) == len(expected)
+        for data, message in zip(serialized, expected):
+            assert deserialize_message(data, type(message)) == message, type(message).__name__
+            assert len(data) == len(serialize_message(message))
     rotors = deserialize_message(messages.serialize(sample, time)[0], JointState)
     assert rotors.name == ["vibrator_1", "vibrator_2"] and rotors.position[0] == pytest.approx(-np.pi)
-    imu = deserialize_message(messages.serialize(sample, time)[3], Imu)
+    imu = deserialize_message(imu_bytes(messages, sample, time), Imu)
     assert imu.header.frame_id == "trough_imu" and (imu.header.stamp.sec, imu.header.stamp.nanosec) == \
         (time.sec, time.nanosec)

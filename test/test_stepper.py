@@ -56,15 +56,24 @@ class FakeEstimator:
     """'starting' until the setpoint is above 100 rad/s, then 'desired'; records the samples it saw."""
 
     def __init__(self):
-        self.samples = []
+        self.samples, self.status = [], None
 
-    def update(self, sample):
+    def digest(self, sample):
         self.samples.append(sample)
         state = "desired" if sample.setpoint > 100.0 else "starting"
-        return SimpleNamespace(t=sample.t, state=state, omega=sample.setpoint, alpha=math.pi)
+        self.status = SimpleNamespace(t=sample.t, state=state, omega=sample.setpoint, alpha=math.pi)
+        return True
+
+    @property
+    def state(self):
+        return self.status.state if self.status is not None else "starting"
+
+    def current_status(self, sample):
+        return self.status
 
     def reset(self):
         self.samples.clear()
+        self.status = None
 
 
 class FakeOutputs:
@@ -72,7 +81,7 @@ class FakeOutputs:
         self.states, self.clocks, self.diagnostics_sent, self.events, self.settings = [], [], [], [], {}
 
     def state(self, sample, status, time):
-        self.states.append((sample, status, time))
+        self.states.append((sample, status(), time))
 
     def clock(self, time):
         self.clocks.append(time)
@@ -100,7 +109,7 @@ def stepper(real_time_factor: float = 1.0, publish_clock: bool = True) -> tuple[
     twin = Stepper(FakeModel(), FakeEstimator(), FakeOutputs(), FakeLogger(), steps_per_publish=10,
                    real_time_factor=real_time_factor, diagnostic_period=0.05, publish_clock=publish_clock,
                    initial_rotor_angles=(0.0, math.pi), monotonic=clock, wall_clock=lambda: clock.now + WALL_OFFSET)
-    twin.pacer.restart(0)
+    twin.pace.pacer.restart(0)
     return twin, clock
 
 
@@ -113,7 +122,7 @@ def test_each_publish_boundary_updates_the_estimator_then_the_outputs_stamped_wh
     assert [sample for sample, _, _ in outputs.states] == twin.estimator.samples       # every sample, in order
     expected = [WALL_OFFSET + 100.010, WALL_OFFSET + 100.020]
     assert [time for _, _, time in outputs.states] == pytest.approx(expected, abs=1e-6)
-    assert outputs.states[-1][2] == stamp_time(twin.clock, twin.pacer, twin.step_count, twin.wall_offset)
+    assert outputs.states[-1][2] == stamp_time(twin.pace.clock, twin.pace.pacer, twin.step_count, twin.pace.wall_offset)
     assert len(outputs.diagnostics_sent) == 1 and outputs.diagnostics_sent[0][2].sim_time == pytest.approx(0.01)
     assert not outputs.clocks                    # factor 1 from the start: no /clock
 
@@ -138,7 +147,7 @@ def test_a_failing_step_halts_reports_every_diagnostic_period_and_a_parameter_ch
     twin.sim.step = lambda steps: 1 / 0
     clock.now += 0.010
     twin.step_or_wait()
-    assert twin.halted.startswith("ZeroDivisionError") and twin.rate.value == 0.0
+    assert twin.halted.startswith("ZeroDivisionError") and twin.pace.rate.value == 0.0
     sent = len(twin.outputs.diagnostics_sent)
     for _ in range(10):                          # 0.2 s of wall time halted: a report at 0, 0.06, 0.12, 0.18 s
         twin.step_or_wait()

@@ -323,6 +323,8 @@ class SynchronizationEstimator:
         self.dt = float(dt)
         self.memory = np.empty(MEMORY_SIZE)
         self.status_values = np.empty(len(STATUS_FIELDS))
+        self._last: SyncStatus | None = None
+        self._pending = False                  # a sample digested whose SyncStatus is not built yet
         self.set_tables(tables if tables is not None else analysis_tables(parameters))
         self._compiler = compiler
         self.reset()
@@ -334,6 +336,7 @@ class SynchronizationEstimator:
 
     def set_tables(self, tables: "AnalysisTables") -> None:
         """Use tables built by ``analysis_tables`` (e.g. in another thread); the state is kept. Costs nothing."""
+        self._build_status()   # the last sample's status is that of the tables it was digested with
         self.tables = tables
         self.parameters = tables.parameters
         self._transitions = tables.transitions
@@ -345,7 +348,7 @@ class SynchronizationEstimator:
 
     def reset(self) -> None:
         """Forget the history: the next sample starts a new run."""
-        self._last: SyncStatus | None = None
+        self._last, self._pending = None, False
         self._compiled(_forget)(self.memory)
         self.memory[M_REJECTED] = 0.0
         self.status_values[:] = math.nan      # as _empty_status
@@ -359,13 +362,29 @@ class SynchronizationEstimator:
     # --- update ---------------------------------------------------------------------
     def update(self, sample) -> SyncStatus:
         """Digest one ``simulation.Sample`` and return the current status."""
+        self.digest(sample)
+        return self.current_status(sample)
+
+    def current_status(self, sample) -> SyncStatus:
+        """The status after the last sample digested, ``sample`` (what ``update(sample)`` returns)."""
+        status = self.last_status
+        return status if status is not None else self._empty_status(sample)
+
+    def digest(self, sample) -> bool:
+        """Digest one ``simulation.Sample`` as ``update`` does, without building its SyncStatus (``last_status``
+        builds it when asked, ``state`` is at hand): False when the sample was rejected (a value not finite)."""
         values = _read(sample)
         if values is None:
             self.memory[M_REJECTED] += 1.0
-            return self._last if self._last is not None else self._empty_status(sample)
+            return False
         self._compiled(digest)(self.memory, self.packed_tables, *values, self.status_values)
-        self._last = self._status()
-        return self._last
+        self._pending = True
+        return True
+
+    @property
+    def state(self) -> str:
+        """The state (STATES) after the last sample: SyncStatus.state ('starting' before the first)."""
+        return STATES[int(self.status_values[S_STATE])]
 
     def _compiled(self, function):
         """A function of the compiled state machine, or its interpreted source while it compiles in the background."""
@@ -374,12 +393,17 @@ class SynchronizationEstimator:
     @property
     def last_status(self) -> SyncStatus | None:
         """The status after the last sample (None before the first)."""
+        self._build_status()
         return self._last
+
+    def _build_status(self) -> None:
+        if self._pending:
+            self._last, self._pending = self._status(), False
 
     def resume(self) -> None:
         """Take up the status after samples that batch.advance gave the compiled state machine directly."""
         if math.isfinite(self.memory[M_T]):
-            self._last = self._status()
+            self._pending = True
 
     # --- output ---------------------------------------------------------------------
     def _status(self) -> SyncStatus:

@@ -60,7 +60,9 @@ class ImuSensor:
         self._bias = np.array([*parameters.accel_bias, *parameters.gyro_bias])
         self._sigma = np.repeat([self.accel_sigma, self.gyro_sigma], 3)
         self._range = np.repeat([parameters.accel_range, parameters.gyro_range], 3)
+        self._low = -self._range
         self._resolution = np.repeat([parameters.accel_resolution, parameters.gyro_resolution], 3)
+        self._quantized = self._resolution > 0.0 if (self._resolution > 0.0).any() else None   # the axes rounded
         # Noise-free (and no -0.0 bias, which a zero noise term could flip to +0.0), lossless: the draws add exactly
         # nothing, so they are skipped (readings bit for bit the same, half the cost of the default's 100 calls a s).
         self._noisy = bool(self._sigma.any() or (np.signbit(self._bias) & (self._bias == 0.0)).any())
@@ -90,7 +92,7 @@ class ImuSensor:
         truth = simulation.step_sampled(n, first, every)
         count = len(truth)
         self._steps_to_next = first + count * every - n
-        specific_force, angular_velocity, kept = self.measure(truth[:, :3], truth[:, 3:6])
+        specific_force, angular_velocity, kept = self._readings(truth[:, :6])
         return ImuSamples(steps=first + every * np.arange(count), specific_force=specific_force,
                           angular_velocity=angular_velocity, orientation=truth[:, 6:10], kept=kept)
 
@@ -106,13 +108,17 @@ class ImuSensor:
 
     def measure(self, specific_force: np.ndarray, angular_velocity: np.ndarray) -> tuple:
         """(accelerometer readings, gyroscope readings, kept) of true values (N x 3 each), consecutive samples."""
-        true = np.concatenate([np.asarray(specific_force, float), np.asarray(angular_velocity, float)], axis=1)
+        return self._readings(np.concatenate([np.asarray(specific_force, float), np.asarray(angular_velocity, float)],
+                                             axis=1))
+
+    def _readings(self, true: np.ndarray) -> tuple:
+        """``measure`` of the true values side by side (N x 6: specific force, angular velocity)."""
         reading = true + self._bias
         if self._noisy:
             reading = reading + self._noise.standard_normal(true.shape) * self._sigma
-        reading = np.clip(reading, -self._range, self._range)
-        quantized = self._resolution > 0.0
-        if quantized.any():
+        np.minimum(np.maximum(reading, self._low, out=reading), self._range, out=reading)   # as np.clip, cheaper
+        quantized = self._quantized
+        if quantized is not None:
             step = self._resolution[quantized]
             top = np.floor(self._range[quantized] / step)   # the largest code within the full scale
             reading[:, quantized] = np.clip(np.rint(reading[:, quantized] / step), -top, top) * step

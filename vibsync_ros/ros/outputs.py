@@ -5,6 +5,7 @@ the calls); it publishes and formats, and never steps or changes the model.
 """
 from __future__ import annotations
 
+import math
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -57,11 +58,11 @@ class TwinOutputs:
         self.transition_warn_distance = names.get("transition_warn_distance", self.transition_warn_distance)
 
     def state(self, sample: Sample, status, time: float) -> None:
-        """The four state topics of ``sample`` stamped ``time`` [s] (only finite ones), and the live view."""
+        """rotor_states, phase_difference and trough/accel of ``sample`` stamped ``time`` [s] (only finite ones;
+        trough/imu is ``imu``), and the live view (``status()``: the estimator's SyncStatus)."""
         if self.rerun is not None:
-            self.rerun.log(sample, status)
-        stamp = ri.stamp(time, self.stamp)
-        rotors, alpha, accel, _ = self.state_messages.serialize(sample, stamp)   # trough/imu: ``imu``
+            self.rerun.log(sample, status())
+        rotors, alpha, accel = self.state_messages.serialize(sample, ri.stamp(time, self.stamp))
         for publisher, message, inputs in (
                 (self.pub_rotors, rotors, (sample.phi, sample.omega, sample.m_el)),
                 (self.pub_alpha, alpha, (sample.alpha,)),
@@ -70,9 +71,12 @@ class TwinOutputs:
 
     def imu(self, time: float, specific_force, angular_velocity, orientation) -> None:
         """trough/imu: one reading of the IMU (model/imu.py) stamped ``time`` [s] (only a finite one)."""
-        message = self.state_messages.imu.fill(ri.stamp(time, self.imu_stamp), orientation.tolist(),
-                                               angular_velocity.tolist(), specific_force.tolist())
-        self._publish(self.pub_imu, message, time, ri.finite(specific_force, angular_velocity, orientation))
+        orientation, angular_velocity, specific_force = \
+            orientation.tolist(), angular_velocity.tolist(), specific_force.tolist()
+        message = self.state_messages.imu.fill(ri.stamp(time, self.imu_stamp), orientation, angular_velocity,
+                                               specific_force)
+        self._publish(self.pub_imu, message, time, all(map(math.isfinite, orientation + angular_velocity +
+                                                           specific_force)))
 
     def _publish(self, publisher, message: bytes, time: float, finite: bool) -> None:
         """Publish (and record) a serialized message whose inputs are finite; log the others."""

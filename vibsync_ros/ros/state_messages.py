@@ -106,13 +106,12 @@ class StateMessages:
         self.imu = SerializedMessage(imu, [vector("orientation", "xyzw"), vector("angular_velocity"),
                                            vector("linear_acceleration")])
 
-    def serialize(self, sample: Sample, time) -> tuple[bytes, bytes, bytes, bytes]:
-        """(rotor_states, phase_difference, trough/accel, trough/imu) of ``sample`` stamped ``time`` (a Time)."""
+    def serialize(self, sample: Sample, time) -> tuple[bytes, bytes, bytes]:
+        """(rotor_states, phase_difference, trough/accel) of ``sample`` stamped ``time`` (a Time); trough/imu is
+        ``imu.fill(time, orientation, angular_velocity, specific_force)`` of an IMU reading."""
         phi1, phi2 = sample.phi.tolist()
         acceleration = sample.body_acceleration.tolist()
         return (self.rotors.fill(time, (ri.wrap_position(phi1), ri.wrap_position(phi2)), sample.omega.tolist(),
                                  sample.m_el.tolist()),
                 self.alpha.fill(time, (sample.alpha,)),
-                self.accel.fill(time, acceleration[:3], [acceleration[i] for i in ANGULAR]),
-                self.imu.fill(time, sample.imu_orientation.tolist(), sample.imu_angular_velocity.tolist(),
-                              sample.imu_specific_force.tolist()))
+                self.accel.fill(time, acceleration[:3], [acceleration[i] for i in ANGULAR]))

@@ -6,7 +6,8 @@ chunk of model steps ends at a publish boundary, where the stepper takes a sampl
 estimator with it and hands both to its outputs (commands -> model -> estimator -> outputs). The
 outputs object is duck-typed (outputs.TwinOutputs over ROS; a fake in test/test_stepper.py):
 
-    state(sample, status, time)        the state topics at a publish boundary, stamped ``time`` [s]
+    state(sample, status, time)        the state topics at a publish boundary, stamped ``time`` [s]; ``status()``
+                                       gives the estimator's SyncStatus (built when called: the live view's)
     imu(time, specific_force, angular_velocity, orientation)   one IMU reading (with an ``imu`` sensor)
     clock(time)                        /clock
     diagnostics(time, status, figures, sim, analysis_error)   /diagnostics
@@ -54,6 +55,14 @@ class RunFigures:
     commands: int              # commands applied, since start
     rejected_commands: int     # commands rejected (each logged with its reason), since start
     halted: str = ""           # why the model is halted ('' while running)
+
+    @classmethod
+    def of(cls, stepper: Stepper) -> RunFigures:
+        """The figures of ``stepper`` now."""
+        pacer, inbox = stepper.pace.pacer, stepper.inbox
+        return cls(sim_time=stepper.sim.t, target_rtf=pacer.real_time_factor, achieved_rtf=stepper.pace.rate.value,
+                   overruns=pacer.overruns, new_overruns=stepper.diagnostics.recent_overruns, lost_time=pacer.lost_time,
+                   commands=inbox.commands, rejected_commands=inbox.rejected_commands, halted=stepper.halted)
 
 
 def reset_model(sim: ConveyorSimulation, rotor_angles: tuple[float, float]) -> None:
@@ -182,6 +191,64 @@ class DiagnosticSchedule:
         return True
 
 
+class Pace:
+    """The stepping thread's time: the twin clock (stamps, /clock), the pacer (the steps due on the steady clock), the
+    achieved real-time factor and the offset of the ROS wall clock from the steady clock (renewed every tick)."""
+
+    def __init__(self, dt: float, real_time_factor: float, monotonic: Callable[[], float],
+                 wall_clock: Callable[[], float]):
+        self.monotonic, self.wall_clock = monotonic, wall_clock
+        self.clock = TwinClock(dt, real_time_factor)
+        self.pacer = StepPacer(dt, real_time_factor, clock=monotonic)
+        self.rate = RateMeter(dt, monotonic)
+        self.renew_offset(monotonic())
+
+    def renew_offset(self, now: float) -> None:
+        """The wall clock's offset at steady time ``now`` [s]."""
+        self.wall_offset = self.wall_clock() - now
+
+    def restart(self, step: int) -> None:
+        """Step ``step`` is due now, and the achieved factor is measured from here (a start, a resume)."""
+        self.pacer.restart(step)
+        self.rate.restart(step)
+
+    def stamp_time(self, step: int) -> float:
+        """The twin clock at step ``step`` [s] (pacing.stamp_time)."""
+        return stamp_time(self.clock, self.pacer, step, self.wall_offset)
+
+    def set_real_time_factor(self, factor: float, step: int) -> None:
+        """The real-time factor from step ``step`` on, the twin clock continuous."""
+        self.clock.set_real_time_factor(factor, step, self.stamp_time(step))
+        self.pacer.set_real_time_factor(factor, step)
+
+    def wait(self, step: int) -> float:
+        """Wall time until step ``step`` is due [s], at most MAX_PACED_SLEEP."""
+        return min(max(self.pacer.wall_time(step) - self.monotonic(), 0.0), MAX_PACED_SLEEP)
+
+
+class ImuPath:
+    """The model's steps through the IMU sensor ``sensor`` (model.imu.ImuSensor), whose kept readings go to
+    ``outputs.imu`` each stamped at its step; plain model steps without a sensor."""
+
+    def __init__(self, sensor, outputs):
+        self.sensor, self.outputs = sensor, outputs
+
+    def advance(self, sim, steps: int):
+        """Step ``sim`` ``steps`` steps; the readings taken meanwhile (imu.ImuSamples), None without a sensor."""
+        if self.sensor is None:
+            sim.step(steps)
+            return None
+        return self.sensor.advance(sim, steps)
+
+    def publish(self, readings, stamp: Callable[[int], float], first: int) -> None:
+        """The kept ``readings`` of the steps after step ``first``, stamped ``stamp(step)`` [s]."""
+        for step, force, rate, orientation, kept in zip(readings.steps.tolist(), readings.specific_force,
+                                                        readings.angular_velocity, readings.orientation,
+                                                        readings.kept.tolist()):
+            if kept:
+                self.outputs.imu(stamp(first + step), force, rate, orientation)
+
+
 class Stepper:
     """Steps ``sim`` paced at ``real_time_factor`` and hands every publish boundary to ``outputs``.
 
@@ -198,20 +265,17 @@ class Stepper:
                  foresight=None, imu=None):
         self.sim, self.estimator, self.outputs, self.logger = sim, estimator, outputs, logger
         self.foresight = foresight  # foresight.Foresight (the look-ahead thread), offered a copy at each boundary
-        self.imu = imu  # model.imu.ImuSensor: the model steps through it and its readings go to outputs.imu
+        self.imu = ImuPath(imu, outputs)  # imu: model.imu.ImuSensor, or None
         self.steps_per_publish = steps_per_publish
         self.publish_clock = publish_clock
         self.initial_rotor_angles = tuple(initial_rotor_angles)
         self.analysis_error = analysis_error
-        self.fatal, self.alive, self.monotonic, self.wall_clock = fatal, alive, monotonic, wall_clock
+        self.fatal, self.alive, self.monotonic = fatal, alive, monotonic
         self.step_count = 0  # all steps since start, never reset: the twin time of stamps and /clock
-        self.clock = TwinClock(sim.dt, real_time_factor)
-        self.pacer = StepPacer(sim.dt, real_time_factor, clock=monotonic)
-        self.wall_offset = wall_clock() - monotonic()  # steady clock -> ROS wall clock, renewed every tick
-        self.status = None
+        self.pace = Pace(sim.dt, real_time_factor, monotonic, wall_clock)
+        self.sample = self.state = None  # the last boundary's sample and estimator state (None after a reset)
         self.halted = ""
         self.diagnostics = DiagnosticSchedule(diagnostic_period)
-        self.rate = RateMeter(sim.dt, monotonic)
         self.inbox = Inbox(logger, outputs)
         self.tables_wanted: Parameters | None = None  # the newest parameter set whose tables are wanted
         self.stopping = threading.Event()
@@ -224,8 +288,7 @@ class Stepper:
 
     def start(self) -> None:
         """Start stepping: step 0 is due now (set-up time is not time due)."""
-        self.pacer.restart(self.step_count)
-        self.rate.restart(self.step_count)
+        self.pace.restart(self.step_count)
         self.thread.start()
 
     def close(self) -> None:
@@ -234,16 +297,21 @@ class Stepper:
         if self.thread.is_alive():
             self.thread.join(timeout=1.0)
 
-    def stamp_time(self) -> float:
-        """The twin clock at the current step [s] (pacing.stamp_time)."""
-        return stamp_time(self.clock, self.pacer, self.step_count, self.wall_offset)
+    def stamp_time(self, step: int | None = None) -> float:
+        """The twin clock at step ``step``, the current one by default [s] (pacing.stamp_time)."""
+        return self.pace.stamp_time(self.step_count if step is None else step)
+
+    def sync_status(self):
+        """The estimator's SyncStatus after the last publish boundary (None after a reset until the first): built
+        when asked (the diagnostics, a change of state and the live view need it, the state topics do not)."""
+        return None if self.state is None else self.estimator.current_status(self.sample)
 
     # --- requests (stepping thread) -----------------------------------------------------------------
     def reset(self) -> None:
         """Rotors at rest at the initial angles, estimator and status cleared; a halted model runs again."""
         reset_model(self.sim, self.initial_rotor_angles)
         self.estimator.reset()
-        self.status = None
+        self.state = None
         self._resume()
         text = reset_text(self.initial_rotor_angles)
         self.logger.info(text)
@@ -257,9 +325,7 @@ class Stepper:
         self.publish_clock = names.get("publish_clock", self.publish_clock)
         self.outputs.use_settings(names)
         if "real_time_factor" in names:
-            factor = names["real_time_factor"]
-            self.clock.set_real_time_factor(factor, self.step_count, self.stamp_time())
-            self.pacer.set_real_time_factor(factor, self.step_count)
+            self.pace.set_real_time_factor(names["real_time_factor"], self.step_count)
         self._resume()  # a halted model runs again after any accepted change
 
     def _use_tables(self, parameters: Parameters, tables: AnalysisTables, error: str) -> None:
@@ -301,112 +367,90 @@ class Stepper:
 
     def _wait_for_next_publish(self) -> float:
         """Wall time until the next publish boundary is due [s] (0 in free run), at most MAX_PACED_SLEEP."""
-        if self.pacer.real_time_factor == 0.0 or self.halted or self.inbox:
+        if self.pace.pacer.real_time_factor == 0.0 or self.halted or self.inbox:
             return 0.0
-        steps = self.steps_per_publish - self.step_count % self.steps_per_publish
-        wall = self.pacer.wall_time(self.step_count + steps) - self.monotonic()
-        return min(max(wall, 0.0), MAX_PACED_SLEEP)
+        return self.pace.wait(self.step_count + self.steps_per_publish - self.step_count % self.steps_per_publish)
 
     def tick(self) -> None:
         """The whole chunks due now (ending at publish boundaries), for at most TICK_BUDGET of wall time."""
         started = self.monotonic()
-        self.wall_offset = self.wall_clock() - started  # steady clock -> ROS wall clock, for the stamps
-        due = self.pacer.steps_due(self.step_count)
+        self.pace.renew_offset(started)  # for the stamps
+        pacer = self.pace.pacer
+        due = pacer.steps_due(self.step_count)
         while not self.halted:
-            steps = min(self.pacer.chunk_steps, self.steps_per_publish - self.step_count % self.steps_per_publish)
+            steps = min(pacer.chunk_steps, self.steps_per_publish - self.step_count % self.steps_per_publish)
             if due < steps:
                 break  # the rest of a chunk stays due: one model call per chunk
             self._advance(steps)
             due -= steps
-            if self.pacer.real_time_factor == 0.0:
-                due = self.pacer.steps_due(self.step_count)
+            if pacer.real_time_factor == 0.0:
+                due = pacer.steps_due(self.step_count)
             if self.monotonic() - started >= TICK_BUDGET or self.inbox:
                 break
-        self.rate.measure(self.step_count, self.monotonic())
+        self.pace.rate.measure(self.step_count, self.monotonic())
 
     def _advance(self, steps: int) -> None:
         """Take ``steps`` steps (not past a publish boundary); the outputs at the boundary and on /clock."""
-        first, readings = self.step_count, None
+        first = self.step_count
         try:
-            if self.imu is None:
-                self.sim.step(steps)
-            else:
-                readings = self.imu.advance(self.sim, steps)
+            readings = self.imu.advance(self.sim, steps)
         except Exception as error:  # noqa: BLE001 - FloatingPointError when it diverges; anything else alike
             self._halt(f"{error}" if isinstance(error, FloatingPointError) else f"{type(error).__name__}: {error}")
             return
         self.step_count += steps
         if readings is not None:
-            self._publish_imu(first, readings)
+            self.imu.publish(readings, self.stamp_time, first)
         if self.step_count % self.steps_per_publish == 0:
             self._publish_boundary()
-        if self.publish_clock and self.clock.in_use:
+        if self.publish_clock and self.pace.clock.in_use:
             now = self.stamp_time()
-            if self.clock.clock_message_due(now):
+            if self.pace.clock.clock_message_due(now):
                 self.outputs.clock(now)
-
-    def _publish_imu(self, first: int, readings) -> None:
-        """The IMU's kept readings (imu.ImuSamples of the steps after step ``first``), each stamped at its step."""
-        for step, force, rate, orientation, kept in zip(readings.steps.tolist(), readings.specific_force,
-                                                        readings.angular_velocity, readings.orientation,
-                                                        readings.kept.tolist()):
-            if kept:
-                self.outputs.imu(stamp_time(self.clock, self.pacer, first + step, self.wall_offset), force, rate,
-                                 orientation)
 
     def _publish_boundary(self) -> None:
         """Sample the model, update the estimator, publish the state; /diagnostics when due or on a change."""
         try:
             sample = self.sim.sample()
-            previous = self.status.state if self.status is not None else None
-            self.status = self.estimator.update(sample)
+            self.estimator.digest(sample)
         except Exception as error:  # noqa: BLE001 - a model or estimator failure halts the twin, loudly
             self._halt(f"{type(error).__name__}: {error}")
             return
+        previous, self.sample, self.state = self.state, sample, self.estimator.state
         if self.foresight is not None:
-            self.foresight.offer(self.sim, self.estimator, self.status.state)
+            self.foresight.offer(self.sim, self.estimator, self.state)
         now = self.stamp_time()
-        self.outputs.state(sample, self.status, now)
-        changed = self.status.state != previous
+        self.outputs.state(sample, self.sync_status, now)
+        changed = self.state != previous
         if changed:
-            status = self.status
+            status = self.sync_status()
             self.logger.info(f"synchronization: {previous or 'reset'} -> {status.state} at t = {status.t:.3f} s "
                              f"(omega = {status.omega:.4g} rad/s, alpha = {status.alpha:.3f} rad)")
         clock_time = self.step_count * self.sim.dt  # simulated time since start: a reset does not turn it back
-        if self.diagnostics.periodic_due(clock_time, self.pacer.overruns) or changed:
+        if self.diagnostics.periodic_due(clock_time, self.pace.pacer.overruns) or changed:
             self._send_diagnostics(now)
 
-    # --- figures, halts ------------------------------------------------------------------------------
-    def figures(self) -> RunFigures:
-        """The simulation status's figures now."""
-        pacer = self.pacer
-        return RunFigures(sim_time=self.sim.t, target_rtf=pacer.real_time_factor, achieved_rtf=self.rate.value,
-                          overruns=pacer.overruns, new_overruns=self.diagnostics.recent_overruns,
-                          lost_time=pacer.lost_time, commands=self.inbox.commands,
-                          rejected_commands=self.inbox.rejected_commands, halted=self.halted)
-
+    # --- diagnostics, halts ---------------------------------------------------------------------------
     def _send_diagnostics(self, now: float) -> None:
-        self.outputs.diagnostics(now, self.status, self.figures(), self.sim, self.analysis_error)
+        self.outputs.diagnostics(now, self.sync_status(), RunFigures.of(self), self.sim, self.analysis_error)
 
     def _halt(self, reason: str) -> None:
         self.halted = f"{reason}; halted until reset or a parameter change"
         self.logger.error(self.halted)
-        self.rate.value = 0.0
+        self.pace.rate.value = 0.0
         self.diagnostics.next_halted = 0.0
 
     def _diagnose_halted(self) -> None:
         """While halted: /diagnostics with the ERROR and its reason every diagnostic_period of wall time."""
         now = self.monotonic()
         if self.diagnostics.halted_due(now):
-            self.wall_offset = self.wall_clock() - now
-            self._send_diagnostics(self.wall_offset + now if self.clock.real_time else self.stamp_time())
+            self.pace.renew_offset(now)
+            self._send_diagnostics(self.pace.wall_offset + now if self.pace.clock.real_time else self.stamp_time())
 
     def _resume(self) -> None:
         if self.halted:
             self.halted = ""
             self.logger.info("resumed")
-            self.pacer.restart(self.step_count)
-            self.rate.restart(self.step_count)
+            self.pace.restart(self.step_count)
 
 
 def report_analysis(logger, error: str) -> None:

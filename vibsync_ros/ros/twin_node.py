@@ -236,11 +236,11 @@ class ConveyorTwin(Node):
 
 def stop_summary(stepper: Stepper) -> str:
     """One line at the stop: model time, state and slips, commands and overruns since the start."""
-    status, sim, inbox = stepper.status, stepper.sim, stepper.inbox
+    status, sim, inbox = stepper.sync_status(), stepper.sim, stepper.inbox
     state = f"{status.state}, {status.slip_count} slips" if status is not None else "no status yet"
     return (f"stopped at t = {sim.t:.2f} s of model time ({stepper.step_count * sim.dt:.2f} s since start): {state}; "
             f"omega1 {sim.rotor_speeds[0]:.1f} rad/s, omega2 {sim.rotor_speeds[1]:.1f} rad/s; {inbox.commands} "
-            f"commands ({inbox.rejected_commands} rejected), {stepper.pacer.overruns} overruns")
+            f"commands ({inbox.rejected_commands} rejected), {stepper.pace.pacer.overruns} overruns")
 
 
 def _shown(value):
