@@ -13,6 +13,7 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
+from vibsync_ros.messages import imu_values  # noqa: E402
 from vibsync_ros.model.parameters import load_preset  # noqa: E402
 from vibsync_ros.model.simulation import ConveyorSimulation  # noqa: E402
 from vibsync_ros.ros import interface as ri  # noqa: E402
@@ -31,8 +32,8 @@ def samples():
 
 def imu_bytes(messages: StateMessages, sample, time) -> bytes:
     """trough/imu as outputs.TwinOutputs.imu fills it, of the sample's true IMU values."""
-    return messages.imu.fill(time, sample.imu_orientation.tolist(), sample.imu_angular_velocity.tolist(),
-                             sample.imu_specific_force.tolist())
+    return messages.imu.fill((time.sec, time.nanosec), *imu_values(sample.imu_specific_force,
+                                                                   sample.imu_angular_velocity, sample.imu_orientation))
 
 
 @pytest.mark.parametrize("seconds", [0.0, 12.345678901, 1.7e9 + 0.000123])
@@ -43,12 +44,13 @@ def test_the_serialized_messages_are_those_of_the_builders(seconds):
     for sample in samples():
         expected = (ri.rotor_states(sample, time), Float64(data=float(sample.alpha)),
                     ri.trough_accel(sample, time, "trough"), ri.trough_imu(sample, time, "trough_imu"))
-        serialized = (*messages.serialize(sample, time), imu_bytes(messages, sample, time))
+        stamp = (time.sec, time.nanosec)
+        serialized = (*messages.serialize(sample, stamp), imu_bytes(messages, sample, time))
         assert len(serialized) == len(expected)
         for data, message in zip(serialized, expected):
             assert deserialize_message(data, type(message)) == message, type(message).__name__
             assert len(data) == len(serialize_message(message))
-    rotors = deserialize_message(messages.serialize(sample, time)[0], JointState)
+    rotors = deserialize_message(messages.serialize(sample, (time.sec, time.nanosec))[0], JointState)
     assert rotors.name == ["vibrator_1", "vibrator_2"] and rotors.position[0] == pytest.approx(-np.pi)
     imu = deserialize_message(imu_bytes(messages, sample, time), Imu)
     assert imu.header.frame_id == "trough_imu" and (imu.header.stamp.sec, imu.header.stamp.nanosec) == \

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .model.equations import PHI, PSI, THETA
 from .model.imu import IDEAL_VARIANCE
 
@@ -50,9 +52,14 @@ def nanoseconds(seconds: float) -> int:
     return int(round(seconds * 1e9))
 
 
+def stamp_parts(seconds: float) -> tuple[int, int]:
+    """(sec, nanosec) of builtin_interfaces/Time of a non-negative time [s]."""
+    return divmod(nanoseconds(seconds), 1_000_000_000)
+
+
 def stamp(seconds: float) -> dict:
     """builtin_interfaces/Time of a non-negative time [s]."""
-    sec, nanosec = divmod(nanoseconds(seconds), 1_000_000_000)
+    sec, nanosec = stamp_parts(seconds)
     return {"sec": sec, "nanosec": nanosec}
 
 
@@ -61,48 +68,95 @@ def wrap_position(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+# --- the state messages' numbers: the one Sample -> message mapping ------------------------------------------
+# Each state message's changing numbers as FIELDS, (path, kind) pairs (kind: "array" of floats, "scalar", or the
+# axes of a Vector3 "xyz" / Quaternion "xyzw"), and a function of the model's values that gives them in that
+# order. The mappings below, ros/interface.py's rclpy messages and ros/state_messages.py's serialized ones are
+# all built from these.
+
+ROTOR_FIELDS = (("position", "array"), ("velocity", "array"), ("effort", "array"))
+"""sensor_msgs/JointState of both rotors (ROTOR_NAMES): ``rotor_values``."""
+PHASE_FIELDS = (("data", "scalar"),)
+"""std_msgs/Float64: ``phase_values``."""
+ACCEL_FIELDS = (("accel.linear", "xyz"), ("accel.angular", "xyz"))
+"""geometry_msgs/AccelStamped of the centre C: ``accel_values``."""
+IMU_FIELDS = (("orientation", "xyzw"), ("angular_velocity", "xyz"), ("linear_acceleration", "xyz"))
+"""sensor_msgs/Imu at P (REP-145): ``imu_values``."""
+BODY_ROTATIONS = (PHI, THETA, PSI)
+"""Indices of the body rotations about x, y, z in a body 6-vector (eq 2.8)."""
+
+
+def rotor_values(sample) -> tuple[list, list, list]:
+    """JointState position [rad] in [-pi, pi), velocity [rad/s], effort = M_el [N m] of both rotors."""
+    phi1, phi2 = sample.phi.tolist()
+    return [wrap_position(phi1), wrap_position(phi2)], sample.omega.tolist(), sample.m_el.tolist()
+
+
+def phase_values(sample) -> tuple[list]:
+    """The phase difference alpha = phi2 - phi1 in (-pi, pi] [rad]."""
+    return [float(sample.alpha)],
+
+
+def accel_values(sample) -> tuple[list, list]:
+    """Acceleration of C: linear (x_C'', y_C'', z_C'') [m/s^2], angular (phi'', theta'', Psi'') [rad/s^2]."""
+    acceleration = sample.body_acceleration.tolist()
+    return acceleration[:3], [acceleration[i] for i in BODY_ROTATIONS]
+
+
+def imu_values(specific_force, angular_velocity, orientation) -> tuple[list, list, list]:
+    """An IMU reading (arrays): orientation (x, y, z, w), angular velocity [rad/s] and specific force a_P - g
+    [m/s^2] in body axes."""
+    return orientation.tolist(), angular_velocity.tolist(), specific_force.tolist()
+
+
+def imu_covariances(accel_variance: float = IMU_COVARIANCE, gyro_variance: float = IMU_COVARIANCE) -> dict:
+    """trough/imu's covariance fields: diagonal, the sensor's variances (an ideal sensor's IMU_COVARIANCE); the
+    orientation is the model's (IMU_COVARIANCE)."""
+    def diagonal(variance):
+        return [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance]
+
+    return {"orientation_covariance": diagonal(IMU_COVARIANCE), "angular_velocity_covariance": diagonal(gyro_variance),
+            "linear_acceleration_covariance": diagonal(accel_variance)}
+
+
+def fields_mapping(fields, values) -> dict:
+    """The nested mapping of ``fields`` ((path, kind) pairs) set to ``values`` (one sequence per field)."""
+    mapping: dict = {}
+    for (path, kind), numbers in zip(fields, values):
+        *parents, last = path.split(".")
+        node = mapping
+        for name in parents:
+            node = node.setdefault(name, {})
+        node[last] = list(numbers) if kind == "array" else numbers[0] if kind == "scalar" else dict(zip(kind, numbers))
+    return mapping
+
+
 def _header(seconds: float, frame_id: str = "") -> dict:
     return {"stamp": stamp(seconds), "frame_id": frame_id}
 
 
-def _vector(values) -> dict:
-    x, y, z = (float(v) for v in values)
-    return {"x": x, "y": y, "z": z}
-
-
 def rotor_states(sample) -> dict:
-    """JointState of both rotors: position [rad] in [-pi, pi), velocity [rad/s], effort = M_el [N m]."""
-    return {"header": _header(sample.t), "name": list(ROTOR_NAMES),
-            "position": [wrap_position(float(phi)) for phi in sample.phi], "velocity": sample.omega.tolist(),
-            "effort": sample.m_el.tolist()}
+    """JointState of both rotors (ROTOR_FIELDS)."""
+    return {"header": _header(sample.t), "name": list(ROTOR_NAMES), **fields_mapping(ROTOR_FIELDS,
+                                                                                     rotor_values(sample))}
 
 
 def phase_difference(sample) -> dict:
-    return {"data": float(sample.alpha)}
+    return fields_mapping(PHASE_FIELDS, phase_values(sample))
 
 
 def trough_accel(sample, frame_id: str) -> dict:
-    """Acceleration of C: linear (x_C'', y_C'', z_C'') [m/s^2], angular (phi'', theta'', Psi'') [rad/s^2]."""
-    acceleration = sample.body_acceleration
-    return {"header": _header(sample.t, frame_id),
-            "accel": {"linear": _vector(acceleration[:3]),
-                      "angular": _vector(acceleration[[PHI, THETA, PSI]])}}
+    """AccelStamped of C (ACCEL_FIELDS)."""
+    return {"header": _header(sample.t, frame_id), **fields_mapping(ACCEL_FIELDS, accel_values(sample))}
 
 
 def trough_imu(t: float, specific_force, angular_velocity, orientation, frame_id: str,
                accel_variance: float = IMU_COVARIANCE, gyro_variance: float = IMU_COVARIANCE) -> dict:
-    """sensor_msgs/Imu at P (REP-145): specific force a_P - g [m/s^2], angular velocity [rad/s], body axes; the
-    covariances diagonal (the sensor's variances; an ideal sensor's IMU_COVARIANCE)."""
-    x, y, z, w = (float(v) for v in orientation)
-
-    def diagonal(variance):
-        return [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance]
-
-    return {"header": _header(t, frame_id), "orientation": {"x": x, "y": y, "z": z, "w": w},
-            "orientation_covariance": diagonal(IMU_COVARIANCE),
-            "angular_velocity": _vector(angular_velocity), "angular_velocity_covariance": diagonal(gyro_variance),
-            "linear_acceleration": _vector(specific_force),
-            "linear_acceleration_covariance": diagonal(accel_variance)}
+    """sensor_msgs/Imu of one reading (IMU_FIELDS) stamped t [s], with the sensor's variances (``imu_covariances``)."""
+    return {"header": _header(t, frame_id), **imu_covariances(accel_variance, gyro_variance),
+            **fields_mapping(IMU_FIELDS, imu_values(np.asarray(specific_force, float),
+                                                    np.asarray(angular_velocity, float),
+                                                    np.asarray(orientation, float)))}
 
 
 def speed_setpoint(omega_s: float) -> dict:

@@ -24,8 +24,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Imu, JointState
 
 from .. import messages
-from ..messages import IMU_COVARIANCE, ROTOR_NAMES, wrap_position
-from ..model.equations import PHI, PSI, THETA
+from ..messages import IMU_COVARIANCE, ROTOR_NAMES
 from ..model.simulation import Sample
 
 if TYPE_CHECKING:  # the stepper, no ROS, makes them; only their type here
@@ -78,7 +77,7 @@ SIM_STATUS_NAME = status_name("/conveyor_twin", SIMULATION_TASK)
 
 def stamp(seconds: float, into: Time | None = None) -> Time:
     """builtin_interfaces/Time of a non-negative time [s]; fills ``into`` (a Time of an earlier call) when given."""
-    seconds_part, nanoseconds = divmod(int(round(seconds * 1e9)), 1_000_000_000)
+    seconds_part, nanoseconds = messages.stamp_parts(seconds)
     if into is None:
         return Time(sec=seconds_part, nanosec=nanoseconds)
     into.sec, into.nanosec = seconds_part, nanoseconds
@@ -90,64 +89,52 @@ def finite(*values) -> bool:
     return all(bool(np.all(np.isfinite(v))) for v in values)
 
 
-def rotor_states(sample: Sample, time: Time, message: JointState | None = None) -> JointState:
-    """JointState of both rotors: position [rad] in [-pi, pi), velocity [rad/s], effort = M_el [N m].
+def set_fields(message, fields, values) -> None:
+    """Set the ``fields`` of an rclpy message ((path, kind) pairs, messages.py) to ``values`` (one sequence each)."""
+    for (path, kind), numbers in zip(fields, values):
+        *parents, last = path.split(".")
+        parent = message
+        for name in parents:
+            parent = getattr(parent, name)
+        if kind == "array":
+            setattr(parent, last, list(numbers))
+        elif kind == "scalar":
+            setattr(parent, last, numbers[0])
+        else:
+            vector = getattr(parent, last)
+            for axis, number in zip(kind, numbers):
+                setattr(vector, axis, number)
 
-    Fills ``message`` (a JointState of an earlier call) when given, its arrays in place: the node
-    reuses its messages.
-    """
-    if message is None:
-        message = JointState(name=list(ROTOR_NAMES), position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])
+
+def rotor_states(sample: Sample, time: Time) -> JointState:
+    """JointState of both rotors (messages.ROTOR_FIELDS): position [rad] in [-pi, pi), velocity [rad/s],
+    effort = M_el [N m]."""
+    message = JointState(name=list(ROTOR_NAMES))
     message.header.stamp = time
-    (phi1, phi2), (omega1, omega2), (m_el1, m_el2) = sample.phi.tolist(), sample.omega.tolist(), sample.m_el.tolist()
-    position, velocity, effort = message.position, message.velocity, message.effort
-    position[0], position[1] = wrap_position(phi1), wrap_position(phi2)
-    velocity[0], velocity[1] = omega1, omega2
-    effort[0], effort[1] = m_el1, m_el2
+    set_fields(message, messages.ROTOR_FIELDS, messages.rotor_values(sample))
     return message
 
 
-def body_angular(vector: np.ndarray) -> tuple[float, float, float]:
-    """(about x, about y, about z) = (phi, theta, Psi) components of a body 6-vector of eq 2.8."""
-    return float(vector[PHI]), float(vector[THETA]), float(vector[PSI])
-
-
-def trough_accel(sample: Sample, time: Time, frame_id: str, message: AccelStamped | None = None) -> AccelStamped:
-    """Acceleration of the centre C: linear (x_C'', y_C'', z_C'') [m/s^2], angular (phi'', theta'', Psi'') [rad/s^2]."""
-    if message is None:
-        message = AccelStamped()
-        message.header.frame_id = frame_id
-    message.header.stamp = time
-    linear, angular = message.accel.linear, message.accel.angular
-    linear.x, linear.y, linear.z = (float(a) for a in sample.body_acceleration[:3])
-    angular.x, angular.y, angular.z = body_angular(sample.body_acceleration)
+def trough_accel(sample: Sample, time: Time, frame_id: str) -> AccelStamped:
+    """Acceleration of the centre C (messages.ACCEL_FIELDS): linear (x_C'', y_C'', z_C'') [m/s^2], angular
+    (phi'', theta'', Psi'') [rad/s^2]."""
+    message = AccelStamped()
+    message.header.frame_id, message.header.stamp = frame_id, time
+    set_fields(message, messages.ACCEL_FIELDS, messages.accel_values(sample))
     return message
 
 
-def trough_imu(sample: Sample, time: Time, frame_id: str, message: Imu | None = None) -> Imu:
-    """Virtual IMU at P (REP-145): the model's specific force a_P - g and angular velocity in body axes, orientation.
-
-    The physics is the model's (``Sample.imu_*``, model/kinematics.py: exact rotation, gravity of the simulation).
-    """
-    if message is None:
-        message = _new_imu(frame_id)
-    message.header.stamp = time
-    o = message.orientation
-    o.x, o.y, o.z, o.w = (float(v) for v in sample.imu_orientation)
-    w = message.angular_velocity
-    w.x, w.y, w.z = (float(v) for v in sample.imu_angular_velocity)
-    a = message.linear_acceleration
-    a.x, a.y, a.z = (float(v) for v in sample.imu_specific_force)
-    return message
-
-
-def _new_imu(frame_id: str) -> Imu:
+def trough_imu(sample: Sample, time: Time, frame_id: str,
+               variances: tuple[float, float] = (IMU_COVARIANCE, IMU_COVARIANCE)) -> Imu:
+    """Virtual IMU at P (REP-145, messages.IMU_FIELDS) of the model's true values (``Sample.imu_*``,
+    model/kinematics.py: exact rotation, gravity of the simulation): specific force a_P - g and angular velocity in
+    body axes, orientation; ``variances``: the diagonals of the accelerometer's and the gyroscope's covariances."""
     message = Imu()
-    message.header.frame_id = frame_id
-    diagonal = [IMU_COVARIANCE, 0.0, 0.0, 0.0, IMU_COVARIANCE, 0.0, 0.0, 0.0, IMU_COVARIANCE]
-    message.orientation_covariance = list(diagonal)
-    message.angular_velocity_covariance = list(diagonal)
-    message.linear_acceleration_covariance = list(diagonal)
+    message.header.frame_id, message.header.stamp = frame_id, time
+    for name, covariance in messages.imu_covariances(*variances).items():
+        setattr(message, name, covariance)
+    set_fields(message, messages.IMU_FIELDS, messages.imu_values(sample.imu_specific_force,
+                                                                 sample.imu_angular_velocity, sample.imu_orientation))
     return message
 
 

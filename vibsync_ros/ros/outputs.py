@@ -16,7 +16,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
-from ..messages import nanoseconds
+from ..messages import nanoseconds, stamp_parts
 from ..model import analysis
 from ..model.parameters import ParameterError
 from ..model.simulation import ConveyorSimulation, Sample
@@ -40,7 +40,6 @@ class TwinOutputs:
         self.foresight = foresight  # foresight.Foresight: the look-ahead's outlooks for the diagnostics, or None
         self.maintenance = analysis.MaintenanceTable()  # built at the first diagnostic with a motor off
         # The state messages, serialized once and refilled in place at every publication.
-        self.stamp = ri.stamp(0.0)
         self.state_messages = StateMessages(sample, trough_frame_id, imu_frame_id, imu_variances)
         self.pub_rotors = node.create_publisher(JointState, "rotor_states", ri.STATE_QOS)
         self.pub_alpha = node.create_publisher(Float64, "phase_difference", ri.STATE_QOS)
@@ -48,7 +47,6 @@ class TwinOutputs:
         self.pub_imu = node.create_publisher(Imu, "trough/imu", ri.STATE_QOS)
         self.pub_diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", ri.STATE_QOS)
         self.pub_clock = node.create_publisher(Clock, "/clock", ri.CLOCK_QOS)
-        self.imu_stamp = ri.stamp(0.0)
         self.recording = Recording(record, (self.pub_rotors, self.pub_alpha, self.pub_accel, self.pub_imu,
                                             self.pub_diagnostics)) if record else None
 
@@ -62,21 +60,18 @@ class TwinOutputs:
         trough/imu is ``imu``), and the live view (``status()``: the estimator's SyncStatus)."""
         if self.rerun is not None:
             self.rerun.log(sample, status())
-        rotors, alpha, accel = self.state_messages.serialize(sample, ri.stamp(time, self.stamp))
+        rotors, alpha, accel = self.state_messages.serialize(sample, stamp_parts(time))
         for publisher, message, inputs in (
                 (self.pub_rotors, rotors, (sample.phi, sample.omega, sample.m_el)),
                 (self.pub_alpha, alpha, (sample.alpha,)),
                 (self.pub_accel, accel, (sample.body_acceleration,))):
             self._publish(publisher, message, time, sample.finite or ri.finite(*inputs))
 
-    def imu(self, time: float, specific_force, angular_velocity, orientation) -> None:
-        """trough/imu: one reading of the IMU (model/imu.py) stamped ``time`` [s] (only a finite one)."""
-        orientation, angular_velocity, specific_force = \
-            orientation.tolist(), angular_velocity.tolist(), specific_force.tolist()
-        message = self.state_messages.imu.fill(ri.stamp(time, self.imu_stamp), orientation, angular_velocity,
-                                               specific_force)
-        self._publish(self.pub_imu, message, time, all(map(math.isfinite, orientation + angular_velocity +
-                                                           specific_force)))
+    def imu(self, time: float, values: tuple[list, list, list]) -> None:
+        """trough/imu: one reading of the IMU (model/imu.py, as messages.imu_values gives it) stamped ``time`` [s]
+        (only a finite one)."""
+        message = self.state_messages.imu.fill(stamp_parts(time), *values)
+        self._publish(self.pub_imu, message, time, all(map(math.isfinite, values[0] + values[1] + values[2])))
 
     def _publish(self, publisher, message: bytes, time: float, finite: bool) -> None:
         """Publish (and record) a serialized message whose inputs are finite; log the others."""

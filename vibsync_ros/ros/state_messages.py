@@ -2,8 +2,9 @@
 
 Publishing a message object makes rclpy convert it field by field, after the Python code that filled
 it; publishing bytes skips both. So each message is serialized once from the builders of interface.py,
-the byte offsets of its changing numbers (stamp, values) are found by writing sentinels into it, and a
-publication writes the sample's numbers there with struct and publishes a copy of the bytes.
+the byte offsets of its changing numbers (the stamp, the FIELDS of messages.py) are found by writing sentinels
+into it, and a publication writes the numbers of messages.py's value functions there with struct and publishes
+a copy of the bytes.
 test_state_messages.py holds the bytes equal to serialize_message of the builders' messages.
 """
 from __future__ import annotations
@@ -13,12 +14,9 @@ import struct
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64
 
-from ..model.equations import PHI, PSI, THETA
+from .. import messages as m
 from ..model.simulation import Sample
 from . import interface as ri
-
-ANGULAR = [PHI, THETA, PSI]
-"""Indices of the body rotations about x, y, z in a body 6-vector (eq 2.8)."""
 
 
 def array(path: str, size: int) -> list[str]:
@@ -77,11 +75,12 @@ class SerializedMessage:
             raise RuntimeError("header.stamp: sec and nanosec not side by side in the serialized message")
         return sec
 
-    def fill(self, time, *values) -> bytes:
-        """The serialized message with stamp ``time`` (a Time) and the ``fields`` set to ``values`` (sequences)."""
+    def fill(self, stamp: tuple[int, int], *values) -> bytes:
+        """The serialized message stamped ``stamp`` (sec, nanosec: messages.stamp_parts) and the ``fields`` set to
+        ``values`` (sequences)."""
         buffer = self.buffer
         if self.stamp is not None:
-            self.STAMP.pack_into(buffer, self.stamp, time.sec, time.nanosec)
+            self.STAMP.pack_into(buffer, self.stamp, *stamp)
         for (offset, packer), numbers in zip(self.places, values):
             packer.pack_into(buffer, offset, *numbers)
         return bytes(buffer)
@@ -95,23 +94,23 @@ class StateMessages:
         """``imu_variances``: the diagonals of trough/imu's linear_acceleration and angular_velocity covariances
         (the sensor's variances, model/imu.py; an ideal sensor's IMU_COVARIANCE)."""
         zero = ri.stamp(0.0)
-        imu = ri.trough_imu(sample, zero, imu_frame_id)
-        for name, variance in zip(("linear_acceleration_covariance", "angular_velocity_covariance"), imu_variances):
-            setattr(imu, name, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance])
-        self.rotors = SerializedMessage(ri.rotor_states(sample, zero), [array("position", 2), array("velocity", 2),
-                                                                         array("effort", 2)])
-        self.alpha = SerializedMessage(Float64(), [["data"]], stamped=False)
-        self.accel = SerializedMessage(ri.trough_accel(sample, zero, trough_frame_id),
-                                       [vector("accel.linear"), vector("accel.angular")])
-        self.imu = SerializedMessage(imu, [vector("orientation", "xyzw"), vector("angular_velocity"),
-                                           vector("linear_acceleration")])
+        self.rotors = serialized(ri.rotor_states(sample, zero), m.ROTOR_FIELDS, m.rotor_values(sample))
+        self.alpha = serialized(Float64(), m.PHASE_FIELDS, m.phase_values(sample), stamped=False)
+        self.accel = serialized(ri.trough_accel(sample, zero, trough_frame_id), m.ACCEL_FIELDS, m.accel_values(sample))
+        self.imu = serialized(ri.trough_imu(sample, zero, imu_frame_id, imu_variances), m.IMU_FIELDS,
+                              m.imu_values(sample.imu_specific_force, sample.imu_angular_velocity,
+                                           sample.imu_orientation))
 
-    def serialize(self, sample: Sample, time) -> tuple[bytes, bytes, bytes]:
-        """(rotor_states, phase_difference, trough/accel) of ``sample`` stamped ``time`` (a Time); trough/imu is
-        ``imu.fill(time, orientation, angular_velocity, specific_force)`` of an IMU reading."""
-        phi1, phi2 = sample.phi.tolist()
-        acceleration = sample.body_acceleration.tolist()
-        return (self.rotors.fill(time, (ri.wrap_position(phi1), ri.wrap_position(phi2)), sample.omega.tolist(),
-                                 sample.m_el.tolist()),
-                self.alpha.fill(time, (sample.alpha,)),
-                self.accel.fill(time, acceleration[:3], [acceleration[i] for i in ANGULAR]))
+    def serialize(self, sample: Sample, stamp: tuple[int, int]) -> tuple[bytes, bytes, bytes]:
+        """(rotor_states, phase_difference, trough/accel) of ``sample`` stamped ``stamp`` (messages.stamp_parts);
+        trough/imu is ``imu.fill(stamp, *messages.imu_values(...))`` of an IMU reading."""
+        return (self.rotors.fill(stamp, *m.rotor_values(sample)), self.alpha.fill(stamp, *m.phase_values(sample)),
+                self.accel.fill(stamp, *m.accel_values(sample)))
+
+
+def serialized(message, fields, values, stamped: bool = True) -> SerializedMessage:
+    """``message`` serialized, with the places of its ``fields`` (messages.py's (path, kind) pairs; ``values``:
+    an example of their numbers, for the sizes of the arrays)."""
+    return SerializedMessage(message, [array(path, len(numbers)) if kind == "array" else [path] if kind == "scalar"
+                                       else vector(path, kind) for (path, kind), numbers in zip(fields, values)],
+                             stamped)

@@ -8,7 +8,7 @@ outputs object is duck-typed (outputs.TwinOutputs over ROS; a fake in test/test_
 
     state(sample, status, time)        the state topics at a publish boundary, stamped ``time`` [s]; ``status()``
                                        gives the estimator's SyncStatus (built when called: the live view's)
-    imu(time, specific_force, angular_velocity, orientation)   one IMU reading (with an ``imu`` sensor)
+    imu(time, values)                  one IMU reading (with an ``imu`` sensor): messages.imu_values
     clock(time)                        /clock
     diagnostics(time, status, figures, sim, analysis_error)   /diagnostics
     use_settings(names)                accepted parameter values, by name
@@ -26,6 +26,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
+from ..messages import imu_values
 from ..model.estimator import AnalysisTables, analysis_tables, unknown_tables
 from ..model.parameters import Parameters
 from ..model.simulation import LOAD_LIMIT, ConveyorSimulation, InputError
@@ -242,11 +243,10 @@ class ImuPath:
 
     def publish(self, readings, stamp: Callable[[int], float], first: int) -> None:
         """The kept ``readings`` of the steps after step ``first``, stamped ``stamp(step)`` [s]."""
-        for step, force, rate, orientation, kept in zip(readings.steps.tolist(), readings.specific_force,
-                                                        readings.angular_velocity, readings.orientation,
-                                                        readings.kept.tolist()):
+        for step, *values, kept in zip(readings.steps.tolist(), *imu_values(
+                readings.specific_force, readings.angular_velocity, readings.orientation), readings.kept.tolist()):
             if kept:
-                self.outputs.imu(stamp(first + step), force, rate, orientation)
+                self.outputs.imu(stamp(first + step), values)
 
 
 class Stepper:
