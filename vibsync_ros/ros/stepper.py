@@ -302,8 +302,7 @@ class Stepper:
         return self.pace.stamp_time(self.step_count if step is None else step)
 
     def sync_status(self):
-        """The estimator's SyncStatus after the last publish boundary (None after a reset until the first): built
-        when asked (the diagnostics, a change of state and the live view need it, the state topics do not)."""
+        """The estimator's SyncStatus at the last publish boundary, built when asked (None after a reset)."""
         return None if self.state is None else self.estimator.current_status(self.sample)
 
     # --- requests (stepping thread) -----------------------------------------------------------------
@@ -349,9 +348,8 @@ class Stepper:
                     self._halt(f"internal error {type(error).__name__}: {error}")
                     self.stopping.wait(MAX_PACED_SLEEP)
         except self.fatal:
-            if self.alive():
+            if self.alive():  # else a signal shut ROS down between two publications: main() cleans up
                 raise
-            # a signal shut ROS down between two publications: main() cleans up
 
     def step_or_wait(self) -> None:
         """Apply the inbox, then take the steps due and sleep to the next publish boundary (halted: report)."""
