@@ -320,3 +320,31 @@ def test_motion_where_the_state_is_no_clean_lock():
     slipping = _run(estimator, 30.0, lambda t: 2.0 * t, omega_of_t=lambda t: 120.0)[-1]
     assert slipping.state == "unsynchronized" and slipping.motion == "slipping"
     assert set(MOTIONS) == {"starting", "held", "captured", "oscillating", "slipping"}
+
+
+def test_digest_gives_the_status_update_gives_when_asked_later_even_across_new_tables(case_a):
+    """The twin digests every sample and asks for the status only now and then (estimator.digest, last_status):
+    the same statuses as update at every sample, also when new tables arrive between a digest and the question
+    (the status is that of the tables the sample was digested with), and before any sample."""
+    parameters = case_a
+    tables = [estimator_module.analysis_tables(parameters), estimator_module.analysis_tables(load_preset("fig9_d"))]
+    updated = SynchronizationEstimator(parameters, DT, tables=tables[0])
+    digested = SynchronizationEstimator(parameters, DT, tables=tables[0])
+    assert digested.current_status(_sample(0.0, 0.0, math.pi, 0.0, 0.0)) == updated.update(
+        _sample(0.0, 0.0, math.nan, 0.0, 0.0))                          # rejected before any: the empty status
+    updated.reset()
+    phi1, asked, switched = 0.0, 0, False
+    for k in range(6000):
+        t, phi1 = k * DT, phi1 + NOMINAL * DT
+        sample = _sample(t, phi1, phi1 + math.pi + 0.3 * math.sin(t), NOMINAL, NOMINAL)
+        expected = updated.update(sample)
+        digested.digest(sample)
+        assert digested.state == expected.state
+        if k == 3000:                                                  # new tables before the status is asked
+            updated.set_tables(tables[1])
+            digested.set_tables(tables[1])
+            switched = True
+        if k % 97 == 0 or k == 3000:
+            assert digested.last_status == expected, k
+            asked += 1
+    assert switched and asked > 60 and digested.last_status == updated.last_status
