@@ -89,6 +89,8 @@ class Probe(probe.Probe):
             topics["/clock"] = Clock
         super().__init__(domain_id, topics, name, qos, spin=False)
         self.node.create_subscription(Log, "/rosout", self._recorder("/rosout"), QoSProfile(depth=1000))
+        for topic in ("speed_setpoint", "load_torque", "load_torques"):   # discovered together with the node
+            self.command_publisher(topic)
 
     def spin_until(self, predicate, timeout: float, what: str = "condition"):
         """Spin until ``predicate()`` is truthy (returns its value) or fail after ``timeout`` wall seconds."""

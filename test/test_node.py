@@ -169,7 +169,8 @@ def test_out_of_range_parameters_are_rejected_with_a_reason(running_twin):
 
 def test_a_non_finite_setpoint_is_rejected_and_the_twin_carries_on(running_twin):
     probe = running_twin.probe
-    probe.wait_for_subscribers("speed_setpoint")
+    for topic in ("speed_setpoint", "load_torques", "load_torque"):
+        probe.wait_for_subscribers(topic)
     for bad in (math.nan, math.inf, -5.0):
         probe.publish("speed_setpoint", bad)
     probe.publish("load_torques", [0.1, 0.2, 0.3])
@@ -195,6 +196,7 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
     probe = running_twin.probe
     m_sync_max = float(desired["m_sync_max_nm"])
     assert 0.0 < m_sync_max < 10.0
+    probe.wait_for_subscribers("load_torque")
     probe.publish("load_torque", 1.5 * m_sync_max)
     lost = running_twin.wait_for_state("unsynchronized")
     assert lost["level"] == ERROR
