@@ -16,8 +16,10 @@ The load average is printed at the start and the end: the ratios hold within one
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -69,12 +71,14 @@ class StatusWatcher:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.latest: dict = {}
+        self.history: list[tuple[float, dict]] = []   # (monotonic time, values) of every status
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 100)
 
     def _on_diagnostics(self, array) -> None:
         for status in array.status:
             if status.name.lstrip("/") == "sync_monitor: synchronization":
                 self.latest = {kv.key: kv.value for kv in status.values}
+                self.history.append((time.monotonic(), self.latest))
 
     def spin_until(self, predicate, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -94,12 +98,22 @@ def environment(domain_id: int) -> dict:
                 PYTHONPATH=str(benchlib.ROOT), PYTHONUNBUFFERED="1")
 
 
+def states(statuses: list[dict]) -> list[str]:
+    """The monitor's states in order, each once per run of equal ones."""
+    found = []
+    for status in statuses:
+        if not found or found[-1] != status.get("state"):
+            found.append(status.get("state"))
+    return found
+
+
 def judged(watcher: StatusWatcher) -> bool:
     return watcher.latest.get("sample_rate_hz", "none") != "none"
 
 
-def measure(commands: dict[str, list[str]], seconds: float, domain_id: int, start_when=judged) -> tuple[dict, dict]:
-    """({name: CPU [% of one core]} over ``seconds`` once ``start_when(watcher)``, the monitor's last status)."""
+def measure(commands: dict[str, list[str]], seconds: float, domain_id: int, start_when=judged) -> tuple[dict, list]:
+    """({name: CPU [% of one core]} over ``seconds`` once ``start_when(watcher)``, the monitor's statuses in that
+    window, oldest first)."""
     watcher = StatusWatcher(domain_id)
     processes = {}
     with tempfile.TemporaryFile("w+") as log:
@@ -125,7 +139,7 @@ def measure(commands: dict[str, list[str]], seconds: float, domain_id: int, star
                     process.kill()
                     process.wait()
             watcher.close()
-    return shares, watcher.latest
+    return shares, [values for when, values in watcher.history if when >= started]
 
 
 def record_2khz(folder: Path, seconds: float) -> Path:
@@ -141,20 +155,21 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="measurement window [s] (wall)")
     args = benchlib.start(__doc__, parser)
     domain = 100 + os.getpid() % 100
-    shares, status = measure({"twin": TWIN, "monitor": MONITOR}, args.seconds, domain)
+    shares, statuses = measure({"twin": TWIN, "monitor": MONITOR}, args.seconds, domain)
     ratio = shares["monitor"] / shares["twin"]
     print(f"\n1. factor 1, 100 Hz IMU: twin {shares['twin']:.2f} %, sync_monitor {shares['monitor']:.2f} % of a core; "
           f"monitor / twin = {ratio:.2f} (goal <= {GOAL:g}: {'met' if ratio <= GOAL else 'NOT met'}); "
-          f"monitor state {status.get('state')}")
+          f"monitor states {' -> '.join(states(statuses))}")
     with tempfile.TemporaryDirectory() as folder:
         mcap = record_2khz(Path(folder), args.seconds)
         replay = [sys.executable, "-m", "vibsync_ros.ros.replay", str(mcap), "--topics", "/trough/imu"]
-        shares, status = measure({"monitor": MONITOR, "replay": replay}, args.seconds, domain + 1,
-                                 lambda w: judged(w) and float(w.latest.get("sensor_time_s", "0")) > 5.0)
-    received = float(status.get("received_rate_hz", "nan"))
+        shares, statuses = measure({"monitor": MONITOR, "replay": replay}, args.seconds, domain + 1,
+                                   lambda w: judged(w) and float(w.latest.get("sensor_time_s", "0")) > 5.0)
+    rates = [float(s["received_rate_hz"]) for s in statuses if s.get("received_rate_hz", "none") != "none"]
+    received = statistics.median(rates) if rates else math.nan
     print(f"2. 2 kHz noisy IMU replayed at rate 1: sync_monitor {shares['monitor']:.2f} % of a core (vibsync-replay "
-          f"{shares['replay']:.2f} %); received {received:.0f} samples/s of 2000 "
-          f"({'kept up' if received >= 1900 else 'fell behind'}); state {status.get('state')}")
+          f"{shares['replay']:.2f} %); received {received:.0f} samples/s of 2000 (median of {len(rates)} statuses: "
+          f"{'kept up' if received >= 1900 else 'fell behind'}); states {' -> '.join(states(statuses))}")
     print(f"load average {benchlib.load_average()} at the end")
 
 
