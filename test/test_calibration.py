@@ -235,6 +235,7 @@ loads:
 """
 
 
+@pytest.mark.slow   # 14 s recorded per sample at a 500 Hz IMU: 1-3 min on the loaded 2-core machine
 def test_a_twin_recorded_mcap_reads_as_the_run_it_recorded(tmp_path):
     """vibsync-sim --mcap (the twin's /trough/imu and /speed_setpoint) through calibration.read: nothing is cut
     from a run that starts in operation, the setpoint is the scenario's, and the IMU's window amplitudes are those
