@@ -320,18 +320,23 @@ def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_p
                                     "'ros__parameters:' under it); a scenario is played with scenario_player"),
     (["--params-file", "PRESET"], "a preset or parameter file is given with -p parameter_file:="),
     (["--params-file", "MISSING"], "MISSING: no such file"),
-], ids=["scenario", "preset", "missing"])
+    (["--params-file", "MALFORMED"], "MALFORMED:4:1: malformed YAML: expected ',' or ']', but got '<stream end>' "
+                                     "(while parsing a flow sequence at line 3)"),
+], ids=["scenario", "preset", "missing", "malformed"])
 def test_a_wrong_params_file_ends_the_twin_with_one_line_and_exit_code_1(tmp_path, arguments, reason):
-    """A shipped preset, a scenario or a missing file as --params-file: one line naming the fix, no traceback."""
+    """A shipped preset, a scenario, a missing or a malformed file as --params-file: one line naming the fix (or
+    the file, line and column), no traceback."""
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text("preset: table1_4\nduration: 1.0\n")
+    (tmp_path / "MALFORMED").write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: [1.0\n")
     files = {"SCENARIO": str(scenario), "PRESET": str(REPO / "config" / "presets" / "table1_4.yaml"),
-             "MISSING": str(tmp_path / "MISSING")}
+             "MISSING": str(tmp_path / "MISSING"), "MALFORMED": str(tmp_path / "MALFORMED")}
     process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", [files.get(a, a) for a in arguments],
                          unique_domain_id(), tmp_path)
     assert process.process.wait(60.0) == 1
     log = process.log().strip()
-    assert reason.replace("MISSING", files["MISSING"]) in log and len(log.splitlines()) == 1, log
+    name = arguments[1]
+    assert reason.replace(name, files[name]) in log and len(log.splitlines()) == 1, log
 
 
 @pytest.mark.slow

@@ -146,5 +146,7 @@ def test_yaml_errors_name_the_file_and_line(tmp_path):
     with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(scenario))}:5: setpoint\[1\].t = -1"):
         load_scenario(scenario)
     params.write_text("conveyor:\n  m_k: [1.0\n")
-    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(params))}:3: malformed YAML"):
+    malformed = (r"malformed YAML: expected ',' or '\]', but got '<stream end>' "
+                 r"\(while parsing a flow sequence at line 2\)")
+    with pytest.raises(P.ParameterError, match=rf"^{re.escape(str(params))}:3:1: {malformed}$"):
         P.load_file(params)

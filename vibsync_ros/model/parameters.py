@@ -462,15 +462,24 @@ _Loader.add_implicit_resolver(
     list("-+0123456789"))
 
 
+def yaml_error(path, error: yaml.YAMLError) -> str:
+    """One line for a YAML syntax error: ``FILE:LINE:COLUMN: malformed YAML: problem (context at line N)``."""
+    mark = getattr(error, "problem_mark", None)
+    where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+    problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+    context, context_mark = getattr(error, "context", None), getattr(error, "context_mark", None)
+    if context and context_mark is not None:
+        problem += f" ({context} at line {context_mark.line + 1})"
+    return f"{where}: malformed YAML: {problem}"
+
+
 def read_yaml(path: Path) -> dict:
     """The mapping in a YAML file (1e5 read as a float); ParameterError naming the file if it is malformed,
     unreadable or not a mapping."""
     try:
         data = yaml.load(path.read_text(), Loader=_Loader)
     except yaml.YAMLError as error:
-        mark = getattr(error, "problem_mark", None)
-        where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
-        raise ParameterError(f"{where}: malformed YAML: {error}") from None
+        raise ParameterError(yaml_error(path, error)) from None
     except OSError as error:
         raise ParameterError(f"{path}: cannot read: {error.strerror}") from None
     if not isinstance(data, dict):

@@ -35,7 +35,7 @@ from ..model import precompile
 from ..model.drive import frequency_to_omega_s, hz_typed_as_rad_s
 from ..model.estimator import FAULTS_OUTSIDE_THE_ANALYSIS, SynchronizationEstimator, unknown_tables
 from ..model.imu import ImuSensor, imu_variances
-from ..model.parameters import ParameterError, did_you_mean
+from ..model.parameters import ParameterError, did_you_mean, yaml_error
 from ..model.simulation import ConveyorSimulation, InputError
 from . import interface as ri
 from .cli import parse_own_arguments, run_in_ros
@@ -330,8 +330,10 @@ def check_params_files(argv: list[str]) -> None:
             raise ParameterError(f"--params-file {name}: no such file")
         try:
             data = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as error:
-            raise ParameterError(f"--params-file {name}: not readable as YAML: {error}") from None
+        except yaml.YAMLError as error:
+            raise ParameterError(f"--params-file {yaml_error(name, error)}") from None
+        except OSError as error:
+            raise ParameterError(f"--params-file {name}: cannot read: {error.strerror}") from None
         if not (isinstance(data, dict) and data and all(isinstance(v, dict) and "ros__parameters" in v
                                                         for v in data.values())):
             use = (f"a scenario is played with scenario_player {name}" if isinstance(data, dict) and "duration" in data
