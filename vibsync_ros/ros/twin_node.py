@@ -80,7 +80,9 @@ class ConveyorTwin(Node):
     which refuses them with a reason.
     """
 
-    def __init__(self, **kwargs):
+    def __init__(self, start: bool = True, **kwargs):
+        """``start``: step at once; else at ``start()`` (the executable's main registers the node for its
+        shutdown first, so that a signal in the first moments still closes it). ``kwargs`` go to rclpy's Node."""
         super().__init__("conveyor_twin", allow_undeclared_parameters=True, **kwargs)
         check_settings(declare_settings(self, SETTINGS))  # before the model parameters: preset picks those
         loaded, source = initial_parameters(self)
@@ -130,8 +132,11 @@ class ConveyorTwin(Node):
             f"real_time_factor = {value('real_time_factor'):g}, "
             f"publishing every {steps_per_publish * dt:g} s of simulated time, "
             f"/clock {'on' if value('publish_clock') else 'off'} while real_time_factor != 1")
-        # last: set-up time is not time due; and once the twin publishes, its node is made (a signal from
-        # here on reaches run_in_ros with the node to close)
+        if start:
+            self.start()
+
+    def start(self) -> None:
+        """Start stepping and publishing; last, as set-up time is not time due."""
         self.stepper.start()
 
     def value(self, name: str):
@@ -352,10 +357,11 @@ def _spin(nodes: list) -> None:
     """Serve the twin until ROS shuts down; a callback that fails is logged and the twin serves on. The
     executor wakes every SIGNAL_POLL, so that Python runs the signal handlers promptly."""
     try:
-        node = ConveyorTwin()
+        node = ConveyorTwin(start=False)
     except ParameterException as error:     # rclpy's text, and what to type instead
         raise ParameterError(f"{error}{_integer_hint(error)}") from None
-    nodes.append(node)
+    nodes.append(node)   # before it publishes: a signal from then on reaches run_in_ros with the node to close
+    node.start()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     while rclpy.ok():
