@@ -5,19 +5,22 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
-from ros_probe import REPO, Probe, ros_environment, stamp_seconds, unique_domain_id
 
+from vibsync_ros.ros.testing.probe import stamp_seconds
+
+REPO = Path(__file__).resolve().parents[1]
 STATE_TOPICS = ("rotor_states", "phase_difference", "trough/accel", "trough/imu")
 
 
 @pytest.mark.parametrize("pacing", ["timer", "thread"])
-def test_the_bare_publisher_publishes_the_twins_four_state_messages(pacing):
-    domain = unique_domain_id()
-    probe = Probe(domain)
+def test_the_bare_publisher_publishes_the_twins_four_state_messages(dds, pacing):
+    domain = dds.domain()
+    probe = dds.probe(domain)
     process = subprocess.Popen([sys.executable, "bench/bare_publisher.py", "--pacing", pacing], cwd=REPO,
-                               env=ros_environment(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               env=dds.environment(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                text=True)
     try:
         probe.spin_until(lambda: all(len(probe.messages[t]) >= 3 for t in STATE_TOPICS) or process.poll() is not None,

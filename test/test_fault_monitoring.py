@@ -15,11 +15,10 @@ import math
 import re
 
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters
-from rclpy.parameter import Parameter as RclpyParameter  # after ros_probe, which skips where rclpy is missing
-from ros_probe import WARN, Probe, RosProcess, served, twin_in_process, unique_domain_id, wait_for_a_build
+from rclpy.parameter import Parameter as RclpyParameter
 
 from vibsync_ros.model import analysis
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
@@ -79,7 +78,7 @@ def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(conv
     assert "BOOL_ARRAY" in refused[4].reason            # rclpy's own type check (it names no parameter)
     twin.trip(2)
     tripped = twin.wait_for_status(lambda status: status["active_faults"] is not None, 30.0, "a fault")
-    assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == WARN[0]
+    assert tripped["active_faults"] == "motor_supply[2] = false" and tripped["level"] == DiagnosticStatus.WARN[0]
     assert tripped["state"] == "desired"
     assert tripped["static_maintenance_margin_nm"] == pytest.approx(1.57, abs=0.05)
     expected = (r"; fault: motor_supply\[2\] = false \(rotor 2 (in step through the trough; look-ahead pending|"
@@ -91,26 +90,26 @@ def test_fault_parameters_are_described_checked_and_named_by_the_diagnostic(conv
     assert healthy["static_maintenance_margin_nm"] is None and "fault" not in healthy["message"]
 
 
-def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(monkeypatch):
+def test_a_fault_change_builds_analysis_tables_only_for_an_unbalance(twin_in_process):
     """A trip, a bearing loss and motor factors are outside the analysis (estimator.analysis_parameters): no tables
     at all; an unbalance changes the vibrators' masses: tables built off the stepping thread."""
-    with twin_in_process(monkeypatch) as (node, builds):
-        at_start = len(builds)
-        for name, value in (("faults.motor_supply", [True, False]), ("faults.bearing_loss", [0.0, 0.01]),
-                            ("faults.rated_torque_factor", [1.0, 0.97]), ("faults.rated_slip_factor", [1.05, 1.0])):
-            assert node.set_parameters([RclpyParameter(name, value=value)])[0].successful
-        served(node)                                    # the stepping thread has applied them
-        assert node.stepper.tables_wanted is None and len(builds) == at_start, builds   # no tables asked, none built
-        assert node.parameters.faults.active() == ("motor_supply[2] = false", "bearing_loss[2] = 0.01 N m s/rad",
-                                                   "rated_torque_factor[2] = 0.97 1", "rated_slip_factor[1] = 1.05 1")
-        assert node.set_parameters([RclpyParameter("faults.unbalance_factor", value=[1.0, 1.2])])[0].successful
-        assert wait_for_a_build(builds, at_start) == ["conveyor_twin_analysis"]
+    node, builds = twin_in_process.node, twin_in_process.builds
+    at_start = len(builds)
+    for name, value in (("faults.motor_supply", [True, False]), ("faults.bearing_loss", [0.0, 0.01]),
+                        ("faults.rated_torque_factor", [1.0, 0.97]), ("faults.rated_slip_factor", [1.05, 1.0])):
+        assert node.set_parameters([RclpyParameter(name, value=value)])[0].successful
+    twin_in_process.served()                                  # the stepping thread has applied them
+    assert node.stepper.tables_wanted is twin_in_process.wanted_at_start and len(builds) == at_start, builds
+    assert node.parameters.faults.active() == ("motor_supply[2] = false", "bearing_loss[2] = 0.01 N m s/rad",
+                                               "rated_torque_factor[2] = 0.97 1", "rated_slip_factor[1] = 1.05 1")
+    assert node.set_parameters([RclpyParameter("faults.unbalance_factor", value=[1.0, 1.2])])[0].successful
+    assert twin_in_process.wait_for_a_build(at_start) == ["conveyor_twin_analysis"]
 
 
-def _play(probe: Probe, domain: int, tmp_path, scenario: str) -> tuple[float, int, str]:
+def _play(dds, probe, domain: int, tmp_path, scenario: str) -> tuple[float, int, str]:
     """Play ``scenario`` into the running twin: (the twin's time at its reset [s], the player's exit code, its log)."""
     before = len(probe.statuses(SYNC_STATUS_NAME))
-    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=[scenario])
+    player = dds.process("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=[scenario])
     try:
         probe.spin_until(lambda: player.process.poll() is not None, 300.0, f"the end of {scenario}")
     finally:
@@ -147,21 +146,21 @@ def _fault_windows(statuses: list[dict], reset: float) -> tuple[list[dict], list
 
 
 @pytest.fixture(scope="module")
-def trips(tmp_path_factory):
+def trips(dds, tmp_path_factory):
     """Twin and monitor started once; motor_trip, then motor_trip_overload played. Statuses and reset times."""
     tmp_path = tmp_path_factory.mktemp("fault_monitoring")
-    domain = unique_domain_id()
-    probe = Probe(domain, "plant_monitor", topics={"/diagnostics": DiagnosticArray})
-    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node",
-                      ["-p", "rerun:=off", "-p", f"real_time_factor:={REAL_TIME_FACTOR}"], domain, tmp_path)
-    monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
-                         ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable"], domain, tmp_path)
+    domain = dds.domain()
+    probe = dds.probe(domain, "plant_monitor", topics={"/diagnostics": DiagnosticArray})
+    twin = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node",
+                       ["-p", "rerun:=off", "-p", f"real_time_factor:={REAL_TIME_FACTOR}"], domain, tmp_path)
+    monitor = dds.process("sync_monitor", "vibsync_ros.ros.sync_monitor",
+                          ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable"], domain, tmp_path)
     runs = {}
     try:
         probe.spin_until(lambda: probe.statuses(SYNC_STATUS_NAME) and probe.statuses(MONITOR), 60.0,
                          "the twin's and the monitor's diagnostics")
         for scenario in ("motor_trip", "motor_trip_overload"):
-            runs[scenario] = _play(probe, domain, tmp_path, scenario)
+            runs[scenario] = _play(dds, probe, domain, tmp_path, scenario)
         end = runs["motor_trip_overload"][0] + 60.0
         probe.spin_until(lambda: probe.statuses(MONITOR)[-1]["stamp"] >= end, 60.0, "the monitor's status at the end")
     finally:
@@ -193,7 +192,7 @@ def test_the_monitor_stays_desired_while_the_tripped_vibrator_is_maintained(trip
         r"\(rotor 2 kept in step through the trough: maintenance margin \+1\.\d+ N m by look-ahead, "
         r"static \+1\.5\d N m\)$", s["message"])]
     wrong += [s for s in during if s not in kept and not re.search(r"look-ahead pending, static \+1\.5\d N m\)$",
-                                                                  s["message"])]
+                                                                   s["message"])]
     assert not wrong, wrong
     assert {s["active_faults"] for s in back} == {"none"}
 

@@ -117,21 +117,22 @@ def test_the_monitor_reports_the_twins_states_from_a_noisy_2khz_imu(noisy_record
 
 
 @pytest.mark.slow   # 40 s: 30 s of replay at the recorded pace
-def test_sync_monitor_keeps_up_with_a_2khz_imu_over_dds(noisy_recording):
+def test_sync_monitor_keeps_up_with_a_2khz_imu_over_dds(dds, noisy_recording):
     """vibsync-replay at the recorded pace (1900 messages a second) to the real sync_monitor: its status reports
     the sensor's 2 kHz, nearly every sample received, and the twin's final state."""
     pytest.importorskip("rclpy")
     from diagnostic_msgs.msg import DiagnosticArray
-    from ros_probe import Probe, RosProcess, executable, ros_environment, unique_domain_id
 
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"/diagnostics": DiagnosticArray})
-    monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
-                         ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable",
-                          "-p", "sensor_position:=[0.1,0.4,0.1]"], domain, noisy_recording)
+    from vibsync_ros.ros.testing.processes import executable
+
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"/diagnostics": DiagnosticArray})
+    monitor = dds.process("sync_monitor", "vibsync_ros.ros.sync_monitor",
+                          ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable",
+                           "-p", "sensor_position:=[0.1,0.4,0.1]"], domain, noisy_recording)
     replay = subprocess.Popen(executable("vibsync-replay", "vibsync_ros.ros.replay")
                               + [str(noisy_recording / "run.mcap"), "--topics", "/trough/imu", "--wait-for",
-                                 "/trough/imu"], env=ros_environment(domain), stdout=subprocess.PIPE,
+                                 "/trough/imu"], env=dds.environment(domain), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
     try:
         probe.spin_until(lambda: replay.poll() is not None, 120.0, "the end of the replay")

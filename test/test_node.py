@@ -7,28 +7,20 @@ from __future__ import annotations
 
 import math
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_probe import (
-    ERROR,
-    OK,
-    REPO,
-    WARN,
-    Probe,
-    RosProcess,
-    Twin,
-    assert_all_finite,
-    double,
-    stamp_seconds,
-    unique_domain_id,
-)
+from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from vibsync_ros.model.estimator import MOTIONS
 from vibsync_ros.model.parameters import load_preset
 from vibsync_ros.ros.interface import SIM_STATUS_NAME, SYNC_STATUS_NAME
+from vibsync_ros.ros.testing.probe import assert_all_finite, double, stamp_seconds
+
+REPO = Path(__file__).resolve().parents[1]
 
 CASE_A = "table1_7a_7e"
 """Fig. 9 case A: soft suspension, desired at 157 rad/s, M_sync,max = 0.54 N m (eq 4.3, docs/model.md)."""
@@ -37,9 +29,9 @@ GRAVITY = 9.80665
 
 
 @pytest.fixture(scope="module")
-def started_twin(tmp_path_factory):
+def started_twin(dds, tmp_path_factory):
     """Case A, free run, started once for the synchronization and input tests (each uses it as ``running_twin``)."""
-    twin = Twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"])
+    twin = dds.twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"])
     yield twin
     code, _ = twin.stop()
     assert code == 0
@@ -75,7 +67,7 @@ def ramp_slope(times, speeds, low, high) -> float:
 
 
 @pytest.mark.slow
-def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(tmp_path):
+def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(dds, tmp_path):
     """--params-file sets ramp_up 50, ramp_down 20 rad/s^2 and a 0 setpoint; steps 0 -> 150 -> 80 rad/s.
 
     The soft suspension of case A (table1_7a_7e) keeps every body resonance below 40 rad/s, so the
@@ -84,7 +76,7 @@ def test_rotor_speeds_follow_a_setpoint_step_at_the_inverter_ramp(tmp_path):
     params = tmp_path / "twin.yaml"
     params.write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: 4.0\n    preset: table1_7a_7e\n"
                       "    inverter: {ramp_up: 50.0, ramp_down: 20.0, omega_setpoint: 0.0}\n")
-    twin = Twin(tmp_path, ["--params-file", str(params)])
+    twin = dds.twin(tmp_path, ["--params-file", str(params)])
     probe = twin.probe
     try:
         probe.spin_until(lambda: probe.messages["trough/imu"], 30.0, "the first IMU message")
@@ -130,7 +122,8 @@ def test_reaches_the_desired_state_and_the_diagnostic_says_ok(running_twin):
 
     def settled_ok():
         last = probe.statuses(SYNC_STATUS_NAME)[-1]
-        return last["level"] == OK and abs(float(last["omega_rad_s"]) - nominal) < 0.01 * nominal and last
+        return (last["level"] == DiagnosticStatus.OK and abs(float(last["omega_rad_s"]) - nominal) < 0.01 * nominal
+                and last)
 
     ok = probe.spin_until(settled_ok, 60.0, "level OK at the nominal speed")
     assert ok["state"] == ok["predicted_state"] == "desired"
@@ -199,7 +192,7 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
     probe.wait_for_subscribers("load_torque")
     probe.publish("load_torque", 1.5 * m_sync_max)
     lost = running_twin.wait_for_state("unsynchronized")
-    assert lost["level"] == ERROR
+    assert lost["level"] == DiagnosticStatus.ERROR
     assert float(lost["delta_m_load_nm"]) == pytest.approx(1.5 * m_sync_max)
     assert float(lost["margin_nm"]) < 0.0
     assert_all_finite(probe)
@@ -208,8 +201,8 @@ def test_a_load_above_m_sync_max_turns_the_state_to_error_unsynchronized(running
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("rtf", ["1.0", "0.0"], ids=["paced", "free_run"])
-def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(tmp_path, signum, rtf):
-    twin = Twin(tmp_path, ["-p", f"real_time_factor:={rtf}"])
+def test_a_signal_ends_the_twin_with_exit_code_0_within_2_s(dds, tmp_path, signum, rtf):
+    twin = dds.twin(tmp_path, ["-p", f"real_time_factor:={rtf}"])
     try:
         twin.probe.spin_until(lambda: twin.probe.messages["rotor_states"], 30.0, "the first rotor state")
     finally:
@@ -262,14 +255,14 @@ def status_like(**values):
 
 
 @pytest.mark.parametrize("values, level", [
-    ({}, OK),
-    ({"state": "starting"}, WARN),
-    ({"margin": 0.05}, WARN),                                   # below margin_warn = 0.1 N m
-    ({"nearest_transition": 160.0}, WARN),                      # 3 rad/s away, within 5 rad/s
-    ({"nearest_transition": 170.0}, OK),
-    ({"predicted_state": "undesired"}, WARN),                   # held desired where undesired is predicted
-    ({"state": "undesired"}, ERROR),
-    ({"state": "unsynchronized", "margin": -0.2}, ERROR),
+    ({}, DiagnosticStatus.OK),
+    ({"state": "starting"}, DiagnosticStatus.WARN),
+    ({"margin": 0.05}, DiagnosticStatus.WARN),                                   # below margin_warn = 0.1 N m
+    ({"nearest_transition": 160.0}, DiagnosticStatus.WARN),                      # 3 rad/s away, within 5 rad/s
+    ({"nearest_transition": 170.0}, DiagnosticStatus.OK),
+    ({"predicted_state": "undesired"}, DiagnosticStatus.WARN),     # held desired where undesired is predicted
+    ({"state": "undesired"}, DiagnosticStatus.ERROR),
+    ({"state": "unsynchronized", "margin": -0.2}, DiagnosticStatus.ERROR),
 ])
 def test_synchronization_diagnostic_levels(values, level):
     from vibsync_ros.ros.interface import synchronization_status
@@ -286,12 +279,12 @@ def test_synchronization_diagnostic_levels(values, level):
 
 
 @pytest.mark.slow
-def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"/line1/rotor_states": JointState, "/line1/trough/imu": Imu})
-    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"],
-                         domain,
-                         tmp_path)
+def test_a_namespace_moves_every_topic_and_the_service(dds, tmp_path):
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"/line1/rotor_states": JointState, "/line1/trough/imu": Imu})
+    process = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"],
+                          domain,
+                          tmp_path)
     try:
         probe.spin_until(lambda: probe.messages["/line1/rotor_states"] and probe.messages["/line1/trough/imu"],
                          30.0, "/line1/rotor_states and /line1/trough/imu")
@@ -308,9 +301,9 @@ def test_a_namespace_moves_every_topic_and_the_service(tmp_path):
     ("publish_rate:=5000.0", "publish_rate = 5000 Hz is out of range"),
 ])
 @pytest.mark.slow
-def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_path, override, reason):
-    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", override],
-                         unique_domain_id(), tmp_path)
+def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(dds, tmp_path, override, reason):
+    process = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", override],
+                          dds.domain(), tmp_path)
     assert process.process.wait(60.0) == 1
     assert reason in process.log()
 
@@ -323,7 +316,7 @@ def test_a_bad_configuration_ends_the_twin_with_exit_code_1_and_the_reason(tmp_p
     (["--params-file", "MALFORMED"], "MALFORMED:4:1: malformed YAML: expected ',' or ']', but got '<stream end>' "
                                      "(while parsing a flow sequence at line 3)"),
 ], ids=["scenario", "preset", "missing", "malformed"])
-def test_a_wrong_params_file_ends_the_twin_with_one_line_and_exit_code_1(tmp_path, arguments, reason):
+def test_a_wrong_params_file_ends_the_twin_with_one_line_and_exit_code_1(dds, tmp_path, arguments, reason):
     """A shipped preset, a scenario, a missing or a malformed file as --params-file: one line naming the fix (or
     the file, line and column), no traceback."""
     scenario = tmp_path / "scenario.yaml"
@@ -331,8 +324,8 @@ def test_a_wrong_params_file_ends_the_twin_with_one_line_and_exit_code_1(tmp_pat
     (tmp_path / "MALFORMED").write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: [1.0\n")
     files = {"SCENARIO": str(scenario), "PRESET": str(REPO / "config" / "presets" / "table1_4.yaml"),
              "MISSING": str(tmp_path / "MISSING"), "MALFORMED": str(tmp_path / "MALFORMED")}
-    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", [files.get(a, a) for a in arguments],
-                         unique_domain_id(), tmp_path)
+    process = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", [files.get(a, a) for a in arguments],
+                          dds.domain(), tmp_path)
     assert process.process.wait(60.0) == 1
     log = process.log().strip()
     name = arguments[1]
@@ -344,16 +337,16 @@ def test_a_wrong_params_file_ends_the_twin_with_one_line_and_exit_code_1(tmp_pat
     ("conveyor.kx:=1.0", "not a parameter of conveyor_twin: conveyor.kx (did you mean conveyor.k_x?)"),
     ("real_time_factor:=0", "expecting type 'DOUBLE': real_time_factor; write 0.0 (a double needs a decimal point)"),
 ], ids=["typo", "integer"])
-def test_a_typed_mistake_ends_the_twin_with_the_fix_and_exit_code_1(tmp_path, override, reason):
-    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", override],
-                         unique_domain_id(), tmp_path)
+def test_a_typed_mistake_ends_the_twin_with_the_fix_and_exit_code_1(dds, tmp_path, override, reason):
+    process = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", override],
+                          dds.domain(), tmp_path)
     assert process.process.wait(60.0) == 1
     assert reason in process.log() and "Traceback" not in process.log()
 
 
 @pytest.mark.slow
-def test_hz_typed_as_rad_s_is_warned_naming_both(tmp_path):
-    twin = Twin(tmp_path, ["-p", "inverter.omega_setpoint:=50.0"])
+def test_hz_typed_as_rad_s_is_warned_naming_both(dds, tmp_path):
+    twin = dds.twin(tmp_path, ["-p", "inverter.omega_setpoint:=50.0"])
     try:
         twin.probe.spin_until(lambda: twin.probe.messages["rotor_states"], 30.0, "the first rotor state")
     finally:

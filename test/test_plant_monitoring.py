@@ -5,17 +5,20 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
-from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id, without_relocks
 from sensor_msgs.msg import JointState
 
 from vibsync_ros.model.parameters import to_dict
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
+from vibsync_ros.ros.testing.processes import executable
 from vibsync_ros.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parents[1]
 
 SCENARIO = "fig7"
 FIG7_SPEED = "6.0"
@@ -46,11 +49,11 @@ def new_state(change: tuple) -> str:
     return change[0 if len(change) == 2 else 1]
 
 
-def vibsync_sim_changes(tmp_path) -> list[tuple[str, float]]:
+def vibsync_sim_changes(dds, tmp_path) -> list[tuple[str, float]]:
     """(new state, mean rotor speed [rad/s]) of every state change vibsync-sim reports for the scenario."""
     summary = tmp_path / "summary.json"
     command = executable("vibsync-sim", "vibsync_ros.sim_cli") + [SCENARIO, "--json", str(summary), "--quiet"]
-    subprocess.run(command, check=True, cwd=REPO, env=ros_environment(0), timeout=600)
+    subprocess.run(command, check=True, cwd=REPO, env=dds.environment(0), timeout=600)
     return [(change["to"], change["omega"]) for change in json.loads(summary.read_text())["state_changes"]]
 
 
@@ -75,10 +78,10 @@ def stamp_seconds(stamp) -> float:
 class PlantMonitor:
     """What a plant's monitoring sees: the synchronization diagnostics and the rotor states."""
 
-    def __init__(self, domain_id: int):
-        self.domain_id = domain_id
-        self.probe = Probe(domain_id, "plant_monitor",
-                           topics={"/diagnostics": DiagnosticArray, "rotor_states": JointState})
+    def __init__(self, dds, domain_id: int):
+        self.dds, self.domain_id = dds, domain_id
+        self.probe = dds.probe(domain_id, "plant_monitor",
+                               topics={"/diagnostics": DiagnosticArray, "rotor_states": JointState})
 
     def watch(self, tmp_path, twin_arguments: list[str], player_arguments: list[str], player_args=(),
               timeout: float = 120.0) -> tuple:
@@ -87,13 +90,13 @@ class PlantMonitor:
         Returns the player's and the twin's RosProcess and their exit codes (player, twin).
         """
         domain = self.domain_id
-        twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", *twin_arguments],
-                          domain, tmp_path)
+        twin = self.dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", *twin_arguments],
+                                domain, tmp_path)
         player = None
         try:
             self.probe.spin_until(lambda: self.probe.statuses(SYNC_STATUS_NAME), 60.0, "the twin's diagnostics")
-            player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", player_arguments, domain,
-                                tmp_path, args=list(player_args))
+            player = self.dds.process("scenario_player", "vibsync_ros.ros.scenario_player", player_arguments, domain,
+                                      tmp_path, args=list(player_args))
             self.probe.spin_until(lambda: player.process.poll() is not None, timeout, "the end of the scenario")
             self.probe.spin_for(0.5)
         finally:
@@ -129,11 +132,11 @@ class PlantMonitor:
 
 
 @pytest.mark.slow
-def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(tmp_path):
-    expected = vibsync_sim_changes(tmp_path)
+def test_the_monitor_sees_the_fig7_switches_that_vibsync_sim_gives(dds, tmp_path, without_relocks):
+    expected = vibsync_sim_changes(dds, tmp_path)
     scenario = load_scenario(SCENARIO)
     assert len(expected) >= 3, f"vibsync-sim reports too few state changes to compare: {expected}"
-    monitor = PlantMonitor(unique_domain_id())
+    monitor = PlantMonitor(dds, dds.domain())
     parameter_file = tmp_path / "fig7_parameters.yaml"
     parameter_file.write_text(yaml.safe_dump(to_dict(scenario.parameters)))
     player, twin, (player_code, twin_code) = monitor.watch(
@@ -167,20 +170,20 @@ loads:
 """
 
 
-def play_short_scenario(tmp_path, real_time_factor: str, duration: float):
+def play_short_scenario(dds, tmp_path, real_time_factor: str, duration: float):
     """Twin (case A) at ``real_time_factor``, a player on a short ramp; returns (player, codes, sync statuses)."""
     path = tmp_path / "short.yaml"
     path.write_text(SHORT_SCENARIO.format(duration=duration, ramp_end=0.8 * duration))
-    monitor = PlantMonitor(unique_domain_id())
+    monitor = PlantMonitor(dds, dds.domain())
     player, _, codes = monitor.watch(tmp_path, ["-p", f"real_time_factor:={real_time_factor}",
                                                 "-p", "preset:=table1_7a_7e",
-                                             "-p", "diagnostic_period:=0.1"], ["-p", f"scenario:={path}"])
+                                                "-p", "diagnostic_period:=0.1"], ["-p", f"scenario:={path}"])
     return player, codes, monitor.statuses(), load_scenario(path)
 
 
 @pytest.mark.slow
-def test_the_player_follows_the_twins_clock_in_free_run(tmp_path):
-    player, codes, statuses, scenario = play_short_scenario(tmp_path, "0.0", 20.0)
+def test_the_player_follows_the_twins_clock_in_free_run(dds, tmp_path):
+    player, codes, statuses, scenario = play_short_scenario(dds, tmp_path, "0.0", 20.0)
     assert codes == (0, 0), player.log()
     assert "done at t = 20 s" in player.log()
     # The setpoint the twin holds is the (rising) program at its model time, never early, at most MAX_LAG late.
@@ -192,8 +195,8 @@ def test_the_player_follows_the_twins_clock_in_free_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(tmp_path):
-    player, codes, statuses, scenario = play_short_scenario(tmp_path, "1.0", 2.0)
+def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(dds, tmp_path):
+    player, codes, statuses, scenario = play_short_scenario(dds, tmp_path, "1.0", 2.0)
     assert codes == (0, 0), player.log()
     assert float(statuses[-1]["setpoint_rad_s"]) == pytest.approx(120.0)
     assert float(statuses[-1]["delta_m_load_nm"]) == pytest.approx(0.1)
@@ -202,13 +205,13 @@ def test_the_player_follows_the_wall_clock_when_the_twin_runs_in_real_time(tmp_p
 
 
 @pytest.mark.slow
-def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(tmp_path):
-    domain = unique_domain_id()
-    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"],
-                      domain,
-                      tmp_path)
+def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(dds, tmp_path):
+    domain = dds.domain()
+    twin = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", "conveyor.m_k:=80.0"],
+                       domain,
+                       tmp_path)
     try:
-        player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=["fig7"])
+        player = dds.process("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=["fig7"])
         code = player.process.wait(60.0)
     finally:
         twin.stop()
@@ -216,8 +219,8 @@ def test_the_player_refuses_a_twin_whose_read_only_parameters_differ(tmp_path):
     assert "conveyor.m_k = 80.0 (scenario: 77.34)" in player.log()
 
 
-def test_the_player_names_the_shipped_scenarios_for_an_unknown_one(tmp_path):
-    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], unique_domain_id(), tmp_path,
-                        args=["no_such_scenario"])
+def test_the_player_names_the_shipped_scenarios_for_an_unknown_one(dds, tmp_path):
+    player = dds.process("scenario_player", "vibsync_ros.ros.scenario_player", [], dds.domain(), tmp_path,
+                         args=["no_such_scenario"])
     assert player.process.wait(60.0) == 2
     assert "unknown scenario 'no_such_scenario'" in player.log() and "fig7" in player.log()

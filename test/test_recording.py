@@ -208,17 +208,16 @@ def test_the_shipped_definitions_are_jazzys():
 @pytest.mark.parametrize("imu, per_state", [
     ([], 1),
     pytest.param(["-p", "imu.rate:=1000.0", "-p", "imu.accel_noise_density:=0.01"], 10, marks=pytest.mark.slow)])
-def test_the_twin_records_what_it_publishes_and_receives(tmp_path, imu, per_state):
+def test_the_twin_records_what_it_publishes_and_receives(dds, tmp_path, imu, per_state):
     """conveyor_twin with record:=FILE (real entry point, real DDS): the state topics, trough/imu at the IMU's rate
     (by default with the state samples, stamp for stamp), /diagnostics, and the commands it received."""
     pytest.importorskip("rclpy")
-    from ros_probe import Probe, RosProcess, unique_domain_id
 
-    domain, path = unique_domain_id(), tmp_path / "twin.mcap"
-    probe = Probe(domain)
-    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node",
-                      ["-p", "rerun:=off", "-p", f"record:={path}", "-p", "real_time_factor:=5.0", *imu], domain,
-                      tmp_path)
+    domain, path = dds.domain(), tmp_path / "twin.mcap"
+    probe = dds.probe(domain)
+    twin = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node",
+                       ["-p", "rerun:=off", "-p", f"record:={path}", "-p", "real_time_factor:=5.0", *imu], domain,
+                       tmp_path)
     try:
         probe.spin_until(lambda: probe.messages["rotor_states"], 60.0, "the twin's first state")
         probe.wait_for_subscribers("speed_setpoint")
@@ -248,14 +247,14 @@ def test_the_twin_records_what_it_publishes_and_receives(tmp_path, imu, per_stat
     assert imu_stamps == sorted(imu_stamps)
 
 
-def test_a_record_path_that_cannot_be_written_ends_the_twin_with_1_naming_it(tmp_path):
+def test_a_record_path_that_cannot_be_written_ends_the_twin_with_1_naming_it(dds, tmp_path):
     pytest.importorskip("rclpy")
     import subprocess
 
-    from ros_probe import executable, ros_environment, unique_domain_id
+    from vibsync_ros.ros.testing.processes import executable
 
     path = tmp_path / "no_such_folder" / "twin.mcap"
     result = subprocess.run(executable("conveyor_twin", "vibsync_ros.ros.twin_node")
                             + ["--ros-args", "-p", "rerun:=off", "-p", f"record:={path}"],
-                            env=ros_environment(unique_domain_id()), capture_output=True, text=True, timeout=120)
+                            env=dds.environment(dds.domain()), capture_output=True, text=True, timeout=120)
     assert result.returncode == 1 and f"record = '{path}'" in result.stderr, result.stderr[-2000:]

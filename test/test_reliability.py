@@ -17,11 +17,11 @@ import sys
 import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import AccelStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_probe import ERROR, OK, Probe, Twin, assert_all_finite, unique_domain_id
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -30,6 +30,7 @@ from vibsync_ros.model.estimator import STATES
 from vibsync_ros.model.parameters import describe, load_preset
 from vibsync_ros.model.simulation import ConveyorSimulation, InputError
 from vibsync_ros.ros.parameters import MODEL_NAMES, SETTINGS, ros_name
+from vibsync_ros.ros.testing.probe import assert_all_finite
 
 pytestmark = pytest.mark.slow
 
@@ -129,21 +130,21 @@ def a_parameter(rng: random.Random) -> Parameter:
 class Fleet:
     """Two namespaced twins in one domain (one free-running, one paced and without /clock), one probe."""
 
-    def __init__(self, tmp_path):
-        domain = unique_domain_id()
+    def __init__(self, dds, tmp_path):
+        domain = dds.domain()
         newest = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         topics = {f"/{ns}/{topic}": kind for ns in ("fuzz_a", "fuzz_b") for topic, kind in
                   (("rotor_states", JointState), ("phase_difference", Float64), ("trough/accel", AccelStamped),
                    ("trough/imu", Imu))}
-        self.probe = Probe(domain, topics=topics, qos=newest)     # and /diagnostics, reliable
+        self.probe = dds.probe(domain, topics=topics, qos=newest)     # and /diagnostics, reliable
         common = ["-p", "diagnostic_period:=0.1", "-p", "preset:=table1_7a_7e"]
-        self.twins = [Twin(tmp_path, ["-p", "real_time_factor:=0.0", *common], domain=domain, namespace="/fuzz_a",
-                           probe=self.probe),
-                      Twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "publish_clock:=false", *common],
-                           domain=domain, namespace="/fuzz_b", probe=self.probe)]
+        self.twins = [dds.twin(tmp_path, ["-p", "real_time_factor:=0.0", *common], domain=domain, namespace="/fuzz_a",
+                               probe=self.probe),
+                      dds.twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "publish_clock:=false", *common],
+                               domain=domain, namespace="/fuzz_b", probe=self.probe)]
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.publishers = {(twin.namespace, topic): self.probe.node.create_publisher(kind, f"{twin.namespace}/{topic}",
-                                                                                        reliable)
+                                                                                     reliable)
                            for twin in self.twins for topic, kind in (("speed_setpoint", Float64),
                                                                       ("load_torque", Float64),
                                                                       ("load_torques", Float64MultiArray))}
@@ -152,23 +153,23 @@ class Fleet:
         self.probe.spin_until(lambda: all(p.get_subscription_count() for p in self.publishers.values()), 30.0,
                               "the twins' command subscriptions")
 
-    def counts(self, twin: Twin) -> tuple[int, int]:
+    def counts(self, twin) -> tuple[int, int]:
         status = twin.latest_status("simulation", newer_than=time.monotonic())
         return int(status["commands"]), int(status["rejected_commands"])
 
-    def send_batch(self, twin: Twin, batch: list) -> None:
+    def send_batch(self, twin, batch: list) -> None:
         start = time.monotonic()
         for i, (topic, message) in enumerate(batch):
             self.publishers[(twin.namespace, topic)].publish(message)
             while time.monotonic() - start < (i + 1) / COMMAND_RATE:
                 self.probe.executor.spin_once(timeout_sec=0.0002)
 
-    def wait_for_counts(self, twin: Twin, expected: tuple[int, int]) -> None:
+    def wait_for_counts(self, twin, expected: tuple[int, int]) -> None:
         self.probe.spin_until(lambda: self.counts(twin) == expected, 60.0,
                               f"{twin.namespace} counting {expected} (has {self.counts(twin)})")
 
 
-def check_diagnostics(probe: Probe, twin: Twin) -> int:
+def check_diagnostics(probe, twin) -> int:
     """The twin's statuses came without long gaps and agree with themselves; returns how many arrays."""
     times, arrays = [], 0
     for received, array in probe.messages["/diagnostics"]:
@@ -179,9 +180,9 @@ def check_diagnostics(probe: Probe, twin: Twin) -> int:
         times.append(received)
         simulation = mine[f"{twin.node_name}: simulation"]
         halted = "halted until reset or a parameter change" in simulation.message
-        assert (simulation.level == ERROR) == halted, simulation
+        assert (simulation.level == DiagnosticStatus.ERROR) == halted, simulation
         assert halted or simulation.message == "running" or "overruns" in simulation.message, simulation
-        if simulation.level == OK:
+        if simulation.level == DiagnosticStatus.OK:
             assert simulation.message == "running"
         synchronization = mine.get(f"{twin.node_name}: synchronization")
         if synchronization is not None:
@@ -192,9 +193,9 @@ def check_diagnostics(probe: Probe, twin: Twin) -> int:
     return arrays
 
 
-def test_two_twins_survive_fuzzed_commands_parameters_resets_and_signals_under_a_cpu_hog(tmp_path):
+def test_two_twins_survive_fuzzed_commands_parameters_resets_and_signals_under_a_cpu_hog(dds, tmp_path):
     rng = random.Random(20240610)
-    fleet = Fleet(tmp_path)
+    fleet = Fleet(dds, tmp_path)
     probe, (twin_a, twin_b) = fleet.probe, fleet.twins
     scratch = ConveyorSimulation(load_preset("table1_7a_7e"))
     omega_max = scratch.parameters.omega_max

@@ -14,9 +14,9 @@ import sys
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from ros_probe import Probe, RosProcess, executable, ros_environment, unique_domain_id
 
 from vibsync_ros.model.vibration_monitor import VibrationMonitor
+from vibsync_ros.ros.testing.processes import executable
 from vibsync_ros.sim_cli import main as vibsync_sim
 
 mcap_reader = pytest.importorskip("mcap.reader")
@@ -73,7 +73,7 @@ def changes(pairs):
 
 
 @pytest.mark.slow   # 40 s: a 30 s recording, replayed at 5x
-def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
+def test_sync_monitor_reports_the_same_states_on_a_replay(dds, recording):
     twin = json.loads((recording / "run.json").read_text())
     assert [twin["state_changes"][0]["from"]] + [c["to"] for c in twin["state_changes"]] == TWIN_STATES
     offline, monitor = [], VibrationMonitor()
@@ -88,17 +88,17 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
     def clock_times():
         return [m.clock.sec + 1e-9 * m.clock.nanosec for _, m in probe.messages["/clock"]]
 
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"/diagnostics": DiagnosticArray}, clock=True)
-    monitor_process = RosProcess(MONITOR, "vibsync_ros.ros.sync_monitor",
-                                 ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable"],
-                                 domain, recording)
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"/diagnostics": DiagnosticArray}, clock=True)
+    monitor_process = dds.process(MONITOR, "vibsync_ros.ros.sync_monitor",
+                                  ["-p", "qos_overrides./trough/imu.subscription.reliability:=reliable"],
+                                  domain, recording)
     # the probe sees the monitor's /diagnostics publisher before any sample goes out (else its first statuses,
     # starting and the first change, may go out before the two are matched)
     probe.spin_until(lambda: probe.node.count_publishers("/diagnostics") > 0, 60.0, "the monitor's /diagnostics")
     replay = subprocess.Popen(executable("vibsync-replay", "vibsync_ros.ros.replay")
                               + [str(recording / "run.mcap"), "--rate", str(RATE), "--topics", "/trough/imu",
-                                 "--wait-for", "/trough/imu"], env=ros_environment(domain), stdout=subprocess.PIPE,
+                                 "--wait-for", "/trough/imu"], env=dds.environment(domain), stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True)
     try:
         probe.spin_until(lambda: replay.poll() is not None, 30.0 + 3 * 30.0 / RATE, "the end of the replay")
@@ -122,9 +122,9 @@ def test_sync_monitor_reports_the_same_states_on_a_replay(recording):
     assert wall > 0.8 * (clock[-1] - clock[0]) / RATE                           # the recording's timing, not faster
 
 
-def test_bad_input_exits_2_naming_it(recording, tmp_path):
+def test_bad_input_exits_2_naming_it(dds, recording, tmp_path):
     command = executable("vibsync-replay", "vibsync_ros.ros.replay")
-    env = ros_environment(unique_domain_id())
+    env = dds.environment(dds.domain())
     cases = (([str(recording / "run.mcap"), "--topics", "/no_such"], "no topic /no_such; it has /diagnostics"),
              ([str(tmp_path / "missing.mcap")], "cannot read it as MCAP"),
              ([str(recording / "run.mcap"), "--rate", "0"], "--rate 0: must be > 0"))
@@ -139,17 +139,17 @@ def test_help_exits_0():
     assert result.returncode == 0 and "--loop" in result.stdout and "/clock" in result.stdout
 
 
-def test_loop_starts_over_until_ctrl_c(recording):
+def test_loop_starts_over_until_ctrl_c(dds, recording):
     """--loop: /clock goes back to the start after the end (a positive event), and SIGINT ends it with 0."""
     import signal
 
     from rosgraph_msgs.msg import Clock
 
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"/clock": Clock})
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"/clock": Clock})
     replay = subprocess.Popen(executable("vibsync-replay", "vibsync_ros.ros.replay")
                               + [str(recording / "run.mcap"), "--rate", "30", "--topics", "/trough/imu", "--loop"],
-                              env=ros_environment(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                              env=dds.environment(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         def went_back():
             times = [m.clock.sec + 1e-9 * m.clock.nanosec for _, m in probe.messages["/clock"]]

@@ -1,6 +1,6 @@
 """The twin as a ROS citizen (issue 10): its clock, its inputs, its failures, its conventions.
 
-Real entry point over real DDS (ros_probe.Twin). Timing bounds here are the issue's stated
+Real entry point over real DDS (the dds fixture of conftest.py). Timing bounds here are the issue's stated
 requirements with a wide margin for a loaded CI machine (the real figures are measured in
 bench/bench_ros_timebase.py): stamp - wall at factor 1 (20 ms median required, 100 ms asserted),
 service replies (100 ms required: the median is held to it, the worst call to 1 s).
@@ -11,38 +11,26 @@ import signal
 import statistics
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy  # after ros_probe, which skips these tests where rclpy is missing
-from diagnostic_msgs.msg import DiagnosticArray
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter as RclpyParameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from ros_probe import (
-    ERROR,
-    OK,
-    REPO,
-    WARN,
-    Probe,
-    Twin,
-    assert_all_finite,
-    double,
-    executable,
-    ros_environment,
-    served,
-    stamp_seconds,
-    twin_in_process,
-    unique_domain_id,
-    wait_for_a_build,
-    wait_until,
-)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from vibsync_ros.model.parameters import load_preset
+from vibsync_ros.ros.testing.probe import assert_all_finite, double, stamp_seconds
+from vibsync_ros.ros.testing.processes import executable
+from vibsync_ros.testing import wait_until
+
+REPO = Path(__file__).resolve().parents[1]
 
 CASE_A = "table1_7a_7e"
 WALL_MARGIN = 0.25
@@ -61,7 +49,7 @@ def wall_now() -> float:
     return time.time() - time.monotonic()
 
 
-def stamp_minus_wall(probe: Probe, topic: str, after: float) -> list[float]:
+def stamp_minus_wall(probe, topic: str, after: float) -> list[float]:
     """stamp - wall clock at receipt [s] of every ``topic`` message received after monotonic time ``after``."""
     offset = wall_now()
     return [stamp_seconds(m) - (received + offset) for received, m in probe.messages[topic] if received > after]
@@ -72,16 +60,16 @@ def clock_seconds(message) -> float:
 
 
 @pytest.fixture(scope="module")
-def running_twin(tmp_path_factory):
+def running_twin(dds, tmp_path_factory):
     """Case A, free run, shared by the tests that only talk to a running twin."""
-    twin = Twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"])
+    twin = dds.twin(tmp_path_factory.mktemp("twin"), ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"])
     twin.latest_status("synchronization")
     yield twin
     code, _ = twin.stop()
     assert code == 0
 
 
-def set_ok(twin: Twin, *parameters) -> None:
+def set_ok(twin, *parameters) -> None:
     results = twin.probe.set_parameters(*parameters, node=twin.node_name)
     assert all(r.successful for r in results), [r.reason for r in results]
 
@@ -89,12 +77,12 @@ def set_ok(twin: Twin, *parameters) -> None:
 # --- 1. time base -------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_at_factor_1_stamps_follow_the_wall_clock_through_an_overrun(tmp_path):
+def test_at_factor_1_stamps_follow_the_wall_clock_through_an_overrun(dds, tmp_path):
     """A stall of 2 s (SIGSTOP) drops simulated time: it shows as an overrun, not in the stamps."""
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray}, qos=NEWEST)
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "diagnostic_period:=0.2"], domain=domain,
-                probe=probe)
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray}, qos=NEWEST)
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "diagnostic_period:=0.2"], domain=domain,
+                    probe=probe)
     try:
         probe.spin_until(lambda: len(probe.messages["rotor_states"]) > 50, 30.0, "rotor states")
         twin.process.process.send_signal(signal.SIGSTOP)
@@ -114,7 +102,7 @@ def test_at_factor_1_stamps_follow_the_wall_clock_through_an_overrun(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_first_start_after_an_install_runs_while_numba_compiles(tmp_path, monkeypatch):
+def test_the_first_start_after_an_install_runs_while_numba_compiles(dds, tmp_path, monkeypatch):
     """On an empty numba cache (a fresh install) the twin runs before its fast path and estimator are compiled
     (issue 22: it waited ~10 s for them), on their interpreted source, and goes on compiled when the code is in
     the cache, at factor 1 losing no time from then on (the estimator once compiled in the first chunk: ~2 s
@@ -122,7 +110,7 @@ def test_the_first_start_after_an_install_runs_while_numba_compiles(tmp_path, mo
     overruns then."""
     cache = tmp_path / "numba_cache"
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(cache))   # as after a fresh install
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "diagnostic_period:=0.2"])
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=1.0", "-p", "diagnostic_period:=0.2"])
 
     def status_after(sim_time: float, what: str) -> dict:
         return twin.probe.spin_until(
@@ -143,13 +131,13 @@ def test_the_first_start_after_an_install_runs_while_numba_compiles(tmp_path, mo
 
 
 @pytest.mark.slow
-def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wall(tmp_path):
+def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wall(dds, tmp_path):
     """1 -> 0 -> 1: /clock runs from the wall time on and never goes back; back at 1 the stamps follow the
     wall clock (they were 74-258 s in the future); publish_clock:=false stops /clock."""
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray}, clock=True,
-                  qos=NEWEST)
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=1.0"], domain=domain, probe=probe)
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray}, clock=True,
+                      qos=NEWEST)
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=1.0"], domain=domain, probe=probe)
     sim_time_client = rclpy.create_node("sim_time_client", context=probe.context,  # rclpy's TimeSource
                                         parameter_overrides=[RclpyParameter("use_sim_time", value=True)])
     probe.executor.add_node(sim_time_client)
@@ -190,10 +178,10 @@ def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wal
 # --- 2. inputs that crashed or silenced it ------------------------------------------------------
 
 @pytest.mark.slow
-def test_a_free_body_along_an_axis_runs(tmp_path):
+def test_a_free_body_along_an_axis_runs(dds, tmp_path):
     """Zero stiffness is in the documented range [0, 1e10]: the twin starts and runs (it exited with a
     LinAlgError traceback), at start-up and at run time; diagnostics are finite or 'none'."""
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=0.0", "-p", "conveyor.k_x:=0.0"])
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=0.0", "-p", "conveyor.k_x:=0.0"])
     probe = twin.probe
     try:
         probe.spin_until(lambda: len(probe.messages["rotor_states"]) > 100, 60.0,
@@ -211,12 +199,12 @@ def test_a_free_body_along_an_axis_runs(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_diverging_model_reports_error_until_a_parameter_change(tmp_path):
+def test_a_diverging_model_reports_error_until_a_parameter_change(dds, tmp_path):
     """k_x = 1e10 N/m at dt = 0.01 s makes RK4 unstable: the twin halts, and /diagnostics keep coming with
     ERROR and the reason (it went silent with 'running'); restoring k_x and a reset resume it."""
     preset = load_preset(CASE_A)
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=2.0", "-p", "dt:=0.01", "-p", f"preset:={CASE_A}",
-                           "-p", "diagnostic_period:=0.5"])
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=2.0", "-p", "dt:=0.01", "-p", f"preset:={CASE_A}",
+                               "-p", "diagnostic_period:=0.5"])
     probe = twin.probe
     try:
         probe.spin_until(lambda: len(probe.messages["rotor_states"]) > 20, 30.0, "rotor states")
@@ -224,7 +212,7 @@ def test_a_diverging_model_reports_error_until_a_parameter_change(tmp_path):
         diverged = time.monotonic()
         first = twin.latest_status("simulation", newer_than=diverged)
         probe.spin_for(2.5)
-        halted = [s for s in twin.statuses("simulation") if s["level"] == ERROR]
+        halted = [s for s in twin.statuses("simulation") if s["level"] == DiagnosticStatus.ERROR]
         states_while_halted = len(probe.messages["rotor_states"])
         set_ok(twin, double("conveyor.k_x", preset.conveyor.k_x))   # resumes from the last finite state ...
         assert probe.reset().success                                # ... which has blown up: start afresh
@@ -235,10 +223,10 @@ def test_a_diverging_model_reports_error_until_a_parameter_change(tmp_path):
     finally:
         code, _ = twin.stop()
     assert code == 0
-    assert first["level"] == ERROR and "diverged" in first["message"], first
+    assert first["level"] == DiagnosticStatus.ERROR and "diverged" in first["message"], first
     assert len(halted) >= 4, halted                    # every diagnostic_period of wall time while halted
     assert all("diverged" in s["message"] and "until reset or a parameter change" in s["message"] for s in halted)
-    assert running["level"] != ERROR and running["message"] != first["message"]
+    assert running["level"] != DiagnosticStatus.ERROR and running["message"] != first["message"]
     assert_all_finite(probe)
 
 
@@ -256,21 +244,21 @@ def test_settings_are_checked_strictly(running_twin):
 # --- 3. responsiveness --------------------------------------------------------------------------
 
 def test_a_load_or_setpoint_change_builds_no_analysis_tables_and_others_build_them_off_the_stepping_thread(
-        monkeypatch):
+        twin_in_process):
     """Every accepted change rebuilt the tables under the stepping lock (0.13-1.28 s), loads included."""
-    with twin_in_process(monkeypatch) as (node, builds):
-        at_start = len(builds)
-        for name, value in (("loads.delta_m_load", 0.3), ("loads.m_load_common", 0.1),
-                            ("inverter.omega_setpoint", 120.0)):
-            assert node.set_parameters([RclpyParameter(name, value=value)])[0].successful
-        served(node)                                    # the stepping thread has applied them
-        assert node.stepper.sim.parameters.loads.delta_m_load == 0.3 and node.stepper.sim.setpoint == 120.0
-        assert node.stepper.tables_wanted is None and len(builds) == at_start, builds   # no tables asked, none built
-        assert node.set_parameters([RclpyParameter("conveyor.k_x", value=5e5)])[0].successful
-        assert wait_for_a_build(builds, at_start) == ["conveyor_twin_analysis"]
+    node, builds = twin_in_process.node, twin_in_process.builds
+    at_start = len(builds)
+    for name, value in (("loads.delta_m_load", 0.3), ("loads.m_load_common", 0.1),
+                        ("inverter.omega_setpoint", 120.0)):
+        assert node.set_parameters([RclpyParameter(name, value=value)])[0].successful
+    twin_in_process.served()                                  # the stepping thread has applied them
+    assert node.stepper.sim.parameters.loads.delta_m_load == 0.3 and node.stepper.sim.setpoint == 120.0
+    assert node.stepper.tables_wanted is twin_in_process.wanted_at_start and len(builds) == at_start, builds
+    assert node.set_parameters([RclpyParameter("conveyor.k_x", value=5e5)])[0].successful
+    assert twin_in_process.wait_for_a_build(at_start) == ["conveyor_twin_analysis"]
 
 
-def timed_calls(probe: Probe, kind, name: str, requests) -> list[float]:
+def timed_calls(probe, kind, name: str, requests) -> list[float]:
     """Wall time [s] of each call of one persistent client (its discovery excluded)."""
     client = probe.node.create_client(kind, name)
     probe.spin_until(client.service_is_ready, 30.0, f"service {name}")
@@ -285,12 +273,12 @@ def timed_calls(probe: Probe, kind, name: str, requests) -> list[float]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("factor", ["1000.0", "0.0"])
-def test_services_answer_at_any_factor_and_the_achieved_factor_is_true(tmp_path, factor):
+def test_services_answer_at_any_factor_and_the_achieved_factor_is_true(dds, tmp_path, factor):
     """get_parameters took 3.3-9.5 s at 1000, SetParameters went unanswered for 8 s; the achieved factor
     read 2-3 while the twin ran 9-12x."""
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"/diagnostics": DiagnosticArray}, clock=True, qos=NEWEST)
-    twin = Twin(tmp_path, ["-p", f"real_time_factor:={factor}"], domain=domain, probe=probe)
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"/diagnostics": DiagnosticArray}, clock=True, qos=NEWEST)
+    twin = dds.twin(tmp_path, ["-p", f"real_time_factor:={factor}"], domain=domain, probe=probe)
     try:
         probe.spin_until(lambda: len(probe.messages["/clock"]) > 10, 30.0, "/clock")
         node = twin.node_name
@@ -314,24 +302,24 @@ def test_services_answer_at_any_factor_and_the_achieved_factor_is_true(tmp_path,
     reported = float(simulation["real_time_factor_achieved"])
     assert 0.5 < reported / measured < 2.0, (reported, measured)   # it read 2-3 while the twin ran 9-12x
     if factor == "1000.0":  # out of reach on any machine here: said so, with the lost time
-        assert simulation["level"] != OK and float(simulation["lost_time_s"]) > 0.0
+        assert simulation["level"] != DiagnosticStatus.OK and float(simulation["lost_time_s"]) > 0.0
 
 
-def command_count(twin: Twin, after: float) -> int:
+def command_count(twin, after: float) -> int:
     """Commands applied or rejected, by the newest simulation status received after ``after``."""
     status = twin.latest_status("simulation", newer_than=after)
     return int(status["commands"]) + int(status["rejected_commands"])
 
 
 @pytest.mark.slow
-def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishers(tmp_path):
+def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishers(dds, tmp_path):
     """At 200 setpoints/s 49-195 of 200 arrived; a burst of 200 delivered 10-14; a best-effort publisher was
     refused (incompatible QoS). A twin of its own, whose probe reads only /diagnostics: the shared probe also
     reads the state topics, which a free-running twin publishes at ~22,000 messages a second (55x; the
     probe takes ~5,300 a second), and that load on two cores cost 75 of 2,499 commands in one CI run."""
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"/diagnostics": DiagnosticArray})
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"], domain=domain, probe=probe)
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"/diagnostics": DiagnosticArray})
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=0.0", "-p", f"preset:={CASE_A}"], domain=domain, probe=probe)
     try:
         served_without_loss(twin, probe)
     finally:
@@ -339,7 +327,7 @@ def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishe
     assert code == 0
 
 
-def served_without_loss(twin: Twin, probe: Probe) -> None:
+def served_without_loss(twin, probe) -> None:
     twin.latest_status("synchronization")
     reliable = probe.node.create_publisher(Float64, "speed_setpoint",
                                            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
@@ -367,11 +355,11 @@ def served_without_loss(twin: Twin, probe: Probe) -> None:
 # --- 4. conventions, command line, logs ---------------------------------------------------------
 
 @pytest.mark.slow
-def test_two_namespaced_twins_publish_distinct_diagnostics(tmp_path):
+def test_two_namespaced_twins_publish_distinct_diagnostics(dds, tmp_path):
     """Both published 'conveyor_twin: synchronization' on /diagnostics: an aggregator merged them."""
-    domain = unique_domain_id()
-    first = Twin(tmp_path, ["-p", "real_time_factor:=0.0"], domain=domain, namespace="/line1")
-    second = Twin(tmp_path, ["-p", "real_time_factor:=0.0"], domain=domain, namespace="/line2", probe=first.probe)
+    domain = dds.domain()
+    first = dds.twin(tmp_path, ["-p", "real_time_factor:=0.0"], domain=domain, namespace="/line1")
+    second = dds.twin(tmp_path, ["-p", "real_time_factor:=0.0"], domain=domain, namespace="/line2", probe=first.probe)
     try:
         for twin in (first, second):
             twin.latest_status("synchronization")
@@ -384,10 +372,10 @@ def test_two_namespaced_twins_publish_distinct_diagnostics(tmp_path):
                      "/line2/conveyor_twin: synchronization", "/line2/conveyor_twin: simulation"}
 
 
-def test_help_prints_the_usage_and_starts_no_twin():
+def test_help_prints_the_usage_and_starts_no_twin(dds):
     """`conveyor_twin --help` started a twin (one ran for 10 minutes on domain 0)."""
     result = subprocess.run(executable("conveyor_twin", "vibsync_ros.ros.twin_node") + ["--help"], cwd=REPO,
-                            env=ros_environment(unique_domain_id()), capture_output=True, text=True, timeout=60)
+                            env=dds.environment(dds.domain()), capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     for text in ("speed_setpoint", "load_torques", "rotor_states", "trough/imu", "/diagnostics", "/clock", "reset",
                  "real_time_factor", "publish_clock", "preset", "parameter_file", "exit codes"):
@@ -395,12 +383,12 @@ def test_help_prints_the_usage_and_starts_no_twin():
     assert "[INFO]" not in result.stdout + result.stderr     # no node came up
 
 
-def test_the_log_says_what_was_loaded_and_each_state_change(tmp_path):
+def test_the_log_says_what_was_loaded_and_each_state_change(dds, tmp_path):
     """It never said which preset or parameter file it loaded, nor logged state changes."""
     params = tmp_path / "twin.yaml"
     params.write_text("conveyor_twin:\n  ros__parameters:\n    real_time_factor: 0.0\n    preset: table1_7a_7e\n"
                       "    conveyor: {k_x: 50000.0}\n")
-    twin = Twin(tmp_path, ["--params-file", str(params)])
+    twin = dds.twin(tmp_path, ["--params-file", str(params)])
     try:
         twin.wait_for_state("desired")
         twin.probe.spin_for(0.5)
@@ -440,7 +428,8 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     held = dataclasses.replace(status, state="desired")   # the WARN shows where no ERROR state overrides it
     diagnostic = synchronization_status(held, sim.setpoint, "twin", 0.1, 5.0, analysis_error=error)
     values = {kv.key: kv.value for kv in diagnostic.values}
-    assert diagnostic.level == WARN and "analysis not available: LinAlgError: Singular matrix" in diagnostic.message
+    assert diagnostic.level == DiagnosticStatus.WARN
+    assert "analysis not available: LinAlgError: Singular matrix" in diagnostic.message
     assert values["predicted_state"] == values["m_sync_max_nm"] == values["margin_nm"] == "none"
     delivered = []
     builder = stepper.TablesBuilder(lambda *result: delivered.append((threading.current_thread().name, result)))
@@ -452,7 +441,7 @@ def test_when_the_analysis_raises_the_twin_runs_on_and_says_so(monkeypatch):
     assert delivered and delivered[0][0] == "conveyor_twin_analysis" and delivered[0][1][2] == error
 
 
-def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_thread(monkeypatch):
+def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_thread(dds, monkeypatch):
     """Whatever the model raises, the stepping thread goes on: it halts and reports, and resumes on a change."""
     from rclpy.context import Context
 
@@ -461,7 +450,7 @@ def test_a_failing_request_or_step_neither_kills_nor_silences_the_stepping_threa
     from vibsync_ros.ros.twin_node import ConveyorTwin
 
     context = Context()
-    rclpy.init(context=context, domain_id=unique_domain_id())
+    rclpy.init(context=context, domain_id=dds.domain())
     node = ConveyorTwin(context=context, parameter_overrides=[RclpyParameter("rerun", value="off"),
                                                               RclpyParameter("real_time_factor", value=0.0)])
     try:

@@ -5,16 +5,19 @@ from __future__ import annotations
 import re
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
-from ros_probe import REPO, Probe, RosProcess, executable, ros_environment, unique_domain_id
 from sensor_msgs.msg import JointState
 
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
+from vibsync_ros.ros.testing.processes import executable
 from vibsync_ros.testing import wait_until
+
+REPO = Path(__file__).resolve().parents[1]
 
 SCENARIO = """\
 preset: table1_7a_7e
@@ -27,10 +30,10 @@ loads:
 """
 
 
-def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing():
+def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing(dds):
     start = time.monotonic()
     result = subprocess.run(executable("scenario_player", "vibsync_ros.ros.scenario_player") + ["--help"], cwd=REPO,
-                            env=ros_environment(unique_domain_id()), capture_output=True, text=True, timeout=60)
+                            env=dds.environment(dds.domain()), capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     text = result.stdout
     for parameter in ("scenario", "twin", "configure_twin", "wait_timeout", "rate"):
@@ -43,10 +46,10 @@ def test_help_lists_the_parameters_and_exit_codes_and_starts_nothing():
 
 
 @pytest.mark.slow
-def test_without_a_twin_it_says_what_it_waits_for_and_gives_up_with_exit_1(tmp_path):
-    domain = unique_domain_id()
-    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", ["-p", "wait_timeout:=2.0"], domain,
-                        tmp_path, args=["fig7"])
+def test_without_a_twin_it_says_what_it_waits_for_and_gives_up_with_exit_1(dds, tmp_path):
+    domain = dds.domain()
+    player = dds.process("scenario_player", "vibsync_ros.ros.scenario_player", ["-p", "wait_timeout:=2.0"], domain,
+                         tmp_path, args=["fig7"])
     assert player.process.wait(60.0) == 1
     log = player.log()
     assert (f"waiting up to 2 s for a twin subscribed to speed_setpoint and load_torques (ROS_DOMAIN_ID {domain}, "
@@ -57,19 +60,19 @@ def test_without_a_twin_it_says_what_it_waits_for_and_gives_up_with_exit_1(tmp_p
 
 
 @pytest.mark.slow
-def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(tmp_path):
+def test_it_waits_for_a_late_twin_then_reports_progress_to_the_end(dds, tmp_path):
     """The player starts first, the twin 2 s later (at 2x real time: the player follows its /clock)."""
     scenario = tmp_path / "short.yaml"
     scenario.write_text(SCENARIO)
-    domain = unique_domain_id()
-    player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path,
-                        args=[str(scenario)])
+    domain = dds.domain()
+    player = dds.process("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path,
+                         args=[str(scenario)])
     twin = None
     try:
         wait_until(lambda: "waiting up to" in player.log(), 60.0, "the player to wait for a twin")
-        twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node",
-                          ["-p", "rerun:=off", "-p", "preset:=table1_7a_7e", "-p", "real_time_factor:=2.0"], domain,
-                          tmp_path)
+        twin = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node",
+                           ["-p", "rerun:=off", "-p", "preset:=table1_7a_7e", "-p", "real_time_factor:=2.0"], domain,
+                           tmp_path)
         code = player.process.wait(90.0)
     finally:
         player.stop()
@@ -101,20 +104,20 @@ TRIP = {"preset": "table1_5b_7c", "duration": 4.0, "setpoint": [{"type": "step",
 
 
 @pytest.mark.slow
-def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times(tmp_path):
+def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times(dds, tmp_path):
     """Issue 14: faults.motor_supply goes to the twin at 1.5 s and back at 2.5 s of its /clock after the reset (the twin
     at 4x real time): rotor_states' effort (M_el) of motor 2 is 0 for that second and only then, motor 1's is not."""
     scenario = tmp_path / "trip.yaml"
     scenario.write_text(yaml.safe_dump(TRIP))
-    domain = unique_domain_id()
-    probe = Probe(domain, "fault_probe", topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray})
-    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"],
-                      domain, tmp_path)
+    domain = dds.domain()
+    probe = dds.probe(domain, "fault_probe", topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray})
+    twin = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node",
+                       ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"], domain, tmp_path)
     player = None
     try:
         probe.spin_until(lambda: probe.messages["rotor_states"], 60.0, "the twin's rotor_states")
-        player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path,
-                            args=[str(scenario)])
+        player = dds.process("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path,
+                             args=[str(scenario)])
         probe.spin_until(lambda: player.process.poll() is not None, 90.0, "the end of the scenario")
         probe.spin_for(0.3)
     finally:

@@ -4,34 +4,38 @@ from __future__ import annotations
 import re
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402  (after ros_probe's skip)
-from ros_probe import REPO, RosProcess, executable, rclpy, ros_environment, unique_domain_id
-from sensor_msgs.msg import JointState  # noqa: E402
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
 
-from vibsync_ros.ros import status_cli  # noqa: E402
+from vibsync_ros.ros import status_cli
+from vibsync_ros.ros.testing.processes import executable
+
+REPO = Path(__file__).resolve().parents[1]
 
 
-def run_status(domain: int, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+def run_status(dds, domain: int, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
     return subprocess.run(executable("vibsync-status", "vibsync_ros.ros.status_cli") + list(args), cwd=REPO,
-                          env=ros_environment(domain), capture_output=True, text=True, timeout=timeout)
+                          env=dds.environment(domain), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
-def twin(tmp_path_factory):
+def twin(dds, tmp_path_factory):
     """A twin in real time under /line1; yields its domain once its diagnostics are out."""
-    domain = unique_domain_id()
-    process = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"],
-                         domain,
-                         tmp_path_factory.mktemp("twin"))
+    domain = dds.domain()
+    process = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", ["-p", "rerun:=off", "-r", "__ns:=/line1"],
+                          domain,
+                          tmp_path_factory.mktemp("twin"))
     yield domain
     process.stop()
 
 
 @pytest.mark.slow
-def test_snapshot_of_a_twin_in_a_namespace(twin):
-    result = run_status(twin, "--namespace", "/line1", "--timeout", "30")
+def test_snapshot_of_a_twin_in_a_namespace(dds, twin):
+    result = run_status(dds, twin, "--namespace", "/line1", "--timeout", "30")
     assert result.returncode == 0, result.stderr
     out = result.stdout
     assert out.startswith(f"/line1/conveyor_twin (ROS_DOMAIN_ID {twin}, namespace /line1")
@@ -45,25 +49,25 @@ def test_snapshot_of_a_twin_in_a_namespace(twin):
 
 
 @pytest.mark.slow
-def test_echo_prints_count_messages(twin):
-    result = run_status(twin, "-n", "line1", "--echo", "phase_difference", "--count", "3", "--timeout", "30")
+def test_echo_prints_count_messages(dds, twin):
+    result = run_status(dds, twin, "-n", "line1", "--echo", "phase_difference", "--count", "3", "--timeout", "30")
     assert result.returncode == 0, result.stderr
     assert len(re.findall(r"^data: -?\d+\.\d+", result.stdout, re.MULTILINE)) == 3
     assert result.stdout.count("---\n") == 3
 
 
 @pytest.mark.slow
-def test_follow_prints_each_diagnostics_update(twin):
-    result = run_status(twin, "--follow", "--count", "2", "--timeout", "30", "--ros-args", "-r", "__ns:=/line1")
+def test_follow_prints_each_diagnostics_update(dds, twin):
+    result = run_status(dds, twin, "--follow", "--count", "2", "--timeout", "30", "--ros-args", "-r", "__ns:=/line1")
     assert result.returncode == 0, result.stderr
     assert result.stdout.count("conveyor_twin: synchronization [") == 2
 
 
 @pytest.mark.slow
-def test_another_namespace_gets_nothing_and_exits_1(twin):
+def test_another_namespace_gets_nothing_and_exits_1(dds, twin):
     """/diagnostics is global: the /line1 twin's statuses must not pass for those of /conveyor_twin."""
     start = time.monotonic()
-    result = run_status(twin, "--timeout", "3")
+    result = run_status(dds, twin, "--timeout", "3")
     assert result.returncode == 1
     assert (f"nothing on /diagnostics from the twin within 3 s (ROS_DOMAIN_ID {twin}, namespace /, twin "
             "/conveyor_twin)") in result.stderr

@@ -14,11 +14,12 @@ import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_probe import Probe, RosProcess, double, executable, ros_environment, unique_domain_id, without_relocks
 from sensor_msgs.msg import Imu
 
 from vibsync_ros.model.parameters import to_dict
 from vibsync_ros.ros.interface import SYNC_STATUS_NAME
+from vibsync_ros.ros.testing.probe import double
+from vibsync_ros.ros.testing.processes import executable
 from vibsync_ros.scenario import load_scenario
 
 SCENARIO = "fig7"
@@ -60,7 +61,7 @@ class NoiseRelay:
         self.mean = self.mean_square = None
         self.publisher = node.create_publisher(Imu, "trough/imu_noisy", 1000)
         node.create_subscription(Imu, "trough/imu", self.relay, QoSProfile(depth=1000,
-                                                                          reliability=ReliabilityPolicy.RELIABLE))
+                                                                           reliability=ReliabilityPolicy.RELIABLE))
         self.relayed = 0
 
     def relay(self, message: Imu) -> None:
@@ -109,7 +110,7 @@ def agreement(twin: list[dict], monitor: list[dict], start: float, end: float) -
 
 
 @pytest.fixture(scope="module")
-def fig7_run(tmp_path_factory):
+def fig7_run(dds, tmp_path_factory):
     """Twin (scenario parameters, REAL_TIME_FACTOR), both monitors and the relay; the player plays SCENARIO.
 
     Returns the probe's statuses by name, the twin time of the reset and of the scenario's end, the
@@ -119,24 +120,25 @@ def fig7_run(tmp_path_factory):
     scenario = load_scenario(SCENARIO)
     parameter_file = tmp_path / "fig7_parameters.yaml"
     parameter_file.write_text(yaml.safe_dump(to_dict(scenario.parameters)))
-    domain = unique_domain_id()
-    probe = Probe(domain, "plant_monitor", topics={"/diagnostics": DiagnosticArray})
+    domain = dds.domain()
+    probe = dds.probe(domain, "plant_monitor", topics={"/diagnostics": DiagnosticArray})
     relay = NoiseRelay(probe.node)
     twin_arguments = ["-p", "rerun:=off", "-p", f"real_time_factor:={REAL_TIME_FACTOR}",
                       "-p", f"parameter_file:={parameter_file}"]
-    twin = RosProcess("conveyor_twin", "vibsync_ros.ros.twin_node", twin_arguments, domain, tmp_path)
+    twin = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node", twin_arguments, domain, tmp_path)
     reliable = "qos_overrides./{}.subscription.reliability:=reliable"
-    monitors = {CLEAN: RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor", ["-p", reliable.format("trough/imu")],
-                                  domain, tmp_path),
-                NOISY: RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
-                                  ["-r", f"__node:={NOISY}", "-r", "trough/imu:=trough/imu_noisy",
-                                   "-p", reliable.format("trough/imu_noisy")], domain, tmp_path)}
+    monitors = {CLEAN: dds.process("sync_monitor", "vibsync_ros.ros.sync_monitor",
+                                   ["-p", reliable.format("trough/imu")], domain, tmp_path),
+                NOISY: dds.process("sync_monitor", "vibsync_ros.ros.sync_monitor",
+                                   ["-r", f"__node:={NOISY}", "-r", "trough/imu:=trough/imu_noisy",
+                                    "-p", reliable.format("trough/imu_noisy")], domain, tmp_path)}
     names = {name: f"/{name}: synchronization" for name in monitors}
     player = None
     try:
         probe.spin_until(lambda: probe.statuses(SYNC_STATUS_NAME) and all(probe.statuses(n) for n in names.values()),
                          60.0, "the twin's and both monitors' diagnostics")
-        player = RosProcess("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path, args=[SCENARIO])
+        player = dds.process("scenario_player", "vibsync_ros.ros.scenario_player", [], domain, tmp_path,
+                             args=[SCENARIO])
         probe.spin_until(lambda: player.process.poll() is not None, 600.0, "the end of the scenario")
         twin_statuses = probe.statuses(SYNC_STATUS_NAME)
         times = [float(s["sim_time_s"]) for s in twin_statuses]
@@ -159,7 +161,7 @@ def fig7_run(tmp_path_factory):
 
 @pytest.mark.parametrize("monitor", [CLEAN, NOISY])
 @pytest.mark.slow
-def test_the_monitor_agrees_with_the_twins_state_over_the_fig7_ramp(fig7_run, monitor):
+def test_the_monitor_agrees_with_the_twins_state_over_the_fig7_ramp(fig7_run, monitor, without_relocks):
     run = fig7_run
     assert run["player_code"] == 0, run["logs"]["player"]
     assert run["codes"] == {CLEAN: 0, NOISY: 0, "twin": 0}, run["logs"]
@@ -188,10 +190,10 @@ def test_the_statuses_name_each_monitor_and_its_topic_and_say_what_they_measure(
     assert clean["samples_rejected"] == "0"
 
 
-def test_help_prints_the_usage_and_the_parameters_and_exits_0_without_starting():
+def test_help_prints_the_usage_and_the_parameters_and_exits_0_without_starting(dds):
     result = subprocess.run(executable("sync_monitor", "vibsync_ros.ros.sync_monitor") + ["--help"],
                             capture_output=True,
-                            text=True, env=ros_environment(unique_domain_id()), timeout=60)
+                            text=True, env=dds.environment(dds.domain()), timeout=60)
     assert result.returncode == 0, result.stderr
     for text in ("usage: sync_monitor", "trough/imu", "sensor_position", "window", "drift_enter", "[m/s^2]"):
         assert text in result.stdout
@@ -203,17 +205,17 @@ def test_help_prints_the_usage_and_the_parameters_and_exits_0_without_starting()
     ("drift_exit:=0.5", "drift_exit = 0.5 rad/s must not exceed drift_enter = 0.3 rad/s"),
     ("sensor_position:=[0.0,1.0]", "sensor_position = (0.0, 1.0): expected 3 numbers [m]"),
 ])
-def test_bad_parameters_end_it_with_exit_code_1_and_the_reason(tmp_path, override, reason):
-    monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor", ["-p", override], unique_domain_id(), tmp_path)
+def test_bad_parameters_end_it_with_exit_code_1_and_the_reason(dds, tmp_path, override, reason):
+    monitor = dds.process("sync_monitor", "vibsync_ros.ros.sync_monitor", ["-p", override], dds.domain(), tmp_path)
     assert monitor.process.wait(60.0) == 1
     assert reason in monitor.log()
 
 
-def test_a_silent_topic_warns_and_run_time_changes_are_checked(tmp_path):
-    domain = unique_domain_id()
-    probe = Probe(domain, topics={"/diagnostics": DiagnosticArray})
-    monitor = RosProcess("sync_monitor", "vibsync_ros.ros.sync_monitor",
-                         ["-r", "__ns:=/line1", "-p", "stale_timeout:=0.5"], domain, tmp_path)
+def test_a_silent_topic_warns_and_run_time_changes_are_checked(dds, tmp_path):
+    domain = dds.domain()
+    probe = dds.probe(domain, topics={"/diagnostics": DiagnosticArray})
+    monitor = dds.process("sync_monitor", "vibsync_ros.ros.sync_monitor",
+                          ["-r", "__ns:=/line1", "-p", "stale_timeout:=0.5"], domain, tmp_path)
     try:
         status = probe.spin_until(lambda: probe.statuses("/line1/sync_monitor: synchronization"), 30.0,
                                   "the 'no samples' status")[-1]

@@ -13,7 +13,6 @@ import re
 
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from ros_probe import Twin
 
 HELD = ("desired", "undesired")
 POSITIVE_MARGIN = re.compile(r"maintenance margin \+")
@@ -23,7 +22,7 @@ def _parameter(name: str, kind: int, field: str, values) -> Parameter:
     return Parameter(name=name, value=ParameterValue(type=kind, **{field: list(values)}))
 
 
-def _statuses_from(twin: Twin, condition, timeout: float = 60.0) -> tuple[int, dict]:
+def _statuses_from(twin, condition, timeout: float = 60.0) -> tuple[int, dict]:
     """(index, status) of the first synchronization status that meets ``condition``, waiting for it."""
     def found():
         statuses = twin.statuses("synchronization")
@@ -31,8 +30,8 @@ def _statuses_from(twin: Twin, condition, timeout: float = 60.0) -> tuple[int, d
     return twin.probe.spin_until(found, timeout, "the status")
 
 
-def test_a_tripped_rotor_that_slips_has_no_positive_margin_in_the_text(tmp_path):
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=5.0", "-p", "forecast_period:=1.0"])
+def test_a_tripped_rotor_that_slips_has_no_positive_margin_in_the_text(dds, tmp_path):
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=5.0", "-p", "forecast_period:=1.0"])
     try:
         twin.wait_for_state("desired", 60.0)
         supply = _parameter("faults.motor_supply", ParameterType.PARAMETER_BOOL_ARRAY, "bool_array_value",
@@ -62,10 +61,10 @@ def test_a_tripped_rotor_that_slips_has_no_positive_margin_in_the_text(tmp_path)
         twin.stop()
 
 
-def test_the_forecast_names_the_end_of_the_start_up_before_it_comes(tmp_path):
+def test_the_forecast_names_the_end_of_the_start_up_before_it_comes(dds, tmp_path):
     """From rest to 50 Hz: while starting, the status WARNs with the forecast change to desired and its time; once
     desired, the forecast sees no change and the healthy twin gives both motors' sudden-trip margins (~1.2 N m)."""
-    twin = Twin(tmp_path, ["-p", "real_time_factor:=2.0", "-p", "forecast_period:=1.0"])
+    twin = dds.twin(tmp_path, ["-p", "real_time_factor:=2.0", "-p", "forecast_period:=1.0"])
     try:
         _, ahead = _statuses_from(twin, lambda s: s["state"] == "starting" and s["next_state"] == "desired")
         assert re.search(r"^starting; forecast: desired in \d", ahead["message"]), ahead["message"]
