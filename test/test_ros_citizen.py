@@ -154,6 +154,7 @@ def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wal
         back = time.monotonic()
         probe.spin_for(3.0)
         clock_count = len(probe.messages["/clock"])
+        leaving = time.monotonic()   # set_ok spins: the samples of the next free run may arrive before it returns
         set_ok(twin, Parameter(name="publish_clock", value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
                                                                           bool_value=False)),
                double("real_time_factor", 0.0))
@@ -169,10 +170,16 @@ def test_a_factor_change_keeps_clock_monotonic_and_stamps_never_ahead_of_the_wal
     free = [(r, c) for r, c in clock if r < back]
     assert (free[-1][1] - free[0][1]) / (free[-1][0] - free[0][0]) > 1.0   # ran faster than the wall
     offset = wall_now()
-    back_at_1 = [stamp_seconds(m) - (received + offset) for received, m in probe.messages["rotor_states"]
-                 if back + 0.5 < received < quiet]
-    assert len(back_at_1) > 100 and max(back_at_1) < WALL_MARGIN
-    assert all(received < quiet + 0.2 for received, _ in probe.messages["/clock"][clock_count:])
+    after_back = [(received, stamp_seconds(m) - (received + offset)) for received, m in probe.messages["rotor_states"]
+                  if back < received < leaving]
+    # the first stamp at the wall time shows the factor applied (a sample stepped before it may arrive after
+    # the reply); from then on none is ahead
+    applied = next(i for i, (_, ahead) in enumerate(after_back) if ahead < WALL_MARGIN)
+    assert after_back[applied][0] < back + 2.0, after_back[:applied + 1]
+    back_at_1 = [ahead for _, ahead in after_back[applied:]]
+    assert len(back_at_1) > 100 and max(back_at_1) < WALL_MARGIN, max(back_at_1)
+    late_clock = [received for received, _ in probe.messages["/clock"][clock_count:] if received > quiet + 0.5]
+    assert len(late_clock) <= 1, late_clock   # free-running, it would publish /clock at every sample
 
 
 # --- 2. inputs that crashed or silenced it ------------------------------------------------------

@@ -103,16 +103,24 @@ TRIP = {"preset": "table1_5b_7c", "duration": 4.0, "setpoint": [{"type": "step",
         "faults": [{"t": 1.5, "motor_supply": [True, False]}, {"t": 2.5, "rotor": 2, "motor_supply": True}]}
 
 
+TRIP_FACTOR = 2.0
+"""The twin's real-time factor in the fault-program test: the player goes by its /clock, not the wall's."""
+SERVICE_LATENCY = 0.3
+"""[s] wall time a parameter change may take from the player's call to the twin's stepping thread on a loaded
+machine (0.19 s seen at load 2.5-3 with a CPU hog on 2 cores; milliseconds on a quiet one)."""
+
+
 @pytest.mark.slow
 def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times(dds, tmp_path):
     """Issue 14: faults.motor_supply goes to the twin at 1.5 s and back at 2.5 s of its /clock after the reset (the twin
-    at 4x real time): rotor_states' effort (M_el) of motor 2 is 0 for that second and only then, motor 1's is not."""
+    at TRIP_FACTOR x real time): rotor_states' effort (M_el) of motor 2 is 0 for that second, give or take the
+    delivery (SERVICE_LATENCY), and only then, motor 1's is not."""
     scenario = tmp_path / "trip.yaml"
     scenario.write_text(yaml.safe_dump(TRIP))
     domain = dds.domain()
     probe = dds.probe(domain, "fault_probe", topics={"rotor_states": JointState, "/diagnostics": DiagnosticArray})
     twin = dds.process("conveyor_twin", "vibsync_ros.ros.twin_node",
-                       ["-p", "rerun:=off", "-p", "real_time_factor:=4.0"], domain, tmp_path)
+                       ["-p", "rerun:=off", "-p", f"real_time_factor:={TRIP_FACTOR}"], domain, tmp_path)
     player = None
     try:
         probe.spin_until(lambda: probe.messages["rotor_states"], 60.0, "the twin's rotor_states")
@@ -133,7 +141,8 @@ def test_it_plays_the_fault_program_as_the_twins_fault_parameters_at_their_times
     stamp, _, _, effort1, effort2 = np.array(states).T
     reset = _reset_time(probe.statuses(SYNC_STATUS_NAME))
     off = stamp[(stamp > reset + 0.05) & (effort2 == 0.0)]
-    assert 1.45 <= off[0] - reset <= 1.9 and 0.7 <= off[-1] - off[0] <= 1.3, (reset, off[0], off[-1])
+    late = TRIP_FACTOR * SERVICE_LATENCY   # [s] of twin time
+    assert 1.45 <= off[0] - reset <= 1.6 + late and abs(off[-1] - off[0] - 1.0) <= late, (reset, off[0], off[-1])
     window = (stamp >= off[0]) & (stamp <= off[-1])
     assert np.all(effort2[window] == 0.0) and np.all(effort1[window] != 0.0)
 
