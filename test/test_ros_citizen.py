@@ -245,7 +245,7 @@ def test_settings_are_checked_strictly(running_twin):
     assert "real_time_factor = 1000.0005 is out of range: allowed [0, 1000]" in results[0].reason
     assert "'' is not a parameter" in results[1].reason
     assert "margin_warn" in results[2].reason
-    assert "'conveyor.kx' is not a parameter" in results[3].reason     # rclpy said "undeclared parameter(s): []"
+    assert "'conveyor.kx' is not a parameter of conveyor_twin (did you mean conveyor.k_x?)" in results[3].reason
 
 
 # --- 3. responsiveness --------------------------------------------------------------------------

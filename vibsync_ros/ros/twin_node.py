@@ -190,7 +190,8 @@ class ConveyorTwin(Node):
         try:
             for change in changes:
                 if not change.name or not self.has_parameter(change.name):
-                    raise ParameterError(f"{change.name!r} is not a parameter of conveyor_twin")
+                    raise ParameterError(f"{change.name!r} is not a parameter of conveyor_twin"
+                                         f"{did_you_mean(change.name, self._parameters)}")
             settings = {change.name: change.value for change in changes if change.name not in MODEL_LOOKUP}
             if settings:
                 check_settings({setting.name: settings.get(setting.name, self.value(setting.name))
@@ -198,7 +199,7 @@ class ConveyorTwin(Node):
             model = any(change.name in MODEL_LOOKUP for change in changes)
             self.checked = (changes, apply_changes(self.parameters, changes) if model else None)
         except ParameterError as error:
-            self.get_logger().warning(f"rejected {error}")
+            self.get_logger().warning(f"rejected: {error}")
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
