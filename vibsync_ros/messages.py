@@ -179,6 +179,17 @@ def diagnostic_status(name: str, level: int, message: str, hardware_id: str, val
 
 # --- the synchronization status (issue 5) ------------------------------------------------------------------
 
+RATE_RESOLUTION = 1e-6
+"""[rad/s] of alpha_rate_rad_s, and LAG_RESOLUTION_DEG [deg] of phase_lag_deg (about alpha_rad's six digits):
+a pair held at alpha = pi reads 0, not the round-off of its derivative (1e-13)."""
+LAG_RESOLUTION_DEG = 1e-4
+
+
+def resolved(value: float, resolution: float) -> float:
+    """``value`` rounded to a multiple of ``resolution`` (0.0, never -0.0; non-finite values unchanged)."""
+    return round(value / resolution) * resolution + 0.0 if math.isfinite(value) else value
+
+
 def number(value: float, form: str = ".6g") -> str:
     """Diagnostic value text of a number in ``form``; 'none' for a non-finite one (never 'nan')."""
     return format(value, form) if math.isfinite(value) else "none"
@@ -217,8 +228,8 @@ def synchronization_values(status, setpoint: float, analysis_error: str = "", ex
         "state": status.state,
         "predicted_state": status.predicted_state,
         "alpha_rad": number(status.alpha),
-        "alpha_rate_rad_s": number(status.alpha_rate),
-        "phase_lag_deg": number(math.degrees(status.phase_lag)),
+        "alpha_rate_rad_s": number(resolved(status.alpha_rate, RATE_RESOLUTION)),
+        "phase_lag_deg": number(resolved(math.degrees(status.phase_lag), LAG_RESOLUTION_DEG)),
         "omega_rad_s": number(status.omega),
         "setpoint_rad_s": number(setpoint),
         "delta_m_load_nm": number(status.delta_m_load),
