@@ -114,8 +114,11 @@ def test_the_quick_test_command_deselects_a_registered_marker():
 # --- The README is a tour; the pages link up ----------------------------------------------
 
 README_MAX_LINES = 300
-MARKDOWN = [path for path in sorted(REPO.rglob("*.md")) if not {".venv", "build", "install"} & set(path.parts)
-            and "__pycache__" not in path.parts]
+MARKDOWN = [path for path in sorted(REPO.rglob("*.md"))
+            if not any(part.startswith(".") or part in ("build", "install", "__pycache__")
+                       for part in path.relative_to(REPO).parts)]
+"""The project's markdown files: not those of hidden folders (.venv, .pytest_cache: pytest writes a README.md
+there after a first run), nor of colcon's build and install."""
 
 
 def headings_of(path: Path) -> list[str]:
