@@ -221,9 +221,14 @@ def test_the_twin_records_what_it_publishes_and_receives(dds, tmp_path, imu, per
     try:
         probe.spin_until(lambda: probe.messages["rotor_states"], 60.0, "the twin's first state")
         probe.wait_for_subscribers("speed_setpoint")
-        probe.publish("speed_setpoint", 120.0)
-        probe.spin_until(lambda: any(s.get("setpoint_rad_s") == "120" for s in probe.statuses(
-            "/conveyor_twin: synchronization")), 30.0, "the setpoint in the twin's status")
+
+        def taken():   # sent again each second: the twin's best-effort reader may not have matched the probe yet
+            if not any(s.get("setpoint_rad_s") == "120" for s in probe.statuses("/conveyor_twin: synchronization")):
+                probe.publish("speed_setpoint", 120.0)
+                probe.spin_for(1.0)
+                return False
+            return True
+        probe.spin_until(taken, 30.0, "the setpoint in the twin's status")
     finally:
         code, _ = twin.stop()
         probe.close()
@@ -235,7 +240,7 @@ def test_the_twin_records_what_it_publishes_and_receives(dds, tmp_path, imu, per
             topics.setdefault(channel.topic, []).append((message.log_time, decoded))
     assert set(topics) >= {"/rotor_states", "/phase_difference", "/trough/accel", "/trough/imu", "/diagnostics",
                            "/speed_setpoint"}
-    assert [m.data for _, m in topics["/speed_setpoint"]] == [120.0]
+    assert {m.data for _, m in topics["/speed_setpoint"]} == {120.0}   # each send that reached the twin
     states = [seconds(m.header.stamp) for _, m in topics["/rotor_states"]]
     imu_stamps = [seconds(m.header.stamp) for _, m in topics["/trough/imu"]]
     assert states == [log for log, _ in topics["/rotor_states"]]                 # logged at the stamp

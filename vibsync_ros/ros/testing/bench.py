@@ -32,6 +32,8 @@ PLAY_TIMEOUT = 600.0
 """Default wall time a scenario gets to play to its end [s]."""
 INTERRUPTED = 130
 """scenario_player's exit code when it is stopped by a signal."""
+COMMAND_RETRY = 0.5
+"""[s] wall time between two sends of a first command that the twin has not counted yet (TwinHandle._command)."""
 
 
 def twin_defaults() -> dict:
@@ -147,6 +149,7 @@ class TwinHandle(NodeHandle):
     def __init__(self, bench: Bench, process: RosProcess, namespace: str):
         super().__init__(bench, process, namespace, "conveyor_twin")
         self._pole_pairs = None
+        self._taken_topics: set[str] = set()   # command topics on which the twin has counted one of ours
 
     # --- commands (topics) ------------------------------------------------------------------------
     def set_speed(self, hz: float | None = None, rad_s: float | None = None) -> None:
@@ -169,9 +172,34 @@ class TwinHandle(NodeHandle):
             self._command("load_torques", list(loads))
 
     def _command(self, topic: str, value) -> None:
-        name = self.topic(topic)
-        self.bench.probe.wait_for_subscribers(name, SERVICE_TIMEOUT)
-        self.bench.probe.publish(name, value)
+        """Publish a command. The first on each topic is sent again every COMMAND_RETRY wall seconds until the
+        twin's simulation status counts a new command: the twin's best-effort reader drops what a writer sends
+        before the reader has matched it, and the writer's side of that match (wait_for_subscribers) may come
+        first (a lone setpoint was lost so on a loaded machine). Commands are values, so a second is harmless."""
+        name, probe = self.topic(topic), self.bench.probe
+        probe.wait_for_subscribers(name, SERVICE_TIMEOUT)
+        if name in self._taken_topics:
+            probe.publish(name, value)
+            return
+        counted, next_send = self._commands_counted(), 0.0
+
+        def taken():
+            nonlocal next_send
+            self._check_running()
+            if self._commands_counted() > counted:
+                return True
+            if time.monotonic() >= next_send:
+                probe.publish(name, value)
+                next_send = time.monotonic() + COMMAND_RETRY
+            return False
+        wait_until(taken, SERVICE_TIMEOUT, f"{self.node_name} to count a command on {name}",
+                   details=self.process.tail)
+        self._taken_topics.add(name)
+
+    def _commands_counted(self) -> int:
+        """The commands the twin's newest simulation status counts (since its start)."""
+        newest = self.bench.probe.newest_status(self.status_name(interface.SIMULATION_TASK))
+        return -1 if newest is None else status_values(newest[1], newest[0])["commands"]
 
     @property
     def pole_pairs(self) -> int:
