@@ -334,6 +334,13 @@ def test_commands_are_served_without_loss_from_reliable_and_best_effort_publishe
     assert code == 0
 
 
+BEST_EFFORT_RATE = 200.0
+"""[1/s] of the best-effort setpoints after the burst: 500 + 400 commands stay within the depth of the twin's
+reader (interface.INPUT_QOS, 1000), which keeps them while its executor is held up; at 1 kHz (2,498 in all)
+three CI runs at once (load 6-11 on 2 cores) received 1,281-1,307: a reader that falls further behind loses
+messages, as INPUT_QOS says."""
+
+
 def served_without_loss(twin, probe) -> None:
     twin.latest_status("synchronization")
     reliable = probe.node.create_publisher(Float64, "speed_setpoint",
@@ -346,8 +353,8 @@ def served_without_loss(twin, probe) -> None:
     for i in range(500):                                   # a burst, as fast as Python publishes
         reliable.publish(Float64(data=100.0 + 0.01 * i))
     sent, start = 500, time.monotonic()
-    while time.monotonic() - start < 2.0:                  # 1 kHz for 2 s, best effort
-        due = int((time.monotonic() - start) * 1000.0)
+    while time.monotonic() - start < 2.0:                  # BEST_EFFORT_RATE for 2 s
+        due = int((time.monotonic() - start) * BEST_EFFORT_RATE)
         while sent - 500 < due:
             best_effort.publish(Float64(data=140.0))
             sent += 1
