@@ -216,8 +216,9 @@ def test_a_diverging_model_reports_error_until_a_parameter_change(dds, tmp_path)
     try:
         probe.spin_until(lambda: len(probe.messages["rotor_states"]) > 20, 30.0, "rotor states")
         set_ok(twin, double("conveyor.k_x", 1e10))
-        diverged = time.monotonic()
-        first = twin.latest_status("simulation", newer_than=diverged)
+        first = probe.spin_until(   # the first status after the change may still be from before the blow-up
+            lambda: next((s for s in twin.statuses("simulation") if s["level"] == DiagnosticStatus.ERROR), None),
+            30.0, "an ERROR simulation status")
         probe.spin_for(2.5)
         halted = [s for s in twin.statuses("simulation") if s["level"] == DiagnosticStatus.ERROR]
         states_while_halted = len(probe.messages["rotor_states"])
