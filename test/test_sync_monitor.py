@@ -27,8 +27,9 @@ SCENARIO = "fig7"
 time before the ramp keeps the seconds that no accelerometer can tell (alpha drifting while the line still
 points across the trough, which the twin calls unsynchronized from its analysis) a small part of the
 compared time. The ramp rate itself is physics (faster, the phase has no time to turn over)."""
-REAL_TIME_FACTOR = "6.0"
-"""As in test_plant_monitoring.py: faster, a Python reader on a loaded 2-core machine falls behind. The
+REAL_TIME_FACTOR = "3.0"
+"""Faster, a Python reader on a loaded 2-core machine falls behind: at 6 the noise relay (in this process, 600
+IMU messages per wall second) was held 31.5 % beside eight CPU hogs, at 3 beside sixteen 11.1 %. The
 monitors need no sample in particular, but a best-effort reader that falls behind loses whole seconds; so
 both subscribe reliable (the standard QoS override) and may stall 1000 samples (interface.STATE_QOS) without
 a loss."""
