@@ -173,9 +173,10 @@ class TwinHandle(NodeHandle):
 
     def _command(self, topic: str, value) -> None:
         """Publish a command. The first on each topic is sent again every COMMAND_RETRY wall seconds until the
-        twin's simulation status counts a new command: the twin's best-effort reader drops what a writer sends
-        before the reader has matched it, and the writer's side of that match (wait_for_subscribers) may come
-        first (a lone setpoint was lost so on a loaded machine). Commands are values, so a second is harmless."""
+        twin's simulation status counts a new command, applied or rejected: the twin's best-effort reader drops
+        what a writer sends before the reader has matched it, and the writer's side of that match
+        (wait_for_subscribers) may come first (a lone setpoint was lost so on a loaded machine). Commands are
+        values, so a second is harmless."""
         name, probe = self.topic(topic), self.bench.probe
         probe.wait_for_subscribers(name, SERVICE_TIMEOUT)
         if name in self._taken_topics:
@@ -197,9 +198,12 @@ class TwinHandle(NodeHandle):
         self._taken_topics.add(name)
 
     def _commands_counted(self) -> int:
-        """The commands the twin's newest simulation status counts (since its start)."""
+        """The commands the twin's newest simulation status counts since its start, applied and rejected."""
         newest = self.bench.probe.newest_status(self.status_name(interface.SIMULATION_TASK))
-        return -1 if newest is None else status_values(newest[1], newest[0])["commands"]
+        if newest is None:
+            return -1
+        values = status_values(newest[1], newest[0])
+        return values["commands"] + values["rejected_commands"]
 
     @property
     def pole_pairs(self) -> int:
