@@ -93,6 +93,42 @@ def test_the_steady_first_harmonic_is_what_the_simulated_imu_reads_at_a_held_spe
     assert np.allclose(found.amplitude[:, moving], expected[:, moving], rtol=0.01)
 
 
+def test_a_rundown_sampled_in_pieces_is_the_run_in_one_piece():
+    from vibsync_ros.model.rundown import Rundown
+
+    parameters = load_preset(BASE)
+    t = np.arange(0.0, 12.0, 1.0 / RATE)
+    setpoint = rundown_setpoint(t)
+    whole = simulate_imu(parameters, t, setpoint, delta_m_load=0.02)
+    pieces, every_second = (Rundown(parameters, t, setpoint, delta_m_load=0.02, every=n) for n in (1, 2))
+    for end in (1, 997, 3001, t.size):
+        pieces.advance(end)
+        every_second.advance(end)
+    assert pieces.result().finite and np.array_equal(pieces.result().imu, whole.imu)
+    assert np.array_equal(every_second.result().imu[::2], whole.imu[::2])
+    assert np.array_equal(every_second.result().alpha[::2], whole.alpha[::2])
+
+
+def test_the_scans_cost_stops_a_run_only_where_it_cannot_be_the_best():
+    """SimulatedFeatures.cost: without a bound the Cauchy cost of the residual; with a bound below it, a partial sum
+    at or above the bound (and not above the whole), the run stopped early; with a bound above it, the whole."""
+    parameters, t = load_preset(BASE), np.arange(0.0, 30.0, 1.0 / RATE)
+    setpoint = rundown_setpoint(t)
+    imu = simulate_imu(hidden_machine(3), t, setpoint, delta_m_load=0.02).imu
+    recording = cal.Recording(t, setpoint, imu + np.random.default_rng(3).normal(size=imu.shape) * NOISE, (0, 0, 0))
+    index = cal.windows(t)
+    measured = cal.harmonics(t, setpoint, recording.imu, index)
+    moving = measured.amplitude.max(axis=0) > cal.MOVING * measured.floor
+    model = cal.SimulatedFeatures(recording, index, measured, moving, 1e-3)
+    assert model.every == 2
+    rho = cal._LOSSES["cauchy"][0]
+    whole = float(np.sum(rho((model.residual(parameters, 0.02) / 0.1) ** 2)))
+    assert model.cost(parameters, 0.02, math.inf, rho) == pytest.approx(whole, rel=1e-12)
+    assert model.cost(parameters, 0.02, 2 * whole, rho) == pytest.approx(whole, rel=1e-12) and model.stopped == 0
+    partial = model.cost(parameters, 0.02, 0.3 * whole, rho)
+    assert 0.3 * whole <= partial < whole and model.stopped == 1
+
+
 def _fit_cli(*args, timeout=600):
     return subprocess.run([sys.executable, "-m", "vibsync_ros.fit_cli", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout)

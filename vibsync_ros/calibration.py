@@ -20,7 +20,7 @@ import numpy as np
 
 from .model import analysis
 from .model.parameters import Parameters
-from .model.rundown import IMU_CHANNELS, simulate_imu
+from .model.rundown import IMU_CHANNELS, Rundown, simulate_imu
 from .model.simulation import DEFAULT_DT, GRAVITY
 
 WINDOW = 1.0
@@ -105,12 +105,18 @@ def _power(tau, signal, omega, slope):
 
 def _sine_fit(tau, signal, omega, slope):
     """Amplitudes (w, 6) of a + b cos + c sin at the given chirp, and the rms of what is left (w, 6)."""
-    phase = omega[:, None] * tau + 0.5 * slope[:, None] * tau ** 2
-    design = np.stack([np.ones_like(phase), np.cos(phase), np.sin(phase)], axis=2)         # (w, L, 3)
-    coefficients = np.linalg.solve(np.einsum("wli,wlj->wij", design, design),
-                                   np.einsum("wli,wlc->wic", design, signal))               # (w, 3, 6)
+    design, projector = _sine_basis(tau, omega, slope)
+    coefficients = np.einsum("wil,wlc->wic", projector, signal)                              # (w, 3, 6)
     left = signal - np.einsum("wli,wic->wlc", design, coefficients)
     return np.hypot(coefficients[:, 1], coefficients[:, 2]), np.sqrt((left ** 2).mean(axis=1))
+
+
+def _sine_basis(tau, omega, slope):
+    """The design (w, L, 3) of a + b cos + c sin per window at the given chirp, and its least-squares projector
+    (w, 3, L): a window's coefficients are its projector times its samples."""
+    phase = omega[:, None] * tau + 0.5 * slope[:, None] * tau ** 2
+    design = np.stack([np.ones_like(phase), np.cos(phase), np.sin(phase)], axis=2)
+    return design, np.linalg.solve(np.einsum("wli,wlj->wij", design, design), design.transpose(0, 2, 1))
 
 
 def imu_first_harmonic(parameters: Parameters, omega, alpha, point_p) -> np.ndarray:
@@ -190,6 +196,66 @@ def identifiable(base: Parameters, keys: Sequence[str], measured: Harmonics, poi
     return kept, dropped
 
 
+class SimulatedFeatures:
+    """The fit's forward model: the recording's setpoint series simulated with the twin's compiled model
+    (model/rundown.py), and the log ratio of its first-harmonic amplitudes to the recording's in the moving
+    channels, per window at the recorded frequency and chirp (a fixed least-squares projector per window). Where the
+    recording is sampled at twice MIN_RATE or more, every second sample is used (the model runs the same; the rotor
+    frequency of a window is known, and its first harmonic needs no more)."""
+
+    CHECK_EVERY = 8
+    """``cost`` compares its sum so far with its bound after every CHECK_EVERY windows [1]."""
+    DIVERGED = 10.0
+    """The residual of each window of a run whose model diverged [1]."""
+
+    def __init__(self, recording: Recording, index: np.ndarray, measured: Harmonics, moving: np.ndarray, dt: float,
+                 f_scale: float = 0.1):
+        from .rundown_recording import MIN_RATE
+
+        rate = 1.0 / float(np.median(np.diff(recording.t)))
+        self.every = 2 if rate >= 2 * MIN_RATE and not np.any(index[:, 0] % 2) else 1
+        self.recording, self.moving, self.dt, self.f_scale = recording, moving, dt, f_scale
+        self.index = index[:, ::self.every]
+        self.measured, self.floor = measured.amplitude[:, moving], measured.floor[moving]
+        tau, slope = _window_clock(recording.t, recording.setpoint, index)
+        self.projector = _sine_basis(tau[:, ::self.every], measured.omega, slope)[1][:, 1:]   # (w, 2, L)
+        self.runs = self.stopped = 0
+
+    def _start(self, parameters: Parameters, delta_m_load: float) -> Rundown:
+        self.runs += 1
+        return Rundown(parameters, self.recording.t, self.recording.setpoint, dt=self.dt,
+                       point_p=self.recording.point_p, delta_m_load=delta_m_load, every=self.every)
+
+    def _log_ratio(self, run: Rundown, windows: slice) -> np.ndarray:
+        samples = run.imu[:, self.moving][self.index[windows]]
+        coefficients = np.einsum("wkl,wlc->wkc", self.projector[windows], samples)
+        return _log_ratio(np.hypot(coefficients[:, 0], coefficients[:, 1]), self.measured[windows],
+                          self.floor)
+
+    def residual(self, parameters: Parameters, delta_m_load: float) -> np.ndarray:
+        """Log amplitude ratios (w x moving channels, flattened) of the run with differential load ``delta_m_load``
+        [N m]; DIVERGED everywhere where the model diverges."""
+        run = self._start(parameters, delta_m_load)
+        if run.advance(len(self.recording.t)) < len(self.recording.t):
+            return np.full(self.measured.size, self.DIVERGED)
+        return self._log_ratio(run, slice(None)).ravel()
+
+    def cost(self, parameters: Parameters, delta_m_load: float, bound: float, rho: Callable) -> float:
+        """The cost sum(rho((r / f_scale)^2)) of ``residual``, window by window; a partial sum at or above ``bound``
+        once the windows simulated so far reach it (rho is not negative: the rest of the run is not simulated)."""
+        run, total, count = self._start(parameters, delta_m_load), 0.0, len(self.index)
+        for first in range(0, count, self.CHECK_EVERY):
+            windows = slice(first, min(first + self.CHECK_EVERY, count))
+            needed = int(self.index[windows.stop - 1, -1]) + 1
+            if run.advance(needed) < needed:
+                return float(np.sum(rho((self.DIVERGED / self.f_scale) ** 2) * np.ones(self.measured.size)))
+            total += float(np.sum(rho((self._log_ratio(run, windows) / self.f_scale) ** 2)))
+            if total >= bound and windows.stop < count:
+                self.stopped += 1
+                break
+        return total
+
+
 def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FIT, *, dt: float = DEFAULT_DT,
         delta_m_load: float = 0.01, progress: Callable[[str], None] = lambda text: None) -> FitResult:
     """Fit ``keys`` of ``base`` to ``recording``: a steady-state fit to start, then the simulated run, by a local
@@ -216,39 +282,34 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
 
     first = least_squares(steady_residual, np.zeros(len(kept)), loss="soft_l1", f_scale=0.1, x_scale=0.1)
     progress(f"steady-state fit: rms {_rms(first.fun):.3g} after {first.nfev} evaluations")
-    count = [0]
-    tau, slope = _window_clock(recording.t, recording.setpoint, index)
+    model = SimulatedFeatures(recording, index, measured, moving, dt)
 
-    def simulated_residual(x):
-        count[0] += 1
-        parameters = with_values(base, kept, start * np.exp(x[:-1]))
-        run = simulate_imu(parameters, recording.t, recording.setpoint, dt=dt, point_p=recording.point_p,
-                           delta_m_load=x[-1])
-        if not run.finite:
-            return np.full(int(moving.sum()) * len(index), 10.0)
-        signal = run.imu[:, moving][index]
-        amplitude, _ = _sine_fit(tau, signal - signal.mean(axis=1, keepdims=True), measured.omega, slope)
-        return _log_ratio(amplitude, measured.amplitude[:, moving], measured.floor[moving]).ravel()
+    def residual(x):
+        return model.residual(with_values(base, kept, start * np.exp(x[:-1])), x[-1])
+
+    def cauchy_cost(x, bound):
+        return model.cost(with_values(base, kept, start * np.exp(x[:-1])), x[-1], bound, _LOSSES["cauchy"][0])
 
     steps, x0 = np.append(np.full(len(kept), 0.01), 0.002), np.append(first.x, delta_m_load)
-    local = broyden_least_squares(simulated_residual, x0, steps, progress=progress)
+    local = broyden_least_squares(residual, x0, steps, progress=progress)
     progress(f"from the steady-state start: rms {_rms(local.fun):.3g}; scanning")
     robust = x0
     for cycle in range(SCAN_CYCLES):
-        robust = broyden_least_squares(simulated_residual, scan(simulated_residual, robust, kept, progress=progress),
-                                       steps, loss="cauchy", progress=progress).x
-        progress(f"scan {cycle + 1} of {SCAN_CYCLES} and its local search: {count[0]} simulations so far")
-    scanned = broyden_least_squares(simulated_residual, robust, steps, progress=progress)
+        robust = broyden_least_squares(residual, scan(cauchy_cost, robust, kept, progress=progress), steps,
+                                       loss="cauchy", progress=progress).x
+        progress(f"scan {cycle + 1} of {SCAN_CYCLES} and its local search: {model.runs} simulations so far "
+                 f"({model.stopped} stopped early)")
+    scanned = broyden_least_squares(residual, robust, steps, progress=progress)
     progress(f"from the scans: rms {_rms(scanned.fun):.3g}")
     second = min(local, scanned, key=lambda solution: _LOSSES["soft_l1"][0]((solution.fun / 0.1) ** 2).sum())
     values = start * np.exp(second.x[:-1])
     errors, correlations = _uncertainty(second, values)
-    progress(f"simulated fit: rms {_rms(second.fun):.3g} after {count[0]} simulations, dM {second.x[-1]:.4f} N m")
+    progress(f"simulated fit: rms {_rms(second.fun):.3g} after {model.runs} simulations, dM {second.x[-1]:.4f} N m")
     fitted = with_values(base, kept, values)
     run = simulate_imu(fitted, recording.t, recording.setpoint, dt=dt, point_p=recording.point_p,
                        delta_m_load=second.x[-1])
     return FitResult(fitted, tuple(kept), values, errors, correlations, tuple(dropped), _rms(second.fun),
-                     count[0] + 1, float(second.x[-1]), measured,
+                     model.runs + 1, float(second.x[-1]), measured,
                      harmonics(recording.t, recording.setpoint, run.imu, index), moving)
 
 
@@ -264,26 +325,25 @@ SCAN_CYCLES = 2
 """Scans, each followed by a local search (Cauchy loss), before the final local search (soft-l1)."""
 
 
-def scan(residual: Callable[[np.ndarray], np.ndarray], x: np.ndarray, keys: Sequence[str], sweeps: int = 2,
-         f_scale: float = 0.1, progress: Callable[[str], None] = lambda text: None) -> np.ndarray:
-    """Coordinate scans of the Cauchy cost of ``residual`` over log factors ``x`` of ``keys`` (then dM, kept):
-    each damping ratio, then each stiffness tried at SCAN_FACTORS of its base value, the best point kept.
+def scan(cost: Callable[[np.ndarray, float], float], x: np.ndarray, keys: Sequence[str], sweeps: int = 2,
+         progress: Callable[[str], None] = lambda text: None) -> np.ndarray:
+    """Coordinate scans of ``cost`` over log factors ``x`` of ``keys`` (then dM, kept): each damping ratio, then each
+    stiffness tried at SCAN_FACTORS of its base value, the best point kept. ``cost(point, bound)`` is the Cauchy
+    cost of the simulated run there, or any value at or above ``bound`` where it is not lower (the run may stop
+    early: a scan keeps a trial only below the best so far).
 
     The simulated run's cost is a staircase where a parameter moves a state switch (the windows between the
     recording's switch and the model's sit in different synchronous states): a local search does not cross
     it, a scan does. The Cauchy loss counts a window in the other state as about one, whatever its ratio.
     """
-    def cost(point):
-        return float(np.sum(_LOSSES["cauchy"][0]((residual(point) / f_scale) ** 2)))
-
-    best = cost(x)
+    best = cost(x, math.inf)
     kinds = ["stiffness" if ".k_" in key else "damping" if "damping" in key else None for key in keys]
     for _ in range(sweeps):
         for i in sorted(range(len(keys)), key=lambda i: list(SCAN_FACTORS).index(kinds[i]) if kinds[i] else 9):
             for factor in SCAN_FACTORS.get(kinds[i], ()):
                 trial = x.copy()
                 trial[i] = math.log(factor)
-                value = cost(trial)
+                value = cost(trial, best)
                 if value < best:
                     best, x = value, trial
             if kinds[i]:

@@ -44,39 +44,69 @@ def simulate_imu(parameters: Parameters, times, setpoints, *, dt: float = DEFAUL
     starts settled as a recording taken in operation does. ``delta_m_load`` [N m] is the differential
     load of eq 4.5, split as the twin splits it.
     """
-    t = np.asarray(times, float)
-    setpoint = np.asarray(setpoints, float)
-    if t.ndim != 1 or t.shape != setpoint.shape or t.size < 2:
-        raise ValueError("times and setpoints must be 1-d arrays of the same length (at least 2)")
-    steps = np.rint(np.diff(t) / dt).astype(np.int64)
-    if np.any(steps < 1) or np.max(np.abs(steps * dt - np.diff(t))) > 1e-6 * dt + 1e-9:
-        raise ValueError(f"sample times must be spaced by whole model steps of dt = {dt} s")
-    y = _on_orbit(parameters, float(setpoint[0]), alpha0)
-    loads = np.array([0.5 * delta_m_load, -0.5 * delta_m_load])
-    packed = eq.pack(parameters)
-    work = fast.new_work()
-    omega_s, finite = fast.rk4_steps(y, float(setpoint[0]), float(setpoint[0]), loads, packed, dt,
-                                     int(round(lead_in / dt)), work)
-    imu, omega, alpha = np.empty((t.size, 6)), np.empty((t.size, 2)), np.empty(t.size)
-    done = _run(y, omega_s, work, packed, dt, np.asarray(point_p, float), np.asarray(GRAVITY, float),
-                np.concatenate([[0], steps]), setpoint, loads, imu, omega, alpha) if finite else 0
-    return SimulatedRun(imu[:done], omega[:done], alpha[:done], done == t.size)
+    run = Rundown(parameters, times, setpoints, dt=dt, point_p=point_p, alpha0=alpha0, delta_m_load=delta_m_load,
+                  lead_in=lead_in)
+    run.advance(len(run.steps))
+    return run.result()
+
+
+class Rundown:
+    """``simulate_imu``'s run, sampled in pieces: ``advance(k)`` fills the samples up to k, so a caller that has seen
+    enough of the run can stop it early (the samples are the same as in one piece). With ``every`` > 1 only the
+    samples k with k % every == 0 are filled (the run itself is the same)."""
+
+    def __init__(self, parameters: Parameters, times, setpoints, *, dt: float = DEFAULT_DT, point_p=(0.0, 0.0, 0.0),
+                 alpha0: float = math.pi, delta_m_load: float = 0.0, lead_in: float = 5.0, every: int = 1):
+        t = np.asarray(times, float)
+        self.setpoint = np.asarray(setpoints, float)
+        if t.ndim != 1 or t.shape != self.setpoint.shape or t.size < 2:
+            raise ValueError("times and setpoints must be 1-d arrays of the same length (at least 2)")
+        steps = np.rint(np.diff(t) / dt).astype(np.int64)
+        if np.any(steps < 1) or np.max(np.abs(steps * dt - np.diff(t))) > 1e-6 * dt + 1e-9:
+            raise ValueError(f"sample times must be spaced by whole model steps of dt = {dt} s")
+        self.steps, self.dt, self.every = np.concatenate([[0], steps]), dt, int(every)
+        self.y = _on_orbit(parameters, float(self.setpoint[0]), alpha0)
+        self.loads = np.array([0.5 * delta_m_load, -0.5 * delta_m_load])
+        self.packed, self.work = eq.pack(parameters), fast.new_work()
+        self.point_p, self.gravity = np.asarray(point_p, float), np.asarray(GRAVITY, float)
+        self.omega_s, self.finite = fast.rk4_steps(self.y, float(self.setpoint[0]), float(self.setpoint[0]),
+                                                   self.loads, self.packed, dt, int(round(lead_in / dt)), self.work)
+        self.imu, self.omega, self.alpha = np.empty((t.size, 6)), np.empty((t.size, 2)), np.empty(t.size)
+        self.done = 0
+
+    def advance(self, until: int) -> int:
+        """Fill the samples before index ``until``; returns how many are done (fewer where the model diverged)."""
+        if self.finite and self.done < until:
+            done, self.omega_s = _run(self.y, self.omega_s, self.work, self.packed, self.dt, self.point_p,
+                                      self.gravity, self.steps, self.setpoint, self.loads, self.imu, self.omega,
+                                      self.alpha, self.done, until, self.every)
+            self.finite, self.done = done == until, done
+        return self.done
+
+    def result(self) -> SimulatedRun:
+        """The samples done so far; ``finite`` False where the model diverged."""
+        done = self.done
+        return SimulatedRun(self.imu[:done], self.omega[:done], self.alpha[:done],
+                            self.finite and done == len(self.steps))
 
 
 @numba.njit(cache=True, nogil=True)
-def _run(y, omega_s, work, p, dt, point_p, gravity, steps, setpoints, loads, imu, omega, alpha):
-    """The loop of ``simulate_imu``: steps[k] model steps (at setpoints[k - 1]), then sample k; returns samples done."""
+def _run(y, omega_s, work, p, dt, point_p, gravity, steps, setpoints, loads, imu, omega, alpha, begin, end, every):
+    """The loop of ``Rundown.advance``: for samples begin..end - 1, steps[k] model steps (at setpoints[k - 1]), then
+    sample k if k % every == 0; returns the index after the last sample done and the inverter's output then."""
     outputs = np.empty(fast.OUTPUT_SIZE)
-    for k in range(steps.shape[0]):
+    for k in range(begin, end):
         if steps[k] > 0:
             omega_s, finite = fast.rk4_steps(y, omega_s, setpoints[k - 1], loads, p, dt, steps[k], work)
             if not finite:
-                return k
+                return k, omega_s
+        if k % every:
+            continue
         fast.outputs_into(y, omega_s, loads, p, point_p, gravity, outputs)
         imu[k] = outputs[_IMU:_IMU + 6]
         omega[k, 0], omega[k, 1] = y[eq.N_DOF + eq.PHI1], y[eq.N_DOF + eq.PHI2]
         alpha[k] = y[eq.PHI2] - y[eq.PHI1]
-    return steps.shape[0]
+    return end, omega_s
 
 
 def _on_orbit(parameters: Parameters, omega: float, alpha: float) -> np.ndarray:
