@@ -6,9 +6,9 @@ same feature is computed from a model: from the linear steady state of analysis.
 (``steady_harmonics``, cheap, used to start) and from a simulation of the recorded setpoint series with
 the twin's compiled model (model/rundown.py, the final fit: it has the transient passage through
 resonance that a steady state lacks). ``fit`` minimises the log ratio of the two by least squares with
-robust losses, from two starts: the steady-state fit, and coordinate scans of the simulated run (``scan``:
-where the recorded machine and the model sit in different synchronous states the cost is a staircase that a
-local search does not cross). The better of the two ends is kept.
+robust losses: from the steady-state fit, coordinate scans of the simulated run (``scan``: where the recorded
+machine and the model sit in different synchronous states the cost is a staircase that a local search does not
+cross), each followed by a local search, then a final local search.
 """
 from __future__ import annotations
 
@@ -227,7 +227,7 @@ class SimulatedFeatures:
                        point_p=self.recording.point_p, delta_m_load=delta_m_load, every=self.every)
 
     def _log_ratio(self, run: Rundown, windows: slice) -> np.ndarray:
-        samples = run.imu[:, self.moving][self.index[windows]]
+        samples = run.imu[self.index[windows]][:, :, self.moving]
         coefficients = np.einsum("wkl,wlc->wkc", self.projector[windows], samples)
         return _log_ratio(np.hypot(coefficients[:, 0], coefficients[:, 1]), self.measured[windows],
                           self.floor)
@@ -258,9 +258,8 @@ class SimulatedFeatures:
 
 def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FIT, *, dt: float = DEFAULT_DT,
         delta_m_load: float = 0.01, progress: Callable[[str], None] = lambda text: None) -> FitResult:
-    """Fit ``keys`` of ``base`` to ``recording``: a steady-state fit to start, then the simulated run, by a local
-    search from that start and by SCAN_CYCLES scans each with a local search (Cauchy loss) and a final one
-    (soft-l1); the end with the lower soft-l1 cost is returned.
+    """Fit ``keys`` of ``base`` to ``recording``: a steady-state fit to start, then the simulated run: from that start
+    SCAN_CYCLES scans, each followed by a local search (Cauchy loss), and a final local search (soft-l1).
 
     Values are fitted as log factors of the base values (stiffness and damping stay positive). The simulated
     run also fits the differential load dM of eq 4.5 [N m] (from ``delta_m_load``): it sets the phase lag, and
@@ -291,17 +290,13 @@ def fit(recording: Recording, base: Parameters, keys: Sequence[str] = DEFAULT_FI
         return model.cost(with_values(base, kept, start * np.exp(x[:-1])), x[-1], bound, _LOSSES["cauchy"][0])
 
     steps, x0 = np.append(np.full(len(kept), 0.01), 0.002), np.append(first.x, delta_m_load)
-    local = broyden_least_squares(residual, x0, steps, progress=progress)
-    progress(f"from the steady-state start: rms {_rms(local.fun):.3g}; scanning")
     robust = x0
     for cycle in range(SCAN_CYCLES):
         robust = broyden_least_squares(residual, scan(cauchy_cost, robust, kept, progress=progress), steps,
                                        loss="cauchy", progress=progress).x
         progress(f"scan {cycle + 1} of {SCAN_CYCLES} and its local search: {model.runs} simulations so far "
                  f"({model.stopped} stopped early)")
-    scanned = broyden_least_squares(residual, robust, steps, progress=progress)
-    progress(f"from the scans: rms {_rms(scanned.fun):.3g}")
-    second = min(local, scanned, key=lambda solution: _LOSSES["soft_l1"][0]((solution.fun / 0.1) ** 2).sum())
+    second = broyden_least_squares(residual, robust, steps, progress=progress)
     values = start * np.exp(second.x[:-1])
     errors, correlations = _uncertainty(second, values)
     progress(f"simulated fit: rms {_rms(second.fun):.3g} after {model.runs} simulations, dM {second.x[-1]:.4f} N m")
