@@ -7,7 +7,8 @@ domains of their own, and in-process probe nodes on the same domain.
 - ``without_relocks``: a list of state changes without the excursions that come back.
 
 Every subprocess runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and ROS_PYTHON_CHECK_FIELDS=1, and so does
-this process (set here, before a test module imports a message type). Loading this file imports no ROS: the
+this process (set here, before a test module imports a message type), and with SIGINT delivered even where the
+suite was started with it ignored. Loading this file imports no ROS: the
 fixtures do, at first use. Tests that drive the twin as a plant engineer would use the installed kit's fixtures
 (``conveyor_twin``, ``sync_monitor``: docs/testing.md) instead.
 """
@@ -28,6 +29,11 @@ from vibsync_ros.ros.testing.domains import lease_domain, user_domain_id
 from vibsync_ros.testing import wait_until
 
 os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_PYTHON_CHECK_FIELDS="1")
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    # Started as a background job (a CI runner's non-interactive shell), this process ignores SIGINT and its
+    # children would inherit that; the tests that stop a child with Ctrl-C need it delivered. A child of a
+    # process with a handler starts with the default disposition.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 REPO = Path(__file__).resolve().parents[1]
 DOMAINS_PER_PROCESS = 8
 """Domains a test process leases at its first ``dds.domain()`` and holds until it ends; the calls take them in
