@@ -4,6 +4,7 @@ Same equations: the derivative agrees to rounding at random states, one RK4 step
 and a Fig. 4 run (Table 1 row "4", dM = 0.5 N m) gives the same phase difference alpha.
 closed_form.py must be what tools/derive_eom.py generates from tools/lagrangian.py.
 """
+import os
 import sys
 import threading
 from pathlib import Path
@@ -262,3 +263,43 @@ def test_sample_is_the_same_on_both_paths():
                  "imu_specific_force", "imu_angular_velocity", "imu_orientation"):
         expected = getattr(reference_sample, name)
         np.testing.assert_allclose(getattr(fast_sample, name), expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+
+
+_CALLER = """
+import sys
+from pathlib import Path
+if sys.argv[1] == "stamped":
+    from vibsync_ros.model.jit import drop_stale_cache
+    drop_stale_cache(Path(__file__).parent)
+import numba
+from callee import g
+
+@numba.njit(cache=True)
+def f():
+    return g()
+
+print(f())
+"""
+
+
+def test_a_cached_function_follows_a_change_in_a_function_it_calls(tmp_path):
+    """numba's cache checks a function's own source file only: after the function it calls changed in another
+    file, the cached caller still returns the old value. jit.drop_stale_cache (called by jit at import for the
+    model's folder) removes the cache where any source of the folder changed."""
+    import subprocess
+
+    (tmp_path / "caller.py").write_text(_CALLER)
+
+    def run(callee_value: int, mode: str) -> str:
+        (tmp_path / "callee.py").write_text(f"import numba\n\n@numba.njit(cache=True)\ndef g():\n"
+                                            f"    return {callee_value}\n")
+        result = subprocess.run([sys.executable, str(tmp_path / "caller.py"), mode], capture_output=True, text=True,
+                                cwd=tmp_path, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        assert result.returncode == 0, result.stderr
+        return result.stdout.strip()
+
+    assert run(1, "plain") == "1"
+    assert run(2, "plain") == "1"          # numba alone (0.68): f's cache does not see that g changed
+    assert run(3, "stamped") == "3"        # first stamp: the cache of unknown sources is dropped
+    assert run(4, "stamped") == "4"
+    assert (tmp_path / "__pycache__" / jit.SOURCES_STAMP).is_file()

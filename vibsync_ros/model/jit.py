@@ -1,5 +1,6 @@
-"""numba for the model's compiled code, without the BLAS probe that costs a third of a start-up, and its
-source run by the interpreter while it compiles in the background (``Background``).
+"""numba for the model's compiled code, without the BLAS probe that costs a third of a start-up, with a cache
+that follows every compiled source (``drop_stale_cache``), and its source run by the interpreter while it
+compiles in the background (``Background``).
 
 numba's CPU target imports numba.np.arraymath when the first compiled function is called or
 loaded from the cache, and that module imports scipy.linalg (0.15-0.25 s of CPU, more than
@@ -12,9 +13,11 @@ without scipy.
 """
 from __future__ import annotations
 
+import hashlib
 import sys
 import threading
 import types
+from pathlib import Path
 from typing import Callable
 
 import numba
@@ -28,6 +31,40 @@ if "numba.np.arraymath" not in sys.modules and _BLAS not in sys.modules:
         import numba.np.arraymath  # noqa: F401
     finally:
         del sys.modules[_BLAS]
+
+SOURCES_STAMP = "vibsync_sources.sha256"
+"""File in the model's __pycache__ holding the digest of the model's sources its cached machine code was built from."""
+
+
+def drop_stale_cache(folder: Path) -> bool:
+    """Remove numba's cached machine code (``*.nbi``, ``*.nbc``) from ``folder``/__pycache__ unless it was written
+    for the ``*.py`` files of ``folder`` as they are now (SOURCES_STAMP); returns whether it removed any.
+
+    numba checks the source file of each cached function, not those of the compiled functions it calls: after a
+    change to drive.py alone (an editable install after a git pull), fast.py's cached step would still run the old
+    drive. The model's sources are one unit here: a change to any of them recompiles all of it once. A folder that
+    cannot be written is left as it is (numba then caches elsewhere, and an installer rewrites every file).
+    """
+    cache = folder / "__pycache__"
+    digest = hashlib.sha256(b"".join(path.read_bytes() for path in sorted(folder.glob("*.py")))).hexdigest()
+    stamp = cache / SOURCES_STAMP
+    try:
+        if stamp.read_text() == digest:
+            return False
+    except OSError:
+        pass
+    try:
+        stale = [path for pattern in ("*.nbi", "*.nbc") for path in cache.glob(pattern)]
+        for path in stale:
+            path.unlink(missing_ok=True)
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:
+        return False
+    return bool(stale)
+
+
+drop_stale_cache(Path(__file__).resolve().parent)
 
 
 
