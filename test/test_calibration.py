@@ -101,7 +101,7 @@ def test_a_rundown_sampled_in_pieces_is_the_run_in_one_piece():
     setpoint = rundown_setpoint(t)
     whole = simulate_imu(parameters, t, setpoint, delta_m_load=0.02)
     pieces, every_second = (Rundown(parameters, t, setpoint, delta_m_load=0.02, every=n) for n in (1, 2))
-    for end in (1, 997, 3001, t.size):
+    for end in (1, 997, 3001, t.size, t.size + 5):
         pieces.advance(end)
         every_second.advance(end)
     assert pieces.result().finite and np.array_equal(pieces.result().imu, whole.imu)

@@ -226,7 +226,7 @@ class SimulatedFeatures:
         return Rundown(parameters, self.recording.t, self.recording.setpoint, dt=self.dt,
                        point_p=self.recording.point_p, delta_m_load=delta_m_load, every=self.every)
 
-    def _log_ratio(self, run: Rundown, windows: slice) -> np.ndarray:
+    def _window_ratios(self, run: Rundown, windows: slice) -> np.ndarray:
         samples = run.imu[self.index[windows]][:, :, self.moving]
         coefficients = np.einsum("wkl,wlc->wkc", self.projector[windows], samples)
         return _log_ratio(np.hypot(coefficients[:, 0], coefficients[:, 1]), self.measured[windows],
@@ -238,7 +238,7 @@ class SimulatedFeatures:
         run = self._start(parameters, delta_m_load)
         if run.advance(len(self.recording.t)) < len(self.recording.t):
             return np.full(self.measured.size, self.DIVERGED)
-        return self._log_ratio(run, slice(None)).ravel()
+        return self._window_ratios(run, slice(None)).ravel()
 
     def cost(self, parameters: Parameters, delta_m_load: float, bound: float, rho: Callable) -> float:
         """The cost sum(rho((r / f_scale)^2)) of ``residual``, window by window; a partial sum at or above ``bound``
@@ -248,8 +248,8 @@ class SimulatedFeatures:
             windows = slice(first, min(first + self.CHECK_EVERY, count))
             needed = int(self.index[windows.stop - 1, -1]) + 1
             if run.advance(needed) < needed:
-                return float(np.sum(rho((self.DIVERGED / self.f_scale) ** 2) * np.ones(self.measured.size)))
-            total += float(np.sum(rho((self._log_ratio(run, windows) / self.f_scale) ** 2)))
+                return self.measured.size * float(rho((self.DIVERGED / self.f_scale) ** 2))
+            total += float(np.sum(rho((self._window_ratios(run, windows) / self.f_scale) ** 2)))
             if total >= bound and windows.stop < count:
                 self.stopped += 1
                 break

@@ -75,7 +75,9 @@ class Rundown:
         self.done = 0
 
     def advance(self, until: int) -> int:
-        """Fill the samples before index ``until``; returns how many are done (fewer where the model diverged)."""
+        """Fill the samples before index ``until`` (at most all); returns how many are done (fewer where the model
+        diverged)."""
+        until = min(until, len(self.steps))
         if self.finite and self.done < until:
             done, self.omega_s = _run(self.y, self.omega_s, self.work, self.packed, self.dt, self.point_p,
                                       self.gravity, self.steps, self.setpoint, self.loads, self.imu, self.omega,
