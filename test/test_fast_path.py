@@ -302,4 +302,6 @@ def test_a_cached_function_follows_a_change_in_a_function_it_calls(tmp_path):
     assert run(2, "plain") == "1"          # numba alone (0.68): f's cache does not see that g changed
     assert run(3, "stamped") == "3"        # first stamp: the cache of unknown sources is dropped
     assert run(4, "stamped") == "4"
-    assert (tmp_path / "__pycache__" / jit.SOURCES_STAMP).is_file()
+    (tmp_path / "__pycache__" / jit.SOURCES_STAMP).write_bytes(b"\xff\xfe")   # a stamp that is not text
+    assert run(5, "stamped") == "5"
+    assert len((tmp_path / "__pycache__" / jit.SOURCES_STAMP).read_text()) == 64

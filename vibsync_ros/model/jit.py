@@ -51,7 +51,7 @@ def drop_stale_cache(folder: Path) -> bool:
     try:
         if stamp.read_text() == digest:
             return False
-    except OSError:
+    except (OSError, ValueError):   # none yet, unreadable, or not text: the cache is of unknown sources
         pass
     try:
         stale = [path for pattern in ("*.nbi", "*.nbc") for path in cache.glob(pattern)]
