@@ -67,7 +67,6 @@ def drop_stale_cache(folder: Path) -> bool:
 drop_stale_cache(Path(__file__).resolve().parent)
 
 
-
 def interpreted(function, compiled=()):
     """``function``'s Python source run by the interpreter, and so every compiled function it calls through its
     module's globals, recursively; the dispatchers in ``compiled`` are called compiled.
